@@ -1,0 +1,34 @@
+//! The `spoolbench` command line: offline simulation, bus tools, bench runs and reports.
+
+use clap::{Parser, Subcommand};
+use spoolbench_daemon::cli;
+
+#[derive(Parser)]
+#[command(name = "spoolbench", version, about = "HIL test bench for dual-spool electro-hydraulic valves")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Offline closed-loop simulation of the paper's four cases, faster than real time.
+    Sim(cli::sim::Args),
+    /// CAN bus tools (bus-load budget, ...).
+    Can(cli::can::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Sim(args) => cli::sim::run(args),
+        Command::Can(args) => cli::can::run(args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(err) => {
+            eprintln!("spoolbench: error: {err:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

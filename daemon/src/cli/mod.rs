@@ -1,0 +1,4 @@
+//! One module per `spoolbench` subcommand; each has its own `Args` and `run`.
+
+pub mod can;
+pub mod sim;

@@ -1,0 +1,47 @@
+//! The controller interface shared by the offline simulation and the real-time core.
+//!
+//! A controller never knows the hardware: it gets a measured position and a reference sample
+//! per cycle and returns a pilot voltage. It allocates nothing in `step`.
+
+/// One sample of a reference trajectory with the analytic derivatives the backstepping law needs.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RefSample {
+    /// Time of the sample since the start of the run.
+    pub t_s: f64,
+    pub pos_m: f64,
+    pub vel_m_s: f64,
+    pub acc_m_s2: f64,
+    pub jerk_m_s3: f64,
+}
+
+/// The observer's view of the valve after a step, for logging (NaN where a controller has none).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimates {
+    /// Estimated spool velocity (x2 hat).
+    pub vel_m_s: f64,
+    /// Estimated spool acceleration (x3 hat).
+    pub acc_m_s2: f64,
+    /// Estimated lumped disturbance D of Eq. 8 (x4 hat), in m/s^3.
+    pub dist_m_s3: f64,
+}
+
+impl Estimates {
+    pub const NONE: Estimates = Estimates {
+        vel_m_s: f64::NAN,
+        acc_m_s2: f64::NAN,
+        dist_m_s3: f64::NAN,
+    };
+}
+
+/// A discrete-time position controller running at a fixed period.
+pub trait Controller {
+    /// Short name as printed in tables and logs ("C1", "C2", "C3", or a variant's own name).
+    fn name(&self) -> &'static str;
+    /// One control cycle: the position sampled at t_k and the reference at t_k; returns the
+    /// pilot voltage computed in this cycle (already saturated to the controller's limit).
+    fn step(&mut self, position_m: f64, reference: &RefSample) -> f64;
+    /// The observer's estimates after the last `step`.
+    fn estimates(&self) -> Estimates;
+    /// Back to the initial state, as before the first cycle.
+    fn reset(&mut self);
+}
