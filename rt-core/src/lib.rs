@@ -2,3 +2,4 @@
 //! simulation, and the hard-periodic core that runs a controller against the bus.
 
 pub mod controller;
+pub mod metrics;
