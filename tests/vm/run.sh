@@ -1,0 +1,136 @@
+#!/usr/bin/env bash
+# Boots the test VM (qemu TCG, Debian kernel, vcan0 up) and runs one guest script inside it.
+#
+# Usage: tests/vm/run.sh --script FILE [--bin DIR] [--out DIR] [--timeout S] [--boot-timeout S]
+#                        [--smp N] [--mem MB] [--env NAME=VALUE]...
+#   --script FILE   guest script, run by busybox `sh -eu` as root in /out (= $VM_OUT) after the
+#                   modules are loaded, vcan0 is up and tmpfs is on /dev/shm and /tmp
+#   --bin DIR       files copied to the guest's /opt/spoolbench/bin (= $VM_BIN, first on PATH);
+#                   use static binaries (RUSTFLAGS="-C target-feature=+crt-static")
+#   --out DIR       host directory shared (9p) as the guest's /out; default target/vm/out/<script>;
+#                   emptied first. Holds guest.log, guest.rc, console.log and whatever the script writes
+#   --timeout S     hard limit for the whole VM run, boot included (default 300)
+#   --boot-timeout S  limit until the guest init reports it booted (default 60)
+#   --smp N / --mem MB  guest CPUs (default 2) and memory (default 2048)
+#   --env NAME=VALUE  exported to the guest script (repeatable)
+# Exit status: the guest script's status (0 = success); 124 = timeout; 125 = VM did not boot or
+# its setup failed; 4 = harness error. Every failure prints a line starting with "[vm] ERROR".
+set -euo pipefail
+. "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
+
+script="" bin_dir="" out_dir="" run_timeout=300 boot_timeout=60 smp=2 mem=2048
+envs=()
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --script) script="${2:?}"; shift 2 ;;
+        --bin) bin_dir="${2:?}"; shift 2 ;;
+        --out) out_dir="${2:?}"; shift 2 ;;
+        --timeout) run_timeout="${2:?}"; shift 2 ;;
+        --boot-timeout) boot_timeout="${2:?}"; shift 2 ;;
+        --smp) smp="${2:?}"; shift 2 ;;
+        --mem) mem="${2:?}"; shift 2 ;;
+        --env) envs+=("${2:?}"); shift 2 ;;
+        -h | --help) sed -n '2,20p' "$0"; exit 0 ;;
+        *) die "unknown argument '$1' (see --help)" ;;
+    esac
+done
+[ -n "$script" ] || die "--script FILE is required (see --help)"
+[ -f "$script" ] || die "guest script '$script' does not exist"
+[ -z "$bin_dir" ] || [ -d "$bin_dir" ] || die "--bin '$bin_dir' is not a directory"
+for v in "$run_timeout" "$boot_timeout" "$smp" "$mem"; do
+    [[ "$v" =~ ^[0-9]+$ ]] || die "timeouts, --smp and --mem take whole numbers, got '$v'"
+done
+for e in ${envs[@]+"${envs[@]}"}; do
+    [[ "$e" =~ ^[A-Za-z_][A-Za-z0-9_]*=.*$ ]] || die "--env takes NAME=VALUE, got '$e'"
+done
+need_cmd qemu-system-x86_64 cpio timeout
+
+image="$("$VM_HARNESS_DIR/build-image.sh")" || die "building the VM image failed"
+
+name="$(basename "$script")"
+name="${name%.*}"
+out_dir="${out_dir:-$VM_WORK/out/$name}"
+mkdir -p "$out_dir"
+out_dir="$(cd "$out_dir" && pwd)"
+find "$out_dir" -mindepth 1 -delete
+run_dir="$(mktemp -d "$VM_WORK/run.XXXXXX")"
+qemu_pid=""
+cleanup() {
+    [ -z "$qemu_pid" ] || kill "$qemu_pid" 2>/dev/null || true
+    rm -rf "$run_dir"
+}
+trap cleanup EXIT
+
+# Per-run overlay: the guest script, its environment and the binaries.
+stage="$run_dir/stage"
+mkdir -p "$stage/guest" "$stage/opt/spoolbench/bin"
+cp "$script" "$stage/guest/script.sh"
+: >"$stage/guest/env"
+for e in ${envs[@]+"${envs[@]}"}; do
+    printf 'export %s=%q\n' "${e%%=*}" "${e#*=}" >>"$stage/guest/env"
+done
+[ -z "$bin_dir" ] || cp -a "$bin_dir"/. "$stage/opt/spoolbench/bin/"
+make_initrd "$image/base.cpio.zst" "$stage" "$run_dir/initrd.cpio"
+
+console="$out_dir/console.log"
+: >"$console"
+log "booting VM (smp=$smp mem=${mem}M timeout=${run_timeout}s) for $script; output in $out_dir"
+t0="$(now_s)"
+# TCG because KVM is not available on the CI hosts; -nodefaults so that no NIC/VGA/option ROM is
+# emulated; the guest powers off itself, -no-reboot turns a guest panic (panic=-1) into an exit.
+timeout --kill-after=10 "$run_timeout" qemu-system-x86_64 \
+    -accel tcg -cpu max -smp "$smp" -m "$mem" \
+    -nodefaults -no-reboot -display none -monitor none \
+    -serial "file:$console" \
+    -kernel "$image/vmlinuz" -initrd "$run_dir/initrd.cpio" \
+    -append "console=ttyS0 panic=-1 loglevel=4 rdinit=/init" \
+    -fsdev "local,id=out,path=$out_dir,security_model=none" \
+    -device "virtio-9p-pci,fsdev=out,mount_tag=out" \
+    </dev/null >"$run_dir/qemu.stdout" 2>&1 &
+qemu_pid=$!
+
+# Follow the console live; watch for the boot marker so that a dead boot fails in boot_timeout,
+# not in run_timeout.
+tail -n +1 -F --pid="$qemu_pid" "$console" 2>/dev/null | sed -u 's/^/  guest| /' >&2 &
+booted_at=""
+while kill -0 "$qemu_pid" 2>/dev/null; do
+    if [ -z "$booted_at" ] && grep -q '@@SPOOLBENCH-VM booted' "$console"; then
+        booted_at="$(now_s)"
+        log "guest booted after $(elapsed "$t0" "$booted_at") s"
+    fi
+    if [ -z "$booted_at" ] && awk -v a="$t0" -v b="$(now_s)" -v l="$boot_timeout" 'BEGIN { exit !(b - a > l) }'; then
+        kill "$qemu_pid" 2>/dev/null || true
+        wait "$qemu_pid" 2>/dev/null || true
+        qemu_pid=""
+        tail -n 30 "$console" >&2 || true
+        DIE_STATUS=125 die "VM did not boot within ${boot_timeout}s (console: $console)"
+    fi
+    sleep 0.2
+done
+qemu_status=0
+wait "$qemu_pid" || qemu_status=$?
+qemu_pid=""
+t1="$(now_s)"
+sleep 0.3 # let tail flush the last console lines
+
+if [ "$qemu_status" -eq 124 ] || [ "$qemu_status" -eq 137 ]; then
+    DIE_STATUS=124 die "VM run exceeded ${run_timeout}s and was killed (console: $console)"
+fi
+if [ "$qemu_status" -ne 0 ]; then
+    cat "$run_dir/qemu.stdout" >&2
+    DIE_STATUS=125 die "qemu exited with status $qemu_status (see above)"
+fi
+grep -q '@@SPOOLBENCH-VM booted' "$console" ||
+    DIE_STATUS=125 die "VM exited without booting (console: $console)"
+if setup="$(grep -o '@@SPOOLBENCH-VM setup-failed: [^@]*' "$console")"; then
+    DIE_STATUS=125 die "guest setup failed: ${setup#*: } (console: $console)"
+fi
+marker="$(grep -o '@@SPOOLBENCH-VM exit=[0-9]*' "$console" | tail -n1 || true)"
+[ -n "$marker" ] || DIE_STATUS=125 die "guest stopped without reporting an exit status (kernel panic? console: $console)"
+rc="${marker##*=}"
+printf 'boot_s=%s total_s=%s guest_rc=%s\n' "$(elapsed "$t0" "${booted_at:-$t1}")" "$(elapsed "$t0" "$t1")" "$rc" >"$out_dir/vm-timing.txt"
+log "VM finished in $(elapsed "$t0" "$t1") s, guest script exit status $rc"
+if [ "$rc" -ne 0 ]; then
+    DIE_STATUS="$rc" die "guest script $script failed with status $rc (log: $out_dir/guest.log)"
+fi
+exit 0
