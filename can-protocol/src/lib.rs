@@ -1,4 +1,15 @@
 //! spoolbench's CAN contract: the frames of `spoolbench.dbc`, their E2E protection, the transports
 //! (SocketCAN, CAN over UDP), candump log files and the bus-load budget.
 
+pub mod codec;
+pub mod e2e;
+pub mod frame;
 pub mod scale;
+pub mod spec;
+
+pub use codec::{
+    decode_unchecked, unwrap_cycle, DecodeError, Decoder, EncodeError, Encoder, FaultCode, Message,
+    MessageKind, PilotCommand, RangeError, Sync, ValveFeedback, ValvePressures, ValveState,
+    ValveStatus,
+};
+pub use frame::{CanFrame, CanId, FrameError, FrameKind};

@@ -6,7 +6,14 @@
 /// LVDT position resolution on the bus: 0.1 um per bit (`ValveFeedback.Position`).
 pub const POSITION_LSB_M: f64 = 1e-7;
 /// Pilot voltage resolution on the bus: 1 mV per bit (`PilotCommand.PilotVoltage`).
-pub const PILOT_LSB_V: f64 = 1e-3;
+pub const PILOT_LSB_V: f64 = 1e-5;
+
+/// Pressure resolution on the bus: 1 kPa per bit (`ValvePressures.SupplyPressure`, `.LoadPressure`).
+pub const PRESSURE_LSB_PA: f64 = 1e3;
+/// Oil temperature resolution on the bus: 1 degC per bit (`ValvePressures.OilTemperature`).
+pub const TEMPERATURE_LSB_C: f64 = 1.0;
+/// Oil temperature of raw 0 (the J1939 convention for 8-bit temperatures).
+pub const TEMPERATURE_OFFSET_C: f64 = -40.0;
 
 /// Raw bus value of a position; `None` when it does not fit a signed 32-bit signal.
 pub fn position_to_raw(position_m: f64) -> Option<i32> {

@@ -1,0 +1,364 @@
+//! The frame set of `spoolbench.dbc` as Rust constants (identifiers, DLCs, E2E data IDs, signal
+//! layout and ranges) and the little-endian bit packing the codec does with them.
+//!
+//! `tests/dbc.rs` parses the DBC with the can-dbc crate and proves these tables equal it, so
+//! the DBC stays the one definition and this file its checked transcription.
+
+/// The DBC text, for tools that want to ship or print it.
+pub const DBC: &str = include_str!("../spoolbench.dbc");
+
+/// Default bus bitrate, bit/s (DBC attribute `Baudrate`).
+pub const DEFAULT_BITRATE: u32 = 1_000_000;
+
+/// Who sends a message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Node {
+    /// The spoolbench daemon.
+    Bench,
+    /// The valve or the plant emulator.
+    Valve,
+}
+
+impl Node {
+    /// The node's name in the DBC.
+    pub fn name(self) -> &'static str {
+        match self {
+            Node::Bench => "Bench",
+            Node::Valve => "Valve",
+        }
+    }
+}
+
+/// One signal: Intel (little-endian) byte order, `physical = raw * factor + offset`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SignalSpec {
+    /// Signal name in the DBC.
+    pub name: &'static str,
+    /// Bit position of the least significant bit (DBC start bit for `@1`).
+    pub start_bit: u8,
+    /// Width in bits.
+    pub len: u8,
+    /// Two's-complement signed.
+    pub signed: bool,
+    /// Physical value of one raw step.
+    pub factor: f64,
+    /// Physical value of raw 0.
+    pub offset: f64,
+    /// Smallest valid raw value (DBC minimum in raw units).
+    pub raw_min: i64,
+    /// Largest valid raw value (DBC maximum in raw units).
+    pub raw_max: i64,
+    /// Physical unit as written in the DBC.
+    pub unit: &'static str,
+}
+
+impl SignalSpec {
+    const fn plain(name: &'static str, start_bit: u8, len: u8, raw_max: i64) -> Self {
+        Self {
+            name,
+            start_bit,
+            len,
+            signed: false,
+            factor: 1.0,
+            offset: 0.0,
+            raw_min: 0,
+            raw_max,
+            unit: "",
+        }
+    }
+
+    /// Physical minimum.
+    pub fn min(&self) -> f64 {
+        self.raw_min as f64 * self.factor + self.offset
+    }
+
+    /// Physical maximum.
+    pub fn max(&self) -> f64 {
+        self.raw_max as f64 * self.factor + self.offset
+    }
+
+    /// Physical value of a raw value.
+    pub fn physical(&self, raw: i64) -> f64 {
+        raw as f64 * self.factor + self.offset
+    }
+
+    fn mask(&self) -> u64 {
+        if self.len >= 64 {
+            u64::MAX
+        } else {
+            (1u64 << self.len) - 1
+        }
+    }
+
+    /// Extracts this signal's raw value from a payload of up to 8 bytes.
+    pub fn extract(&self, payload: &[u8]) -> i64 {
+        let word = payload_word(payload);
+        let bits = (word >> self.start_bit) & self.mask();
+        if self.signed && self.len < 64 && bits & (1 << (self.len - 1)) != 0 {
+            (bits | !self.mask()) as i64
+        } else {
+            bits as i64
+        }
+    }
+
+    /// Inserts a raw value (truncated to the signal's width) into a payload of up to 8 bytes.
+    pub fn insert(&self, payload: &mut [u8], raw: i64) {
+        let mut word = payload_word(payload);
+        word &= !(self.mask() << self.start_bit);
+        word |= ((raw as u64) & self.mask()) << self.start_bit;
+        let bytes = word.to_le_bytes();
+        let n = payload.len().min(8);
+        payload[..n].copy_from_slice(&bytes[..n]);
+    }
+}
+
+fn payload_word(payload: &[u8]) -> u64 {
+    let mut bytes = [0u8; 8];
+    let n = payload.len().min(8);
+    bytes[..n].copy_from_slice(&payload[..n]);
+    u64::from_le_bytes(bytes)
+}
+
+/// One message of the DBC.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MessageSpec {
+    /// Message name in the DBC.
+    pub name: &'static str,
+    /// 11-bit identifier.
+    pub id: u16,
+    /// Data length code (payload bytes).
+    pub dlc: u8,
+    /// AUTOSAR-style data ID folded into the CRC (DBC attribute `E2EDataID`).
+    pub data_id: u16,
+    /// Sender.
+    pub sender: Node,
+    /// Nominal cycle time at the default 1 kHz control rate, ms (DBC `GenMsgCycleTime`).
+    pub cycle_time_ms: u16,
+    /// The signals, CRC first, alive counter second.
+    pub signals: &'static [SignalSpec],
+}
+
+impl MessageSpec {
+    /// The signal called `name`.
+    pub fn signal(&self, name: &str) -> Option<&'static SignalSpec> {
+        self.signals.iter().find(|s| s.name == name)
+    }
+}
+
+const CRC: SignalSpec = SignalSpec::plain("CRC", 0, 8, 255);
+const ALIVE: SignalSpec = SignalSpec::plain("AliveCounter", 8, 4, 15);
+
+/// Identifier of `Sync` (CANopen SYNC COB-ID).
+pub const SYNC_ID: u16 = 0x080;
+/// Identifier of `ValveFeedback` (CANopen TPDO1 of node 1).
+pub const VALVE_FEEDBACK_ID: u16 = 0x181;
+/// Identifier of `ValvePressures` (CANopen TPDO2 of node 1).
+pub const VALVE_PRESSURES_ID: u16 = 0x281;
+/// Identifier of `PilotCommand` (CANopen RPDO1 of node 1).
+pub const PILOT_COMMAND_ID: u16 = 0x201;
+/// Identifier of `ValveStatus` (CANopen heartbeat COB-ID of node 1; not a CANopen heartbeat).
+pub const VALVE_STATUS_ID: u16 = 0x701;
+
+/// `Sync`: start of cycle k, full 32-bit cycle number.
+pub const SYNC: MessageSpec = MessageSpec {
+    name: "Sync",
+    id: SYNC_ID,
+    dlc: 6,
+    data_id: 0x5B01,
+    sender: Node::Bench,
+    cycle_time_ms: 1,
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("Cycle", 16, 32, u32::MAX as i64),
+    ],
+};
+
+/// `ValveFeedback`: main-spool position and valve state sampled at Sync(k).
+pub const VALVE_FEEDBACK: MessageSpec = MessageSpec {
+    name: "ValveFeedback",
+    id: VALVE_FEEDBACK_ID,
+    dlc: 6,
+    data_id: 0x5B02,
+    sender: Node::Valve,
+    cycle_time_ms: 1,
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("ValveState", 12, 4, 4),
+        SignalSpec::plain("Cycle", 16, 8, 255),
+        SignalSpec {
+            name: "Position",
+            start_bit: 24,
+            len: 24,
+            signed: true,
+            factor: crate::scale::POSITION_LSB_M,
+            offset: 0.0,
+            raw_min: -250_000,
+            raw_max: 250_000,
+            unit: "m",
+        },
+    ],
+};
+
+/// `ValvePressures`: supply and load pressure and oil temperature sampled at Sync(k).
+pub const VALVE_PRESSURES: MessageSpec = MessageSpec {
+    name: "ValvePressures",
+    id: VALVE_PRESSURES_ID,
+    dlc: 8,
+    data_id: 0x5B03,
+    sender: Node::Valve,
+    cycle_time_ms: 1,
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("Cycle", 16, 8, 255),
+        SignalSpec {
+            name: "SupplyPressure",
+            start_bit: 24,
+            len: 16,
+            signed: false,
+            factor: crate::scale::PRESSURE_LSB_PA,
+            offset: 0.0,
+            raw_min: 0,
+            raw_max: 40_000,
+            unit: "Pa",
+        },
+        SignalSpec {
+            name: "LoadPressure",
+            start_bit: 40,
+            len: 16,
+            signed: true,
+            factor: crate::scale::PRESSURE_LSB_PA,
+            offset: 0.0,
+            raw_min: -32_000,
+            raw_max: 32_000,
+            unit: "Pa",
+        },
+        SignalSpec {
+            name: "OilTemperature",
+            start_bit: 56,
+            len: 8,
+            signed: false,
+            factor: crate::scale::TEMPERATURE_LSB_C,
+            offset: crate::scale::TEMPERATURE_OFFSET_C,
+            raw_min: 0,
+            raw_max: 190,
+            unit: "degC",
+        },
+    ],
+};
+
+/// `PilotCommand`: the pilot voltage computed from ValveFeedback(k).
+pub const PILOT_COMMAND: MessageSpec = MessageSpec {
+    name: "PilotCommand",
+    id: PILOT_COMMAND_ID,
+    dlc: 5,
+    data_id: 0x5B04,
+    sender: Node::Bench,
+    cycle_time_ms: 1,
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("Enable", 12, 1, 1),
+        SignalSpec::plain("Cycle", 16, 8, 255),
+        SignalSpec {
+            name: "PilotVoltage",
+            start_bit: 24,
+            len: 16,
+            signed: true,
+            factor: crate::scale::PILOT_LSB_V,
+            offset: 0.0,
+            raw_min: -10_000,
+            raw_max: 10_000,
+            unit: "V",
+        },
+    ],
+};
+
+/// `ValveStatus`: heartbeat with the valve's state and fault code.
+pub const VALVE_STATUS: MessageSpec = MessageSpec {
+    name: "ValveStatus",
+    id: VALVE_STATUS_ID,
+    dlc: 4,
+    data_id: 0x5B05,
+    sender: Node::Valve,
+    cycle_time_ms: 100,
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("ValveState", 12, 4, 4),
+        SignalSpec::plain("FaultCode", 16, 8, 7),
+        SignalSpec::plain("Cycle", 24, 8, 255),
+    ],
+};
+
+/// Every message of the bus, in identifier order.
+pub const MESSAGES: [&MessageSpec; 5] = [
+    &SYNC,
+    &VALVE_FEEDBACK,
+    &PILOT_COMMAND,
+    &VALVE_PRESSURES,
+    &VALVE_STATUS,
+];
+
+/// The message with identifier `id`.
+pub fn message_by_id(id: u16) -> Option<&'static MessageSpec> {
+    MESSAGES.iter().copied().find(|m| m.id == id)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn signals_do_not_overlap_and_fit_the_dlc() {
+        for m in MESSAGES {
+            let mut used = 0u64;
+            for s in m.signals {
+                let mask = s.mask() << s.start_bit;
+                assert_eq!(used & mask, 0, "{}.{} overlaps", m.name, s.name);
+                used |= mask;
+                assert!(
+                    u32::from(s.start_bit) + u32::from(s.len) <= 8 * u32::from(m.dlc),
+                    "{}.{} exceeds DLC {}",
+                    m.name,
+                    s.name,
+                    m.dlc
+                );
+                let (lo, hi) = if s.signed {
+                    (-(1i64 << (s.len - 1)), (1i64 << (s.len - 1)) - 1)
+                } else {
+                    (0, s.mask() as i64)
+                };
+                assert!(lo <= s.raw_min && s.raw_max <= hi, "{}.{}", m.name, s.name);
+            }
+            assert_eq!(m.signals[0], CRC);
+            assert_eq!(m.signals[1], ALIVE);
+        }
+    }
+
+    #[test]
+    fn insert_then_extract_is_identity_at_the_extremes() {
+        for m in MESSAGES {
+            for s in m.signals {
+                for raw in [s.raw_min, s.raw_max, (s.raw_min + s.raw_max) / 2] {
+                    let mut payload = [0xA5u8; 8];
+                    s.insert(&mut payload[..m.dlc as usize], raw);
+                    assert_eq!(s.extract(&payload[..m.dlc as usize]), raw, "{}", s.name);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn identifiers_and_data_ids_are_unique() {
+        for (i, a) in MESSAGES.iter().enumerate() {
+            for b in &MESSAGES[i + 1..] {
+                assert_ne!(a.id, b.id);
+                assert_ne!(a.data_id, b.data_id);
+            }
+            assert_eq!(message_by_id(a.id).unwrap().name, a.name);
+        }
+    }
+}
