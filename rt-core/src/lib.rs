@@ -2,4 +2,6 @@
 //! simulation, and the hard-periodic core that runs a controller against the bus.
 
 pub mod controller;
+pub mod ipc;
 pub mod metrics;
+pub mod rt;

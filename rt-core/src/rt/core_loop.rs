@@ -1,0 +1,351 @@
+//! The control loop of the core: at t_k publish CycleStart(k), wait (until a deadline inside the
+//! cycle) for Feedback(k), step the controller, publish Command(k); hold or go safe on misses.
+//!
+//! Policies, in one place:
+//! - Feedback(k) is the only feedback used in cycle k. Older samples are drained and counted as
+//!   stale; samples for a later cycle are counted and dropped.
+//! - No Feedback(k) by `t_k + feedback_deadline_fraction * T`: the cycle counts a miss and
+//!   publishes the previous command again, flagged `STALE`. After `max_consecutive_misses`
+//!   misses in a row it publishes the safe command (0 V, disabled, `SAFE_STATE`) until feedback
+//!   returns; the first good cycle after that resets the controller (its observer state is
+//!   stale) and is flagged `RECOVERED`.
+//! - Overruns: see `rt::timer` (skip to the next future grid point, count, never catch up).
+//! - At the end (duration reached or stop flag) the core publishes a final safe command flagged
+//!   `FINAL` and a final `CoreStats` with `final_sample = true`.
+
+use core::sync::atomic::{AtomicBool, Ordering};
+use core::time::Duration;
+
+use crate::controller::{Controller, RefSample};
+use crate::ipc::{command_flags, Command, CorePorts, CoreStats, CycleStart, Feedback};
+use crate::rt::stats::LoopStats;
+use crate::rt::timer::{monotonic_ns, PeriodicTimer};
+
+/// A reference trajectory sampled by cycle index; any `FnMut(u64) -> RefSample` is one.
+pub trait Reference {
+    fn sample(&mut self, cycle: u64) -> RefSample;
+}
+
+impl<F: FnMut(u64) -> RefSample> Reference for F {
+    fn sample(&mut self, cycle: u64) -> RefSample {
+        self(cycle)
+    }
+}
+
+/// Parameters of one run of the loop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopConfig {
+    /// Identifies the run in every sample (so a receiver tells a restarted core apart).
+    pub run_id: u64,
+    pub rate_hz: f64,
+    /// The feedback wait ends at t_k + fraction * T; in (0, 1).
+    pub feedback_deadline_fraction: f64,
+    /// Misses in a row after which the safe command is sent; >= 1.
+    pub max_consecutive_misses: u32,
+    /// The run ends before grid index `total_cycles` (None: until the stop flag).
+    pub total_cycles: Option<u64>,
+    /// A `CoreStats` sample every this many cycles (0: only the final one).
+    pub stats_every: u64,
+    /// Cycle 0 starts this long after `run` is called (lets the daemon see the ports first).
+    pub start_lead: Duration,
+}
+
+impl LoopConfig {
+    /// Defaults for a rate: deadline 0.8 T, safe after 10 misses, stats every 1000 cycles.
+    pub fn for_rate(rate_hz: f64) -> Self {
+        Self {
+            run_id: default_run_id(),
+            rate_hz,
+            feedback_deadline_fraction: 0.8,
+            max_consecutive_misses: 10,
+            total_cycles: None,
+            stats_every: 1000,
+            start_lead: Duration::from_millis(10),
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), LoopError> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 100_000.0) {
+            return Err(LoopError::Config {
+                field: "rate_hz",
+                why: format!("{} is not in (0, 100000] Hz", self.rate_hz),
+            });
+        }
+        let f = self.feedback_deadline_fraction;
+        if !(f.is_finite() && f > 0.0 && f < 1.0) {
+            return Err(LoopError::Config {
+                field: "feedback_deadline_fraction",
+                why: format!("{f} is not in (0, 1)"),
+            });
+        }
+        if self.max_consecutive_misses == 0 {
+            return Err(LoopError::Config {
+                field: "max_consecutive_misses",
+                why: "must be at least 1".into(),
+            });
+        }
+        Ok(())
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz).round() as u64
+    }
+}
+
+/// A run id unlikely to repeat: process id in the high half, start time in the low half.
+pub fn default_run_id() -> u64 {
+    ((std::process::id() as u64) << 32) ^ (monotonic_ns() & 0xffff_ffff)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    #[error("loop configuration: {field}: {why}")]
+    Config { field: &'static str, why: String },
+}
+
+/// Why the loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum StopReason {
+    /// `total_cycles` reached.
+    Completed,
+    /// The stop flag was set (SIGINT/SIGTERM in the core process).
+    Stopped,
+}
+
+/// What the loop returns at the end.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    pub run_id: u64,
+    pub period_ns: u64,
+    pub reason: StopReason,
+    /// Last cycle that ran (None: none).
+    pub last_cycle: Option<u64>,
+    /// Boxed: the histograms are ~16 KiB.
+    pub stats: Box<LoopStats>,
+}
+
+/// Outcome of the feedback wait of one cycle.
+enum Wait {
+    Got(Feedback, u64),
+    Missed,
+}
+
+#[inline]
+fn await_feedback(ports: &CorePorts, k: u64, deadline_ns: u64, st: &mut LoopStats) -> Wait {
+    loop {
+        loop {
+            match ports.try_recv_feedback() {
+                Ok(Some(f)) if f.cycle == k => return Wait::Got(f, monotonic_ns()),
+                Ok(Some(f)) if f.cycle < k => st.stale_feedback += 1,
+                Ok(Some(_)) => st.future_feedback += 1,
+                Ok(None) => break,
+                Err(_) => {
+                    st.ipc_errors += 1;
+                    break;
+                }
+            }
+        }
+        let now = monotonic_ns();
+        if now >= deadline_ns {
+            return Wait::Missed;
+        }
+        if ports
+            .wait_daemon(Duration::from_nanos(deadline_ns - now))
+            .is_err()
+        {
+            // a broken wait would otherwise spin until the deadline
+            st.ipc_errors += 1;
+            return Wait::Missed;
+        }
+    }
+}
+
+/// Runs the loop on the calling thread until `cfg.total_cycles` or until `stop` is set.
+///
+/// `rt_bits` goes into every `CoreStats` (`RtReport::bits()`). Call `rt::setup::apply` before,
+/// on the same thread.
+pub fn run<C: Controller, R: Reference>(
+    ports: &CorePorts,
+    controller: &mut C,
+    reference: &mut R,
+    cfg: &LoopConfig,
+    rt_bits: u32,
+    stop: &AtomicBool,
+) -> Result<RunReport, LoopError> {
+    cfg.validate()?;
+    let period_ns = cfg.period_ns();
+    let deadline_offset_ns = (cfg.feedback_deadline_fraction * period_ns as f64) as u64;
+
+    // everything the loop touches exists before the first cycle
+    let mut snapshot = Box::new(CoreStats {
+        run_id: cfg.run_id,
+        cycle: 0,
+        period_ns,
+        rt_bits,
+        final_sample: false,
+        stats: LoopStats::new(),
+    });
+    let mut last_cmd = Command {
+        run_id: cfg.run_id,
+        ..Command::SAFE
+    };
+    let mut consecutive: u32 = 0;
+    let mut in_safe = false;
+    let mut last_cycle: Option<u64> = None;
+    let mut since_stats: u64 = 0;
+
+    // samples from before this run must not be taken for cycle 0
+    while let Ok(Some(_)) = ports.try_recv_feedback() {}
+    let _ = ports.drain_daemon_events();
+
+    let mut timer = PeriodicTimer::starting_in(cfg.start_lead.as_nanos() as u64, period_ns);
+    let reason = loop {
+        if stop.load(Ordering::Relaxed) {
+            break StopReason::Stopped;
+        }
+        let tick = timer.wait_next(stop);
+        if stop.load(Ordering::Relaxed) {
+            break StopReason::Stopped;
+        }
+        if cfg.total_cycles.is_some_and(|n| tick.cycle >= n) {
+            break StopReason::Completed;
+        }
+        let k = tick.cycle;
+        let st = &mut snapshot.stats;
+        st.cycles_run += 1;
+        st.skipped_cycles = timer.skipped_total();
+        st.overruns = timer.overruns();
+        let wake_latency_ns = tick.wake_latency_ns();
+        st.wake_latency.record(wake_latency_ns);
+
+        let cs = CycleStart {
+            run_id: cfg.run_id,
+            cycle: k,
+            period_ns,
+            t_sched_ns: tick.t_sched_ns,
+            t_wake_ns: tick.t_wake_ns,
+            t_tx_ns: 0,
+        };
+        let t_cs_tx = match ports.send_cycle_start(cs) {
+            Ok(t) => t,
+            Err(_) => {
+                st.ipc_errors += 1;
+                monotonic_ns()
+            }
+        };
+
+        let wait = await_feedback(ports, k, tick.t_sched_ns + deadline_offset_ns, st);
+        let r = reference.sample(k);
+        let mut cmd = match wait {
+            Wait::Got(f, t_rx) => {
+                consecutive = 0;
+                let mut flags = 0;
+                if in_safe {
+                    controller.reset();
+                    in_safe = false;
+                    flags |= command_flags::RECOVERED;
+                }
+                st.feedback_rtt.record(t_rx.saturating_sub(t_cs_tx));
+                let pilot_v = controller.step(f.position_m, &r);
+                let est = controller.estimates();
+                Command {
+                    pilot_v,
+                    enable: true,
+                    flags,
+                    feedback_cycle: f.cycle,
+                    pos_m: f.position_m,
+                    err_m: r.pos_m - f.position_m,
+                    est_vel_m_s: est.vel_m_s,
+                    est_acc_m_s2: est.acc_m_s2,
+                    est_dist_m_s3: est.dist_m_s3,
+                    t_feedback_rx_ns: t_rx,
+                    ..last_cmd
+                }
+            }
+            Wait::Missed => {
+                st.missed_feedback += 1;
+                consecutive = consecutive.saturating_add(1);
+                if consecutive >= cfg.max_consecutive_misses {
+                    if !in_safe {
+                        in_safe = true;
+                        st.safe_state_entries += 1;
+                    }
+                    Command {
+                        run_id: cfg.run_id,
+                        ..Command::SAFE
+                    }
+                } else {
+                    Command {
+                        flags: command_flags::STALE | (last_cmd.flags & command_flags::SAFE_STATE),
+                        pos_m: f64::NAN,
+                        err_m: f64::NAN,
+                        t_feedback_rx_ns: 0,
+                        ..last_cmd
+                    }
+                }
+            }
+        };
+        cmd.cycle = k;
+        cmd.ref_pos_m = r.pos_m;
+        cmd.ref_vel_m_s = r.vel_m_s;
+        cmd.ref_acc_m_s2 = r.acc_m_s2;
+        cmd.t_sched_ns = tick.t_sched_ns;
+        cmd.t_wake_ns = tick.t_wake_ns;
+        cmd.wake_latency_ns = wake_latency_ns;
+        cmd.overruns_total = st.overruns;
+        cmd.skipped_total = st.skipped_cycles;
+        cmd.missed_feedback_total = st.missed_feedback;
+        cmd.stale_feedback_total = st.stale_feedback;
+        cmd.consecutive_missed = consecutive;
+        cmd.exec_ns = monotonic_ns().saturating_sub(tick.t_wake_ns);
+        match ports.send_command(cmd) {
+            Ok(sent) => last_cmd = sent,
+            Err(_) => {
+                st.ipc_errors += 1;
+                last_cmd = cmd;
+            }
+        }
+
+        last_cycle = Some(k);
+        since_stats += 1;
+        if cfg.stats_every > 0 && since_stats >= cfg.stats_every {
+            since_stats = 0;
+            snapshot.cycle = k;
+            if ports.send_stats(&snapshot).is_err() {
+                snapshot.stats.ipc_errors += 1;
+            }
+        }
+        let st = &mut snapshot.stats;
+        st.exec
+            .record(monotonic_ns().saturating_sub(tick.t_wake_ns));
+    };
+
+    // the end of the run: the daemon must put the valve in its safe state
+    let fin = Command {
+        run_id: cfg.run_id,
+        cycle: last_cycle.map_or(0, |c| c + 1),
+        flags: command_flags::SAFE_STATE | command_flags::FINAL,
+        overruns_total: timer.overruns(),
+        skipped_total: timer.skipped_total(),
+        missed_feedback_total: snapshot.stats.missed_feedback,
+        stale_feedback_total: snapshot.stats.stale_feedback,
+        ..Command::SAFE
+    };
+    if ports.send_command(fin).is_err() {
+        snapshot.stats.ipc_errors += 1;
+    }
+    snapshot.stats.overruns = timer.overruns();
+    snapshot.stats.skipped_cycles = timer.skipped_total();
+    snapshot.cycle = last_cycle.unwrap_or(0);
+    snapshot.final_sample = true;
+    if ports.send_stats(&snapshot).is_err() {
+        snapshot.stats.ipc_errors += 1;
+    }
+    Ok(RunReport {
+        run_id: cfg.run_id,
+        period_ns,
+        reason,
+        last_cycle,
+        stats: Box::new(snapshot.stats),
+    })
+}

@@ -1,0 +1,18 @@
+//! The hard-periodic core: real-time thread setup, the absolute-time periodic timer with its
+//! skip-on-overrun policy, allocation-free statistics, and the control loop that exchanges
+//! CycleStart / Feedback / Command samples with the daemon (see `crate::ipc`).
+//!
+//! What the loop does per cycle, and nothing else: `clock_nanosleep(TIMER_ABSTIME)` to t_k,
+//! `clock_gettime` (vDSO, not a syscall), the iceoryx2 send/notify/receive calls, one `ppoll` +
+//! `Listener::try_wait` while waiting for feedback, the controller step, histogram updates. No
+//! allocation, lock, or log; all buffers (statistics included) exist before the first cycle.
+
+pub mod core_loop;
+pub mod setup;
+pub mod stats;
+pub mod timer;
+
+pub use core_loop::{run, LoopConfig, LoopError, Reference, RunReport, StopReason};
+pub use setup::{apply as apply_rt, RtConfig, RtReport};
+pub use stats::{DurationHistogram, LatencySummary, LoopStats};
+pub use timer::{monotonic_ns, PeriodicTimer, Tick};

@@ -1,0 +1,221 @@
+//! Real-time setup of the calling thread: SCHED_FIFO priority, `mlockall`, CPU affinity and a
+//! prefaulted stack. Whatever is not permitted is reported (once, loudly) and the core runs anyway.
+
+use std::fmt;
+
+/// What to ask of the operating system before the first cycle.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RtConfig {
+    /// SCHED_FIFO priority 1..=99 (None: keep the default SCHED_OTHER policy).
+    pub fifo_priority: Option<i32>,
+    /// Pin the thread to this CPU (None: leave the affinity alone).
+    pub cpu: Option<usize>,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)` so that no page fault happens in the loop.
+    pub lock_memory: bool,
+    /// Bytes of stack touched once up front so that its pages are resident (and locked).
+    pub prefault_stack_bytes: usize,
+}
+
+impl Default for RtConfig {
+    fn default() -> Self {
+        Self {
+            // 80: above the kernel's threaded IRQ handlers (50) as cyclictest's usual -p80 is,
+            // so that the two are compared at the same priority (issue 8).
+            fifo_priority: Some(80),
+            cpu: None,
+            lock_memory: true,
+            // 512 KiB: far above the loop's needs (the controllers are a few KiB of state)
+            // while well inside the 8 MiB default main-thread stack.
+            prefault_stack_bytes: 512 * 1024,
+        }
+    }
+}
+
+/// The outcome of one setup step.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub enum Outcome {
+    Applied,
+    NotRequested,
+    /// The step failed; the string names the call and the OS error.
+    Failed(String),
+}
+
+impl Outcome {
+    pub fn is_failed(&self) -> bool {
+        matches!(self, Outcome::Failed(_))
+    }
+}
+
+/// What [`apply`] managed to do; print it with `Display` or log it.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct RtReport {
+    pub sched_fifo: Outcome,
+    pub mlockall: Outcome,
+    pub affinity: Outcome,
+    pub stack_prefault_bytes: usize,
+}
+
+impl RtReport {
+    /// True when every requested step was applied.
+    pub fn fully_real_time(&self) -> bool {
+        !(self.sched_fifo.is_failed() || self.mlockall.is_failed() || self.affinity.is_failed())
+    }
+
+    /// Bit mask for the `CoreStats` sample: bit 0 SCHED_FIFO, bit 1 mlockall, bit 2 affinity
+    /// (set when applied).
+    pub fn bits(&self) -> u32 {
+        (self.sched_fifo == Outcome::Applied) as u32
+            | ((self.mlockall == Outcome::Applied) as u32) << 1
+            | ((self.affinity == Outcome::Applied) as u32) << 2
+    }
+
+    /// Writes one loud warning block to stderr if anything requested failed; nothing otherwise.
+    pub fn warn_if_degraded(&self) {
+        if !self.fully_real_time() {
+            eprintln!("################ spoolbench-core: NOT FULLY REAL-TIME ################");
+            eprintln!("{self}");
+            eprintln!("######## timing figures of this run are not representative ##########");
+        }
+    }
+}
+
+impl fmt::Display for RtReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let show = |o: &Outcome| match o {
+            Outcome::Applied => "applied".to_string(),
+            Outcome::NotRequested => "not requested".to_string(),
+            Outcome::Failed(e) => format!("FAILED: {e}"),
+        };
+        writeln!(f, "  SCHED_FIFO : {}", show(&self.sched_fifo))?;
+        writeln!(f, "  mlockall   : {}", show(&self.mlockall))?;
+        writeln!(f, "  affinity   : {}", show(&self.affinity))?;
+        write!(
+            f,
+            "  stack      : {} bytes prefaulted",
+            self.stack_prefault_bytes
+        )
+    }
+}
+
+fn os_error(call: &str) -> String {
+    format!("{call}: {}", std::io::Error::last_os_error())
+}
+
+/// Applies `cfg` to the calling thread (and, for `mlockall`, the process). Never fails: each
+/// step's outcome is in the report.
+pub fn apply(cfg: &RtConfig) -> RtReport {
+    let mlockall = if cfg.lock_memory {
+        // SAFETY: plain syscall with constant flags.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+            Outcome::Applied
+        } else {
+            Outcome::Failed(os_error("mlockall(MCL_CURRENT|MCL_FUTURE)"))
+        }
+    } else {
+        Outcome::NotRequested
+    };
+
+    let affinity = match cfg.cpu {
+        None => Outcome::NotRequested,
+        Some(cpu) if cpu >= libc::CPU_SETSIZE as usize => {
+            Outcome::Failed(format!("cpu {cpu} is beyond CPU_SETSIZE"))
+        }
+        Some(cpu) => {
+            // SAFETY: cpu_set_t is plain data; CPU_SET is given an index < CPU_SETSIZE.
+            let rc = unsafe {
+                let mut set: libc::cpu_set_t = core::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set)
+            };
+            if rc == 0 {
+                Outcome::Applied
+            } else {
+                Outcome::Failed(os_error(&format!("sched_setaffinity(cpu {cpu})")))
+            }
+        }
+    };
+
+    let sched_fifo = match cfg.fifo_priority {
+        None => Outcome::NotRequested,
+        Some(p) if !(1..=99).contains(&p) => {
+            Outcome::Failed(format!("SCHED_FIFO priority {p} is outside 1..=99"))
+        }
+        Some(p) => {
+            let param = libc::sched_param { sched_priority: p };
+            // SAFETY: valid thread handle (self) and a valid sched_param.
+            let rc = unsafe {
+                libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param)
+            };
+            if rc == 0 {
+                Outcome::Applied
+            } else {
+                Outcome::Failed(format!(
+                    "pthread_setschedparam(SCHED_FIFO, {p}): {}",
+                    std::io::Error::from_raw_os_error(rc)
+                ))
+            }
+        }
+    };
+
+    prefault_stack(cfg.prefault_stack_bytes);
+    RtReport {
+        sched_fifo,
+        mlockall,
+        affinity,
+        stack_prefault_bytes: cfg.prefault_stack_bytes,
+    }
+}
+
+/// Touches `bytes` of stack below the current frame so the pages are mapped (and locked when
+/// `mlockall(MCL_FUTURE)` is in force) before the loop runs.
+#[inline(never)]
+pub fn prefault_stack(bytes: usize) {
+    const CHUNK: usize = 16 * 1024;
+    #[inline(never)]
+    fn touch(remaining: usize) {
+        let mut buf = [0u8; CHUNK];
+        // volatile so the buffer is really written and not optimised away
+        for i in (0..CHUNK).step_by(4096) {
+            // SAFETY: in-bounds write to a local array.
+            unsafe { core::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
+        }
+        core::hint::black_box(&buf);
+        if remaining > CHUNK {
+            touch(remaining - CHUNK);
+        }
+    }
+    if bytes > 0 {
+        touch(bytes);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn out_of_range_requests_are_reported_not_applied() {
+        let report = apply(&RtConfig {
+            fifo_priority: Some(150),
+            cpu: Some(libc::CPU_SETSIZE as usize + 1),
+            lock_memory: false,
+            prefault_stack_bytes: 64 * 1024,
+        });
+        assert!(report.sched_fifo.is_failed());
+        assert!(report.affinity.is_failed());
+        assert_eq!(report.mlockall, Outcome::NotRequested);
+        assert!(!report.fully_real_time());
+        assert_eq!(report.bits(), 0);
+    }
+
+    #[test]
+    fn nothing_requested_is_fully_real_time_by_definition() {
+        let report = apply(&RtConfig {
+            fifo_priority: None,
+            cpu: None,
+            lock_memory: false,
+            prefault_stack_bytes: 0,
+        });
+        assert!(report.fully_real_time());
+    }
+}
