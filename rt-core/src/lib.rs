@@ -4,4 +4,5 @@
 pub mod controller;
 pub mod ipc;
 pub mod metrics;
+pub mod reference;
 pub mod rt;
