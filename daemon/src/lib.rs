@@ -2,3 +2,4 @@
 //! and serves the local control API.
 
 pub mod cli;
+pub mod mcap_log;

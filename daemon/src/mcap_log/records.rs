@@ -1,0 +1,559 @@
+//! The plain records the daemon hands to the run log, one struct per channel, plus the run's
+//! metadata (written at the start) and summary (written at the end).
+//!
+//! Times: records carry `t_monotonic_ns`, CLOCK_MONOTONIC in ns as the daemon reads it; the
+//! writer maps it onto wall-clock time with the run's [`ClockAnchor`] (see the module docs of
+//! [`crate::mcap_log`]).
+
+use std::collections::BTreeMap;
+
+use spoolbench_core::metrics::{Metrics, DEFAULT_TRANSIENT_S};
+
+/// One control cycle of the core, as the daemon received it (`/control`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleRecord {
+    /// The core's cycle counter, 0 at the first cycle of the run.
+    pub cycle: u64,
+    /// Bench time of the cycle, `cycle * period_s`.
+    pub t_s: f64,
+    /// Reference position x1d(t_k).
+    pub ref_position_m: f64,
+    /// Reference velocity dx1d/dt(t_k).
+    pub ref_velocity_m_s: f64,
+    /// Measured position the controller used in this cycle (the quantised bus value).
+    pub position_m: f64,
+    /// Tracking error `position_m - ref_position_m`.
+    pub error_m: f64,
+    /// Observer estimate x2 hat (spool velocity); NaN when the controller has no observer.
+    pub x2_hat_m_s: f64,
+    /// Observer estimate x3 hat (spool acceleration); NaN when the controller has no observer.
+    pub x3_hat_m_s2: f64,
+    /// Observer estimate x4 hat = D hat, the lumped disturbance of Eq. 8; NaN when none.
+    pub x4_hat_m_s3: f64,
+    /// The true lumped disturbance D when the bench knows it (an emulated plant), else NaN.
+    pub true_disturbance_m_s3: f64,
+    /// Pilot voltage computed in this cycle.
+    pub pilot_command_v: f64,
+    /// Whether the controller output was enabled (false: the safe command was sent).
+    pub enabled: bool,
+    /// Whether the feedback of this cycle was missing and the previous position was reused.
+    pub stale: bool,
+}
+
+impl CycleRecord {
+    /// The disturbance pair `(true D, D hat)` for [`spoolbench_core::metrics::MetricsAccumulator::push`]:
+    /// present only when both are known (NaN is the "not available" marker of the core's
+    /// `Estimates::NONE` and of `true_disturbance_m_s3`).
+    pub fn disturbance_pair(&self) -> Option<(f64, f64)> {
+        (!self.true_disturbance_m_s3.is_nan() && !self.x4_hat_m_s3.is_nan())
+            .then_some((self.true_disturbance_m_s3, self.x4_hat_m_s3))
+    }
+}
+
+/// Core timing, per cycle or per statistics batch (`/timing`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TimingRecord {
+    /// When the daemon received the batch, CLOCK_MONOTONIC ns.
+    pub t_monotonic_ns: u64,
+    /// Last cycle covered by the batch.
+    pub cycle: u64,
+    /// Number of cycles the batch covers (1 for per-cycle records).
+    pub cycles_in_batch: u32,
+    /// Wake-up latency of the last cycle of the batch (actual wake - deadline).
+    pub wake_latency_ns: i64,
+    /// Largest wake-up latency in the batch.
+    pub wake_latency_max_ns: i64,
+    /// Execution time of the last cycle of the batch (wake to end of work).
+    pub exec_ns: u64,
+    /// Largest execution time in the batch.
+    pub exec_max_ns: u64,
+    /// Overruns since the start of the run.
+    pub overruns_total: u64,
+    /// Cycles without fresh feedback since the start of the run.
+    pub missed_feedback_total: u64,
+}
+
+/// What a histogram snapshot counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum HistogramKind {
+    WakeLatency,
+    Exec,
+}
+
+impl HistogramKind {
+    pub(crate) fn code(self) -> u8 {
+        match self {
+            HistogramKind::WakeLatency => 0,
+            HistogramKind::Exec => 1,
+        }
+    }
+    pub(crate) fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(HistogramKind::WakeLatency),
+            1 => Some(HistogramKind::Exec),
+            _ => None,
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            HistogramKind::WakeLatency => "wake_latency",
+            HistogramKind::Exec => "exec",
+        }
+    }
+}
+
+/// A cumulative histogram snapshot since the start of the run (`/timing/histogram`).
+///
+/// Bin `i` counts samples in `[bin_lower_ns[i], bin_lower_ns[i + 1])`; the last bin is open
+/// above. `counts.len() == bin_lower_ns.len()`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HistogramRecord {
+    pub t_monotonic_ns: u64,
+    /// Last cycle counted.
+    pub cycle: u64,
+    pub kind: HistogramKind,
+    pub bin_lower_ns: Vec<i64>,
+    pub counts: Vec<u64>,
+}
+
+/// Whether the daemon received or sent a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Direction {
+    Rx,
+    Tx,
+}
+
+impl Direction {
+    pub(crate) fn code(self) -> u8 {
+        match self {
+            Direction::Rx => 0,
+            Direction::Tx => 1,
+        }
+    }
+    pub(crate) fn from_code(code: u8) -> Option<Self> {
+        match code {
+            0 => Some(Direction::Rx),
+            1 => Some(Direction::Tx),
+            _ => None,
+        }
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Direction::Rx => "rx",
+            Direction::Tx => "tx",
+        }
+    }
+}
+
+/// Largest CAN FD payload, bytes.
+pub const MAX_FRAME_DATA: usize = 64;
+
+/// One raw CAN frame as it crossed the daemon's transport (`/can/frames`). The payload is held
+/// inline so that logging a frame does not allocate on the daemon's CAN path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameRecord {
+    /// Receive or send time, CLOCK_MONOTONIC ns (the socket timestamp if the transport has one).
+    pub t_monotonic_ns: u64,
+    pub direction: Direction,
+    /// Identifier without flag bits (11 or 29 bits).
+    pub id: u32,
+    pub extended: bool,
+    pub rtr: bool,
+    pub error_frame: bool,
+    pub fd: bool,
+    /// The DLC field as on the bus (for CAN FD the code 0..15, not the length).
+    pub dlc: u8,
+    data_len: u8,
+    data: [u8; MAX_FRAME_DATA],
+}
+
+/// A frame payload longer than CAN FD allows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("CAN frame payload of {len} bytes exceeds the {MAX_FRAME_DATA}-byte maximum")]
+pub struct FrameTooLong {
+    pub len: usize,
+}
+
+/// Flags of a [`FrameRecord`], grouped so that constructors stay readable.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct FrameFlags {
+    pub extended: bool,
+    pub rtr: bool,
+    pub error_frame: bool,
+    pub fd: bool,
+}
+
+impl FrameRecord {
+    /// A frame with `data` as payload; fails when `data` exceeds 64 bytes.
+    pub fn new(
+        t_monotonic_ns: u64,
+        direction: Direction,
+        id: u32,
+        flags: FrameFlags,
+        dlc: u8,
+        data: &[u8],
+    ) -> Result<Self, FrameTooLong> {
+        if data.len() > MAX_FRAME_DATA {
+            return Err(FrameTooLong { len: data.len() });
+        }
+        let mut bytes = [0u8; MAX_FRAME_DATA];
+        bytes[..data.len()].copy_from_slice(data);
+        Ok(Self {
+            t_monotonic_ns,
+            direction,
+            id,
+            extended: flags.extended,
+            rtr: flags.rtr,
+            error_frame: flags.error_frame,
+            fd: flags.fd,
+            dlc,
+            data_len: data.len() as u8,
+            data: bytes,
+        })
+    }
+
+    /// The payload bytes.
+    pub fn data(&self) -> &[u8] {
+        &self.data[..usize::from(self.data_len)]
+    }
+
+    pub fn flags(&self) -> FrameFlags {
+        FrameFlags {
+            extended: self.extended,
+            rtr: self.rtr,
+            error_frame: self.error_frame,
+            fd: self.fd,
+        }
+    }
+}
+
+/// Severity of an event; the numbers are those of Foxglove's `Log` level so that viewers map
+/// them naturally.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum EventLevel {
+    Debug = 1,
+    Info = 2,
+    Warning = 3,
+    Error = 4,
+    Fatal = 5,
+}
+
+impl EventLevel {
+    pub(crate) fn from_code(code: u8) -> Option<Self> {
+        Some(match code {
+            1 => EventLevel::Debug,
+            2 => EventLevel::Info,
+            3 => EventLevel::Warning,
+            4 => EventLevel::Error,
+            5 => EventLevel::Fatal,
+            _ => return None,
+        })
+    }
+    pub fn as_str(self) -> &'static str {
+        match self {
+            EventLevel::Debug => "debug",
+            EventLevel::Info => "info",
+            EventLevel::Warning => "warning",
+            EventLevel::Error => "error",
+            EventLevel::Fatal => "fatal",
+        }
+    }
+}
+
+/// What happened; stored as its string form so that new kinds need no schema change.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum EventCode {
+    RunStart,
+    RunStop,
+    StateChange,
+    Fault,
+    LateFrame,
+    RejectedFrame,
+    LostFrame,
+    Overrun,
+    MissedFeedback,
+    Watchdog,
+    SafeState,
+    CoreLost,
+    Other(String),
+}
+
+impl EventCode {
+    pub fn as_str(&self) -> &str {
+        match self {
+            EventCode::RunStart => "run_start",
+            EventCode::RunStop => "run_stop",
+            EventCode::StateChange => "state_change",
+            EventCode::Fault => "fault",
+            EventCode::LateFrame => "late_frame",
+            EventCode::RejectedFrame => "rejected_frame",
+            EventCode::LostFrame => "lost_frame",
+            EventCode::Overrun => "overrun",
+            EventCode::MissedFeedback => "missed_feedback",
+            EventCode::Watchdog => "watchdog",
+            EventCode::SafeState => "safe_state",
+            EventCode::CoreLost => "core_lost",
+            EventCode::Other(s) => s,
+        }
+    }
+
+    /// The inverse of [`Self::as_str`]; unknown strings become `Other`.
+    pub fn parse(s: &str) -> Self {
+        match s {
+            "run_start" => EventCode::RunStart,
+            "run_stop" => EventCode::RunStop,
+            "state_change" => EventCode::StateChange,
+            "fault" => EventCode::Fault,
+            "late_frame" => EventCode::LateFrame,
+            "rejected_frame" => EventCode::RejectedFrame,
+            "lost_frame" => EventCode::LostFrame,
+            "overrun" => EventCode::Overrun,
+            "missed_feedback" => EventCode::MissedFeedback,
+            "watchdog" => EventCode::Watchdog,
+            "safe_state" => EventCode::SafeState,
+            "core_lost" => EventCode::CoreLost,
+            other => EventCode::Other(other.to_owned()),
+        }
+    }
+}
+
+/// A state change, fault, late or rejected frame, ... (`/events`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EventRecord {
+    pub t_monotonic_ns: u64,
+    /// The cycle the event belongs to (the latest cycle when it has none of its own).
+    pub cycle: u64,
+    pub level: EventLevel,
+    pub code: EventCode,
+    pub text: String,
+}
+
+/// Where the file's times come from: CLOCK_MONOTONIC and CLOCK_REALTIME read together at the
+/// nominal time of cycle 0. Cycle k's nominal time is `+ k * period`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClockAnchor {
+    pub cycle0_monotonic_ns: u64,
+    pub cycle0_unix_ns: u64,
+}
+
+impl ClockAnchor {
+    /// Both clocks read now (for a run whose cycle 0 is now).
+    pub fn now() -> Self {
+        let mono = monotonic_now_ns();
+        let unix = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+            .unwrap_or(0);
+        Self {
+            cycle0_monotonic_ns: mono,
+            cycle0_unix_ns: unix,
+        }
+    }
+
+    /// CLOCK_MONOTONIC ns mapped onto Unix-epoch ns (saturating at 0 and u64::MAX).
+    pub fn to_unix_ns(&self, t_monotonic_ns: u64) -> u64 {
+        let t = i128::from(self.cycle0_unix_ns) + i128::from(t_monotonic_ns)
+            - i128::from(self.cycle0_monotonic_ns);
+        t.clamp(0, i128::from(u64::MAX)) as u64
+    }
+
+    /// Unix-epoch ns mapped back onto CLOCK_MONOTONIC ns.
+    pub fn to_monotonic_ns(&self, t_unix_ns: u64) -> u64 {
+        let t = i128::from(self.cycle0_monotonic_ns) + i128::from(t_unix_ns)
+            - i128::from(self.cycle0_unix_ns);
+        t.clamp(0, i128::from(u64::MAX)) as u64
+    }
+}
+
+/// CLOCK_MONOTONIC now, ns: the clock the core's `clock_nanosleep` deadlines use.
+pub fn monotonic_now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    (ts.tv_sec as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(ts.tv_nsec as u64)
+}
+
+/// The scenario a run executes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// Free-form identifier (the file stem by convention).
+    pub run_id: String,
+    /// The paper's case number, 1..4.
+    pub case: u8,
+    /// Controller name as printed in tables ("C1", "C2", "C3", ...).
+    pub controller: String,
+    pub rate_hz: f64,
+    /// Command delay delta in control periods.
+    pub delay_periods: u32,
+    /// Planned duration of the run.
+    pub duration_s: f64,
+    /// Start-up window the metrics exclude.
+    pub transient_s: f64,
+}
+
+impl RunInfo {
+    /// The control period in whole ns (rounded), as the log's time axis uses it.
+    pub fn period_ns(&self) -> u64 {
+        if self.rate_hz > 0.0 && self.rate_hz.is_finite() {
+            (1e9 / self.rate_hz).round() as u64
+        } else {
+            0
+        }
+    }
+}
+
+impl Default for RunInfo {
+    fn default() -> Self {
+        Self {
+            run_id: String::new(),
+            case: 0,
+            controller: String::new(),
+            rate_hz: 0.0,
+            delay_periods: 0,
+            duration_s: 0.0,
+            transient_s: DEFAULT_TRANSIENT_S,
+        }
+    }
+}
+
+/// Which software wrote the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SoftwareInfo {
+    pub version: String,
+    /// `git rev-parse HEAD` at build time, "unknown" outside a git checkout.
+    pub git_revision: String,
+}
+
+impl SoftwareInfo {
+    /// This build of the daemon.
+    pub fn current() -> Self {
+        Self {
+            version: env!("CARGO_PKG_VERSION").to_owned(),
+            git_revision: env!("SPOOLBENCH_GIT_REVISION").to_owned(),
+        }
+    }
+}
+
+/// The machine the run happened on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HostInfo {
+    pub hostname: String,
+    /// `uname -s -r -v -m` equivalent.
+    pub kernel: String,
+    /// `/sys/devices/system/clocksource/clocksource0/current_clocksource`.
+    pub clock_source: String,
+}
+
+impl HostInfo {
+    /// Reads this machine's facts; anything unreadable becomes "unknown".
+    pub fn detect() -> Self {
+        let read = |path: &str| {
+            std::fs::read_to_string(path)
+                .map(|s| s.trim().to_owned())
+                .ok()
+                .filter(|s| !s.is_empty())
+        };
+        let kernel = match (
+            read("/proc/sys/kernel/ostype"),
+            read("/proc/sys/kernel/osrelease"),
+            read("/proc/sys/kernel/version"),
+        ) {
+            (Some(os), Some(release), Some(version)) => {
+                format!("{os} {release} {version} {}", std::env::consts::ARCH)
+            }
+            _ => "unknown".to_owned(),
+        };
+        Self {
+            hostname: read("/proc/sys/kernel/hostname").unwrap_or_else(|| "unknown".to_owned()),
+            kernel,
+            clock_source: read("/sys/devices/system/clocksource/clocksource0/current_clocksource")
+                .unwrap_or_else(|| "unknown".to_owned()),
+        }
+    }
+}
+
+/// Everything the log records at its start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunMetadata {
+    pub run: RunInfo,
+    pub clock: ClockAnchor,
+    /// The whole bench configuration, as the TOML text it was loaded from.
+    pub config_toml: String,
+    /// Controller parameters (gains, observer bandwidths, ...), a JSON object.
+    pub controller_params: serde_json::Value,
+    /// Plant parameters (nominal model, emulator truth if known), a JSON object.
+    pub plant_params: serde_json::Value,
+    pub software: SoftwareInfo,
+    pub host: HostInfo,
+    /// Anything else worth keeping (transport, interface name, ...).
+    pub extra: BTreeMap<String, String>,
+}
+
+impl RunMetadata {
+    /// Metadata for `run` on this machine and this build, with cycle 0 now.
+    pub fn new(run: RunInfo) -> Self {
+        Self {
+            run,
+            clock: ClockAnchor::now(),
+            config_toml: String::new(),
+            controller_params: serde_json::Value::Object(Default::default()),
+            plant_params: serde_json::Value::Object(Default::default()),
+            software: SoftwareInfo::current(),
+            host: HostInfo::detect(),
+            extra: BTreeMap::new(),
+        }
+    }
+}
+
+/// The verdict of a run (the four outcomes of issue 6's test plans).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Verdict {
+    Pass,
+    Fail,
+    Inconclusive,
+    Error,
+}
+
+impl Verdict {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Verdict::Pass => "pass",
+            Verdict::Fail => "fail",
+            Verdict::Inconclusive => "inconclusive",
+            Verdict::Error => "error",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Self> {
+        Some(match s {
+            "pass" => Verdict::Pass,
+            "fail" => Verdict::Fail,
+            "inconclusive" => Verdict::Inconclusive,
+            "error" => Verdict::Error,
+            _ => return None,
+        })
+    }
+}
+
+/// What the daemon knows at the end of a run (the `spoolbench.summary` metadata record).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    pub metrics: Metrics,
+    pub verdict: Verdict,
+    /// Why the run ended ("completed", "sigint", "sigterm", "fault: ...").
+    pub end_reason: String,
+    pub lost_frames: u64,
+    pub late_frames: u64,
+    pub rejected_frames: u64,
+    pub overruns: u64,
+    pub missed_feedback: u64,
+    pub cycles_expected: u64,
+    pub cycles_logged: u64,
+}

@@ -1,0 +1,186 @@
+//! A synthetic run written through `RunLog` and read back with `read_run`: every record, the
+//! metadata, the summary and the recomputed metrics come back as they went in.
+
+mod mcap_support;
+
+use mcap_support::{log_all, synthetic_run, temp_path};
+use spoolbench_daemon::mcap_log::{
+    read_run, LogError, LogOptions, RunLog, Topic, MESSAGE_ENCODING, SCHEMA_ENCODING,
+};
+
+/// Floats compared by bits, so NaN markers must survive too.
+fn same_f64(a: f64, b: f64) -> bool {
+    a.to_bits() == b.to_bits()
+}
+
+#[test]
+fn every_record_and_the_metrics_come_back() {
+    let run = synthetic_run(1000.0, 3.0);
+    let path = temp_path("roundtrip");
+    let log = RunLog::create(&path, &run.meta).expect("create");
+    log_all(&log, &run);
+    let stats = log.finish(&run.summary).expect("finish");
+
+    assert_eq!(stats.dropped, 0);
+    assert_eq!(stats.messages[&Topic::Control], run.cycles.len() as u64);
+    assert_eq!(stats.messages[&Topic::Frames], run.frames.len() as u64);
+    assert_eq!(stats.bytes, std::fs::metadata(&path).unwrap().len());
+
+    let file = read_run(&path).expect("read");
+    assert!(file.is_complete(), "{:?}", file.completeness);
+    assert_eq!(file.unknown_messages, 0);
+    assert_eq!(file.metadata.as_ref(), Some(&run.meta));
+    assert_eq!(file.summary.as_ref(), Some(&run.summary));
+    assert_eq!(file.writer_records_dropped, Some(0));
+    let total = run.cycles.len()
+        + run.frames.len()
+        + run.timing.len()
+        + run.histograms.len()
+        + run.events.len();
+    assert_eq!(file.writer_records_written, Some(total as u64));
+
+    // CycleRecord holds NaNs: compare field by field on bits.
+    assert_eq!(file.cycles.len(), run.cycles.len());
+    for (got, want) in file.cycles.iter().zip(&run.cycles) {
+        let pairs = [
+            (got.t_s, want.t_s),
+            (got.ref_position_m, want.ref_position_m),
+            (got.ref_velocity_m_s, want.ref_velocity_m_s),
+            (got.position_m, want.position_m),
+            (got.error_m, want.error_m),
+            (got.x2_hat_m_s, want.x2_hat_m_s),
+            (got.x3_hat_m_s2, want.x3_hat_m_s2),
+            (got.x4_hat_m_s3, want.x4_hat_m_s3),
+            (got.true_disturbance_m_s3, want.true_disturbance_m_s3),
+            (got.pilot_command_v, want.pilot_command_v),
+        ];
+        assert!(
+            pairs.iter().all(|&(a, b)| same_f64(a, b)),
+            "cycle {}: {got:?} != {want:?}",
+            want.cycle
+        );
+        assert_eq!(
+            (got.cycle, got.enabled, got.stale),
+            (want.cycle, want.enabled, want.stale)
+        );
+    }
+    assert_eq!(file.timing, run.timing);
+    assert_eq!(file.histograms, run.histograms);
+    assert_eq!(file.frames, run.frames);
+    assert_eq!(file.events, run.events);
+
+    // The report's path: metrics recomputed from the file equal those computed directly.
+    let recomputed = file.recompute_metrics();
+    assert_eq!(recomputed, run.metrics);
+    assert!(recomputed.dist_est_err_pct.is_some());
+    let cmp = file.compare_with_summary().expect("summary present");
+    assert!(cmp.differing.is_empty(), "{:?}", cmp.differing);
+
+    let cs = file.cycle_stats();
+    assert_eq!(cs.logged, run.cycles.len() as u64);
+    assert_eq!((cs.missing, cs.out_of_order), (0, 0));
+    assert_eq!(
+        cs.stale,
+        run.cycles.iter().filter(|c| c.stale).count() as u64
+    );
+    let fs = file.frame_stats();
+    assert_eq!(fs.rx + fs.tx, run.frames.len() as u64);
+    assert_eq!(
+        fs.fd_frames,
+        run.frames.iter().filter(|f| f.fd).count() as u64
+    );
+    assert_eq!(
+        file.event_counts().get("late_frame").copied(),
+        Some(run.summary.late_frames)
+    );
+
+    // Schemas and channels as viewers see them, through the mcap crate's own indexed reader.
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("summary section");
+    assert_eq!(summary.channels.len(), Topic::ALL.len());
+    for channel in summary.channels.values() {
+        let schema = channel.schema.as_ref().expect("every channel has a schema");
+        assert_eq!(schema.encoding, SCHEMA_ENCODING);
+        assert_eq!(channel.message_encoding, MESSAGE_ENCODING);
+        let topic = Topic::from_schema_name(&schema.name).expect("a known schema");
+        assert_eq!(topic.topic(), channel.topic);
+        let text = std::str::from_utf8(&schema.data).unwrap();
+        assert!(text.contains("\nMSG: builtin_interfaces/Time\n"), "{text}");
+    }
+    let names: Vec<_> = summary
+        .metadata_indexes
+        .iter()
+        .map(|m| m.name.as_str())
+        .collect();
+    assert_eq!(names.first(), Some(&"spoolbench.run"));
+    assert_eq!(names.last(), Some(&"spoolbench.summary"));
+
+    // Bytes per cycle for the report (printed, not asserted).
+    println!(
+        "bytes/cycle at 1 kHz with 3 frames/cycle: {:.1} ({} bytes, {} cycles, {} chunks)",
+        stats.bytes as f64 / run.cycles.len() as f64,
+        stats.bytes,
+        run.cycles.len(),
+        stats.chunks
+    );
+    std::fs::remove_file(&path).ok();
+}
+
+#[test]
+fn a_run_log_is_never_overwritten() {
+    let run = synthetic_run(1000.0, 0.01);
+    let path = temp_path("no-overwrite");
+    std::fs::write(&path, b"precious").unwrap();
+    let err = RunLog::create(&path, &run.meta).expect_err("must refuse");
+    assert!(matches!(err, LogError::Create { .. }));
+    assert!(err.to_string().contains(&*path.to_string_lossy()), "{err}");
+    assert_eq!(std::fs::read(&path).unwrap(), b"precious");
+    std::fs::remove_file(&path).ok();
+}
+
+#[test]
+fn missing_and_non_mcap_files_are_named_errors() {
+    let missing = temp_path("does-not-exist");
+    let err = read_run(&missing).expect_err("missing");
+    assert!(matches!(err, LogError::Open { .. }));
+    assert!(err.to_string().contains(&*missing.to_string_lossy()));
+
+    let text = temp_path("not-mcap");
+    std::fs::write(&text, b"[bench]\nrate_hz = 1000\n").unwrap();
+    let err = read_run(&text).expect_err("not mcap");
+    assert!(matches!(err, LogError::NotMcap { .. }), "{err}");
+    assert!(err.to_string().contains(&*text.to_string_lossy()));
+
+    let tiny = temp_path("tiny");
+    std::fs::write(&tiny, [0x89, b'M', b'C']).unwrap();
+    assert!(matches!(read_run(&tiny), Err(LogError::NotMcap { .. })));
+    for p in [text, tiny] {
+        std::fs::remove_file(p).ok();
+    }
+}
+
+#[test]
+fn dropping_the_log_without_finish_leaves_a_readable_incomplete_file() {
+    let run = synthetic_run(1000.0, 0.5);
+    let path = temp_path("dropped");
+    let log = RunLog::create_with_options(&path, &run.meta, &LogOptions::default()).unwrap();
+    log_all(&log, &run);
+    drop(log);
+    // The writer thread closes the file on its own once every sender is gone.
+    let mut attempts = 0;
+    let file = loop {
+        let f = read_run(&path).expect("read");
+        if f.completeness.footer_ok {
+            break f;
+        }
+        attempts += 1;
+        assert!(attempts < 3000, "the writer never closed the file");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    assert!(!file.is_complete());
+    assert!(file.summary.is_none());
+    assert_eq!(file.cycles.len(), run.cycles.len());
+    std::fs::remove_file(&path).ok();
+}
