@@ -6,3 +6,4 @@ pub mod ipc;
 pub mod metrics;
 pub mod reference;
 pub mod rt;
+pub mod sim;

@@ -1,0 +1,389 @@
+//! Offline closed-loop simulation: one controller against the true plant, cycle by cycle, with
+//! the bench's timing model and bus quantisation, scored by the run metrics.
+//!
+//! Cycle k (t_k = k T from the integer k):
+//! 1. y_k = the plant's LVDT reading at t_k (noise, then bus quantisation);
+//! 2. r_k = the reference at t_k; u_k = quantise_pilot(controller.step(y_k, r_k));
+//! 3. the metrics take (t_k, r_k, y_k) and, for a controller with an observer, its estimate of
+//!    the lumped disturbance D against the true D(t_k) (Eq. 8 with the *nominal* parameters on
+//!    the true state, the pilot acting just before t_k, and P_Ld of Eq. 6 from r_k);
+//! 4. the plant integrates [t_k, t_{k+1}) with u_{k-1} until t_k + delay and u_k after it.
+//!
+//! A run stops early, unstable, when the controller returns a non-finite command or the spool
+//! is more than [`DIVERGED_POSITION_M`] from the reference (it has left the valve).
+
+pub mod paper;
+
+use serde::{Deserialize, Serialize};
+use spoolbench_can::scale::quantise_pilot;
+use spoolbench_plant::{
+    Disturbance, PlantConfig, PlantError, SensorNoise, ValveParams, ValvePlant, DEFAULT_MAX_STEP_S,
+};
+
+use crate::controller::Controller;
+use crate::metrics::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
+use crate::reference::{BadCornerWidth, Case, Reference, DEFAULT_CORNER_WIDTH_S};
+
+/// Distance from the reference beyond which a run is declared diverged and stopped, m (the
+/// main spool's stroke is a few mm; 0.1 m is far outside any valve body).
+pub const DIVERGED_POSITION_M: f64 = 0.1;
+
+/// One simulated run, loadable from TOML (every field optional, defaults: the paper's setup
+/// at 10 kHz without delay).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// The paper's test case (1-4): reference trajectory.
+    pub case: Case,
+    /// Control rate, Hz.
+    pub rate_hz: f64,
+    /// Actuation delay, in control periods, within [0, 1] (0: the paper's idealisation).
+    pub delay_periods: f64,
+    /// Simulated time, s; `None`: the case's default ([`Case::default_duration_s`]).
+    pub duration_s: Option<f64>,
+    /// Width of the windows that round the corners of cases 2 and 4, s.
+    pub corner_width_s: f64,
+    /// Start-up window excluded from the metrics, s.
+    pub transient_s: f64,
+    /// Largest RK4 step of the plant, s.
+    pub plant_step_s: f64,
+    /// The valve the plant integrates.
+    pub true_params: ValveParams,
+    /// The valve the controller is designed for (Table 2 unless a mismatch is studied).
+    pub nominal_params: ValveParams,
+    pub disturbance: Disturbance,
+    /// Spool position at t = 0 (at rest in static equilibrium), m; the reference starts at 0.
+    pub initial_offset_m: f64,
+    pub sensor_noise: SensorNoise,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            case: Case::One,
+            rate_hz: 10_000.0,
+            delay_periods: 0.0,
+            duration_s: None,
+            corner_width_s: DEFAULT_CORNER_WIDTH_S,
+            transient_s: DEFAULT_TRANSIENT_S,
+            plant_step_s: DEFAULT_MAX_STEP_S,
+            true_params: ValveParams::TABLE_2,
+            nominal_params: ValveParams::TABLE_2,
+            disturbance: Disturbance::PAPER,
+            initial_offset_m: 0.0,
+            sensor_noise: SensorNoise::default(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// The paper's setup for one case.
+    pub fn paper(case: Case) -> Self {
+        Self {
+            case,
+            ..Self::default()
+        }
+    }
+
+    pub fn duration_s(&self) -> f64 {
+        self.duration_s
+            .unwrap_or_else(|| self.case.default_duration_s())
+    }
+
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// Number of control cycles the run has.
+    pub fn cycles(&self) -> u64 {
+        (self.duration_s() * self.rate_hz).round() as u64
+    }
+
+    /// Checks what the plant and reference do not check themselves.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |field, value, need| Err(SimError::Config { field, value, need });
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
+            return bad("rate_hz", self.rate_hz, "finite and > 0");
+        }
+        if !(self.delay_periods.is_finite() && (0.0..=1.0).contains(&self.delay_periods)) {
+            return bad("delay_periods", self.delay_periods, "within [0, 1]");
+        }
+        let d = self.duration_s();
+        if !(d.is_finite() && d > 0.0 && d * self.rate_hz < 1e10) {
+            return bad("duration_s", d, "finite, > 0 and < 1e10 cycles");
+        }
+        if !(self.transient_s.is_finite() && self.transient_s >= 0.0) {
+            return bad("transient_s", self.transient_s, "finite and >= 0");
+        }
+        self.nominal_params
+            .validate()
+            .map_err(|e| SimError::NominalParams(e.to_string()))?;
+        Ok(())
+    }
+}
+
+/// Why a simulation could not be set up.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("sim config: `{field}` = {value} must be {need}")]
+    Config {
+        field: &'static str,
+        value: f64,
+        need: &'static str,
+    },
+    #[error("sim config, true_params/plant: {0}")]
+    Plant(#[from] PlantError),
+    #[error("sim config, corner_width_s: {0}")]
+    Reference(#[from] BadCornerWidth),
+    #[error("sim config, nominal_params: {0}")]
+    NominalParams(String),
+    #[error("sim config: cannot build the controller: {0}")]
+    Controller(String),
+}
+
+/// One cycle as recorded for plots.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct TraceSample {
+    pub t_s: f64,
+    pub ref_pos_m: f64,
+    /// The position the controller saw.
+    pub pos_m: f64,
+    /// The command computed in this cycle, as sent on the bus.
+    pub pilot_v: f64,
+    /// D(t_k) of Eq. 8 as the plant really has it, m/s^3.
+    pub dist_true_m_s3: f64,
+    /// The controller's estimate of D (NaN without an observer), m/s^3.
+    pub dist_est_m_s3: f64,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimOutcome {
+    pub controller: &'static str,
+    pub metrics: Metrics,
+    /// Cycles simulated (fewer than planned when the run diverged).
+    pub cycles_run: u64,
+    /// Why the run stopped early, if it did.
+    pub diverged: Option<String>,
+    /// Every `trace_every`-th cycle, when a trace was requested.
+    pub trace: Vec<TraceSample>,
+}
+
+/// A closed loop in progress; drive it with [`Simulation::run_cycles`] (e.g. to report
+/// progress) or [`Simulation::run`].
+pub struct Simulation<C: Controller> {
+    controller: C,
+    plant: ValvePlant,
+    reference: Reference,
+    nominal: ValveParams,
+    metrics: MetricsAccumulator,
+    period_s: f64,
+    delay_s: f64,
+    cycles: u64,
+    k: u64,
+    u_prev_v: f64,
+    diverged: Option<String>,
+    trace_every: u64,
+    trace: Vec<TraceSample>,
+}
+
+impl<C: Controller> Simulation<C> {
+    /// A run of `cfg` with a controller built for it (same nominal params, rate and delay).
+    /// `trace_every`: record every n-th cycle (0: no trace); the trace is preallocated.
+    pub fn new(cfg: &SimConfig, mut controller: C, trace_every: u64) -> Result<Self, SimError> {
+        cfg.validate()?;
+        let reference = Reference::with_corner_width(cfg.case, cfg.corner_width_s)?;
+        let plant = ValvePlant::new(PlantConfig {
+            params: cfg.true_params,
+            disturbance: cfg.disturbance,
+            max_step_s: cfg.plant_step_s,
+            noise: cfg.sensor_noise,
+            initial_position_m: cfg.initial_offset_m,
+        })?;
+        controller.reset();
+        let cycles = cfg.cycles();
+        let trace = match cycles.checked_div(trace_every) {
+            Some(n) => Vec::with_capacity(n as usize + 1),
+            None => Vec::new(),
+        };
+        let period_s = cfg.period_s();
+        Ok(Self {
+            controller,
+            plant,
+            reference,
+            nominal: cfg.nominal_params,
+            metrics: MetricsAccumulator::new(cfg.transient_s),
+            period_s,
+            delay_s: (cfg.delay_periods * period_s).min(period_s),
+            cycles,
+            k: 0,
+            u_prev_v: 0.0,
+            diverged: None,
+            trace_every,
+            trace,
+        })
+    }
+
+    pub fn cycles_total(&self) -> u64 {
+        self.cycles
+    }
+
+    pub fn cycles_done(&self) -> u64 {
+        self.k
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.k >= self.cycles || self.diverged.is_some()
+    }
+
+    pub fn plant(&self) -> &ValvePlant {
+        &self.plant
+    }
+
+    pub fn controller(&self) -> &C {
+        &self.controller
+    }
+
+    /// Runs up to `n` more cycles; returns how many ran. Allocates nothing (the trace was
+    /// preallocated).
+    pub fn run_cycles(&mut self, n: u64) -> u64 {
+        let mut ran = 0;
+        while ran < n && !self.is_done() {
+            self.cycle();
+            ran += 1;
+        }
+        ran
+    }
+
+    /// Runs to the end and scores the run.
+    pub fn run(mut self) -> SimOutcome {
+        self.run_cycles(u64::MAX);
+        self.finish()
+    }
+
+    pub fn finish(self) -> SimOutcome {
+        SimOutcome {
+            controller: self.controller.name(),
+            metrics: self.metrics.finish(),
+            cycles_run: self.k,
+            diverged: self.diverged,
+            trace: self.trace,
+        }
+    }
+
+    fn cycle(&mut self) {
+        let t_k = self.k as f64 * self.period_s;
+        let y_k = self.plant.measured_position_m();
+        let r_k = self.reference.sample(t_k);
+        let u_k = quantise_pilot(self.controller.step(y_k, &r_k));
+        let est = self.controller.estimates().dist_m_s3;
+        let p_ld = self
+            .nominal
+            .expected_load_pressure_pa(r_k.pos_m, r_k.vel_m_s, r_k.acc_m_s2);
+        let d_true = self.plant.lumped_disturbance_m_s3(t_k, &self.nominal, p_ld);
+        let dist = (!est.is_nan()).then_some((d_true, est));
+        self.metrics.push(t_k, r_k.pos_m, y_k, dist);
+        if self.k.checked_rem(self.trace_every) == Some(0) {
+            self.trace.push(TraceSample {
+                t_s: t_k,
+                ref_pos_m: r_k.pos_m,
+                pos_m: y_k,
+                pilot_v: u_k,
+                dist_true_m_s3: d_true,
+                dist_est_m_s3: est,
+            });
+        }
+        if !u_k.is_finite() {
+            self.diverge(
+                t_k,
+                format!("controller returned a non-finite command at t = {t_k} s"),
+            );
+            return;
+        }
+        if (y_k - r_k.pos_m).abs() > DIVERGED_POSITION_M {
+            self.diverge(
+                t_k,
+                format!(
+                    "spool {y_k} m is > {DIVERGED_POSITION_M} m from the reference at t = {t_k} s"
+                ),
+            );
+            return;
+        }
+        if let Err(e) =
+            self.plant
+                .advance_cycle(t_k, self.period_s, self.delay_s, self.u_prev_v, u_k)
+        {
+            self.diverge(t_k, e.to_string());
+            return;
+        }
+        self.u_prev_v = u_k;
+        self.k += 1;
+    }
+
+    fn diverge(&mut self, t_k: f64, why: String) {
+        // A non-finite sample marks the run unstable in the metrics.
+        self.metrics.push(t_k, 0.0, f64::NAN, None);
+        self.diverged = Some(why);
+        self.k += 1;
+    }
+}
+
+/// One row of `spoolbench sim --format json` (and of the bench's `spoolbench run`): exactly
+/// these keys. Non-finite numbers print as `null` and read back as NaN.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunSummary {
+    pub case: u8,
+    pub controller: String,
+    pub rate_hz: f64,
+    pub delay_periods: f64,
+    #[serde(with = "nan_as_null")]
+    pub max_err_pct: f64,
+    #[serde(with = "nan_as_null")]
+    pub rms_err_pct: f64,
+    #[serde(with = "nan_as_null")]
+    pub max_abs_err_m: f64,
+    pub dist_est_err_pct: Option<f64>,
+    pub stable: bool,
+}
+
+impl RunSummary {
+    pub fn new(
+        case: Case,
+        controller: &str,
+        rate_hz: f64,
+        delay_periods: f64,
+        m: &Metrics,
+    ) -> Self {
+        Self {
+            case: case.number(),
+            controller: controller.to_owned(),
+            rate_hz,
+            delay_periods,
+            max_err_pct: m.max_err_pct,
+            rms_err_pct: m.rms_err_pct,
+            max_abs_err_m: m.max_abs_err_m,
+            dist_est_err_pct: m.dist_est_err_pct.filter(|d| d.is_finite()),
+            stable: m.stable,
+        }
+    }
+}
+
+mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            s.serialize_f64(*x)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
+#[cfg(test)]
+mod tests;

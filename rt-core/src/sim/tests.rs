@@ -1,0 +1,227 @@
+//! Tests of the simulation engine with small controllers of the tests' own (the paper's
+//! controllers are exercised in `tests/paper_claims.rs`).
+
+use super::*;
+use crate::controller::{Estimates, RefSample};
+
+/// Proportional feedback plus velocity feed-forward through the nominal velocity gain.
+struct PFeedforward {
+    kp_v_m: f64,
+    ff_v_per_m_s: f64,
+}
+
+impl Controller for PFeedforward {
+    fn name(&self) -> &'static str {
+        "P+FF"
+    }
+    fn step(&mut self, position_m: f64, r: &RefSample) -> f64 {
+        (self.kp_v_m * (r.pos_m - position_m) + self.ff_v_per_m_s * r.vel_m_s).clamp(-10.0, 10.0)
+    }
+    fn estimates(&self) -> Estimates {
+        Estimates::NONE
+    }
+    fn reset(&mut self) {}
+}
+
+fn pff() -> PFeedforward {
+    PFeedforward {
+        kp_v_m: 300.0,
+        ff_v_per_m_s: 1.0 / ValveParams::TABLE_2.velocity_gain_m_s_v(),
+    }
+}
+
+/// A command that depends on time only, and claims a disturbance estimate of 0.
+struct OpenLoop;
+
+impl Controller for OpenLoop {
+    fn name(&self) -> &'static str {
+        "open"
+    }
+    fn step(&mut self, _position_m: f64, r: &RefSample) -> f64 {
+        0.2 * (40.0 * r.t_s).sin()
+    }
+    fn estimates(&self) -> Estimates {
+        Estimates {
+            dist_m_s3: 0.0,
+            ..Estimates::NONE
+        }
+    }
+    fn reset(&mut self) {}
+}
+
+/// Always 0 V, estimate 0.
+struct Zero;
+
+impl Controller for Zero {
+    fn name(&self) -> &'static str {
+        "zero"
+    }
+    fn step(&mut self, _position_m: f64, _r: &RefSample) -> f64 {
+        0.0
+    }
+    fn estimates(&self) -> Estimates {
+        Estimates {
+            dist_m_s3: 0.0,
+            ..Estimates::NONE
+        }
+    }
+    fn reset(&mut self) {}
+}
+
+fn short(case: Case, duration_s: f64) -> SimConfig {
+    SimConfig {
+        case,
+        duration_s: Some(duration_s),
+        ..SimConfig::paper(case)
+    }
+}
+
+#[test]
+fn a_p_loop_tracks_case_3_within_the_disturbance_offset() {
+    // Velocity feed-forward leaves the disturbance: d2 / A = 45 mm/s of spool velocity, which
+    // a 300 V/m loop of gain kp * k_t sqrt(P_s) / A = 67 1/s holds at ~0.67 mm.
+    let cfg = short(Case::Three, 2.0);
+    let out = Simulation::new(&cfg, pff(), 0).unwrap().run();
+    let loop_gain = 300.0 * ValveParams::TABLE_2.velocity_gain_m_s_v();
+    let offset_m = 18_000e-9 / ValveParams::TABLE_2.area_m2 / loop_gain;
+    assert!(out.metrics.stable, "{out:?}");
+    assert!(out.diverged.is_none());
+    assert_eq!(out.cycles_run, 20_000);
+    let m = out.metrics.max_abs_err_m;
+    assert!(
+        m > 0.8 * offset_m && m < 1.2 * offset_m,
+        "{m} vs {offset_m}"
+    );
+}
+
+#[test]
+fn runs_are_bit_reproducible_and_traced_as_asked() {
+    let cfg = SimConfig {
+        sensor_noise: SensorNoise {
+            std_m: 2e-7,
+            seed: 11,
+        },
+        ..short(Case::Two, 0.3)
+    };
+    let a = Simulation::new(&cfg, pff(), 10).unwrap().run();
+    let b = Simulation::new(&cfg, pff(), 10).unwrap().run();
+    assert_eq!(a.trace.len(), 300);
+    assert_eq!(a.trace[7].t_s, 70.0 / 10_000.0);
+    let bits = |o: &SimOutcome| {
+        o.trace
+            .iter()
+            .map(|s| (s.pos_m.to_bits(), s.pilot_v.to_bits()))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&a), bits(&b));
+    assert_eq!(a.metrics, b.metrics);
+}
+
+#[test]
+fn a_full_period_of_delay_shifts_an_open_loop_run_by_exactly_one_cycle() {
+    let base = SimConfig {
+        disturbance: Disturbance::NONE,
+        ..short(Case::One, 0.05)
+    };
+    let delayed = SimConfig {
+        delay_periods: 1.0,
+        ..base.clone()
+    };
+    let a = Simulation::new(&base, OpenLoop, 1).unwrap().run().trace;
+    let b = Simulation::new(&delayed, OpenLoop, 1).unwrap().run().trace;
+    assert!(a.iter().any(|s| s.pos_m != 0.0));
+    for k in 0..a.len() - 1 {
+        assert_eq!(a[k].pos_m.to_bits(), b[k + 1].pos_m.to_bits(), "cycle {k}");
+    }
+}
+
+#[test]
+fn true_disturbance_with_no_command_is_the_d2_term_of_eq_5() {
+    // With u = 0 and nominal = true params, Eq. 8 leaves D = 4 A beta_e / (m V_t) d2 (the
+    // sign the physics gives: flow into the chambers pushes the spool).
+    let cfg = SimConfig {
+        ..short(Case::Three, 0.2)
+    };
+    let out = Simulation::new(&cfg, Zero, 1).unwrap().run();
+    let p = ValveParams::TABLE_2;
+    let gain = p.area_m2 / p.mass_kg * p.hydraulic_capacitance_inv();
+    for s in out.trace.iter().step_by(97) {
+        let expected = gain * Disturbance::PAPER.flow_m3_s(s.t_s);
+        assert!(
+            (s.dist_true_m_s3 - expected).abs() < 1e-9 * gain * 1.8e-5,
+            "t={}: {} vs {expected}",
+            s.t_s,
+            s.dist_true_m_s3
+        );
+    }
+    // The metric: an estimate of 0 is a 100 % error.
+    assert!((out.metrics.dist_est_err_pct.unwrap() - 100.0).abs() < 1e-9);
+}
+
+#[test]
+fn a_diverging_loop_stops_early_and_is_unstable() {
+    // Positive feedback runs the spool away.
+    let cfg = short(Case::Three, 5.0);
+    let out = Simulation::new(
+        &cfg,
+        PFeedforward {
+            kp_v_m: -300.0,
+            ff_v_per_m_s: 0.0,
+        },
+        0,
+    )
+    .unwrap()
+    .run();
+    assert!(!out.metrics.stable);
+    assert!(out.diverged.is_some());
+    assert!(out.cycles_run < cfg.cycles());
+}
+
+#[test]
+fn config_loads_from_toml_and_names_bad_fields() {
+    let cfg: SimConfig = toml::from_str(
+        "case = 2\nrate_hz = 2000.0\ndelay_periods = 1.0\n[true_params]\nbulk_modulus_pa = 4.9e8\n",
+    )
+    .unwrap();
+    assert_eq!(cfg.case, Case::Two);
+    assert_eq!(cfg.true_params.bulk_modulus_pa, 4.9e8);
+    assert_eq!(cfg.true_params.mass_kg, 1.05);
+    assert_eq!(cfg.nominal_params, ValveParams::TABLE_2);
+    let err = toml::from_str::<SimConfig>("rate = 5.0").unwrap_err();
+    assert!(err.to_string().contains("rate"), "{err}");
+    let bad = SimConfig {
+        delay_periods: 1.5,
+        ..SimConfig::default()
+    };
+    let err = Simulation::new(&bad, Zero, 0).err().unwrap();
+    assert!(err.to_string().contains("delay_periods"), "{err}");
+}
+
+#[test]
+fn summary_json_has_exactly_the_agreed_keys() {
+    let out = Simulation::new(&short(Case::Three, 0.2), pff(), 0)
+        .unwrap()
+        .run();
+    let row = RunSummary::new(Case::Three, out.controller, 10_000.0, 0.0, &out.metrics);
+    let v = serde_json::to_value(&row).unwrap();
+    let mut keys: Vec<&str> = v.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        [
+            "case",
+            "controller",
+            "delay_periods",
+            "dist_est_err_pct",
+            "max_abs_err_m",
+            "max_err_pct",
+            "rate_hz",
+            "rms_err_pct",
+            "stable"
+        ]
+    );
+    assert!(v["dist_est_err_pct"].is_null());
+    assert_eq!(v["case"], 3);
+    let back: RunSummary = serde_json::from_value(v).unwrap();
+    assert_eq!(back, row);
+}
