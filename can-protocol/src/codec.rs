@@ -223,8 +223,8 @@ pub struct PilotCommand {
     pub cycle_low: u8,
     /// The valve may follow the command.
     pub enable: bool,
-    /// Pilot voltage in units of [`scale::PILOT_LSB_V`] (+-10000 = +-10 V).
-    pub pilot_raw: i16,
+    /// Pilot voltage in units of [`scale::PILOT_LSB_V`] (+-1_000_000 = +-10 V).
+    pub pilot_raw: i32,
 }
 
 impl PilotCommand {
@@ -403,7 +403,7 @@ impl Message {
             MessageKind::PilotCommand => Message::PilotCommand(PilotCommand {
                 enable: raw[2] != 0,
                 cycle_low: raw[3] as u8,
-                pilot_raw: raw[4] as i16,
+                pilot_raw: raw[4] as i32,
             }),
             MessageKind::ValveStatus => Message::ValveStatus(ValveStatus {
                 state: ValveState::from_raw(raw[2]).unwrap_or_default(),
@@ -754,9 +754,9 @@ mod tests {
             (p.supply_pa(), p.load_pa(), p.oil_temperature_c()),
             (5e6, -2e5, -40.0)
         );
-        let c = PilotCommand::new(1, true, 9.9994).unwrap();
-        assert_eq!(c.pilot_raw, 9999);
-        assert_eq!(c.pilot_v(), scale::quantise_pilot(9.9994));
+        let c = PilotCommand::new(1, true, 9.999_94).unwrap();
+        assert_eq!(c.pilot_raw, 999_994);
+        assert_eq!(c.pilot_v(), scale::quantise_pilot(9.999_94));
     }
 
     #[test]
@@ -766,9 +766,9 @@ mod tests {
             EncodeError::OutOfRange(RangeError {
                 message: "PilotCommand",
                 signal: "PilotVoltage",
-                raw: 10_500,
-                min: -10_000,
-                max: 10_000
+                raw: 1_050_000,
+                min: -1_000_000,
+                max: 1_000_000
             })
         );
         assert!(matches!(
@@ -835,7 +835,7 @@ mod tests {
             dec.decode(&short),
             Err(DecodeError::WrongDlc {
                 message: "PilotCommand",
-                expected: 5,
+                expected: 6,
                 got: 4
             })
         );

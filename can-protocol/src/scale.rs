@@ -5,8 +5,15 @@
 
 /// LVDT position resolution on the bus: 0.1 um per bit (`ValveFeedback.Position`).
 pub const POSITION_LSB_M: f64 = 1e-7;
-/// Pilot voltage resolution on the bus: 1 mV per bit (`PilotCommand.PilotVoltage`).
+/// Pilot voltage resolution on the bus: 10 uV per bit (`PilotCommand.PilotVoltage`, 24 bits).
+///
+/// Why finer than the 1 mV one might expect: with Table 2's flow gain the backstepping law of
+/// Eq. 35 turns a static position error z1 into only k1 k2 k3 z1 / h ~ 1.4 V/m, so a 1 mV step
+/// is a dead band of about +-0.35 mm (6 % of the paper's 6 mm stroke), measured in the offline
+/// simulation as a 5 % tracking-error floor for C1 and C2. At 10 uV the dead band is 3.5 um.
 pub const PILOT_LSB_V: f64 = 1e-5;
+/// Largest raw pilot value of the 24-bit signed signal.
+pub const PILOT_RAW_MAX: i32 = (1 << 23) - 1;
 
 /// Pressure resolution on the bus: 1 kPa per bit (`ValvePressures.SupplyPressure`, `.LoadPressure`).
 pub const PRESSURE_LSB_PA: f64 = 1e3;
@@ -26,14 +33,14 @@ pub fn raw_to_position(raw: i32) -> f64 {
     raw as f64 * POSITION_LSB_M
 }
 
-/// Raw bus value of a pilot voltage; `None` when it does not fit a signed 16-bit signal.
-pub fn pilot_to_raw(pilot_v: f64) -> Option<i16> {
+/// Raw bus value of a pilot voltage; `None` when it does not fit the signed 24-bit signal.
+pub fn pilot_to_raw(pilot_v: f64) -> Option<i32> {
     let raw = (pilot_v / PILOT_LSB_V).round();
-    (raw.is_finite() && raw >= i16::MIN as f64 && raw <= i16::MAX as f64).then_some(raw as i16)
+    (raw.is_finite() && raw.abs() <= PILOT_RAW_MAX as f64).then_some(raw as i32)
 }
 
 /// Physical pilot voltage of a raw bus value.
-pub fn raw_to_pilot(raw: i16) -> f64 {
+pub fn raw_to_pilot(raw: i32) -> f64 {
     raw as f64 * PILOT_LSB_V
 }
 
@@ -67,8 +74,8 @@ mod tests {
 
     #[test]
     fn out_of_range_values_have_no_raw_form() {
-        assert_eq!(pilot_to_raw(40.0), None);
+        assert_eq!(pilot_to_raw(84.0), None);
         assert_eq!(position_to_raw(f64::NAN), None);
-        assert_eq!(pilot_to_raw(-32.768), Some(i16::MIN));
+        assert_eq!(pilot_to_raw(-10.0), Some(-1_000_000));
     }
 }
