@@ -2,6 +2,7 @@
 //! simulation, and the hard-periodic core that runs a controller against the bus.
 
 pub mod controller;
+pub mod controllers;
 pub mod ipc;
 pub mod metrics;
 pub mod reference;

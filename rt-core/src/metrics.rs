@@ -121,14 +121,14 @@ mod tests {
         let n = 1000;
         for i in 0..n {
             let t = i as f64 * 1e-3;
-            let r = 0.006 * (6.28 * t).sin();
+            let r = 0.006 * (6.0 * t).sin();
             // A large error inside the transient must not count; outside, a constant 0.1 mm.
             let y = if t < 0.5 { r + 0.01 } else { r + 1e-4 };
             acc.push(t, r, y, Some((2.0, 2.0 + (t - 0.5).max(0.0))));
         }
         let m = acc.finish();
         let max_ref = (0..n)
-            .map(|i| (0.006 * (6.28 * i as f64 * 1e-3).sin()).abs())
+            .map(|i| (0.006 * (6.0 * i as f64 * 1e-3).sin()).abs())
             .fold(0.0, f64::max);
         assert!((m.max_err_pct - 100.0 * 1e-4 / max_ref).abs() < 1e-9);
         assert!((m.rms_err_pct - m.max_err_pct).abs() < 1e-9);

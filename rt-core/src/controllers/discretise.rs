@@ -1,0 +1,142 @@
+//! Exact discretisation of a linear observer for a sampled loop with an actuation delay.
+//!
+//! The observer ẋ = A x + b_y y + b_u (h u), x̂ = C x + d_y y is advanced over each sampling
+//! interval [t_{k-1}, t_k] *after* y_k has been sampled, with y taken as the straight line between
+//! y_{k-1} and y_k (first-order hold, ramp-invariant) and the input h u piecewise constant:
+//! the older command until t_{k-1} + delay, the newer one after. The outputs at t_k then use y_k
+//! through the direct feedthrough.
+//!
+//! Why the first-order hold: the cascaded observer's first stage is a high-gain differentiator
+//! (x̂2 = (l1/eps)(y - zeta1), 9 krad/s). Holding y constant over a 1 ms interval makes
+//! zeta1 catch up with y completely, so x̂2 becomes (l1/eps) * Δy, i.e. l1 T / eps = 9 times the
+//! true velocity at 1 kHz, and the loop is unstable. With the ramp hold a ramp in y gives exactly
+//! its slope at every rate, so the observer keeps its continuous-time meaning from 1 to 10 kHz.
+
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+
+/// A continuous-time linear observer with N states, the scalar measurement y and the scalar input
+/// h u, and three outputs (x2, x3, x4 hats).
+#[derive(Debug, Clone)]
+pub struct ContinuousObserver {
+    pub a: DMatrix<f64>,
+    pub b_y: DVector<f64>,
+    pub b_u: DVector<f64>,
+    /// 3 x N.
+    pub c: DMatrix<f64>,
+    /// Direct feedthrough of y into the three outputs.
+    pub d_y: DVector<f64>,
+    /// Diagonal state scaling used for the computation (states of very different magnitude make
+    /// the matrix exponential inaccurate); any positive values are correct, good ones are faster.
+    pub scale: DVector<f64>,
+}
+
+/// The observer discretised for one period and one actuation delay. `step` allocates nothing.
+#[derive(Debug, Clone)]
+pub struct DiscreteObserver<const N: usize> {
+    phi: SMatrix<f64, N, N>,
+    gamma_y0: SVector<f64, N>,
+    gamma_y1: SVector<f64, N>,
+    gamma_u_early: SVector<f64, N>,
+    gamma_u_late: SVector<f64, N>,
+    c: SMatrix<f64, 3, N>,
+    d_y: SVector<f64, 3>,
+    /// State in scaled coordinates.
+    state: SVector<f64, N>,
+    y_prev: f64,
+    hu_older: f64,
+    hu_newer: f64,
+    started: bool,
+}
+
+/// exp([[A, b], [0, 0]] * tau): returns (e^{A tau}, ∫_0^tau e^{A s} ds b).
+fn exp_with_input(a: &DMatrix<f64>, b: &DVector<f64>, tau: f64) -> (DMatrix<f64>, DVector<f64>) {
+    let n = a.nrows();
+    let mut m = DMatrix::zeros(n + 1, n + 1);
+    m.view_mut((0, 0), (n, n)).copy_from(&(a * tau));
+    m.view_mut((0, n), (n, 1)).copy_from(&(b * tau));
+    let e = m.exp();
+    (
+        e.view((0, 0), (n, n)).into_owned(),
+        e.view((0, n), (n, 1)).column(0).into_owned(),
+    )
+}
+
+impl<const N: usize> DiscreteObserver<N> {
+    /// Discretises `obs` for a period and an actuation delay (0 <= delay <= period).
+    pub fn new(obs: &ContinuousObserver, period_s: f64, delay_s: f64) -> Self {
+        assert!(
+            obs.a.nrows() == N && obs.a.ncols() == N,
+            "observer has {N} states"
+        );
+        assert!(period_s > 0.0 && (0.0..=period_s).contains(&delay_s));
+        let s = DMatrix::from_diagonal(&obs.scale);
+        let s_inv = DMatrix::from_diagonal(&obs.scale.map(|v| 1.0 / v));
+        let a = &s_inv * &obs.a * &s;
+        let b_y = &s_inv * &obs.b_y;
+        let b_u = &s_inv * &obs.b_u;
+        let c = &obs.c * &s;
+
+        // First-order hold of y: the augmented system [x; w; r] with w' = r.
+        let mut m = DMatrix::zeros(N + 2, N + 2);
+        m.view_mut((0, 0), (N, N)).copy_from(&(&a * period_s));
+        m.view_mut((0, N), (N, 1)).copy_from(&(&b_y * period_s));
+        m[(N, N + 1)] = period_s;
+        let e = m.exp();
+        let phi = e.view((0, 0), (N, N)).into_owned();
+        let gamma_y0 = e.view((0, N), (N, 1)).column(0).into_owned();
+        let gamma_y1 = e.view((0, N + 1), (N, 1)).column(0).into_owned() / period_s;
+
+        // The older command acts on [0, delay), then propagates freely to the period's end.
+        let (_, int_early) = exp_with_input(&a, &b_u, delay_s);
+        let (phi_rest, int_late) = exp_with_input(&a, &b_u, period_s - delay_s);
+        let gamma_u_early = &phi_rest * int_early;
+
+        Self {
+            phi: SMatrix::from_iterator(phi.iter().copied()),
+            gamma_y0: SVector::from_iterator(gamma_y0.iter().copied()),
+            gamma_y1: SVector::from_iterator(gamma_y1.iter().copied()),
+            gamma_u_early: SVector::from_iterator(gamma_u_early.iter().copied()),
+            gamma_u_late: SVector::from_iterator(int_late.iter().copied()),
+            c: SMatrix::from_iterator(c.iter().copied()),
+            d_y: SVector::from_iterator(obs.d_y.iter().copied()),
+            state: SVector::zeros(),
+            y_prev: 0.0,
+            hu_older: 0.0,
+            hu_newer: 0.0,
+            started: false,
+        }
+    }
+
+    /// Advances over the interval that ended with the sample `y_m` and returns the outputs at it.
+    pub fn update(&mut self, y_m: f64) -> SVector<f64, 3> {
+        if self.started {
+            self.state = self.phi * self.state
+                + self.gamma_y0 * self.y_prev
+                + self.gamma_y1 * (y_m - self.y_prev)
+                + self.gamma_u_early * self.hu_older
+                + self.gamma_u_late * self.hu_newer;
+        }
+        self.started = true;
+        self.y_prev = y_m;
+        self.c * self.state + self.d_y * y_m
+    }
+
+    /// Records the input h u computed in this cycle (it acts from this cycle's t_k + delay).
+    pub fn commit_input(&mut self, hu: f64) {
+        self.hu_older = self.hu_newer;
+        self.hu_newer = hu;
+    }
+
+    /// The discrete transition matrix in scaled coordinates (for stability checks).
+    pub fn transition(&self) -> SMatrix<f64, N, N> {
+        self.phi
+    }
+
+    pub fn reset(&mut self) {
+        self.state = SVector::zeros();
+        self.y_prev = 0.0;
+        self.hu_older = 0.0;
+        self.hu_newer = 0.0;
+        self.started = false;
+    }
+}
