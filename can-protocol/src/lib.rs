@@ -13,3 +13,6 @@ pub use codec::{
     ValveStatus,
 };
 pub use frame::{CanFrame, CanId, FrameError, FrameKind};
+pub mod transport;
+
+pub use transport::{AnyTransport, CanTransport, Received, TransportConfig, TransportError};
