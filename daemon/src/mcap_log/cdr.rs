@@ -46,11 +46,6 @@ impl CdrWriter {
         self.buf.extend_from_slice(&v.to_le_bytes());
         self
     }
-    pub fn i64(&mut self, v: i64) -> &mut Self {
-        self.align(8);
-        self.buf.extend_from_slice(&v.to_le_bytes());
-        self
-    }
     pub fn u64(&mut self, v: u64) -> &mut Self {
         self.align(8);
         self.buf.extend_from_slice(&v.to_le_bytes());
@@ -80,13 +75,6 @@ impl CdrWriter {
         self.u32(data.len() as u32);
         for &v in data {
             self.u64(v);
-        }
-        self
-    }
-    pub fn i64_seq(&mut self, data: &[i64]) -> &mut Self {
-        self.u32(data.len() as u32);
-        for &v in data {
-            self.i64(v);
         }
         self
     }
@@ -168,9 +156,6 @@ impl<'a> CdrReader<'a> {
         out.copy_from_slice(b);
         Ok(out)
     }
-    pub fn i64(&mut self, field: &'static str) -> Result<i64, CdrError> {
-        Ok(i64::from_le_bytes(self.eight(field)?))
-    }
     pub fn u64(&mut self, field: &'static str) -> Result<u64, CdrError> {
         Ok(u64::from_le_bytes(self.eight(field)?))
     }
@@ -207,10 +192,6 @@ impl<'a> CdrReader<'a> {
     pub fn u64_seq(&mut self, field: &'static str) -> Result<Vec<u64>, CdrError> {
         let len = self.seq_len(field, 8)?;
         (0..len).map(|_| self.u64(field)).collect()
-    }
-    pub fn i64_seq(&mut self, field: &'static str) -> Result<Vec<i64>, CdrError> {
-        let len = self.seq_len(field, 8)?;
-        (0..len).map(|_| self.i64(field)).collect()
     }
 }
 

@@ -8,6 +8,7 @@
 use std::collections::BTreeMap;
 
 use spoolbench_core::metrics::{Metrics, DEFAULT_TRANSIENT_S};
+use spoolbench_core::rt::stats::DurationHistogram;
 
 /// One control cycle of the core, as the daemon received it (`/control`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,9 +61,9 @@ pub struct TimingRecord {
     /// Number of cycles the batch covers (1 for per-cycle records).
     pub cycles_in_batch: u32,
     /// Wake-up latency of the last cycle of the batch (actual wake - deadline).
-    pub wake_latency_ns: i64,
+    pub wake_latency_ns: u64,
     /// Largest wake-up latency in the batch.
-    pub wake_latency_max_ns: i64,
+    pub wake_latency_max_ns: u64,
     /// Execution time of the last cycle of the batch (wake to end of work).
     pub exec_ns: u64,
     /// Largest execution time in the batch.
@@ -78,6 +79,7 @@ pub struct TimingRecord {
 pub enum HistogramKind {
     WakeLatency,
     Exec,
+    FeedbackRoundTrip,
 }
 
 impl HistogramKind {
@@ -85,12 +87,14 @@ impl HistogramKind {
         match self {
             HistogramKind::WakeLatency => 0,
             HistogramKind::Exec => 1,
+            HistogramKind::FeedbackRoundTrip => 2,
         }
     }
     pub(crate) fn from_code(code: u8) -> Option<Self> {
         match code {
             0 => Some(HistogramKind::WakeLatency),
             1 => Some(HistogramKind::Exec),
+            2 => Some(HistogramKind::FeedbackRoundTrip),
             _ => None,
         }
     }
@@ -98,22 +102,60 @@ impl HistogramKind {
         match self {
             HistogramKind::WakeLatency => "wake_latency",
             HistogramKind::Exec => "exec",
+            HistogramKind::FeedbackRoundTrip => "feedback_rtt",
         }
     }
 }
 
 /// A cumulative histogram snapshot since the start of the run (`/timing/histogram`).
 ///
-/// Bin `i` counts samples in `[bin_lower_ns[i], bin_lower_ns[i + 1])`; the last bin is open
-/// above. `counts.len() == bin_lower_ns.len()`.
+/// Sparse: bin `i` counts `counts[i]` samples in `[bin_lower_ns[i], bin_upper_ns[i])`; empty
+/// bins may be left out. The three vectors have the same length.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct HistogramRecord {
     pub t_monotonic_ns: u64,
     /// Last cycle counted.
     pub cycle: u64,
     pub kind: HistogramKind,
-    pub bin_lower_ns: Vec<i64>,
+    /// Samples in the histogram (the sum of `counts` when no bin was left out).
+    pub total_count: u64,
+    pub sum_ns: u64,
+    /// Exact extremes (0 when empty).
+    pub min_ns: u64,
+    pub max_ns: u64,
+    pub bin_lower_ns: Vec<u64>,
+    pub bin_upper_ns: Vec<u64>,
     pub counts: Vec<u64>,
+}
+
+impl HistogramRecord {
+    /// A sparse snapshot of the core's fixed-bucket histogram (non-empty buckets only).
+    pub fn from_duration_histogram(
+        t_monotonic_ns: u64,
+        cycle: u64,
+        kind: HistogramKind,
+        h: &DurationHistogram,
+    ) -> Self {
+        let mut rec = HistogramRecord {
+            t_monotonic_ns,
+            cycle,
+            kind,
+            total_count: h.count,
+            sum_ns: h.sum_ns,
+            min_ns: if h.count == 0 { 0 } else { h.min_ns },
+            max_ns: h.max_ns,
+            bin_lower_ns: Vec::new(),
+            bin_upper_ns: Vec::new(),
+            counts: Vec::new(),
+        };
+        for (i, &n) in h.buckets.iter().enumerate().filter(|(_, &n)| n > 0) {
+            let (low, high) = DurationHistogram::bucket_range(i);
+            rec.bin_lower_ns.push(low);
+            rec.bin_upper_ns.push(high);
+            rec.counts.push(n);
+        }
+        rec
+    }
 }
 
 /// Whether the daemon received or sent a frame.

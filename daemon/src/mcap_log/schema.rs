@@ -57,8 +57,8 @@ builtin_interfaces/Time stamp
 uint64 monotonic_ns
 uint64 cycle
 uint32 cycles_in_batch
-int64 wake_latency_ns
-int64 wake_latency_max_ns
+uint64 wake_latency_ns
+uint64 wake_latency_max_ns
 uint64 exec_ns
 uint64 exec_max_ns
 uint64 overruns_total
@@ -66,15 +66,21 @@ uint64 missed_feedback_total
 ";
 
 const HISTOGRAM_BODY: &str = "\
-# Cumulative histogram since the start of the run. Bin i counts samples in
-# [bin_lower_ns[i], bin_lower_ns[i+1]); the last bin is open above.
+# Cumulative histogram since the start of the run, sparse: bin i counts counts[i]
+# samples in [bin_lower_ns[i], bin_upper_ns[i]); empty bins may be left out.
 uint8 KIND_WAKE_LATENCY=0
 uint8 KIND_EXEC=1
+uint8 KIND_FEEDBACK_RTT=2
 builtin_interfaces/Time stamp
 uint64 monotonic_ns
 uint64 cycle
 uint8 kind
-int64[] bin_lower_ns
+uint64 total_count
+uint64 sum_ns
+uint64 min_ns
+uint64 max_ns
+uint64[] bin_lower_ns
+uint64[] bin_upper_ns
 uint64[] counts
 ";
 
@@ -228,8 +234,8 @@ pub(crate) fn encode_timing(w: &mut CdrWriter, t_unix_ns: u64, r: &TimingRecord)
     w.u64(r.t_monotonic_ns)
         .u64(r.cycle)
         .u32(r.cycles_in_batch)
-        .i64(r.wake_latency_ns)
-        .i64(r.wake_latency_max_ns)
+        .u64(r.wake_latency_ns)
+        .u64(r.wake_latency_max_ns)
         .u64(r.exec_ns)
         .u64(r.exec_max_ns)
         .u64(r.overruns_total)
@@ -243,8 +249,8 @@ pub(crate) fn decode_timing(data: &[u8]) -> Result<TimingRecord, CdrError> {
         t_monotonic_ns: r.u64("monotonic_ns")?,
         cycle: r.u64("cycle")?,
         cycles_in_batch: r.u32("cycles_in_batch")?,
-        wake_latency_ns: r.i64("wake_latency_ns")?,
-        wake_latency_max_ns: r.i64("wake_latency_max_ns")?,
+        wake_latency_ns: r.u64("wake_latency_ns")?,
+        wake_latency_max_ns: r.u64("wake_latency_max_ns")?,
         exec_ns: r.u64("exec_ns")?,
         exec_max_ns: r.u64("exec_max_ns")?,
         overruns_total: r.u64("overruns_total")?,
@@ -258,7 +264,12 @@ pub(crate) fn encode_histogram(w: &mut CdrWriter, t_unix_ns: u64, r: &HistogramR
     w.u64(r.t_monotonic_ns)
         .u64(r.cycle)
         .u8(r.kind.code())
-        .i64_seq(&r.bin_lower_ns)
+        .u64(r.total_count)
+        .u64(r.sum_ns)
+        .u64(r.min_ns)
+        .u64(r.max_ns)
+        .u64_seq(&r.bin_lower_ns)
+        .u64_seq(&r.bin_upper_ns)
         .u64_seq(&r.counts);
 }
 
@@ -276,7 +287,12 @@ pub(crate) fn decode_histogram(data: &[u8]) -> Result<HistogramRecord, CdrError>
         t_monotonic_ns,
         cycle,
         kind,
-        bin_lower_ns: r.i64_seq("bin_lower_ns")?,
+        total_count: r.u64("total_count")?,
+        sum_ns: r.u64("sum_ns")?,
+        min_ns: r.u64("min_ns")?,
+        max_ns: r.u64("max_ns")?,
+        bin_lower_ns: r.u64_seq("bin_lower_ns")?,
+        bin_upper_ns: r.u64_seq("bin_upper_ns")?,
         counts: r.u64_seq("counts")?,
     })
 }

@@ -88,6 +88,8 @@ enum Item {
 struct Shared {
     dropped: AtomicU64,
     bytes: AtomicU64,
+    /// Records written as of the last completed flush: what a crash now would keep.
+    durable: AtomicU64,
     failed: AtomicBool,
 }
 
@@ -132,6 +134,10 @@ impl LogHandle {
     /// Bytes handed to the file so far (flushed or in its write buffer).
     pub fn bytes_written(&self) -> u64 {
         self.shared.bytes.load(Ordering::Relaxed)
+    }
+    /// Records on disk as of the last completed flush (all of them survive a crash now).
+    pub fn durable_records(&self) -> u64 {
+        self.shared.durable.load(Ordering::Relaxed)
     }
     /// Whether a write failed; later records are dropped and [`RunLog::finish`] returns the error.
     pub fn failed(&self) -> bool {
@@ -297,6 +303,9 @@ impl RunLog {
     pub fn dropped(&self) -> u64 {
         self.handle.dropped()
     }
+    pub fn durable_records(&self) -> u64 {
+        self.handle.durable_records()
+    }
 
     /// Writes everything queued so far, then the summary, the MCAP summary and footer, and
     /// waits for the file to be closed. This blocks (a disk write and an fsync): from tokio,
@@ -355,6 +364,9 @@ impl Worker {
             if last_flush.elapsed() >= flush_interval {
                 if dirty {
                     let result = self.writer.flush();
+                    if result.is_ok() {
+                        self.shared.durable.store(self.written, Ordering::Relaxed);
+                    }
                     self.check(result);
                     self.flushes += 1;
                     dirty = false;

@@ -5,11 +5,16 @@
 use std::path::PathBuf;
 
 use spoolbench_core::metrics::{Metrics, MetricsAccumulator};
+use spoolbench_core::rt::stats::DurationHistogram;
 use spoolbench_daemon::mcap_log::{
     ClockAnchor, CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags,
     FrameRecord, HistogramKind, HistogramRecord, RunInfo, RunLog, RunMetadata, RunSummary,
     TimingRecord, Verdict,
 };
+
+/// Frequency of the paper's disturbance d2 = 18000 sin(3.14 t): the paper writes 3.14, not pi.
+#[allow(clippy::approx_constant)]
+const DIST_FREQ_RAD_S: f64 = 3.14;
 
 /// A fresh path under cargo's per-target temp dir (removed first if left by an earlier run).
 pub fn temp_path(name: &str) -> PathBuf {
@@ -103,6 +108,7 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             cycles_logged: n,
         },
     };
+    let mut wake_hist = DurationHistogram::new();
     let mut overruns = 0;
     let mut missed = 0;
     let mut late = 0;
@@ -111,7 +117,7 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
         let t_mono = 5_000_000_000 + k * period_ns;
         let r = 0.006 * (1.57 * t_s).sin();
         let y = r + 2e-6 * rng.next_f64() + 1e-5 * (-t_s * 20.0).exp();
-        let d = 18_000.0 * (3.14 * t_s).sin();
+        let d = 18_000.0 * (DIST_FREQ_RAD_S * t_s).sin();
         let stale = k % 997 == 500;
         let c = CycleRecord {
             cycle: k,
@@ -180,12 +186,13 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
         if k % 400 == 399 {
             overruns += 1;
         }
+        wake_hist.record(20_000 + (rng.next_f64().abs() * 3e4) as u64);
         if k % 10 == 9 {
             run.timing.push(TimingRecord {
                 t_monotonic_ns: t_mono + 300_000,
                 cycle: k,
                 cycles_in_batch: 10,
-                wake_latency_ns: 20_000 + (rng.next_f64() * 1e4) as i64,
+                wake_latency_ns: 20_000 + (rng.next_f64().abs() * 1e4) as u64,
                 wake_latency_max_ns: 60_000,
                 exec_ns: 4_000,
                 exec_max_ns: 9_000 + k,
@@ -194,15 +201,25 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             });
         }
         if k % 500 == 499 {
-            for kind in [HistogramKind::WakeLatency, HistogramKind::Exec] {
-                run.histograms.push(HistogramRecord {
-                    t_monotonic_ns: t_mono + 310_000,
-                    cycle: k,
-                    kind,
-                    bin_lower_ns: (0..16).map(|i| -5_000 + i * 10_000).collect(),
-                    counts: (0..16).map(|i| (k + 1) / (i + 1)).collect(),
-                });
-            }
+            run.histograms
+                .push(HistogramRecord::from_duration_histogram(
+                    t_mono + 310_000,
+                    k,
+                    HistogramKind::WakeLatency,
+                    &wake_hist,
+                ));
+            run.histograms.push(HistogramRecord {
+                t_monotonic_ns: t_mono + 310_000,
+                cycle: k,
+                kind: HistogramKind::Exec,
+                total_count: k + 1,
+                sum_ns: 4_000 * (k + 1),
+                min_ns: 3_000,
+                max_ns: 9_000 + k,
+                bin_lower_ns: (0..16).map(|i| i * 1_000).collect(),
+                bin_upper_ns: (0..16).map(|i| (i + 1) * 1_000).collect(),
+                counts: (0..16).map(|i| (k + 1) / (i + 1)).collect(),
+            });
         }
         if k % 333 == 100 {
             late += 1;
