@@ -166,7 +166,7 @@ fn parse_hex_u32(s: &str) -> Option<u32> {
 /// Parses hex pairs into `out`; returns the byte count.
 fn parse_data(s: &str, out: &mut [u8; FD_MAX_LEN]) -> Result<usize, CandumpError> {
     let bytes = s.as_bytes();
-    if bytes.len() % 2 != 0 {
+    if !bytes.len().is_multiple_of(2) {
         return Err(CandumpError::Data {
             offset: bytes.len(),
             reason: "odd number of hex digits",
@@ -377,7 +377,7 @@ impl fmt::Display for FrameText<'_> {
         match frame.kind() {
             FrameKind::Remote => {
                 f.write_str("R")?;
-                if frame.len() > 0 {
+                if !frame.is_empty() {
                     write!(f, "{:X}", frame.len())?;
                 }
                 return Ok(());

@@ -200,9 +200,9 @@ impl CanFrame {
         usize::from(self.len)
     }
 
-    /// `true` when the frame has no payload bytes.
+    /// `true` when [`Self::len`] is 0 (for a remote frame: it requests no bytes).
     pub fn is_empty(&self) -> bool {
-        self.data().is_empty()
+        self.len == 0
     }
 
     /// The payload (empty for a remote frame).
