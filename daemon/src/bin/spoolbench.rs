@@ -4,7 +4,11 @@ use clap::{Parser, Subcommand};
 use spoolbench_daemon::cli;
 
 #[derive(Parser)]
-#[command(name = "spoolbench", version, about = "HIL test bench for dual-spool electro-hydraulic valves")]
+#[command(
+    name = "spoolbench",
+    version,
+    about = "HIL test bench for dual-spool electro-hydraulic valves"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -16,6 +20,8 @@ enum Command {
     Sim(cli::sim::Args),
     /// CAN bus tools (bus-load budget, ...).
     Can(cli::can::Args),
+    /// Report on a run log: metrics recomputed from the MCAP alone, frame statistics, summary.
+    Report(cli::report::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -23,6 +29,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Sim(args) => cli::sim::run(args),
         Command::Can(args) => cli::can::run(args),
+        Command::Report(args) => cli::report::run(args),
     };
     match result {
         Ok(code) => code,

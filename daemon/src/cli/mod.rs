@@ -1,4 +1,5 @@
 //! One module per `spoolbench` subcommand; each has its own `Args` and `run`.
 
 pub mod can;
+pub mod report;
 pub mod sim;

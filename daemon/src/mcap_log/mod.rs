@@ -59,22 +59,23 @@ pub use schema::{
 };
 pub use writer::{LogCompression, LogHandle, LogOptions, LogStats, RunLog};
 
-/// Everything that can go wrong writing or reading a run log; each names the file.
+/// Everything that can go wrong writing or reading a run log; each names the file. The
+/// underlying cause is the error's `source()` (print with `{:#}` in anyhow, or walk the chain).
 #[derive(Debug, thiserror::Error)]
 pub enum LogError {
-    #[error("cannot create run log {path}: {source}")]
+    #[error("cannot create run log {path}")]
     Create {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("cannot write run log {path}: {source}")]
+    #[error("cannot write run log {path}")]
     Write {
         path: PathBuf,
         #[source]
         source: mcap::McapError,
     },
-    #[error("cannot start the writer thread of run log {path}: {source}")]
+    #[error("cannot start the writer thread of run log {path}")]
     Spawn {
         path: PathBuf,
         #[source]
@@ -82,7 +83,7 @@ pub enum LogError {
     },
     #[error("the writer thread of run log {path} panicked")]
     WriterPanicked { path: PathBuf },
-    #[error("cannot read run log {path}: {source}")]
+    #[error("cannot read run log {path}")]
     Open {
         path: PathBuf,
         #[source]
@@ -97,7 +98,7 @@ pub enum LogError {
         key: String,
         problem: String,
     },
-    #[error("{path}: message {index} on {topic} cannot be decoded: {source}")]
+    #[error("{path}: message {index} on {topic} cannot be decoded")]
     BadMessage {
         path: PathBuf,
         /// Topic and schema name, "/control (spoolbench_msgs/msg/ControlCycle)".

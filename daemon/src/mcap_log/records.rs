@@ -433,8 +433,8 @@ pub struct RunInfo {
     /// Controller name as printed in tables ("C1", "C2", "C3", ...).
     pub controller: String,
     pub rate_hz: f64,
-    /// Command delay delta in control periods.
-    pub delay_periods: u32,
+    /// Command delay delta in control periods (fractional delays allowed, as in `sim`).
+    pub delay_periods: f64,
     /// Planned duration of the run.
     pub duration_s: f64,
     /// Start-up window the metrics exclude.
@@ -459,7 +459,7 @@ impl Default for RunInfo {
             case: 0,
             controller: String::new(),
             rate_hz: 0.0,
-            delay_periods: 0,
+            delay_periods: 0.0,
             duration_s: 0.0,
             transient_s: DEFAULT_TRANSIENT_S,
         }

@@ -58,7 +58,7 @@ pub fn metadata(rate_hz: f64, duration_s: f64) -> RunMetadata {
         case: 3,
         controller: "C1".to_owned(),
         rate_hz,
-        delay_periods: 1,
+        delay_periods: 1.0,
         duration_s,
         transient_s: 0.1,
     });
