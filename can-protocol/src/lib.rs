@@ -1,6 +1,7 @@
 //! spoolbench's CAN contract: the frames of `spoolbench.dbc`, their E2E protection, the transports
 //! (SocketCAN, CAN over UDP), candump log files and the bus-load budget.
 
+pub mod budget;
 pub mod candump;
 pub mod codec;
 pub mod e2e;

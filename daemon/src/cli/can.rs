@@ -1,10 +1,236 @@
-//! `spoolbench can`.
+//! `spoolbench can`: bus tools: the bus-load budget (`budget`), the DBC (`dbc`), and a monitor
+//! that prints a transport's traffic as candump log lines with the decoded messages (`dump`).
+
+use anyhow::Context as _;
+use spoolbench_can::budget::{self, BusBudget, LoadVerdict, TrafficPlan};
+use spoolbench_can::candump::{Interface, Precision, Record};
+use spoolbench_can::transport::{AnyTransport, CanTransport, Received, TransportConfig};
+use spoolbench_can::{decode_unchecked, spec};
+use std::io::Write as _;
+use std::process::ExitCode;
 
 /// Arguments of `spoolbench can`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Subcommand, Debug)]
+enum Command {
+    /// Bus-load budget of the frame set at a control rate, worst-case bit stuffing.
+    Budget(BudgetArgs),
+    /// Print spoolbench.dbc (the bus definition, for cantools, SavvyCAN, CANalyzer, ...).
+    Dbc,
+    /// Print frames received on a transport as candump log lines, with the decoded message.
+    Dump(DumpArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct BudgetArgs {
+    /// Control rate, Hz (one Sync, ValveFeedback, PilotCommand per cycle).
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Bus bitrate, bit/s.
+    #[arg(long, default_value_t = spec::DEFAULT_BITRATE)]
+    bitrate: u32,
+    /// ValveStatus heartbeat rate, Hz.
+    #[arg(long, default_value_t = budget::DEFAULT_HEARTBEAT_HZ)]
+    heartbeat_hz: f64,
+    /// Send ValvePressures every N cycles.
+    #[arg(long, default_value_t = 1)]
+    pressures_every: u32,
+    /// Check the plan for this transport (socketcan:IFACE or udp://...): refuse > 50 % on a
+    /// real bus, warn on vcan/UDP. Exit status 1 when refused.
+    #[arg(long)]
+    transport: Option<String>,
+    /// Accept a load above 50 % on a real bus.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct DumpArgs {
+    /// Transport URL: socketcan:vcan0 or udp://LOCAL:PORT[?remote=PEER:PORT].
+    transport: String,
+    /// Stop after this many frames or events.
+    #[arg(long)]
+    count: Option<u64>,
+    /// Timestamps with 9 fraction digits instead of 6.
+    #[arg(long)]
+    nanos: bool,
+}
 
 /// Runs `spoolbench can`.
-pub fn run(_args: Args) -> anyhow::Result<std::process::ExitCode> {
-    anyhow::bail!("not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    match args.command {
+        Command::Budget(a) => run_budget(a),
+        Command::Dbc => {
+            print!("{}", spec::DBC);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dump(a) => run_dump(a),
+    }
+}
+
+fn run_budget(a: BudgetArgs) -> anyhow::Result<ExitCode> {
+    let plan = TrafficPlan {
+        rate_hz: a.rate,
+        bitrate: a.bitrate,
+        heartbeat_hz: a.heartbeat_hz,
+        pressures_every: a.pressures_every,
+    };
+    let b = BusBudget::of(plan)?;
+    print!("{}", render_budget(&b));
+    let Some(url) = a.transport else {
+        return Ok(ExitCode::SUCCESS);
+    };
+    let config: TransportConfig = url.parse()?;
+    match budget::check_planned_load(&b, config.has_bit_timing(), a.force) {
+        Ok(LoadVerdict::Ok) => {
+            println!(
+                "{config}: planned load within the {:.0} % limit",
+                budget::MAX_PLANNED_LOAD * 100.0
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Ok(LoadVerdict::WarnNoBitTiming { load, over_limit }) => {
+            eprintln!(
+                "warning: {config} has no bit timing (virtual bus or UDP): the {:.1} % load is advisory{}",
+                load * 100.0,
+                if over_limit {
+                    "; it would be refused on a real bus"
+                } else {
+                    ""
+                }
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Ok(LoadVerdict::Forced(e)) => {
+            eprintln!("warning: forced: {e}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(e) => {
+            eprintln!("spoolbench: refused on {config}: {e}");
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+/// The budget table as printed by `spoolbench can budget`.
+pub fn render_budget(b: &BusBudget) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let p = &b.plan;
+    let _ = writeln!(
+        s,
+        "CAN bus budget: control rate {} Hz, bitrate {} bit/s, classic CAN 11-bit ids, worst-case bit stuffing",
+        p.rate_hz, p.bitrate
+    );
+    let _ = writeln!(
+        s,
+        "{:<6} {:<15} {:>3} {:>5} {:>10} {:>10} {:>8}",
+        "id", "name", "dlc", "bits", "frames/s", "bit/s", "share"
+    );
+    for l in &b.lines {
+        let _ = writeln!(
+            s,
+            "0x{:03X}  {:<15} {:>3} {:>5} {:>10.1} {:>10.0} {:>7.2} %",
+            l.message.id,
+            l.message.name,
+            l.message.dlc,
+            l.bits,
+            l.frames_per_s,
+            l.bits_per_s,
+            l.share * 100.0
+        );
+    }
+    let _ = writeln!(
+        s,
+        "{:<6} {:<15} {:>3} {:>5} {:>10.1} {:>10.0} {:>7.2} %",
+        "total",
+        "",
+        "",
+        "",
+        b.lines.iter().map(|l| l.frames_per_s).sum::<f64>(),
+        b.bits_per_s(),
+        b.load * 100.0
+    );
+    let _ = writeln!(
+        s,
+        "max control rate within {:.0} % load: {:.0} Hz",
+        budget::MAX_PLANNED_LOAD * 100.0,
+        b.max_rate_hz(budget::MAX_PLANNED_LOAD).floor()
+    );
+    s
+}
+
+fn run_dump(a: DumpArgs) -> anyhow::Result<ExitCode> {
+    let config: TransportConfig = a.transport.parse()?;
+    let iface_name = match &config {
+        TransportConfig::SocketCan { interface } => interface.clone(),
+        TransportConfig::Udp { .. } => "udp".to_owned(),
+    };
+    let interface = Interface::new(&iface_name)?;
+    let precision = if a.nanos {
+        Precision::Nanos
+    } else {
+        Precision::Micros
+    };
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    runtime.block_on(async move {
+        let mut transport = AnyTransport::open_config(&config).await?;
+        let mut out = std::io::stdout().lock();
+        let mut seen = 0u64;
+        while a.count.is_none_or(|n| seen < n) {
+            let received = transport.recv().await?;
+            seen += 1;
+            let (frame, rx_time_ns) = match received {
+                Received::Frame { frame, rx_time_ns } => (frame, rx_time_ns),
+                Received::Event {
+                    error_frame,
+                    rx_time_ns,
+                    ..
+                } => (error_frame, rx_time_ns),
+            };
+            let record = Record {
+                timestamp_ns: rx_time_ns,
+                interface,
+                frame,
+                direction: None,
+            };
+            let decoded = match received {
+                Received::Event { event, .. } => format!("{event:?}"),
+                Received::Frame { .. } => match decode_unchecked(&frame) {
+                    Ok((msg, alive)) => format!("{msg:?} alive={alive}"),
+                    Err(e) => format!("undecoded: {e}"),
+                },
+            };
+            writeln!(out, "{}  ; {decoded}", record.text(precision))?;
+        }
+        anyhow::Ok(ExitCode::SUCCESS)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn budget_table_lists_every_message_and_the_total() {
+        let b = BusBudget::of(TrafficPlan::at_rate(1000.0)).unwrap();
+        let text = render_budget(&b);
+        for m in spec::MESSAGES {
+            assert!(text.contains(m.name), "{text}");
+            assert!(text.contains(&format!("0x{:03X}", m.id)), "{text}");
+        }
+        assert!(text.contains(&format!("{:.2} %", b.load * 100.0)), "{text}");
+        assert!(
+            text.contains(&format!("{:.0} Hz", b.max_rate_hz(0.5).floor())),
+            "{text}"
+        );
+    }
 }
