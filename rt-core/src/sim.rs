@@ -21,6 +21,7 @@ use spoolbench_plant::{
 };
 
 use crate::controller::Controller;
+use crate::controllers::{AnyController, ControllerKind};
 use crate::metrics::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
 use crate::reference::{BadCornerWidth, Case, Reference, DEFAULT_CORNER_WIDTH_S};
 
@@ -35,6 +36,8 @@ pub const DIVERGED_POSITION_M: f64 = 0.1;
 pub struct SimConfig {
     /// The paper's test case (1-4): reference trajectory.
     pub case: Case,
+    /// The controller ("C1", "C2", "C3" or a variant), built with the nominal params.
+    pub controller: ControllerKind,
     /// Control rate, Hz.
     pub rate_hz: f64,
     /// Actuation delay, in control periods, within [0, 1] (0: the paper's idealisation).
@@ -61,6 +64,7 @@ impl Default for SimConfig {
     fn default() -> Self {
         Self {
             case: Case::One,
+            controller: ControllerKind::C1,
             rate_hz: 10_000.0,
             delay_periods: 0.0,
             duration_s: None,
@@ -97,6 +101,17 @@ impl SimConfig {
     /// Number of control cycles the run has.
     pub fn cycles(&self) -> u64 {
         (self.duration_s() * self.rate_hz).round() as u64
+    }
+
+    /// The configured controller, designed for the nominal params, rate and delay.
+    pub fn build_controller(&self) -> Result<AnyController, SimError> {
+        crate::controllers::build(
+            self.controller,
+            &self.nominal_params,
+            self.rate_hz,
+            self.delay_periods,
+        )
+        .map_err(|e| SimError::Controller(e.to_string()))
     }
 
     /// Checks what the plant and reference do not check themselves.
@@ -328,6 +343,12 @@ impl<C: Controller> Simulation<C> {
     }
 }
 
+/// Runs `cfg` with its configured controller to the end; `trace_every` as in
+/// [`Simulation::new`].
+pub fn run(cfg: &SimConfig, trace_every: u64) -> Result<SimOutcome, SimError> {
+    Ok(Simulation::new(cfg, cfg.build_controller()?, trace_every)?.run())
+}
+
 /// One row of `spoolbench sim --format json` (and of the bench's `spoolbench run`): exactly
 /// these keys. Non-finite numbers print as `null` and read back as NaN.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -348,6 +369,8 @@ pub struct RunSummary {
 }
 
 impl RunSummary {
+    /// A run that left no sample after the transient (it diverged before) has no error
+    /// numbers: they print as `null`.
     pub fn new(
         case: Case,
         controller: &str,
@@ -355,14 +378,16 @@ impl RunSummary {
         delay_periods: f64,
         m: &Metrics,
     ) -> Self {
+        let none = m.samples == 0;
+        let or_nan = |x: f64| if none { f64::NAN } else { x };
         Self {
             case: case.number(),
             controller: controller.to_owned(),
             rate_hz,
             delay_periods,
-            max_err_pct: m.max_err_pct,
-            rms_err_pct: m.rms_err_pct,
-            max_abs_err_m: m.max_abs_err_m,
+            max_err_pct: or_nan(m.max_err_pct),
+            rms_err_pct: or_nan(m.rms_err_pct),
+            max_abs_err_m: or_nan(m.max_abs_err_m),
             dist_est_err_pct: m.dist_est_err_pct.filter(|d| d.is_finite()),
             stable: m.stable,
         }

@@ -1,5 +1,6 @@
 //! One module per `spoolbench` subcommand; each has its own `Args` and `run`.
 
 pub mod can;
+pub mod plots;
 pub mod report;
 pub mod sim;

@@ -1,10 +1,308 @@
-//! `spoolbench sim`.
+//! `spoolbench sim`: the paper's four cases x its controllers, simulated offline faster than real
+//! time on all cores, printed beside the paper's numbers (table) or as one JSON array.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+use spoolbench_core::controllers::ControllerKind;
+use spoolbench_core::reference::Case;
+use spoolbench_core::sim::paper::paper_result;
+use spoolbench_core::sim::{RunSummary, SimConfig, SimOutcome};
+
+use super::plots;
 
 /// Arguments of `spoolbench sim`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Test case(s): 1, 2, 3, 4 or all; a comma-separated list is accepted.
+    #[arg(long, default_value = "all", value_delimiter = ',')]
+    pub case: Vec<String>,
+    /// Controller(s): C1, C2, C3 or all; a comma-separated list is accepted.
+    #[arg(long, default_value = "all", value_delimiter = ',')]
+    pub controller: Vec<String>,
+    /// Control rate(s), Hz [default: the config's, 10000]; e.g. 1000,2000,5000,10000.
+    #[arg(long, value_delimiter = ',')]
+    pub rate: Vec<f64>,
+    /// Actuation delay(s), in control periods within [0, 1] [default: the config's, 0].
+    #[arg(long, value_delimiter = ',')]
+    pub delay: Vec<f64>,
+    /// Simulated time per run, s [default: per case, 10 s for cases 1-3 and 20 s for case 4].
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Table)]
+    pub format: Format,
+    /// Write SVG plots (tracking, error, disturbance estimate) into this directory.
+    #[arg(long)]
+    pub plots: Option<PathBuf>,
+    /// Base configuration (TOML, the fields of `SimConfig`); the flags above override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Worker threads [default: the number of cores].
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+/// How results are printed on stdout.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Table,
+    Json,
+}
+
+/// One run of the grid (the controller is `cfg.controller`).
+#[derive(Debug, Clone)]
+pub struct Job {
+    pub cfg: SimConfig,
+}
+
+/// A finished run.
+#[derive(Debug, Clone)]
+pub struct JobResult {
+    pub job: Job,
+    pub outcome: SimOutcome,
+    pub summary: RunSummary,
+}
 
 /// Runs `spoolbench sim`.
-pub fn run(_args: Args) -> anyhow::Result<std::process::ExitCode> {
-    anyhow::bail!("not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let base = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading --config {}", path.display()))?;
+            toml::from_str::<SimConfig>(&text)
+                .with_context(|| format!("parsing --config {}", path.display()))?
+        }
+        None => SimConfig::default(),
+    };
+    let jobs = grid(&args, &base)?;
+    let trace = args.plots.is_some();
+    let threads = args.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get)
+    });
+    let results = run_grid(&jobs, threads, trace)?;
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    match args.format {
+        Format::Json => {
+            let rows: Vec<&RunSummary> = results.iter().map(|r| &r.summary).collect();
+            serde_json::to_writer_pretty(&mut out, &rows)?;
+            writeln!(out)?;
+        }
+        Format::Table => print_table(&mut out, &results)?,
+    }
+    if let Some(dir) = &args.plots {
+        let written = plots::write_all(dir, &results)?;
+        eprintln!(
+            "spoolbench sim: wrote {} plots into {}",
+            written.len(),
+            dir.display()
+        );
+    }
+    for r in &results {
+        if let Some(why) = &r.outcome.diverged {
+            eprintln!(
+                "spoolbench sim: case {} {} at {} Hz, delay {}: diverged: {why}",
+                r.job.cfg.case, r.job.cfg.controller, r.job.cfg.rate_hz, r.job.cfg.delay_periods
+            );
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The case x controller x rate x delay grid the arguments ask for, in print order.
+pub fn grid(args: &Args, base: &SimConfig) -> anyhow::Result<Vec<Job>> {
+    let cases = parse_all(&args.case, "--case", &Case::ALL)?;
+    let controllers = parse_all(&args.controller, "--controller", &ControllerKind::ALL)?;
+    let rates = if args.rate.is_empty() {
+        vec![base.rate_hz]
+    } else {
+        args.rate.clone()
+    };
+    let delays = if args.delay.is_empty() {
+        vec![base.delay_periods]
+    } else {
+        args.delay.clone()
+    };
+    let mut jobs = Vec::new();
+    for &rate_hz in &rates {
+        for &delay_periods in &delays {
+            for &case in &cases {
+                for &controller in &controllers {
+                    let cfg = SimConfig {
+                        case,
+                        controller,
+                        rate_hz,
+                        delay_periods,
+                        duration_s: args.duration.or(base.duration_s),
+                        ..base.clone()
+                    };
+                    cfg.validate().with_context(|| {
+                        format!("case {case} {controller} at {rate_hz} Hz, delay {delay_periods}")
+                    })?;
+                    jobs.push(Job { cfg });
+                }
+            }
+        }
+    }
+    Ok(jobs)
+}
+
+fn parse_all<T>(words: &[String], flag: &str, all: &[T]) -> anyhow::Result<Vec<T>>
+where
+    T: Copy + PartialEq + std::str::FromStr,
+    T::Err: std::fmt::Display,
+{
+    let mut out = Vec::new();
+    for w in words {
+        if w.trim().eq_ignore_ascii_case("all") {
+            out.extend_from_slice(all);
+        } else {
+            match w.parse::<T>() {
+                Ok(v) => out.push(v),
+                Err(e) => bail!("{flag} {w}: {e}"),
+            }
+        }
+    }
+    let mut unique = Vec::new();
+    for v in out {
+        if !unique.contains(&v) {
+            unique.push(v);
+        }
+    }
+    if unique.is_empty() {
+        bail!("{flag}: nothing to run");
+    }
+    Ok(unique)
+}
+
+/// Plot traces keep about this many samples per run.
+const TRACE_SAMPLES: u64 = 5_000;
+/// Cycles between progress-bar updates.
+const PROGRESS_CHUNK: u64 = 20_000;
+
+/// Runs every job on `threads` worker threads with one progress bar (stderr); results in job
+/// order.
+pub fn run_grid(jobs: &[Job], threads: usize, trace: bool) -> anyhow::Result<Vec<JobResult>> {
+    let total: u64 = jobs.iter().map(|j| j.cfg.cycles()).sum();
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} sim [{elapsed_precise}] {wide_bar} {percent:>3}% {msg} (eta {eta})",
+        )
+        .expect("static template"),
+    );
+    let next = AtomicUsize::new(0);
+    let slots: Mutex<Vec<Option<anyhow::Result<JobResult>>>> =
+        Mutex::new((0..jobs.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..threads.clamp(1, jobs.len().max(1)) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                let Some(job) = jobs.get(i) else { break };
+                let result = run_job(job, trace, &bar);
+                slots.lock().expect("no worker panics holding the lock")[i] = Some(result);
+            });
+        }
+    });
+    bar.finish_and_clear();
+    slots
+        .into_inner()
+        .expect("workers done")
+        .into_iter()
+        .map(|r| r.expect("every job ran"))
+        .collect()
+}
+
+fn run_job(job: &Job, trace: bool, bar: &ProgressBar) -> anyhow::Result<JobResult> {
+    let cfg = &job.cfg;
+    let controller = cfg
+        .build_controller()
+        .with_context(|| format!("building {}", cfg.controller))?;
+    let trace_every = if trace {
+        (cfg.cycles() / TRACE_SAMPLES).max(1)
+    } else {
+        0
+    };
+    let mut sim = spoolbench_core::sim::Simulation::new(cfg, controller, trace_every)
+        .with_context(|| format!("case {} {}", cfg.case, cfg.controller))?;
+    while !sim.is_done() {
+        let ran = sim.run_cycles(PROGRESS_CHUNK);
+        bar.inc(ran);
+    }
+    // A diverged run stops early: count its remaining cycles as done.
+    bar.inc(sim.cycles_total().saturating_sub(sim.cycles_done()));
+    let outcome = sim.finish();
+    let summary = RunSummary::new(
+        cfg.case,
+        cfg.controller.name(),
+        cfg.rate_hz,
+        cfg.delay_periods,
+        &outcome.metrics,
+    );
+    Ok(JobResult {
+        job: job.clone(),
+        outcome,
+        summary,
+    })
+}
+
+fn pct(x: Option<f64>) -> String {
+    match x {
+        Some(v) if v.is_finite() => format!("{v:.2}"),
+        _ => "-".to_owned(),
+    }
+}
+
+fn print_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{:>4} {:>4} {:>7} {:>5} | {:>9} {:>9} {:>8} {:>12} | {:>9} {:>9} {:>10}",
+        "case",
+        "ctrl",
+        "rate",
+        "delay",
+        "max_err%",
+        "rms_err%",
+        "dist_err%",
+        "max_err_um",
+        "paper_max",
+        "paper_dist",
+        "stable"
+    )?;
+    for r in results {
+        let s = &r.summary;
+        let paper = paper_result(r.job.cfg.case, &s.controller);
+        let paper_max = match paper {
+            Some(p) if !p.stable => "unstable".to_owned(),
+            Some(p) => pct(p.max_err_pct),
+            None => "-".to_owned(),
+        };
+        writeln!(
+            out,
+            "{:>4} {:>4} {:>7} {:>5} | {:>9} {:>9} {:>8} {:>12} | {:>9} {:>9} {:>10}",
+            s.case,
+            s.controller,
+            s.rate_hz,
+            s.delay_periods,
+            pct(Some(s.max_err_pct)),
+            pct(Some(s.rms_err_pct)),
+            pct(s.dist_est_err_pct),
+            pct(Some(s.max_abs_err_m * 1e6)),
+            paper_max,
+            pct(paper.and_then(|p| p.dist_est_err_pct)),
+            if s.stable { "yes" } else { "NO" },
+        )?;
+    }
+    writeln!(
+        out,
+        "max_err% = 100 max|y - x1d| / max|x1d|, rms likewise, dist_err% = 100 max|D^ - D| / max|D|, \
+         all over t >= transient (0.1 s); paper: Section 4 and Conclusions."
+    )?;
+    Ok(())
 }
