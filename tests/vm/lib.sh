@@ -6,6 +6,12 @@ REPO_ROOT="$(cd "$VM_HARNESS_DIR/../.." && pwd)"
 # Everything downloaded or built lives here so that re-runs are fast; override to share a cache.
 VM_WORK="${SPOOLBENCH_VM_WORK:-$REPO_ROOT/target/vm}"
 
+# Extra kernel command line of the test VM; see run.sh --kernel-args. tsc=reliable: under TCG the
+# kernel finds the vCPUs' TSCs "unsynchronised" and falls back to the emulated HPET, which makes
+# every clock_gettime a ~1 us trip into qemu instead of a ~0.1 us vDSO read; qemu's TCG TSC is
+# derived from one host clock, so it is in fact monotonic across vCPUs.
+VM_DEFAULT_KERNEL_ARGS="${SPOOLBENCH_VM_KERNEL_ARGS:-tsc=reliable}"
+
 log() { printf '[vm %(%H:%M:%S)T] %s\n' -1 "$*" >&2; }
 die() {
     printf '[vm] ERROR: %s\n' "$*" >&2

@@ -11,15 +11,18 @@
 #                   emptied first. Holds guest.log, guest.rc, console.log and whatever the script writes
 #   --timeout S     hard limit for the whole VM run, boot included (default 300)
 #   --boot-timeout S  limit until the guest init reports it booted (default 60)
+#   --boot-retries N  boots retried after a boot timeout (default 1)
 #   --smp N / --mem MB  guest CPUs (default 2) and memory (default 2048)
 #   --env NAME=VALUE  exported to the guest script (repeatable)
+#   --kernel-args "..."  extra kernel command line (default: tsc=reliable, see lib.sh)
 # Exit status: the guest script's status (0 = success); 124 = timeout; 125 = VM did not boot or
 # its setup failed; 4 = harness error. Every failure prints a line starting with "[vm] ERROR".
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-script="" bin_dir="" out_dir="" run_timeout=300 boot_timeout=60 smp=2 mem=2048
+script="" bin_dir="" out_dir="" run_timeout=300 boot_timeout=60 boot_retries=1 smp=2 mem=2048
 envs=()
+kernel_args="$VM_DEFAULT_KERNEL_ARGS"
 while [ $# -gt 0 ]; do
     case "$1" in
         --script) script="${2:?}"; shift 2 ;;
@@ -27,17 +30,19 @@ while [ $# -gt 0 ]; do
         --out) out_dir="${2:?}"; shift 2 ;;
         --timeout) run_timeout="${2:?}"; shift 2 ;;
         --boot-timeout) boot_timeout="${2:?}"; shift 2 ;;
+        --boot-retries) boot_retries="${2:?}"; shift 2 ;;
         --smp) smp="${2:?}"; shift 2 ;;
         --mem) mem="${2:?}"; shift 2 ;;
         --env) envs+=("${2:?}"); shift 2 ;;
-        -h | --help) sed -n '2,20p' "$0"; exit 0 ;;
+        --kernel-args) kernel_args="${2?}"; shift 2 ;;
+        -h | --help) sed -n '2,22p' "$0"; exit 0 ;;
         *) die "unknown argument '$1' (see --help)" ;;
     esac
 done
 [ -n "$script" ] || die "--script FILE is required (see --help)"
 [ -f "$script" ] || die "guest script '$script' does not exist"
 [ -z "$bin_dir" ] || [ -d "$bin_dir" ] || die "--bin '$bin_dir' is not a directory"
-for v in "$run_timeout" "$boot_timeout" "$smp" "$mem"; do
+for v in "$run_timeout" "$boot_timeout" "$boot_retries" "$smp" "$mem"; do
     [[ "$v" =~ ^[0-9]+$ ]] || die "timeouts, --smp and --mem take whole numbers, got '$v'"
 done
 for e in ${envs[@]+"${envs[@]}"}; do
@@ -66,6 +71,9 @@ stage="$run_dir/stage"
 mkdir -p "$stage/guest" "$stage/opt/spoolbench/bin"
 cp "$script" "$stage/guest/script.sh"
 : >"$stage/guest/env"
+# The guest stops the script a little before the host kills the VM, so its status and files survive.
+guest_limit=$((run_timeout > 40 ? run_timeout - 20 : run_timeout / 2 + 1))
+echo "export VM_SCRIPT_TIMEOUT_S=$guest_limit" >>"$stage/guest/env"
 for e in ${envs[@]+"${envs[@]}"}; do
     printf 'export %s=%q\n' "${e%%=*}" "${e#*=}" >>"$stage/guest/env"
 done
@@ -73,39 +81,57 @@ done
 make_initrd "$image/base.cpio.zst" "$stage" "$run_dir/initrd.cpio"
 
 console="$out_dir/console.log"
-: >"$console"
-log "booting VM (smp=$smp mem=${mem}M timeout=${run_timeout}s) for $script; output in $out_dir"
-t0="$(now_s)"
-# TCG because KVM is not available on the CI hosts; -nodefaults so that no NIC/VGA/option ROM is
-# emulated; the guest powers off itself, -no-reboot turns a guest panic (panic=-1) into an exit.
-timeout --kill-after=10 "$run_timeout" qemu-system-x86_64 \
-    -accel tcg -cpu max -smp "$smp" -m "$mem" \
-    -nodefaults -no-reboot -display none -monitor none \
-    -serial "file:$console" \
-    -kernel "$image/vmlinuz" -initrd "$run_dir/initrd.cpio" \
-    -append "console=ttyS0 panic=-1 loglevel=4 rdinit=/init" \
-    -fsdev "local,id=out,path=$out_dir,security_model=none" \
-    -device "virtio-9p-pci,fsdev=out,mount_tag=out" \
-    </dev/null >"$run_dir/qemu.stdout" 2>&1 &
-qemu_pid=$!
-
-# Follow the console live; watch for the boot marker so that a dead boot fails in boot_timeout,
-# not in run_timeout.
-tail -n +1 -F --pid="$qemu_pid" "$console" 2>/dev/null | sed -u 's/^/  guest| /' >&2 &
+t0=""
 booted_at=""
-while kill -0 "$qemu_pid" 2>/dev/null; do
-    if [ -z "$booted_at" ] && grep -q '@@SPOOLBENCH-VM booted' "$console"; then
-        booted_at="$(now_s)"
-        log "guest booted after $(elapsed "$t0" "$booted_at") s"
-    fi
-    if [ -z "$booted_at" ] && awk -v a="$t0" -v b="$(now_s)" -v l="$boot_timeout" 'BEGIN { exit !(b - a > l) }'; then
-        kill "$qemu_pid" 2>/dev/null || true
-        wait "$qemu_pid" 2>/dev/null || true
-        qemu_pid=""
-        tail -n 30 "$console" >&2 || true
-        DIE_STATUS=125 die "VM did not boot within ${boot_timeout}s (console: $console)"
-    fi
-    sleep 0.2
+# boot_vm: starts qemu in the background (pid in qemu_pid) and returns once the guest init reported
+# that it booted (status 0), or after qemu died / boot_timeout passed without that (status 1).
+boot_vm() {
+    : >"$console"
+    t0="$(now_s)"
+    booted_at=""
+    # TCG because KVM is not available on the CI hosts; -nodefaults so that no NIC/VGA/option ROM
+    # is emulated; the guest powers off itself, -no-reboot turns a guest panic (panic=-1) into an exit.
+    timeout --kill-after=10 "$run_timeout" qemu-system-x86_64 \
+        -accel tcg -cpu max -smp "$smp" -m "$mem" \
+        -nodefaults -no-reboot -display none -monitor none \
+        -serial "file:$console" \
+        -kernel "$image/vmlinuz" -initrd "$run_dir/initrd.cpio" \
+        -append "console=ttyS0 panic=-1 rdinit=/init $kernel_args" \
+        -fsdev "local,id=out,path=$out_dir,security_model=none" \
+        -device "virtio-9p-pci,fsdev=out,mount_tag=out" \
+        </dev/null >"$run_dir/qemu.stdout" 2>&1 &
+    qemu_pid=$!
+    # Follow the console live.
+    tail -n +1 -F --pid="$qemu_pid" "$console" 2>/dev/null | sed -u 's/^/  guest| /' >&2 &
+    while kill -0 "$qemu_pid" 2>/dev/null; do
+        if grep -q '@@SPOOLBENCH-VM booted' "$console"; then
+            booted_at="$(now_s)"
+            log "guest booted after $(elapsed "$t0" "$booted_at") s"
+            return 0
+        fi
+        if awk -v a="$t0" -v b="$(now_s)" -v l="$boot_timeout" 'BEGIN { exit !(b - a > l) }'; then
+            kill "$qemu_pid" 2>/dev/null || true
+            wait "$qemu_pid" 2>/dev/null || true
+            qemu_pid=""
+            log "no boot marker after ${boot_timeout}s; last console lines:"
+            tail -n 15 "$console" >&2 || true
+            return 1
+        fi
+        sleep 0.2
+    done
+    # qemu exited before the marker: the checks after the run name the reason.
+    return 0
+}
+
+log "booting VM (smp=$smp mem=${mem}M timeout=${run_timeout}s) for $script; output in $out_dir"
+# A boot that stalls before the guest script starts has no side effects, so it is retried: on a
+# heavily loaded host a TCG boot has been seen to stall silently. Anything later is not retried.
+attempt=1
+until boot_vm; do
+    [ "$attempt" -le "$boot_retries" ] ||
+        DIE_STATUS=125 die "VM did not boot within ${boot_timeout}s in $attempt attempt(s) (console: $console)"
+    attempt=$((attempt + 1))
+    log "retrying the boot (attempt $attempt)"
 done
 qemu_status=0
 wait "$qemu_pid" || qemu_status=$?
@@ -128,6 +154,9 @@ fi
 marker="$(grep -o '@@SPOOLBENCH-VM exit=[0-9]*' "$console" | tail -n1 || true)"
 [ -n "$marker" ] || DIE_STATUS=125 die "guest stopped without reporting an exit status (kernel panic? console: $console)"
 rc="${marker##*=}"
+if grep -q '@@SPOOLBENCH-VM guest-timeout' "$console"; then
+    DIE_STATUS=124 die "guest script $script hit the guest-side limit of ${guest_limit}s (log: $out_dir/guest.log)"
+fi
 printf 'boot_s=%s total_s=%s guest_rc=%s\n' "$(elapsed "$t0" "${booted_at:-$t1}")" "$(elapsed "$t0" "$t1")" "$rc" >"$out_dir/vm-timing.txt"
 log "VM finished in $(elapsed "$t0" "$t1") s, guest script exit status $rc"
 if [ "$rc" -ne 0 ]; then

@@ -52,11 +52,24 @@ export VM_OUT=/out VM_BIN=/opt/spoolbench/bin VM_GUEST=/guest
 
 echo "@@SPOOLBENCH-VM guest-start uptime=$(cut -d' ' -f1 /proc/uptime)@@"
 cd /out
-# The guest log goes to the console (live) and to /out/guest.log; the exit status travels through
-# a file because a pipeline's status is the one of `tee`.
-( sh -eu /guest/script.sh; echo $? > /tmp/.guest-rc ) 2>&1 | tee /out/guest.log
-rc=$(cat /tmp/.guest-rc 2>/dev/null || echo 255)
-[ -n "$rc" ] || rc=255
+# The script's output goes to a tmpfs file that `tail -f` mirrors to the console. No pipe: a
+# background process the script leaves behind would hold a pipe open and hang PID 1 forever.
+log=/tmp/.guest.log
+: > "$log"
+tail -n +1 -f "$log" &
+tail_pid=$!
+# The guest-side limit (VM_SCRIPT_TIMEOUT_S from the host, a little below the host's) lets a hung
+# script still report its status and leave its files in /out.
+timeout "${VM_SCRIPT_TIMEOUT_S:-3600}" sh -eu /guest/script.sh > "$log" 2>&1 < /dev/null
+rc=$?
+[ "$rc" -ne 143 ] || echo "@@SPOOLBENCH-VM guest-timeout after ${VM_SCRIPT_TIMEOUT_S:-3600}s@@"
+sleep 1 # tail -f polls once a second: let it print the last lines
+kill "$tail_pid" 2>/dev/null
+# Whatever the script left running (candump, daemons) must not outlive it.
+kill -TERM -1 2>/dev/null
+sleep 0.5
+kill -KILL -1 2>/dev/null
+cp "$log" /out/guest.log
 cd /
 echo "$rc" > /out/guest.rc
 sync
