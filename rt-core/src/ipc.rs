@@ -592,9 +592,11 @@ pub struct DaemonWake {
 pub enum CoreLiveness {
     /// A process with the core's node name is alive.
     Alive,
-    /// The core's node is dead (its process is gone); its resources have been cleaned up.
+    /// The core's node was dead (its process is gone); this call removed its resources.
     Died,
-    /// No core node is registered.
+    /// No core node is registered: none started yet, it exited cleanly, or it died and another
+    /// process already removed its remains (every iceoryx2 node start cleans dead nodes). A
+    /// death is announced to the listeners either way: [`DaemonWake::core_died`].
     Absent,
 }
 
