@@ -47,6 +47,10 @@ pub struct LogOptions {
     /// not only a crash of the process.
     pub fsync: bool,
     pub compression: LogCompression,
+    /// Message index records after each chunk. They are about 30 % of a compressed 10 kHz
+    /// log, but readers use them to seek inside chunks and some (python `mcap` < 1.4) find no
+    /// messages at all without them, so they stay on unless disk space matters more.
+    pub message_indexes: bool,
 }
 
 impl Default for LogOptions {
@@ -57,6 +61,7 @@ impl Default for LogOptions {
             chunk_size_bytes: 1024 * 1024,
             fsync: true,
             compression: LogCompression::Zstd,
+            message_indexes: true,
         }
     }
 }
@@ -226,6 +231,7 @@ impl RunLog {
             .compression_threads(0)
             .chunk_size(Some(options.chunk_size_bytes))
             .disable_seeking(true)
+            .emit_message_indexes(options.message_indexes)
             .create(NoSeek::new(sink))
             .map_err(write_err)?;
         for record in metadata::start_records(meta) {
