@@ -33,6 +33,8 @@ ldd "$BUSYBOX" >/dev/null 2>&1 && die "$BUSYBOX is dynamically linked: install b
 # output share; their dependencies (virtio_ring, netfs, ...) are resolved with modprobe below.
 GUEST_MODULES=(can can-raw can-dev can-bcm vcan virtio_pci 9pnet_virtio 9p)
 CAN_UTILS=(candump cangen cansend canplayer canbusload cansequence)
+# util-linux tools busybox lacks: real-time priority and CPU pinning for the bench processes.
+HOST_TOOLS=(chrt taskset)
 
 mkdir -p "$VM_WORK/cache" "$VM_WORK/kernel" "$VM_WORK/image"
 exec 9>"$VM_WORK/.build.lock"
@@ -81,9 +83,9 @@ vmlinuz="$kroot/boot/vmlinuz-$kuname"
     timeout 120 depmod -b "$kroot" "$kuname" || die "depmod -b $kroot $kuname failed"
 
 # --- cache key: everything that goes into the image ----------------------------------------------
-host_pkgs="$(dpkg-query -W -f='${Package}=${Version} ' busybox-static can-utils 2>/dev/null || true)"
+host_pkgs="$(dpkg-query -W -f='${Package}=${Version} ' busybox-static can-utils util-linux 2>/dev/null || true)"
 key="$( (
-    echo "$kname $host_pkgs ${GUEST_MODULES[*]} ${CAN_UTILS[*]}"
+    echo "$kname $host_pkgs ${GUEST_MODULES[*]} ${CAN_UTILS[*]} ${HOST_TOOLS[*]}"
     cat "$VM_HARNESS_DIR/build-image.sh" "$VM_HARNESS_DIR/lib.sh" "$VM_HARNESS_DIR"/guest/*
 ) | sha256sum | cut -c1-16)"
 image="$VM_WORK/image/$key"
@@ -123,10 +125,12 @@ if [ ! -e "$image/.done" ]; then
         done <<<"$deps"
     done
 
-    # can-utils (dynamically linked) with the shared libraries ldd names, at the same paths.
-    for tool in "${CAN_UTILS[@]}"; do
+    # can-utils and util-linux tools (dynamically linked) with the shared libraries ldd names, at
+    # the same paths.
+    for tool in "${CAN_UTILS[@]}" "${HOST_TOOLS[@]}"; do
         src="$(command -v "$tool" || true)"
-        [ -n "$src" ] || die "can-utils '$tool' not found (apt-get install can-utils)"
+        [ -n "$src" ] || die "'$tool' not found (apt-get install can-utils util-linux)"
+        rm -f "$root/usr/bin/$tool" "$root/bin/$tool"
         cp "$src" "$root/usr/bin/$tool"
         for lib in $(ldd "$src" | grep -o '/[^ ]*'); do
             mkdir -p "$root$(dirname "$lib")"
@@ -136,6 +140,7 @@ if [ ! -e "$image/.done" ]; then
 
     install -m 0755 "$VM_HARNESS_DIR/guest/init.sh" "$root/init"
     install -m 0755 "$VM_HARNESS_DIR/guest/vm-vcan.sh" "$root/usr/bin/vm-vcan"
+    install -m 0755 "$VM_HARNESS_DIR/guest/vm-candump.sh" "$root/usr/bin/vm-candump"
     echo 'root:x:0:0:root:/root:/bin/sh' >"$root/etc/passwd"
     echo 'root:x:0:' >"$root/etc/group"
     echo '127.0.0.1 localhost' >"$root/etc/hosts"

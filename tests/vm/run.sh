@@ -3,7 +3,7 @@
 #
 # Usage: tests/vm/run.sh --script FILE [--bin DIR] [--out DIR] [--timeout S] [--boot-timeout S]
 #                        [--smp N] [--mem MB] [--env NAME=VALUE]...
-#   --script FILE   guest script, run by busybox `sh -eu` as root in /out (= $VM_OUT) after the
+#   --script FILE   guest script, run by busybox `sh -eu -o pipefail` as root in /out (= $VM_OUT) after the
 #                   modules are loaded, vcan0 is up and tmpfs is on /dev/shm and /tmp
 #   --bin DIR       files copied to the guest's /opt/spoolbench/bin (= $VM_BIN, first on PATH);
 #                   use static binaries (RUSTFLAGS="-C target-feature=+crt-static")

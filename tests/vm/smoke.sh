@@ -79,6 +79,7 @@ while read -r _ _ frame; do
 done < <(grep ' vcan0 123#' "$dump")
 [ "$seq" -eq "$probe_frames" ] || fail "probe: $seq frames of id 123 in the capture, sent $probe_frames"
 
+! grep -q DROPCOUNT "$out/guest.log" || fail "candump reported dropped frames: $(grep DROPCOUNT "$out/guest.log" | tail -n1)"
 total="$(wc -l <"$dump")"
 [ "$total" -eq $((2 + cangen_frames + probe_frames)) ] ||
     fail "capture has $total frames, expected $((2 + cangen_frames + probe_frames))"

@@ -60,7 +60,7 @@ tail -n +1 -f "$log" &
 tail_pid=$!
 # The guest-side limit (VM_SCRIPT_TIMEOUT_S from the host, a little below the host's) lets a hung
 # script still report its status and leave its files in /out.
-timeout "${VM_SCRIPT_TIMEOUT_S:-3600}" sh -eu /guest/script.sh > "$log" 2>&1 < /dev/null
+timeout "${VM_SCRIPT_TIMEOUT_S:-3600}" sh -eu -o pipefail /guest/script.sh > "$log" 2>&1 < /dev/null
 rc=$?
 [ "$rc" -ne 143 ] || echo "@@SPOOLBENCH-VM guest-timeout after ${VM_SCRIPT_TIMEOUT_S:-3600}s@@"
 sleep 1 # tail -f polls once a second: let it print the last lines
