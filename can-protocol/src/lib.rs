@@ -6,6 +6,7 @@ pub mod candump;
 pub mod codec;
 pub mod e2e;
 pub mod frame;
+pub mod fuzzing;
 pub mod scale;
 pub mod spec;
 

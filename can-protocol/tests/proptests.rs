@@ -214,3 +214,15 @@ proptest! {
         prop_assert_eq!(unwrap_cycle(reference, cycle as u8), cycle);
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(3000))]
+
+    /// The cargo-fuzz entry points, on the stable toolchain.
+    #[test]
+    fn fuzz_entry_points_hold(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
+        spoolbench_can::fuzzing::decode_frames(&bytes);
+        spoolbench_can::fuzzing::candump_lines(&bytes);
+        spoolbench_can::fuzzing::cannelloni_datagram(&bytes);
+    }
+}
