@@ -184,3 +184,92 @@ fn dropping_the_log_without_finish_leaves_a_readable_incomplete_file() {
     assert_eq!(file.cycles.len(), run.cycles.len());
     std::fs::remove_file(&path).ok();
 }
+
+#[test]
+fn a_core_command_maps_onto_a_cycle_record() {
+    use spoolbench_core::ipc::{command_flags, Command};
+    use spoolbench_daemon::mcap_log::CycleRecord;
+    let cmd = Command {
+        cycle: 1234,
+        pilot_v: 1.25,
+        enable: true,
+        flags: command_flags::STALE,
+        ref_pos_m: 0.004,
+        ref_vel_m_s: 0.002,
+        pos_m: 0.0041,
+        err_m: 0.004 - 0.0041,
+        est_vel_m_s: 0.5,
+        est_acc_m_s2: -2.0,
+        est_dist_m_s3: 17_000.0,
+        ..Command::SAFE
+    };
+    let period_s = 1.0 / 5000.0;
+    let c = CycleRecord::from_command(&cmd, period_s);
+    assert_eq!(c.cycle, 1234);
+    assert_eq!(c.t_s, 1234.0 * period_s);
+    assert_eq!(
+        c.error_m,
+        cmd.pos_m - cmd.ref_pos_m,
+        "metrics sign: y - x1d"
+    );
+    assert_eq!(c.error_m, -cmd.err_m);
+    assert_eq!(
+        (c.x2_hat_m_s, c.x3_hat_m_s2, c.x4_hat_m_s3),
+        (0.5, -2.0, 17_000.0)
+    );
+    assert!(c.stale && c.enabled);
+    assert!(c.true_disturbance_m_s3.is_nan());
+    assert_eq!(
+        c.disturbance_pair(),
+        None,
+        "no true D, no disturbance metric"
+    );
+    let safe = CycleRecord::from_command(&Command::SAFE, period_s);
+    assert!(!safe.stale && !safe.enabled);
+}
+
+#[test]
+fn core_statistics_map_onto_sparse_histograms() {
+    use spoolbench_core::ipc::CoreStats;
+    use spoolbench_core::rt::stats::{DurationHistogram, LoopStats};
+    use spoolbench_daemon::mcap_log::{HistogramKind, HistogramRecord};
+    let mut stats = LoopStats::new();
+    for ns in [1_000u64, 20_000, 20_100, 55_000, 1 << 30] {
+        stats.wake_latency.record(ns);
+    }
+    stats.exec.record(4_000);
+    let sample = CoreStats {
+        run_id: 7,
+        cycle: 99,
+        period_ns: 100_000,
+        rt_bits: 0,
+        final_sample: false,
+        stats,
+    };
+    let [wake, exec, rtt] = HistogramRecord::from_core_stats(42, &sample);
+    assert_eq!(
+        (wake.kind, exec.kind, rtt.kind),
+        (
+            HistogramKind::WakeLatency,
+            HistogramKind::Exec,
+            HistogramKind::FeedbackRoundTrip
+        )
+    );
+    assert_eq!((wake.t_monotonic_ns, wake.cycle), (42, 99));
+    assert_eq!(wake.total_count, 5);
+    assert_eq!(wake.counts.iter().sum::<u64>(), 5);
+    assert_eq!((wake.min_ns, wake.max_ns), (1_000, 1 << 30));
+    for ((&lo, &hi), &n) in wake
+        .bin_lower_ns
+        .iter()
+        .zip(&wake.bin_upper_ns)
+        .zip(&wake.counts)
+    {
+        assert!(lo < hi && n > 0);
+        let i = DurationHistogram::bucket_of(lo);
+        assert_eq!(sample.stats.wake_latency.buckets[i], n);
+    }
+    assert_eq!(rtt.total_count, 0);
+    assert!(rtt.counts.is_empty());
+    assert_eq!(rtt.min_ns, 0, "an empty histogram reports 0, not u64::MAX");
+}

@@ -124,11 +124,11 @@ impl RunFile {
     }
 
     /// The run's metrics from the `/control` messages alone, through the same accumulator the
-    /// simulation and the daemon use.
+    /// simulation and the daemon use (see [`CycleRecord::push_metrics`] for the one rule).
     pub fn recompute_metrics(&self) -> Metrics {
         let mut acc = MetricsAccumulator::new(self.transient_s());
         for c in &self.cycles {
-            acc.push(c.t_s, c.ref_position_m, c.position_m, c.disturbance_pair());
+            c.push_metrics(&mut acc);
         }
         acc.finish()
     }

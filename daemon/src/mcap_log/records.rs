@@ -7,7 +7,8 @@
 
 use std::collections::BTreeMap;
 
-use spoolbench_core::metrics::{Metrics, DEFAULT_TRANSIENT_S};
+use spoolbench_core::ipc::{command_flags, Command, CoreStats};
+use spoolbench_core::metrics::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
 use spoolbench_core::rt::stats::DurationHistogram;
 
 /// One control cycle of the core, as the daemon received it (`/control`).
@@ -42,6 +43,43 @@ pub struct CycleRecord {
 }
 
 impl CycleRecord {
+    /// The record of the core's command sample for cycle k. `t_s = k * period_s` exactly as the
+    /// offline simulation computes t_k; `error_m` is `position - reference` (the metrics' sign,
+    /// the opposite of `Command::err_m`); the true disturbance is unknown here (NaN: set it when
+    /// the plant emulator reports it).
+    pub fn from_command(cmd: &Command, period_s: f64) -> Self {
+        Self {
+            cycle: cmd.cycle,
+            t_s: cmd.cycle as f64 * period_s,
+            ref_position_m: cmd.ref_pos_m,
+            ref_velocity_m_s: cmd.ref_vel_m_s,
+            position_m: cmd.pos_m,
+            error_m: cmd.pos_m - cmd.ref_pos_m,
+            x2_hat_m_s: cmd.est_vel_m_s,
+            x3_hat_m_s2: cmd.est_acc_m_s2,
+            x4_hat_m_s3: cmd.est_dist_m_s3,
+            true_disturbance_m_s3: f64::NAN,
+            pilot_command_v: cmd.pilot_v,
+            enabled: cmd.enable,
+            stale: cmd.flags & command_flags::STALE != 0,
+        }
+    }
+
+    /// Adds this cycle to run metrics, the one rule shared by the daemon's live summary and
+    /// `spoolbench report`: a cycle without a measurement (stale, NaN position) is left out
+    /// (it is counted as stale instead); every other cycle counts, NaN or not.
+    pub fn push_metrics(&self, acc: &mut MetricsAccumulator) {
+        if self.stale && self.position_m.is_nan() {
+            return;
+        }
+        acc.push(
+            self.t_s,
+            self.ref_position_m,
+            self.position_m,
+            self.disturbance_pair(),
+        );
+    }
+
     /// The disturbance pair `(true D, D hat)` for [`spoolbench_core::metrics::MetricsAccumulator::push`]:
     /// present only when both are known (NaN is the "not available" marker of the core's
     /// `Estimates::NONE` and of `true_disturbance_m_s3`).
@@ -72,6 +110,24 @@ pub struct TimingRecord {
     pub overruns_total: u64,
     /// Cycles without fresh feedback since the start of the run.
     pub missed_feedback_total: u64,
+}
+
+impl TimingRecord {
+    /// The per-cycle timing carried by the core's command sample (a batch of one cycle),
+    /// stamped with the time the core sent it.
+    pub fn from_command(cmd: &Command) -> Self {
+        Self {
+            t_monotonic_ns: cmd.t_cmd_tx_ns,
+            cycle: cmd.cycle,
+            cycles_in_batch: 1,
+            wake_latency_ns: cmd.wake_latency_ns,
+            wake_latency_max_ns: cmd.wake_latency_ns,
+            exec_ns: cmd.exec_ns,
+            exec_max_ns: cmd.exec_ns,
+            overruns_total: cmd.overruns_total,
+            missed_feedback_total: cmd.missed_feedback_total,
+        }
+    }
 }
 
 /// What a histogram snapshot counts.
@@ -129,6 +185,18 @@ pub struct HistogramRecord {
 }
 
 impl HistogramRecord {
+    /// The three histograms of a core statistics sample (wake latency, execution time,
+    /// feedback round trip), stamped `t_monotonic_ns` (when the daemon received it).
+    pub fn from_core_stats(t_monotonic_ns: u64, stats: &CoreStats) -> [Self; 3] {
+        let s = &stats.stats;
+        [
+            (HistogramKind::WakeLatency, &s.wake_latency),
+            (HistogramKind::Exec, &s.exec),
+            (HistogramKind::FeedbackRoundTrip, &s.feedback_rtt),
+        ]
+        .map(|(kind, h)| Self::from_duration_histogram(t_monotonic_ns, stats.cycle, kind, h))
+    }
+
     /// A sparse snapshot of the core's fixed-bucket histogram (non-empty buckets only).
     pub fn from_duration_histogram(
         t_monotonic_ns: u64,

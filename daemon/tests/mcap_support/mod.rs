@@ -119,6 +119,8 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
         let y = r + 2e-6 * rng.next_f64() + 1e-5 * (-t_s * 20.0).exp();
         let d = 18_000.0 * (DIST_FREQ_RAD_S * t_s).sin();
         let stale = k % 997 == 500;
+        // A missed feedback: the core reports no position for the cycle (as `Command` does).
+        let y = if stale { f64::NAN } else { y };
         let c = CycleRecord {
             cycle: k,
             t_s,
@@ -134,7 +136,10 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             enabled: k > 3,
             stale,
         };
-        acc.push(c.t_s, c.ref_position_m, c.position_m, c.disturbance_pair());
+        // The documented rule: a cycle without a measurement stays out of the metrics.
+        if !(c.stale && c.position_m.is_nan()) {
+            acc.push(c.t_s, c.ref_position_m, c.position_m, c.disturbance_pair());
+        }
         run.cycles.push(c);
         if stale {
             missed += 1;
