@@ -26,7 +26,7 @@ pub fn temp_path(name: &str) -> PathBuf {
 }
 
 /// Small deterministic generator so that the data is not trivially regular.
-pub struct Lcg(u64);
+pub struct Lcg(pub u64);
 
 impl Lcg {
     pub fn next_f64(&mut self) -> f64 {
