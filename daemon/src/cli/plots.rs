@@ -167,13 +167,13 @@ fn tracking(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<()>
             finite_points(&r.outcome.trace, |s| s.pos_m * MM),
         ));
     }
-    let ref_range = range(pos[0].2.iter().map(|p| p.1));
-    let span = ref_range.end - ref_range.start;
-    // Keep a diverged spool from squashing the reference into a line.
+    // Keep a diverged spool from squashing the reference into a line: scale on the reference
+    // and the stable runs.
+    let scaled = scaling_runs(runs);
     let y_pos = range(
         pos.iter()
-            .flat_map(|s| s.2.iter().map(|p| p.1))
-            .map(|v| v.clamp(ref_range.start - span, ref_range.end + span)),
+            .filter(|s| s.0 == "reference" || scaled.iter().any(|r| r.summary.controller == s.0))
+            .flat_map(|s| s.2.iter().map(|p| p.1)),
     );
     panel(
         &top,
@@ -192,7 +192,6 @@ fn tracking(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<()>
             (name.clone(), colour(&name), points)
         })
         .collect();
-    let scaled = scaling_runs(runs);
     let y_err = range(
         err.iter()
             .filter(|s| scaled.iter().any(|r| r.summary.controller == s.0))

@@ -180,10 +180,12 @@ fn a_diverging_loop_stops_early_and_is_unstable() {
 #[test]
 fn config_loads_from_toml_and_names_bad_fields() {
     let cfg: SimConfig = toml::from_str(
-        "case = 2\nrate_hz = 2000.0\ndelay_periods = 1.0\n[true_params]\nbulk_modulus_pa = 4.9e8\n",
+        "case = 2\ncontroller = \"C2\"\nrate_hz = 2000.0\ndelay_periods = 1.0\n\
+         [true_params]\nbulk_modulus_pa = 4.9e8\n",
     )
     .unwrap();
     assert_eq!(cfg.case, Case::Two);
+    assert_eq!(cfg.controller, ControllerKind::C2);
     assert_eq!(cfg.true_params.bulk_modulus_pa, 4.9e8);
     assert_eq!(cfg.true_params.mass_kg, 1.05);
     assert_eq!(cfg.nominal_params, ValveParams::TABLE_2);
