@@ -30,6 +30,24 @@
 //! file only when it is complete, so after a SIGKILL every chunk on disk is whole and
 //! [`read_run`] reads them all and reports the file incomplete.
 
+//!
+//! # Using it from the daemon
+//!
+//! ```no_run
+//! # use spoolbench_daemon::mcap_log::*;
+//! # fn demo(cmd: &spoolbench_core::ipc::Command, summary: RunSummary) -> Result<(), LogError> {
+//! let mut meta = RunMetadata::new(RunInfo { case: 3, controller: "C1".into(), rate_hz: 5000.0,
+//!     delay_periods: 1.0, ..RunInfo::default() });
+//! meta.clock = ClockAnchor::now(); // better: both clocks read at the core's cycle 0
+//! let log = RunLog::create("run.mcap".as_ref(), &meta)?;
+//! let handle = log.handle(); // Clone into each tokio task; log_* never blocks
+//! handle.log_cycle(&CycleRecord::from_command(cmd, 1.0 / 5000.0));
+//! handle.log_timing(&TimingRecord::from_command(cmd));
+//! // ... frames, events, histograms; then, at the end (blocking: use spawn_blocking):
+//! let stats = log.finish(&summary)?;
+//! # Ok(()) }
+//! ```
+
 mod cdr;
 mod metadata;
 mod reader;
