@@ -204,7 +204,7 @@ pub struct CoreStats {
     /// Last cycle included.
     pub cycle: u64,
     pub period_ns: u64,
-    /// `RtReport::bits()`: bit 0 SCHED_FIFO, bit 1 mlockall, bit 2 affinity applied.
+    /// `RtReport::bits()`: bit 0 SCHED_FIFO, bit 1 mlockall, bit 2 affinity, bit 3 heap kept.
     pub rt_bits: u32,
     /// True for the sample published when the run ends.
     pub final_sample: bool,

@@ -4,8 +4,10 @@
 //!
 //! What the loop does per cycle, and nothing else: `clock_nanosleep(TIMER_ABSTIME)` to t_k,
 //! `clock_gettime` (vDSO, not a syscall), the iceoryx2 send/notify/receive calls, one `ppoll` +
-//! `Listener::try_wait` while waiting for feedback, the controller step, histogram updates. No
-//! allocation, lock, or log; all buffers (statistics included) exist before the first cycle.
+//! `Listener::try_wait` while waiting for feedback, the controller step, histogram updates. Our
+//! code makes no allocation, takes no lock and logs nothing; all buffers (statistics included)
+//! exist before the first cycle. iceoryx2 0.10 itself allocates and frees one small `Rc` per
+//! published sample (pinned by `tests/ipc_no_alloc.rs`; `rt::setup` keeps that off the kernel).
 
 pub mod core_loop;
 pub mod setup;

@@ -1,5 +1,11 @@
-//! Real-time setup of the calling thread: SCHED_FIFO priority, `mlockall`, CPU affinity and a
-//! prefaulted stack. Whatever is not permitted is reported (once, loudly) and the core runs anyway.
+//! Real-time setup of the calling thread: SCHED_FIFO priority, `mlockall`, a heap that never goes
+//! back to the kernel, CPU affinity and a prefaulted stack. Whatever is not permitted is reported
+//! (once, loudly) and the core runs anyway.
+//!
+//! Why the heap setting: iceoryx2 0.10 allocates and frees one small `Rc` per published sample
+//! (see `tests/ipc_no_alloc.rs`). glibc serves that pair from the thread's tcache without a lock;
+//! `M_TRIM_THRESHOLD = -1` and `M_MMAP_MAX = 0` make sure free/malloc never call `brk`/`munmap`/
+//! `mmap`, so the pair is neither a syscall nor (with `mlockall`) a page fault.
 
 use std::fmt;
 
@@ -10,7 +16,8 @@ pub struct RtConfig {
     pub fifo_priority: Option<i32>,
     /// Pin the thread to this CPU (None: leave the affinity alone).
     pub cpu: Option<usize>,
-    /// `mlockall(MCL_CURRENT | MCL_FUTURE)` so that no page fault happens in the loop.
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)` so that no page fault happens in the loop, and the
+    /// glibc heap kept (no trimming, no mmap'd chunks) so that malloc/free make no syscall.
     pub lock_memory: bool,
     /// Bytes of stack touched once up front so that its pages are resident (and locked).
     pub prefault_stack_bytes: usize,
@@ -51,6 +58,8 @@ impl Outcome {
 pub struct RtReport {
     pub sched_fifo: Outcome,
     pub mlockall: Outcome,
+    /// mallopt(M_TRIM_THRESHOLD = -1, M_MMAP_MAX = 0).
+    pub heap_kept: Outcome,
     pub affinity: Outcome,
     pub stack_prefault_bytes: usize,
 }
@@ -58,15 +67,19 @@ pub struct RtReport {
 impl RtReport {
     /// True when every requested step was applied.
     pub fn fully_real_time(&self) -> bool {
-        !(self.sched_fifo.is_failed() || self.mlockall.is_failed() || self.affinity.is_failed())
+        !(self.sched_fifo.is_failed()
+            || self.mlockall.is_failed()
+            || self.heap_kept.is_failed()
+            || self.affinity.is_failed())
     }
 
-    /// Bit mask for the `CoreStats` sample: bit 0 SCHED_FIFO, bit 1 mlockall, bit 2 affinity
-    /// (set when applied).
+    /// Bit mask for the `CoreStats` sample: bit 0 SCHED_FIFO, bit 1 mlockall, bit 2 affinity,
+    /// bit 3 heap kept (set when applied).
     pub fn bits(&self) -> u32 {
         (self.sched_fifo == Outcome::Applied) as u32
             | ((self.mlockall == Outcome::Applied) as u32) << 1
             | ((self.affinity == Outcome::Applied) as u32) << 2
+            | ((self.heap_kept == Outcome::Applied) as u32) << 3
     }
 
     /// Writes one loud warning block to stderr if anything requested failed; nothing otherwise.
@@ -88,6 +101,7 @@ impl fmt::Display for RtReport {
         };
         writeln!(f, "  SCHED_FIFO : {}", show(&self.sched_fifo))?;
         writeln!(f, "  mlockall   : {}", show(&self.mlockall))?;
+        writeln!(f, "  heap kept  : {}", show(&self.heap_kept))?;
         writeln!(f, "  affinity   : {}", show(&self.affinity))?;
         write!(
             f,
@@ -111,6 +125,12 @@ pub fn apply(cfg: &RtConfig) -> RtReport {
         } else {
             Outcome::Failed(os_error("mlockall(MCL_CURRENT|MCL_FUTURE)"))
         }
+    } else {
+        Outcome::NotRequested
+    };
+
+    let heap_kept = if cfg.lock_memory {
+        keep_heap()
     } else {
         Outcome::NotRequested
     };
@@ -161,9 +181,28 @@ pub fn apply(cfg: &RtConfig) -> RtReport {
     RtReport {
         sched_fifo,
         mlockall,
+        heap_kept,
         affinity,
         stack_prefault_bytes: cfg.prefault_stack_bytes,
     }
+}
+
+#[cfg(target_env = "gnu")]
+fn keep_heap() -> Outcome {
+    // SAFETY: mallopt only changes allocator parameters; it returns 1 on success.
+    let ok = unsafe {
+        libc::mallopt(libc::M_TRIM_THRESHOLD, -1) == 1 && libc::mallopt(libc::M_MMAP_MAX, 0) == 1
+    };
+    if ok {
+        Outcome::Applied
+    } else {
+        Outcome::Failed("mallopt(M_TRIM_THRESHOLD/M_MMAP_MAX) returned 0".into())
+    }
+}
+
+#[cfg(not(target_env = "gnu"))]
+fn keep_heap() -> Outcome {
+    Outcome::Failed("not glibc: heap trimming cannot be disabled".into())
 }
 
 /// Touches `bytes` of stack below the current frame so the pages are mapped (and locked when
@@ -204,6 +243,7 @@ mod tests {
         assert!(report.sched_fifo.is_failed());
         assert!(report.affinity.is_failed());
         assert_eq!(report.mlockall, Outcome::NotRequested);
+        assert_eq!(report.heap_kept, Outcome::NotRequested);
         assert!(!report.fully_real_time());
         assert_eq!(report.bits(), 0);
     }
