@@ -50,7 +50,7 @@ else
         awk '/Depends: linux-image-[0-9]/ { print $2; exit }')"
     [ -n "$kpkg" ] || die "apt-cache cannot resolve linux-image-amd64 (run 'apt-get update' first)"
     kver="$(timeout 60 apt-cache policy "$kpkg" | awk '/Candidate:/ { print $2; exit }')"
-    [ -n "$kver" ] && [ "$kver" != "(none)" ] || die "apt has no candidate version for $kpkg"
+    if [ -z "$kver" ] || [ "$kver" = "(none)" ]; then die "apt has no candidate version for $kpkg"; fi
     kdeb="$(ls "$VM_WORK/cache/${kpkg}_${kver//:/%3a}_"*.deb 2>/dev/null | head -n1 || true)"
     if [ -z "$kdeb" ]; then
         log "downloading $kpkg=$kver"

@@ -3,6 +3,7 @@
 
 VM_HARNESS_DIR="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 REPO_ROOT="$(cd "$VM_HARNESS_DIR/../.." && pwd)"
+# shellcheck disable=SC2034 # VM_WORK and VM_DEFAULT_KERNEL_ARGS are used by the sourcing scripts
 # Everything downloaded or built lives here so that re-runs are fast; override to share a cache.
 VM_WORK="${SPOOLBENCH_VM_WORK:-$REPO_ROOT/target/vm}"
 
@@ -10,6 +11,7 @@ VM_WORK="${SPOOLBENCH_VM_WORK:-$REPO_ROOT/target/vm}"
 # kernel finds the vCPUs' TSCs "unsynchronised" and falls back to the emulated HPET, which makes
 # every clock_gettime a ~1 us trip into qemu instead of a ~0.1 us vDSO read; qemu's TCG TSC is
 # derived from one host clock, so it is in fact monotonic across vCPUs.
+# shellcheck disable=SC2034
 VM_DEFAULT_KERNEL_ARGS="${SPOOLBENCH_VM_KERNEL_ARGS:-tsc=reliable}"
 
 log() { printf '[vm %(%H:%M:%S)T] %s\n' -1 "$*" >&2; }

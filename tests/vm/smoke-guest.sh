@@ -1,4 +1,5 @@
 # Guest half of tests/vm/smoke.sh (busybox sh -eu -o pipefail, cwd /out): candump -l on vcan0 beside
+# shellcheck shell=sh
 # cansend/cangen and the static probe (SocketCAN + tokio, iceoryx2, timers); the host checks the
 # candump log. Expects PROBE_FRAMES and CANGEN_FRAMES in the environment (set by smoke.sh).
 

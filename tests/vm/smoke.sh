@@ -58,6 +58,7 @@ bad="$(grep -cvE '^\([0-9]+\.[0-9]{6}\) vcan0 [0-9A-F]{3,8}#[0-9A-F]*$' "$dump" 
 
 # cangen -I 200 -L 8 -D i: fixed id, 8 bytes holding the frame counter as a little-endian integer.
 # le32 VAR N: VAR = N as 4 little-endian hex bytes (printf -v: no subshell per frame).
+lo="" hi=""
 le32() { printf -v "$1" '%02X%02X%02X%02X' $(($2 & 255)) $((($2 >> 8) & 255)) $((($2 >> 16) & 255)) $((($2 >> 24) & 255)); }
 n=0
 while read -r _ _ frame; do

@@ -1,4 +1,5 @@
 #!/bin/busybox sh
+# shellcheck shell=dash
 # PID 1 of the spoolbench test VM: mounts, loads the CAN modules, creates vcan0, runs the guest
 # script given by the host, reports its exit status on the console and powers the VM off.
 # The host (tests/vm/run.sh) parses the @@SPOOLBENCH-VM ...@@ markers printed here.
@@ -47,11 +48,12 @@ vm-vcan vcan0 || fail "create vcan0"
 # The host shares its output directory as 9p tag "out".
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 out /out || fail "mount 9p out"
 
+# shellcheck source=/dev/null
 [ -r /guest/env ] && . /guest/env
 export VM_OUT=/out VM_BIN=/opt/spoolbench/bin VM_GUEST=/guest
 
 echo "@@SPOOLBENCH-VM guest-start uptime=$(cut -d' ' -f1 /proc/uptime)@@"
-cd /out
+cd /out || fail "cd /out"
 # The script's output goes to a tmpfs file that `tail -f` mirrors to the console. No pipe: a
 # background process the script leaves behind would hold a pipe open and hang PID 1 forever.
 log=/tmp/.guest.log
