@@ -25,6 +25,35 @@
 //! clean up dead nodes when they open their ports, so a killed process never blocks the next
 //! start; the daemon also detects a silent core with [`DaemonPorts::wait`]'s timeout and
 //! [`DaemonPorts::check_core`].
+//!
+//! The daemon side, on a dedicated std thread (the ports are not `Send`: create them there):
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use spoolbench_core::ipc::{command_flags, CoreLiveness, DaemonPorts, Feedback};
+//!
+//! let mut ports = DaemonPorts::open("bench0")?;
+//! loop {
+//!     let wake = ports.wait(Duration::from_millis(20))?;
+//!     while let Some(cs) = ports.recv_cycle_start()? {
+//!         // send Sync(cs.cycle) on the bus; when ValveFeedback(cs.cycle) arrives:
+//!         ports.send_feedback(Feedback { cycle: cs.cycle, position_m: 0.0, ..Feedback::default() })?;
+//!     }
+//!     while let Some(cmd) = ports.recv_command()? {
+//!         // PilotCommand(cmd.cycle) with cmd.pilot_v / cmd.enable; log it
+//!         if cmd.flags & command_flags::FINAL != 0 { /* run over: valve to safe state */ }
+//!     }
+//!     while let Some(_stats) = ports.recv_stats()? { /* to the MCAP log */ }
+//!     // a core that stops answering (hung, or dead) gets the valve put in its safe state;
+//!     // check_core tells the two apart for the log (and removes a dead core's remains)
+//!     let silent = ports.core_silent_for().is_some_and(|d| d > Duration::from_millis(50));
+//!     if wake.core_died || silent {
+//!         let why = ports.check_core()?; // Alive: hung; Died/Absent: gone
+//!         # let _ = why == CoreLiveness::Alive;
+//!     }
+//! }
+//! # Ok::<(), spoolbench_core::ipc::IpcError>(())
+//! ```
 
 use core::time::Duration;
 use std::os::fd::RawFd;
