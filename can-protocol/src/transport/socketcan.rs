@@ -105,8 +105,90 @@ pub fn is_queue_full(e: &io::Error) -> bool {
 pub struct SocketCanTransport {
     socket: socketcan::tokio::CanFdSocket,
     interface: String,
+    tx: LatestWinsTx,
+    counters: Arc<TransportCounters>,
+}
+
+/// The latest-value-wins send logic, separate from the socket so tests can drive it with a
+/// writer that reports a full queue.
+#[derive(Debug)]
+pub struct LatestWinsTx {
     pending: Box<PendingSlots>,
     counters: Arc<TransportCounters>,
+}
+
+impl LatestWinsTx {
+    /// Counts into `counters`.
+    pub fn new(counters: Arc<TransportCounters>) -> Self {
+        Self {
+            pending: Box::default(),
+            counters,
+        }
+    }
+
+    /// Frames waiting.
+    pub fn pending(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// Writes parked frames (lowest identifier first) until `write` reports a full queue.
+    pub fn flush(
+        &mut self,
+        mut write: impl FnMut(&CanFrame) -> io::Result<()>,
+    ) -> Result<(), TransportError> {
+        while let Some(frame) = self.pending.take_first() {
+            match write(&frame) {
+                Ok(()) => TransportCounters::add(&self.counters.sent, 1),
+                Err(e) if is_queue_full(&e) => {
+                    self.pending.restore(frame);
+                    return Ok(());
+                }
+                Err(e) => return Err(TransportError::Send(e)),
+            }
+        }
+        Ok(())
+    }
+
+    /// Flushes, then writes `frame` or parks it (replacing an older frame of its identifier).
+    pub fn send(
+        &mut self,
+        frame: &CanFrame,
+        mut write: impl FnMut(&CanFrame) -> io::Result<()>,
+    ) -> Result<(), TransportError> {
+        self.flush(&mut write)?;
+        if self.pending.contains_id_of(frame) {
+            // An older frame of this identifier still waits: the new one replaces it rather
+            // than queueing behind it.
+            self.park(*frame);
+            return Ok(());
+        }
+        match write(frame) {
+            Ok(()) => {
+                TransportCounters::add(&self.counters.sent, 1);
+                Ok(())
+            }
+            Err(e) if is_queue_full(&e) => {
+                self.park(*frame);
+                Ok(())
+            }
+            Err(e) => Err(TransportError::Send(e)),
+        }
+    }
+
+    fn park(&mut self, frame: CanFrame) {
+        match self.pending.park(frame) {
+            Parked::New => TransportCounters::add(&self.counters.deferred, 1),
+            Parked::Replaced | Parked::Full => {
+                TransportCounters::add(&self.counters.dropped_latest_wins, 1)
+            }
+        }
+    }
+}
+
+fn write_now(socket: &socketcan::tokio::CanFdSocket, frame: &CanFrame) -> io::Result<()> {
+    let any = socketcan::CanAnyFrame::try_from(frame)
+        .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+    socket.try_write_frame(&any)
 }
 
 fn open_hint(e: &io::Error) -> &'static str {
@@ -142,11 +224,12 @@ impl SocketCanTransport {
             .set_error_filter_accept_all()
             .and_then(|()| socket.set_recv_timestamp(true))
             .map_err(fail)?;
+        let counters: Arc<TransportCounters> = Arc::default();
         Ok(Self {
             socket,
             interface: interface.to_owned(),
-            pending: Box::default(),
-            counters: Arc::default(),
+            tx: LatestWinsTx::new(Arc::clone(&counters)),
+            counters,
         })
     }
 
@@ -157,38 +240,12 @@ impl SocketCanTransport {
 
     /// Frames waiting for room in the TX queue.
     pub fn pending(&self) -> usize {
-        self.pending.len()
+        self.tx.pending()
     }
 
-    fn try_write(&self, frame: &CanFrame) -> Result<(), TransportError> {
-        let any = socketcan::CanAnyFrame::try_from(frame)?;
-        self.socket
-            .try_write_frame(&any)
-            .map_err(TransportError::Send)
-    }
-
-    /// Writes parked frames until the queue is full again or none is left.
     fn flush_pending(&mut self) -> Result<(), TransportError> {
-        while let Some(frame) = self.pending.take_first() {
-            match self.try_write(&frame) {
-                Ok(()) => TransportCounters::add(&self.counters.sent, 1),
-                Err(TransportError::Send(e)) if is_queue_full(&e) => {
-                    self.pending.restore(frame);
-                    return Ok(());
-                }
-                Err(e) => return Err(e),
-            }
-        }
-        Ok(())
-    }
-
-    fn park(&mut self, frame: CanFrame) {
-        match self.pending.park(frame) {
-            Parked::New => TransportCounters::add(&self.counters.deferred, 1),
-            Parked::Replaced | Parked::Full => {
-                TransportCounters::add(&self.counters.dropped_latest_wins, 1)
-            }
-        }
+        let socket = &self.socket;
+        self.tx.flush(|f| write_now(socket, f))
     }
 
     fn deliver(
@@ -222,29 +279,13 @@ impl SocketCanTransport {
 
 impl CanTransport for SocketCanTransport {
     async fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
-        self.flush_pending()?;
-        if self.pending.contains_id_of(frame) {
-            // An older frame of this identifier still waits: the new one replaces it rather
-            // than queueing behind it.
-            self.park(*frame);
-            return Ok(());
-        }
-        match self.try_write(frame) {
-            Ok(()) => {
-                TransportCounters::add(&self.counters.sent, 1);
-                Ok(())
-            }
-            Err(TransportError::Send(e)) if is_queue_full(&e) => {
-                self.park(*frame);
-                Ok(())
-            }
-            Err(e) => Err(e),
-        }
+        let socket = &self.socket;
+        self.tx.send(frame, |f| write_now(socket, f))
     }
 
     async fn recv(&mut self) -> Result<Received, TransportError> {
         loop {
-            let result = if self.pending.is_empty() {
+            let result = if self.tx.pending() == 0 {
                 self.socket.read_frame_with_timestamps().await
             } else {
                 let read = tokio::select! {
@@ -309,6 +350,51 @@ mod tests {
         }
         assert_eq!(p.park(frame(0x700, 0)), Parked::Full);
         assert_eq!(p.park(frame(3, 1)), Parked::Replaced);
+    }
+
+    #[test]
+    fn a_full_queue_never_sends_stale_commands() {
+        let counters: Arc<TransportCounters> = Arc::default();
+        let mut tx = LatestWinsTx::new(Arc::clone(&counters));
+        let mut wire: Vec<CanFrame> = Vec::new();
+        let mut full = true;
+        let write = |f: &CanFrame, full: bool, wire: &mut Vec<CanFrame>| {
+            if full {
+                Err(io::Error::from_raw_os_error(libc::ENOBUFS))
+            } else {
+                wire.push(*f);
+                Ok(())
+            }
+        };
+        // Queue full: commands 1..=5 of 0x201 and one Sync; only the newest of each survives.
+        for value in 1..=5u8 {
+            tx.send(&frame(0x201, value), |f| write(f, full, &mut wire))
+                .unwrap();
+        }
+        tx.send(&frame(0x080, 9), |f| write(f, full, &mut wire))
+            .unwrap();
+        assert!(wire.is_empty());
+        assert_eq!(tx.pending(), 2);
+        let c = counters.snapshot();
+        assert_eq!((c.deferred, c.dropped_latest_wins, c.sent), (2, 4, 0));
+        // Room again: the next send flushes the parked frames first, in priority order, then
+        // its own frame; the stale values 1..=4 never reach the wire.
+        full = false;
+        tx.send(&frame(0x181, 7), |f| write(f, full, &mut wire))
+            .unwrap();
+        assert_eq!(
+            wire,
+            vec![frame(0x080, 9), frame(0x201, 5), frame(0x181, 7)]
+        );
+        assert_eq!(counters.snapshot().sent, 3);
+        // Other errors are reported, not parked.
+        let err = tx
+            .send(&frame(0x1, 0), |_| {
+                Err(io::Error::from_raw_os_error(libc::ENETDOWN))
+            })
+            .unwrap_err();
+        assert!(matches!(err, TransportError::Send(_)));
+        assert_eq!(tx.pending(), 0);
     }
 
     #[test]
