@@ -70,13 +70,13 @@ impl Case {
 
     /// Simulated duration, s. Cases 1-3: 10 s (two periods of the case 2 triangle, 2.5 of the
     /// case 3 sine, and case 1's envelope is fully open after 6 s); the paper's figures do not
-    /// give their time axes. Case 4: 20 s, not the formula's 50 s: the hold after 10.1 s is
-    /// regulation against the 2 s-periodic d2, and its error repeats every 2 s (the longer run
-    /// changes the metrics by nothing but costs 2.5x the time; `--duration 50` runs it).
+    /// give their time axes. Case 4: 50 s, the end of the formula's last piece. (After 10.1 s
+    /// case 4 is regulation against the 2 s-periodic d2: a 20 s run gives the same max and
+    /// disturbance errors and an RMS within 0.03 points, for 40 % of the time.)
     pub fn default_duration_s(self) -> f64 {
         match self {
             Case::One | Case::Two | Case::Three => 10.0,
-            Case::Four => 20.0,
+            Case::Four => 50.0,
         }
     }
 }

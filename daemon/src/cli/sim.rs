@@ -31,7 +31,7 @@ pub struct Args {
     /// Actuation delay(s), in control periods within [0, 1] [default: the config's, 0].
     #[arg(long, value_delimiter = ',')]
     pub delay: Vec<f64>,
-    /// Simulated time per run, s [default: per case, 10 s for cases 1-3 and 20 s for case 4].
+    /// Simulated time per run, s [default: per case, 10 s for cases 1-3 and 50 s for case 4].
     #[arg(long)]
     pub duration: Option<f64>,
     /// Output format.
@@ -51,8 +51,13 @@ pub struct Args {
 /// How results are printed on stdout.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Format {
+    /// One line per run, the paper's numbers beside ours.
     Table,
+    /// One JSON array of `RunSummary` objects.
     Json,
+    /// A Markdown table, one row per (rate, delay, case) and one column per controller
+    /// (docs/reproduction.md is made of these).
+    Markdown,
 }
 
 /// One run of the grid (the controller is `cfg.controller`).
@@ -95,6 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             writeln!(out)?;
         }
         Format::Table => print_table(&mut out, &results)?,
+        Format::Markdown => print_markdown(&mut out, &results)?,
     }
     if let Some(dir) = &args.plots {
         let written = plots::write_all(dir, &results)?;
@@ -303,6 +309,86 @@ fn print_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<(
         out,
         "max_err% = 100 max|y - x1d| / max|x1d|, rms likewise, dist_err% = 100 max|D^ - D| / max|D|, \
          all over t >= transient (0.1 s); paper: Section 4 and Conclusions."
+    )?;
+    Ok(())
+}
+
+/// `max_err% / dist_err%` per cell, `**UNSTABLE**` where the run is; the paper's value in
+/// brackets at 10 kHz without delay (the paper's setting).
+fn print_markdown(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<()> {
+    let mut controllers: Vec<&str> = Vec::new();
+    for r in results {
+        if !controllers.contains(&r.summary.controller.as_str()) {
+            controllers.push(&r.summary.controller);
+        }
+    }
+    write!(out, "| rate (Hz) | delay (periods) | case |")?;
+    for c in &controllers {
+        write!(out, " {c} |")?;
+    }
+    writeln!(out)?;
+    write!(out, "|---:|---:|---:|")?;
+    for _ in &controllers {
+        write!(out, "---|")?;
+    }
+    writeln!(out)?;
+    let mut rows: Vec<(u64, u64, u8)> = Vec::new();
+    for r in results {
+        let key = (
+            r.summary.rate_hz.to_bits(),
+            r.summary.delay_periods.to_bits(),
+            r.summary.case,
+        );
+        if !rows.contains(&key) {
+            rows.push(key);
+        }
+    }
+    for (rate_bits, delay_bits, case) in rows {
+        let (rate_hz, delay) = (f64::from_bits(rate_bits), f64::from_bits(delay_bits));
+        write!(out, "| {rate_hz} | {delay} | {case} |")?;
+        for c in &controllers {
+            let cell = results.iter().find(|r| {
+                r.summary.rate_hz.to_bits() == rate_bits
+                    && r.summary.delay_periods.to_bits() == delay_bits
+                    && r.summary.case == case
+                    && r.summary.controller == *c
+            });
+            let text = match cell {
+                None => String::new(),
+                Some(r) => {
+                    let s = &r.summary;
+                    let mut t = if s.stable {
+                        pct(Some(s.max_err_pct))
+                    } else {
+                        format!("**UNSTABLE** ({})", pct(Some(s.max_err_pct)))
+                    };
+                    if let Some(d) = s.dist_est_err_pct {
+                        t.push_str(&format!(" / {d:.1}"));
+                    }
+                    let paper_setting = rate_hz == 10_000.0 && delay == 0.0;
+                    if let (true, Some(p)) =
+                        (paper_setting, paper_result(r.job.cfg.case, &s.controller))
+                    {
+                        let max = if p.stable {
+                            pct(p.max_err_pct)
+                        } else {
+                            "unstable".into()
+                        };
+                        match p.dist_est_err_pct {
+                            Some(d) => t.push_str(&format!(" [paper {max} / {d}]")),
+                            None => t.push_str(&format!(" [paper {max}]")),
+                        }
+                    }
+                    t
+                }
+            };
+            write!(out, " {text} |")?;
+        }
+        writeln!(out)?;
+    }
+    writeln!(
+        out,
+        "\nCells: max tracking error % / disturbance-estimation error % (C3 has no observer)."
     )?;
     Ok(())
 }

@@ -1,0 +1,107 @@
+//! `spoolbench sim` end to end: the JSON shape, the plots, and errors that name the bad flag.
+
+use std::process::Command;
+
+fn spoolbench() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_spoolbench"))
+}
+
+#[test]
+fn json_is_one_array_of_rows_with_exactly_the_agreed_keys() {
+    let out = spoolbench()
+        .args([
+            "sim",
+            "--case",
+            "3",
+            "--controller",
+            "C1,C3",
+            "--rate",
+            "2000,10000",
+            "--duration",
+            "0.3",
+            "--format",
+            "json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    let mut keys: Vec<&str> = rows[0]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    keys.sort_unstable();
+    assert_eq!(
+        keys,
+        [
+            "case",
+            "controller",
+            "delay_periods",
+            "dist_est_err_pct",
+            "max_abs_err_m",
+            "max_err_pct",
+            "rate_hz",
+            "rms_err_pct",
+            "stable"
+        ]
+    );
+    for row in rows {
+        assert_eq!(row["case"], 3);
+        assert_eq!(row["delay_periods"], 0.0);
+        assert!(row["max_err_pct"].as_f64().unwrap() > 0.0);
+        match row["controller"].as_str().unwrap() {
+            "C1" => assert!(row["dist_est_err_pct"].as_f64().is_some()),
+            "C3" => assert!(row["dist_est_err_pct"].is_null()),
+            other => panic!("unexpected controller {other}"),
+        }
+    }
+    assert_eq!(rows[0]["rate_hz"], 2000.0);
+    assert_eq!(rows[3]["rate_hz"], 10000.0);
+}
+
+#[test]
+fn plots_are_written_as_svg() {
+    let dir = std::env::temp_dir().join(format!("spoolbench-plots-{}", std::process::id()));
+    let out = spoolbench()
+        .args(["sim", "--case", "2", "--duration", "0.2", "--plots"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8(out.stdout).unwrap();
+    assert!(table.contains("paper_max"), "{table}");
+    for name in [
+        "case2_10000Hz_delay0_tracking.svg",
+        "case2_10000Hz_delay0_disturbance.svg",
+    ] {
+        let svg = std::fs::read_to_string(dir.join(name)).unwrap();
+        assert!(
+            svg.starts_with("<svg") && svg.contains("polyline"),
+            "{name}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_arguments_fail_naming_what_was_wrong() {
+    let out = spoolbench().args(["sim", "--case", "5"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--case 5"), "{err}");
+    let out = spoolbench().args(["sim", "--delay", "2"]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("delay_periods"));
+}
