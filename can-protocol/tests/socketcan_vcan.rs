@@ -1,0 +1,164 @@
+//! SocketCAN transport on a real (virtual) bus: runs when `SPOOLBENCH_CAN_IFACE` names an
+//! interface that is up, e.g. inside the tests/vm VM (`can-protocol/tests/vm/run-socketcan.sh`).
+//! On the host, whose kernel has no AF_CAN, each test prints "skipped" and returns.
+
+use spoolbench_can::codec::{
+    Decoder, Encoder, Message, PilotCommand, Sync, ValveFeedback, ValveState,
+};
+use spoolbench_can::frame::{CanFrame, CanId};
+use spoolbench_can::transport::{
+    err_class, realtime_ns, AnyTransport, BusEvent, CanTransport, Received, SocketCanTransport,
+};
+use std::time::Duration;
+use tokio::time::timeout;
+
+fn iface() -> Option<String> {
+    match std::env::var("SPOOLBENCH_CAN_IFACE") {
+        Ok(name) if !name.is_empty() => Some(name),
+        _ => {
+            println!("skipped: set SPOOLBENCH_CAN_IFACE=vcan0 (needs a kernel with SocketCAN)");
+            None
+        }
+    }
+}
+
+async fn next(t: &mut impl CanTransport) -> Received {
+    timeout(Duration::from_secs(5), t.recv())
+        .await
+        .expect("a frame within 5 s")
+        .expect("recv succeeds")
+}
+
+#[tokio::test]
+async fn frames_cross_the_bus_with_kernel_timestamps() {
+    let Some(name) = iface() else { return };
+    let mut a = SocketCanTransport::open(&name).unwrap();
+    let mut b = SocketCanTransport::open(&name).unwrap();
+    assert_eq!(b.has_bit_timing(), !name.starts_with("vcan"));
+    let frames = [
+        CanFrame::new_data(CanId::Standard(0x123), &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap(),
+        CanFrame::new_data(CanId::Standard(0x7FF), &[]).unwrap(),
+        CanFrame::new_data(CanId::Extended(0x1ABC_DEF0), &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap(),
+        CanFrame::new_remote(CanId::Standard(0x104), 4).unwrap(),
+    ];
+    let before = realtime_ns();
+    for f in &frames {
+        a.send(f).await.unwrap();
+        match next(&mut b).await {
+            Received::Frame { frame, rx_time_ns } => {
+                assert_eq!(frame, *f);
+                assert!(
+                    rx_time_ns >= before && rx_time_ns <= realtime_ns(),
+                    "{rx_time_ns}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+    let (sa, sb) = (a.counters().snapshot(), b.counters().snapshot());
+    assert_eq!(sa.sent, frames.len() as u64);
+    assert_eq!(sb.received, frames.len() as u64);
+    // Our own frames do not come back to the sender (recv_own_msgs is off).
+    assert!(timeout(Duration::from_millis(100), a.recv()).await.is_err());
+}
+
+#[tokio::test]
+async fn a_bench_cycle_over_socketcan() {
+    let Some(name) = iface() else { return };
+    let url = format!("socketcan:{name}");
+    let mut bench = AnyTransport::open(&url).await.unwrap();
+    let mut valve = AnyTransport::open(&url).await.unwrap();
+    let (mut be, mut bd, mut ve, mut vd) = (
+        Encoder::new(),
+        Decoder::new(),
+        Encoder::new(),
+        Decoder::new(),
+    );
+    for cycle in 0u32..300 {
+        bench
+            .send(&be.encode(&Message::Sync(Sync { cycle })).unwrap())
+            .await
+            .unwrap();
+        let Received::Frame { frame, .. } = next(&mut valve).await else {
+            panic!()
+        };
+        assert_eq!(vd.decode(&frame).unwrap(), Message::Sync(Sync { cycle }));
+        let fb = ValveFeedback::new(cycle, ValveState::Active, 1e-7 * f64::from(cycle)).unwrap();
+        valve
+            .send(&ve.encode(&Message::ValveFeedback(fb)).unwrap())
+            .await
+            .unwrap();
+        let Received::Frame { frame, .. } = next(&mut bench).await else {
+            panic!()
+        };
+        assert_eq!(bd.decode(&frame).unwrap(), Message::ValveFeedback(fb));
+        let cmd = PilotCommand::new(cycle, true, 0.001 * f64::from(cycle)).unwrap();
+        bench
+            .send(&be.encode(&Message::PilotCommand(cmd)).unwrap())
+            .await
+            .unwrap();
+        let Received::Frame { frame, .. } = next(&mut valve).await else {
+            panic!()
+        };
+        assert_eq!(vd.decode(&frame).unwrap(), Message::PilotCommand(cmd));
+    }
+}
+
+#[tokio::test]
+async fn error_frames_arrive_as_bus_events() {
+    let Some(name) = iface() else { return };
+    let mut a = SocketCanTransport::open(&name).unwrap();
+    let mut b = SocketCanTransport::open(&name).unwrap();
+    // vcan delivers a frame with CAN_ERR_FLAG to sockets whose error mask matches, which is how
+    // a controller's error reports look to an application.
+    let busoff = CanFrame::new_error(err_class::BUSOFF, [0; 8]);
+    let passive = CanFrame::new_error(
+        err_class::CRTL,
+        [0, err_class::CRTL_TX_PASSIVE, 0, 0, 0, 0, 0, 0],
+    );
+    for (f, want) in [
+        (busoff, BusEvent::BusOff),
+        (passive, BusEvent::ErrorPassive),
+    ] {
+        a.send(&f).await.unwrap();
+        match next(&mut b).await {
+            Received::Event {
+                event, error_frame, ..
+            } => {
+                assert_eq!(event, want);
+                assert_eq!(error_frame, f);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}
+
+#[tokio::test]
+async fn a_missing_interface_is_named() {
+    let Some(_) = iface() else { return };
+    let err = SocketCanTransport::open("sbnone0").unwrap_err().to_string();
+    assert!(err.contains("no such interface"), "{err}");
+}
+
+#[tokio::test]
+async fn fd_frames_cross_when_the_interface_is_fd() {
+    let Some(name) = iface() else { return };
+    if std::env::var("SPOOLBENCH_CAN_FD").as_deref() != Ok("1") {
+        println!("skipped: set SPOOLBENCH_CAN_FD=1 when {name} has the CAN FD MTU (72)");
+        return;
+    }
+    let mut a = SocketCanTransport::open(&name).unwrap();
+    let mut b = SocketCanTransport::open(&name).unwrap();
+    let data: Vec<u8> = (0..64).collect();
+    for f in [
+        CanFrame::new_fd(CanId::Standard(0x120), &data[..12], true, false).unwrap(),
+        CanFrame::new_fd(CanId::Extended(0x1234_5678), &data, false, true).unwrap(),
+        CanFrame::new_data(CanId::Standard(0x121), &data[..8]).unwrap(),
+    ] {
+        a.send(&f).await.unwrap();
+        match next(&mut b).await {
+            Received::Frame { frame, .. } => assert_eq!(frame, f),
+            other => panic!("{other:?}"),
+        }
+    }
+}
