@@ -160,6 +160,8 @@ if [ ! -e "$image/.done" ]; then
     rm -rf "$image"
     mv "$image.tmp" "$image"
     touch "$image/.done"
+    # Images of older inputs are dead weight (25 MB each); the lock keeps builds from racing.
+    find "$VM_WORK/image" -mindepth 1 -maxdepth 1 -type d ! -name "$key" -exec rm -rf {} +
     log "image ready: $image ($(du -h "$image/base.cpio.zst" | cut -f1) initramfs)"
 fi
 ln -sfn "$key" "$VM_WORK/image/current"
@@ -169,7 +171,7 @@ if [ -n "$bin_dir" ]; then
     stage="$(mktemp -d "$VM_WORK/overlay.XXXXXX")"
     trap 'rm -rf "$stage"' EXIT
     mkdir -p "$stage/opt/spoolbench/bin"
-    cp -a "$bin_dir"/. "$stage/opt/spoolbench/bin/"
+    cp -rL --preserve=mode "$bin_dir"/. "$stage/opt/spoolbench/bin/"
     make_initrd "$image/base.cpio.zst" "$stage" "$out"
     log "initramfs with $bin_dir: $out"
 fi

@@ -8,7 +8,8 @@
 #   --bin DIR       files copied to the guest's /opt/spoolbench/bin (= $VM_BIN, first on PATH);
 #                   use static binaries (RUSTFLAGS="-C target-feature=+crt-static")
 #   --out DIR       host directory shared (9p) as the guest's /out; default target/vm/out/<script>;
-#                   emptied first. Holds guest.log, guest.rc, console.log and whatever the script writes
+#                   emptied first (only if empty, a previous output or under target/vm);
+#                   holds guest.log, guest.rc, console.log and whatever the script writes
 #   --timeout S     hard limit for the whole VM run, boot included (default 300)
 #   --boot-timeout S  limit until the guest init reports it booted (default 60)
 #   --boot-retries N  boots retried after a boot timeout (default 1)
@@ -50,14 +51,22 @@ for e in ${envs[@]+"${envs[@]}"}; do
 done
 need_cmd qemu-system-x86_64 cpio timeout
 
-image="$("$VM_HARNESS_DIR/build-image.sh")" || die "building the VM image failed"
-
 name="$(basename "$script")"
 name="${name%.*}"
 out_dir="${out_dir:-$VM_WORK/out/$name}"
 mkdir -p "$out_dir"
 out_dir="$(cd "$out_dir" && pwd)"
+# Emptied before each run, but only if it is empty, a previous run.sh output (marker file) or
+# under the harness's work dir:
+# a mistyped --out must not wipe a source tree.
+vm_work_abs="$(mkdir -p "$VM_WORK" && cd "$VM_WORK" && pwd)"
+if [ -n "$(ls -A "$out_dir")" ] && [ ! -e "$out_dir/.spoolbench-vm-out" ] &&
+    [[ "$out_dir" != "$vm_work_abs"/* ]]; then
+    die "refusing to empty --out $out_dir: not empty and not a previous run.sh output"
+fi
 find "$out_dir" -mindepth 1 -delete
+touch "$out_dir/.spoolbench-vm-out"
+image="$("$VM_HARNESS_DIR/build-image.sh")" || die "building the VM image failed"
 run_dir="$(mktemp -d "$VM_WORK/run.XXXXXX")"
 qemu_pid=""
 cleanup() {
@@ -77,7 +86,8 @@ echo "export VM_SCRIPT_TIMEOUT_S=$guest_limit" >>"$stage/guest/env"
 for e in ${envs[@]+"${envs[@]}"}; do
     printf 'export %s=%q\n' "${e%%=*}" "${e#*=}" >>"$stage/guest/env"
 done
-[ -z "$bin_dir" ] || cp -a "$bin_dir"/. "$stage/opt/spoolbench/bin/"
+# -L: a directory of symlinks into target/ must carry the binaries, not dangling links.
+[ -z "$bin_dir" ] || cp -rL --preserve=mode "$bin_dir"/. "$stage/opt/spoolbench/bin/"
 make_initrd "$image/base.cpio.zst" "$stage" "$run_dir/initrd.cpio"
 
 console="$out_dir/console.log"

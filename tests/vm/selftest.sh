@@ -40,7 +40,7 @@ cat >"$tmp/hangs.sh" <<'EOF'
 candump vcan0 > /dev/null &
 sleep 1000
 EOF
-expect 124 hanging-script -- --script "$tmp/hangs.sh" --out "$tmp/out-hangs" --timeout 50
+expect 124 hanging-script -- --script "$tmp/hangs.sh" --out "$tmp/out-hangs" --timeout 40
 
 cat >"$tmp/ok.sh" <<'EOF'
 echo fine

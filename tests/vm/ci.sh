@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# CI entry point of the VM stage (for .ci/run, after the apt packages in apt-packages.txt are
+# installed): the harness self-test, then the smoke test, inside one overall time limit.
+# The bench run inside the VM is to be appended here once the bench binaries exist.
+#
+# Usage: tests/vm/ci.sh [--skip-selftest]      environment: SPOOLBENCH_VM_CI_LIMIT_S (default 540)
+set -euo pipefail
+. "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
+
+run_selftest=1
+case "${1:-}" in
+    "") ;;
+    --skip-selftest) run_selftest=0 ;;
+    *) die "unknown argument '$1' (see --help in the header)" ;;
+esac
+limit_s="${SPOOLBENCH_VM_CI_LIMIT_S:-540}"
+t0="$(now_s)"
+deadline=$(($(date +%s) + limit_s))
+
+# stage NAME CMD...: runs one step within what is left of the overall limit.
+stage() {
+    local name="$1" left
+    shift
+    left=$((deadline - $(date +%s)))
+    [ "$left" -gt 10 ] || die "VM CI stage out of time before '$name' (limit ${limit_s}s)"
+    log "ci: $name (at most ${left}s left)"
+    timeout --kill-after=15 "$left" "$@" || die "VM CI stage '$name' failed (status $?)"
+}
+
+stage "build image" "$VM_HARNESS_DIR/build-image.sh" >/dev/null
+[ "$run_selftest" -eq 0 ] || stage selftest "$VM_HARNESS_DIR/selftest.sh"
+stage smoke "$VM_HARNESS_DIR/smoke.sh"
+log "ci: VM stage passed in $(elapsed "$t0" "$(now_s)") s"
