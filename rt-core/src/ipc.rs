@@ -106,6 +106,9 @@ pub mod command_flags {
     pub const RECOVERED: u32 = 1 << 2;
     /// The last command of the run (the core is stopping); the daemon should go safe.
     pub const FINAL: u32 = 1 << 3;
+    /// The controller returned a non-finite voltage: this is the safe command instead, and the
+    /// controller was reset.
+    pub const CONTROLLER_FAULT: u32 = 1 << 4;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -318,9 +321,10 @@ pub fn daemon_node_name(bench_id: &str) -> String {
 }
 
 /// Subscriber buffer sizes. The core keeps few feedback samples because only Feedback(k) is of
-/// use and older ones are drained; the daemon may lag a few cycles at 10 kHz, hence 16.
+/// use and older ones are drained. The daemon (SCHED_OTHER, tokio) may be descheduled for a
+/// while: 256 samples is 25 ms at 10 kHz before a Command is lost (the MCAP log has a hole).
 const FEEDBACK_BUFFER: usize = 4;
-const DAEMON_BUFFER: usize = 16;
+const DAEMON_BUFFER: usize = 256;
 const STATS_BUFFER: usize = 4;
 /// Two publishers per service, so that a restarted peer connects before the dead one is cleaned.
 const MAX_PUBLISHERS: usize = 2;

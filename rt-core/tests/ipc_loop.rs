@@ -30,6 +30,7 @@ fn bench_id(name: &str) -> String {
 struct Proportional {
     steps: u64,
     stall_at_step: Option<u64>,
+    nan_at_step: Option<u64>,
     resets: u64,
 }
 
@@ -38,6 +39,7 @@ impl Proportional {
         Self {
             steps: 0,
             stall_at_step: None,
+            nan_at_step: None,
             resets: 0,
         }
     }
@@ -52,7 +54,11 @@ impl Controller for Proportional {
             // 4 periods at 500 Hz: the next grid points pass while this cycle works
             thread::sleep(Duration::from_millis(8));
         }
+        let faulty = self.nan_at_step == Some(self.steps);
         self.steps += 1;
+        if faulty {
+            return f64::NAN;
+        }
         KP * (reference.pos_m - position_m)
     }
     fn estimates(&self) -> Estimates {
@@ -220,6 +226,10 @@ fn check_rules_from(commands: &[Command], max_misses: u32, from_start: bool) {
                 );
             }
             was_safe = Some(false);
+        } else if c.flags & command_flags::CONTROLLER_FAULT != 0 {
+            assert_eq!((c.pilot_v, c.enable), (0.0, false), "fault at {}", c.cycle);
+            assert_eq!(c.feedback_cycle, c.cycle);
+            assert_eq!(c.consecutive_missed, 0);
         } else if c.flags & command_flags::STALE != 0 {
             match prev {
                 Some(p) => assert_eq!(
@@ -284,18 +294,23 @@ fn an_overrun_skips_grid_points_and_the_receiver_sees_the_gap() {
         report.stats.skipped_cycles >= 3,
         "an 8 ms stall skips >= 3 points at 2 ms"
     );
-    let gaps = |cycles: Vec<u64>| -> u64 { cycles.windows(2).map(|w| w[1] - w[0] - 1).sum() };
+    // grid points skipped = gaps between received cycles + those skipped after the last cycle
+    // that ran (an overrun at the very end jumps past the run's last grid point, 119)
+    let skipped = |cycles: Vec<u64>| -> u64 {
+        let gaps: u64 = cycles.windows(2).map(|w| w[1] - w[0] - 1).sum();
+        gaps + (119 - cycles.last().unwrap())
+    };
     let run = &log.commands[..log.commands.len() - 1];
     assert_eq!(
-        gaps(run.iter().map(|c| c.cycle).collect()),
+        skipped(run.iter().map(|c| c.cycle).collect()),
         report.stats.skipped_cycles
     );
     assert_eq!(
-        gaps(log.cycle_starts.iter().map(|c| c.cycle).collect()),
+        skipped(log.cycle_starts.iter().map(|c| c.cycle).collect()),
         report.stats.skipped_cycles
     );
     assert_eq!(
-        run.last().unwrap().skipped_total,
+        log.commands.last().unwrap().skipped_total,
         report.stats.skipped_cycles
     );
 }
@@ -465,4 +480,30 @@ fn the_core_survives_a_daemon_restart() {
         after.iter().any(is_fresh),
         "the core controls again with the second daemon"
     );
+}
+
+#[test]
+fn a_non_finite_command_is_replaced_by_the_safe_one() {
+    let mut c = Proportional::new();
+    c.nan_at_step = Some(40);
+    let (report, log) = with_daemon("nan", 100, 5, &mut c, |_| Answer::Fresh);
+    check_rules(&log.commands, 5);
+    assert_eq!(report.stats.controller_faults, 1);
+    let recoveries = log
+        .commands
+        .iter()
+        .filter(|c| c.flags & command_flags::RECOVERED != 0)
+        .count() as u64;
+    assert_eq!(
+        c.resets,
+        1 + recoveries,
+        "one reset for the fault, one per recovery"
+    );
+    let faults: Vec<_> = log
+        .commands
+        .iter()
+        .filter(|c| c.flags & command_flags::CONTROLLER_FAULT != 0)
+        .collect();
+    assert_eq!(faults.len(), 1);
+    assert!(log.commands.iter().all(|c| c.pilot_v.is_finite()));
 }

@@ -82,6 +82,8 @@ impl Controller for Proportional {
 fn the_running_loop_allocates_only_iceoryx2s_one_rc_per_published_sample() {
     const CYCLES: u64 = 400;
     const ARM_AT: u64 = 20;
+    // well before the end, so that overruns cannot skip the disarming cycle on a loaded machine
+    const DISARM_AT: u64 = CYCLES - 40;
     let bench = format!("a-noalloc-{}", std::process::id());
     let ready = Arc::new(AtomicBool::new(false));
     let daemon_ready = ready.clone();
@@ -130,9 +132,9 @@ fn the_running_loop_allocates_only_iceoryx2s_one_rc_per_published_sample() {
     };
     let stop = AtomicBool::new(false);
     // The reference is called once per cycle, inside the loop, between sending CycleStart(k)
-    // and Command(k): it arms the counter from cycle ARM_AT and disarms it at the last cycle.
+    // and Command(k): it arms the counter from cycle ARM_AT and disarms it at DISARM_AT.
     // Armed after cycle k's reference call: Command(k), maybe CoreStats(k), CycleStart(next).
-    let armed_range = ARM_AT..CYCLES - 1;
+    let armed_range = ARM_AT..DISARM_AT;
     let mut armed_cycles = 0u64;
     let mut reference = |k: u64| {
         let arm = armed_range.contains(&k);
@@ -145,7 +147,7 @@ fn the_running_loop_allocates_only_iceoryx2s_one_rc_per_published_sample() {
     let stats_cycles = daemon.join().unwrap();
     let armed_stats = stats_cycles
         .iter()
-        .filter(|c| (ARM_AT..CYCLES - 1).contains(c))
+        .filter(|c| (ARM_AT..DISARM_AT).contains(c))
         .count() as u64;
 
     assert!(armed_cycles > 100, "the loop ran while armed");

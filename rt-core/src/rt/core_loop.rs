@@ -9,6 +9,8 @@
 //!   misses in a row it publishes the safe command (0 V, disabled, `SAFE_STATE`) until feedback
 //!   returns; the first good cycle after that resets the controller (its observer state is
 //!   stale) and is flagged `RECOVERED`.
+//! - A non-finite controller output is never sent: that cycle publishes the safe command
+//!   flagged `CONTROLLER_FAULT` and resets the controller.
 //! - Overruns: see `rt::timer` (skip to the next future grid point, count, never catch up).
 //! - At the end (duration reached or stop flag) the core publishes a final safe command flagged
 //!   `FINAL` and a final `CoreStats` with `final_sample = true`.
@@ -193,6 +195,9 @@ pub fn run<C: Controller, R: Reference>(
     let mut in_safe = false;
     let mut last_cycle: Option<u64> = None;
     let mut since_stats: u64 = 0;
+    let mut skipped_past_end: u64 = 0;
+    // the report's copy too: nothing is allocated once the first cycle has run
+    let mut report_stats = Box::new(LoopStats::new());
 
     // samples from before this run must not be taken for cycle 0
     while let Ok(Some(_)) = ports.try_recv_feedback() {}
@@ -207,7 +212,9 @@ pub fn run<C: Controller, R: Reference>(
         if stop.load(Ordering::Relaxed) {
             break StopReason::Stopped;
         }
-        if cfg.total_cycles.is_some_and(|n| tick.cycle >= n) {
+        if let Some(n) = cfg.total_cycles.filter(|&n| tick.cycle >= n) {
+            // grid points n.. are past the run: not skipped cycles of it
+            skipped_past_end = tick.cycle - n;
             break StopReason::Completed;
         }
         let k = tick.cycle;
@@ -248,18 +255,33 @@ pub fn run<C: Controller, R: Reference>(
                 st.feedback_rtt.record(t_rx.saturating_sub(t_cs_tx));
                 let pilot_v = controller.step(f.position_m, &r);
                 let est = controller.estimates();
-                Command {
-                    pilot_v,
-                    enable: true,
-                    flags,
-                    feedback_cycle: f.cycle,
-                    pos_m: f.position_m,
-                    err_m: r.pos_m - f.position_m,
-                    est_vel_m_s: est.vel_m_s,
-                    est_acc_m_s2: est.acc_m_s2,
-                    est_dist_m_s3: est.dist_m_s3,
-                    t_feedback_rx_ns: t_rx,
-                    ..last_cmd
+                if !pilot_v.is_finite() {
+                    // a NaN/inf must never reach the valve; the observer state is poisoned
+                    st.controller_faults += 1;
+                    controller.reset();
+                    Command {
+                        run_id: cfg.run_id,
+                        flags: command_flags::SAFE_STATE | command_flags::CONTROLLER_FAULT,
+                        feedback_cycle: f.cycle,
+                        pos_m: f.position_m,
+                        err_m: r.pos_m - f.position_m,
+                        t_feedback_rx_ns: t_rx,
+                        ..Command::SAFE
+                    }
+                } else {
+                    Command {
+                        pilot_v,
+                        enable: true,
+                        flags,
+                        feedback_cycle: f.cycle,
+                        pos_m: f.position_m,
+                        err_m: r.pos_m - f.position_m,
+                        est_vel_m_s: est.vel_m_s,
+                        est_acc_m_s2: est.acc_m_s2,
+                        est_dist_m_s3: est.dist_m_s3,
+                        t_feedback_rx_ns: t_rx,
+                        ..last_cmd
+                    }
                 }
             }
             Wait::Missed => {
@@ -326,7 +348,7 @@ pub fn run<C: Controller, R: Reference>(
         cycle: last_cycle.map_or(0, |c| c + 1),
         flags: command_flags::SAFE_STATE | command_flags::FINAL,
         overruns_total: timer.overruns(),
-        skipped_total: timer.skipped_total(),
+        skipped_total: timer.skipped_total() - skipped_past_end,
         missed_feedback_total: snapshot.stats.missed_feedback,
         stale_feedback_total: snapshot.stats.stale_feedback,
         ..Command::SAFE
@@ -335,17 +357,18 @@ pub fn run<C: Controller, R: Reference>(
         snapshot.stats.ipc_errors += 1;
     }
     snapshot.stats.overruns = timer.overruns();
-    snapshot.stats.skipped_cycles = timer.skipped_total();
+    snapshot.stats.skipped_cycles = timer.skipped_total() - skipped_past_end;
     snapshot.cycle = last_cycle.unwrap_or(0);
     snapshot.final_sample = true;
     if ports.send_stats(&snapshot).is_err() {
         snapshot.stats.ipc_errors += 1;
     }
+    *report_stats = snapshot.stats;
     Ok(RunReport {
         run_id: cfg.run_id,
         period_ns,
         reason,
         last_cycle,
-        stats: Box::new(snapshot.stats),
+        stats: report_stats,
     })
 }

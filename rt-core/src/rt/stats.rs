@@ -146,6 +146,8 @@ pub struct LoopStats {
     pub safe_state_entries: u64,
     /// iceoryx2 send/notify/receive calls that failed (the loop goes on).
     pub ipc_errors: u64,
+    /// Cycles in which the controller returned a non-finite command (replaced by the safe one).
+    pub controller_faults: u64,
     /// t_wake - t_k.
     pub wake_latency: DurationHistogram,
     /// From wake-up to the end of the cycle's work (including the wait for feedback).
@@ -171,6 +173,7 @@ impl LoopStats {
             future_feedback: 0,
             safe_state_entries: 0,
             ipc_errors: 0,
+            controller_faults: 0,
             wake_latency: DurationHistogram::new(),
             exec: DurationHistogram::new(),
             feedback_rtt: DurationHistogram::new(),
