@@ -162,3 +162,60 @@ async fn fd_frames_cross_when_the_interface_is_fd() {
         }
     }
 }
+
+/// Wire compatibility with the real cannelloni: runs when `SPOOLBENCH_CANNELLONI=LISTEN:PORT`
+/// names a cannelloni bridging the interface to UDP and `SPOOLBENCH_CANNELLONI_PEER` the
+/// address it sends to (its `-R`/`-r`), as `tests/vm/socketcan-guest.sh` sets up.
+#[tokio::test]
+async fn cannelloni_gateway_interoperates() {
+    let Some(name) = iface() else { return };
+    let (Ok(gateway), Ok(peer)) = (
+        std::env::var("SPOOLBENCH_CANNELLONI"),
+        std::env::var("SPOOLBENCH_CANNELLONI_PEER"),
+    ) else {
+        println!("skipped: set SPOOLBENCH_CANNELLONI and SPOOLBENCH_CANNELLONI_PEER");
+        return;
+    };
+    let mut udp = AnyTransport::open(&format!("udp://{peer}?remote={gateway}"))
+        .await
+        .unwrap();
+    let mut bus = SocketCanTransport::open(&name).unwrap();
+    let mut enc = Encoder::new();
+    let frames: Vec<CanFrame> = (0u32..50)
+        .map(|cycle| enc.encode(&Message::Sync(Sync { cycle })).unwrap())
+        .chain([
+            CanFrame::new_data(CanId::Extended(0x1ABC_DEF0), &[1, 2, 3]).unwrap(),
+            CanFrame::new_remote(CanId::Standard(0x104), 4).unwrap(),
+            CanFrame::new_data(CanId::Standard(0x7FF), &[]).unwrap(),
+        ])
+        .collect();
+    // UDP -> cannelloni -> vcan0.
+    for f in &frames {
+        udp.send(f).await.unwrap();
+        match next(&mut bus).await {
+            Received::Frame { frame, .. } => assert_eq!(frame, *f),
+            other => panic!("{other:?}"),
+        }
+    }
+    // vcan0 -> cannelloni (which batches frames into datagrams) -> UDP, all of them in order.
+    for f in &frames {
+        bus.send(f).await.unwrap();
+    }
+    for f in &frames {
+        match next(&mut udp).await {
+            Received::Frame { frame, .. } => assert_eq!(frame, *f),
+            other => panic!("{other:?}"),
+        }
+    }
+    let s = udp.counters().snapshot();
+    assert_eq!(
+        s.decode_failures + s.rx_foreign + s.rx_sequence_gaps,
+        0,
+        "{s:?}"
+    );
+    println!(
+        "cannelloni interop: {} frames each way, {:?}",
+        frames.len(),
+        s
+    );
+}

@@ -4,6 +4,9 @@
 #
 # Usage: can-protocol/tests/vm/run-socketcan.sh [--timeout S]
 # Output: target/vm/out/socketcan-guest/ (socketcan-tests.txt, guest.log, console.log)
+# With SPOOLBENCH_CANNELLONI_BIN=path/to/static/cannelloni (mguentner/cannelloni, e.g. built with
+# `g++ -std=c++20 -O2 -static *.cpp -pthread` beside a config.h defining CANNELLONI_VERSION)
+# the guest also runs the cannelloni interoperability test.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 repo="$(cd "$here/../../.." && pwd)"
@@ -33,5 +36,9 @@ for line in sys.stdin:
 )"
 [ -x "$exe" ] || { echo "[can] ERROR: building the test binary failed" >&2; exit 4; }
 install -m 0755 "$exe" "$bin/socketcan_vcan"
+rm -f "$bin/cannelloni"
+if [ -n "${SPOOLBENCH_CANNELLONI_BIN:-}" ]; then
+    install -m 0755 "$SPOOLBENCH_CANNELLONI_BIN" "$bin/cannelloni"
+fi
 exec "$vm/run.sh" --script "$here/socketcan-guest.sh" --bin "$bin" --out "$work/out/socketcan-guest" \
     --timeout "$run_timeout"
