@@ -27,7 +27,9 @@ pub fn decode_frames(data: &[u8]) {
         };
         let _ = decoder.decode(&frame);
         if let Ok((msg, alive)) = decode_unchecked(&frame) {
-            let again = msg.encode_with_alive(alive).expect("a decoded message re-encodes");
+            let again = msg
+                .encode_with_alive(alive)
+                .expect("a decoded message re-encodes");
             assert_eq!(decode_unchecked(&again), Ok((msg, alive)));
         }
     }
@@ -42,7 +44,11 @@ pub fn candump_lines(data: &[u8]) {
     for line in text.lines() {
         if let Ok(record) = candump::parse_line(line) {
             let printed = record.text(candump::Precision::Nanos).to_string();
-            assert_eq!(candump::parse_line(&printed), Ok(record), "{line:?} -> {printed:?}");
+            assert_eq!(
+                candump::parse_line(&printed),
+                Ok(record),
+                "{line:?} -> {printed:?}"
+            );
         }
     }
 }
@@ -69,7 +75,9 @@ mod tests {
 
     #[test]
     fn seeds_run_clean() {
-        let sync = Message::Sync(Sync { cycle: 7 }).encode_with_alive(3).unwrap();
+        let sync = Message::Sync(Sync { cycle: 7 })
+            .encode_with_alive(3)
+            .unwrap();
         let mut seed = Vec::new();
         seed.extend_from_slice(&sync.linux_id().to_le_bytes());
         seed.push(sync.len() as u8);
