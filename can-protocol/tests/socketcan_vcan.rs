@@ -219,3 +219,82 @@ async fn cannelloni_gateway_interoperates() {
         s
     );
 }
+
+/// Our log -> `canplayer` -> the bus -> `candump -L` -> our reader: the frames survive can-utils
+/// in both directions. Needs can-utils on PATH (the VM image has them).
+#[tokio::test]
+async fn logs_round_trip_through_canplayer_and_candump() {
+    use spoolbench_can::candump::{Interface, Precision, Reader, Record, Writer};
+    use std::process::{Command, Stdio};
+    let Some(name) = iface() else { return };
+    if Command::new("canplayer").arg("-h").output().is_err() {
+        println!("skipped: can-utils not on PATH");
+        return;
+    }
+    let interface = Interface::new(&name).unwrap();
+    let fd = std::env::var("SPOOLBENCH_CAN_FD").as_deref() == Ok("1");
+    let mut frames = vec![
+        CanFrame::new_data(CanId::Standard(0x123), &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap(),
+        CanFrame::new_data(CanId::Standard(0x000), &[]).unwrap(),
+        CanFrame::new_data(CanId::Extended(0x1FFF_FFFF), &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap(),
+        CanFrame::new_remote(CanId::Standard(0x104), 4).unwrap(),
+        CanFrame::new_remote(CanId::Extended(0x80080), 0).unwrap(),
+    ];
+    if fd {
+        frames.push(CanFrame::new_fd(CanId::Standard(0x120), &[0x11; 12], true, false).unwrap());
+    }
+    let mut enc = Encoder::new();
+    for cycle in 0..20 {
+        frames.push(enc.encode(&Message::Sync(Sync { cycle })).unwrap());
+    }
+    let dir = std::env::temp_dir();
+    let input = dir.join("spoolbench-replay-in.log");
+    let mut w = Writer::new(std::fs::File::create(&input).unwrap(), Precision::Micros);
+    for (i, f) in frames.iter().enumerate() {
+        w.write(&Record {
+            timestamp_ns: 1_700_000_000_000_000_000 + i as u64 * 1_000_000,
+            interface,
+            frame: *f,
+            direction: None,
+        })
+        .unwrap();
+    }
+    w.into_inner().unwrap();
+
+    // Receivers bound on the interface, from the CAN core's receive lists (as vm-candump does).
+    let receivers = || {
+        std::fs::read_to_string("/proc/net/can/rcvlist_all")
+            .unwrap_or_default()
+            .lines()
+            .filter(|l| l.split_whitespace().next() == Some(name.as_str()))
+            .count()
+    };
+    let before = receivers();
+    let candump = Command::new("candump")
+        .args(["-L", &name])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    for _ in 0..250 {
+        if receivers() > before {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(receivers() > before, "candump did not bind to {name}");
+    let status = Command::new("canplayer")
+        .args(["-t", "-I"])
+        .arg(&input)
+        .status()
+        .unwrap();
+    assert!(status.success(), "canplayer failed");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    unsafe {
+        libc::kill(candump.id() as i32, libc::SIGINT);
+    }
+    let out = candump.wait_with_output().unwrap();
+    let captured: Vec<CanFrame> = Reader::new(&out.stdout[..])
+        .map(|r| r.unwrap().frame)
+        .collect();
+    assert_eq!(captured, frames, "{}", String::from_utf8_lossy(&out.stdout));
+}
