@@ -14,7 +14,8 @@ use std::io;
 use std::sync::Arc;
 use std::time::{Duration, UNIX_EPOCH};
 
-/// How often `recv` retries parked frames while the TX queue is full.
+/// How often `recv` retries parked frames while the TX queue is full (tokio's timer rounds
+/// it up to its 1 ms resolution; every `send` retries as well).
 pub const RETRY_INTERVAL: Duration = Duration::from_micros(200);
 
 /// Identifiers that can wait at the same time; a bus with more distinct identifiers in flight
