@@ -2,6 +2,7 @@
 //! (Table 2) and disturbances, and a fixed-step integrator accurate for the hydraulic mode.
 
 pub mod disturbance;
+pub mod emulator;
 pub mod params;
 pub mod plant;
 

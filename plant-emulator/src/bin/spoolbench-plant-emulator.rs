@@ -1,0 +1,276 @@
+//! `spoolbench-plant-emulator`: the valve on the bus. Answers every Sync(k) with
+//! ValveFeedback(k) and ValvePressures(k) from the emulated plant, obeys PilotCommands under the
+//! state machine and watchdog of `spoolbench_plant::emulator`, sends ValveStatus heartbeats, and
+//! prints its counters as JSON at exit (SIGINT/SIGTERM).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+use serde::Serialize;
+use spoolbench_can::codec::{DecodeError, Decoder, Encoder, Message};
+use spoolbench_can::transport::CounterSnapshot;
+use spoolbench_can::{AnyTransport, CanFrame, CanTransport, Received};
+use spoolbench_plant::emulator::{CommandOutcome, Emulator, EmulatorConfig, EmulatorCounters};
+use tokio::signal::unix::{signal, SignalKind};
+use tokio::time::Instant;
+
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    about = "The spoolbench plant emulator: the valve, answering on the bus"
+)]
+struct Args {
+    /// Transport URL: `udp://127.0.0.1:20001` (peer learnt from the bench's first datagram),
+    /// `udp://LOCAL?remote=PEER`, or `socketcan:vcan0`.
+    #[arg(long, default_value = "udp://127.0.0.1:20001")]
+    transport: String,
+    /// Emulator configuration (TOML: rate, delay, watchdog, plant); defaults without it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override the config's control rate, Hz.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Override the config's actuation delay, periods.
+    #[arg(long)]
+    delay: Option<f64>,
+    /// Write the exit counters to this file instead of stdout.
+    #[arg(long)]
+    stats: Option<PathBuf>,
+    /// Log format on stderr.
+    #[arg(long, value_enum, default_value = "human")]
+    log_format: LogFormat,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum LogFormat {
+    Human,
+    Json,
+}
+
+#[derive(Serialize)]
+struct ExitStats<'a> {
+    transport: &'a str,
+    rate_hz: f64,
+    delay_periods: f64,
+    final_state: &'static str,
+    final_fault: &'static str,
+    #[serde(flatten)]
+    counters: EmulatorCounters,
+    transport_sent: u64,
+    transport_received: u64,
+    transport_sequence_gaps: u64,
+    transport_decode_failures: u64,
+    transport_foreign: u64,
+}
+
+fn init_logging(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    match format {
+        LogFormat::Human => builder.init(),
+        LogFormat::Json => builder.json().init(),
+    }
+}
+
+fn load_config(args: &Args) -> anyhow::Result<EmulatorConfig> {
+    let mut cfg = match &args.config {
+        Some(path) => EmulatorConfig::load(path)?,
+        None => EmulatorConfig::default(),
+    };
+    let origin = args
+        .config
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("<command line>"));
+    if let Some(r) = args.rate {
+        cfg.rate_hz = r;
+    }
+    if let Some(d) = args.delay {
+        cfg.delay_periods = d;
+    }
+    cfg.validate(&origin)?;
+    Ok(cfg)
+}
+
+/// The process: the emulator plus its transport, encoder and decoder.
+struct Valve {
+    emu: Emulator,
+    transport: AnyTransport,
+    encoder: Encoder,
+    decoder: Decoder,
+    last_valid_command: Instant,
+}
+
+impl Valve {
+    async fn send(&mut self, msg: Message) {
+        let frame: CanFrame = match self.encoder.encode(&msg) {
+            Ok(f) => f,
+            Err(e) => {
+                tracing::error!("cannot encode {:?}: {e}", msg.kind());
+                return;
+            }
+        };
+        if let Err(e) = self.transport.send(&frame).await {
+            // before the bench's first datagram a learnt-peer UDP transport has nobody to
+            // send to; that is normal for heartbeats
+            tracing::debug!("send {:?}: {e}", msg.kind());
+        }
+    }
+
+    async fn on_frame(&mut self, frame: &CanFrame) {
+        let msg = match self.decoder.decode(frame) {
+            Ok(m) => m,
+            Err(DecodeError::SkippedCounter { lost, value, .. }) => {
+                self.emu.counters_mut().lost_frames += u64::from(lost);
+                value
+            }
+            Err(DecodeError::UnknownId { .. }) => {
+                self.emu.counters_mut().foreign_frames += 1;
+                return;
+            }
+            Err(e) => {
+                self.emu.counters_mut().rejected_frames += 1;
+                tracing::debug!("rejected frame: {e}");
+                return;
+            }
+        };
+        match msg {
+            Message::Sync(s) => match self.emu.on_sync(s.cycle) {
+                Ok(reply) => {
+                    self.send(Message::ValveFeedback(reply.feedback)).await;
+                    self.send(Message::ValvePressures(reply.pressures)).await;
+                }
+                Err(e) => tracing::error!("plant refused cycle {}: {e}", s.cycle),
+            },
+            Message::PilotCommand(c) => {
+                let before = (self.emu.state(), self.emu.fault());
+                let outcome = self.emu.on_command(&c);
+                if matches!(outcome, CommandOutcome::OnTime | CommandOutcome::Disabled) {
+                    self.last_valid_command = Instant::now();
+                }
+                if (self.emu.state(), self.emu.fault()) != before {
+                    tracing::info!(
+                        "valve {} -> {} ({:?})",
+                        before.0.name(),
+                        self.emu.state().name(),
+                        outcome
+                    );
+                    self.send(Message::ValveStatus(self.emu.status())).await;
+                }
+            }
+            // a frame of ours, from another node: not for us
+            Message::ValveFeedback(_) | Message::ValvePressures(_) | Message::ValveStatus(_) => {
+                self.emu.counters_mut().foreign_frames += 1;
+            }
+        }
+    }
+}
+
+async fn serve(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<(Emulator, CounterSnapshot)> {
+    let transport = AnyTransport::open(&args.transport)
+        .await
+        .with_context(|| format!("--transport {}", args.transport))?;
+    let counters = transport.counters();
+    let mut valve = Valve {
+        emu: Emulator::new(cfg)?,
+        transport,
+        encoder: Encoder::new(),
+        decoder: Decoder::new(),
+        last_valid_command: Instant::now(),
+    };
+    tracing::info!(
+        "plant emulator on {} at {} Hz, delay {} periods, watchdog {} cycles / {} ms",
+        args.transport,
+        cfg.rate_hz,
+        cfg.delay_periods,
+        cfg.watchdog_cycles,
+        cfg.watchdog_timeout_ms
+    );
+    let status_every = Duration::from_millis(cfg.status_interval_ms);
+    let watchdog_timeout = Duration::from_millis(cfg.watchdog_timeout_ms);
+    let check_every = status_every
+        .min(watchdog_timeout / 4)
+        .max(Duration::from_millis(1));
+    let mut tick = tokio::time::interval(check_every);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut next_status = Instant::now();
+    let mut sigint = signal(SignalKind::interrupt())?;
+    let mut sigterm = signal(SignalKind::terminate())?;
+    loop {
+        tokio::select! {
+            biased;
+            _ = sigint.recv() => break,
+            _ = sigterm.recv() => break,
+            r = valve.transport.recv() => match r {
+                Ok(Received::Frame { frame, .. }) => valve.on_frame(&frame).await,
+                Ok(Received::Event { event, .. }) => tracing::warn!("bus event {event:?}"),
+                Err(e) => {
+                    valve.emu.counters_mut().transport_errors += 1;
+                    tracing::warn!("receive: {e}");
+                    // an error that repeats at once must not become a busy loop
+                    tokio::time::sleep(Duration::from_millis(10)).await;
+                }
+            },
+            now = tick.tick() => {
+                if now.duration_since(valve.last_valid_command) >= watchdog_timeout
+                    && valve.emu.on_command_timeout()
+                {
+                    tracing::warn!("command watchdog: no valid command for {watchdog_timeout:?}, pilot 0, Fault");
+                    valve.send(Message::ValveStatus(valve.emu.status())).await;
+                }
+                if now >= next_status {
+                    next_status = now + status_every;
+                    valve.send(Message::ValveStatus(valve.emu.status())).await;
+                }
+            }
+        }
+    }
+    Ok((valve.emu, counters.snapshot()))
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    init_logging(args.log_format);
+    let result = (|| -> anyhow::Result<()> {
+        let cfg = load_config(&args)?;
+        // one thread: the valve is a strictly sequential state machine, and a single-threaded
+        // runtime answers a Sync without a cross-thread hand-off
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .context("tokio runtime")?;
+        let (emu, t) = rt.block_on(serve(&args, cfg))?;
+        let stats = ExitStats {
+            transport: &args.transport,
+            rate_hz: cfg.rate_hz,
+            delay_periods: cfg.delay_periods,
+            final_state: emu.state().name(),
+            final_fault: emu.fault().name(),
+            counters: *emu.counters(),
+            transport_sent: t.sent,
+            transport_received: t.received,
+            transport_sequence_gaps: t.rx_sequence_gaps,
+            transport_decode_failures: t.decode_failures,
+            transport_foreign: t.rx_foreign,
+        };
+        let json = serde_json::to_string_pretty(&stats)?;
+        match &args.stats {
+            Some(path) => std::fs::write(path, json + "\n")
+                .with_context(|| format!("--stats {}", path.display()))?,
+            None => println!("{json}"),
+        }
+        Ok(())
+    })();
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("spoolbench-plant-emulator: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,186 @@
+//! The emulator's TOML configuration: the true plant, the bench timing (rate, delay), the
+//! command watchdog and the heartbeat; every field has a default so an empty file is valid.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::plant::{PlantConfig, PlantError, ValvePlant};
+
+/// Everything the emulator process needs besides its transport, loadable from `plant.toml`.
+///
+/// Defaults: the offline simulation's defaults (Table 2, the paper's disturbance, no sensor
+/// noise, the spool at 0) at 1 kHz with one period of delay, so that a bench run with the
+/// defaults reproduces `spoolbench sim --rate 1000 --delay 1`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatorConfig {
+    /// Control rate of the bench, Hz: emulated time is `cycle / rate_hz`.
+    pub rate_hz: f64,
+    /// Actuation delay delta in periods, [0, 1]: PilotCommand(k) acts from t_k + delta.
+    pub delay_periods: f64,
+    /// Cycles (Syncs) in a row without an on-time valid command, while enabled, after which the
+    /// valve goes to pilot 0 and `Fault(CommandWatchdog)`; >= 1.
+    pub watchdog_cycles: u32,
+    /// Wall-clock time without a valid command while enabled after which the watchdog also
+    /// trips (covers the bench going silent altogether: no Syncs, so no cycles to count), ms.
+    pub watchdog_timeout_ms: u64,
+    /// `ValveStatus` heartbeat interval, ms (the DBC's `GenMsgCycleTime`: 100).
+    pub status_interval_ms: u64,
+    /// Oil temperature reported in `ValvePressures`, degC (the model has no thermal state).
+    pub oil_temperature_c: f64,
+    /// The true plant: parameters, disturbances, sensor noise, initial offset, RK4 step.
+    pub plant: PlantConfig,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            delay_periods: 1.0,
+            watchdog_cycles: 10,
+            watchdog_timeout_ms: 100,
+            status_interval_ms: 100,
+            oil_temperature_c: 45.0,
+            plant: PlantConfig::default(),
+        }
+    }
+}
+
+/// A configuration that could not be loaded; the message names the file and, for TOML
+/// errors, the line and column.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read emulator config {path}: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("emulator config {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("emulator config {path}: `{field}` = {value} must be {need}")]
+    Invalid {
+        path: PathBuf,
+        field: &'static str,
+        value: f64,
+        need: &'static str,
+    },
+    #[error("emulator config {path}: plant: {source}")]
+    Plant {
+        path: PathBuf,
+        #[source]
+        source: PlantError,
+    },
+}
+
+impl EmulatorConfig {
+    /// Reads and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates TOML text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &Path) -> Result<Self, ConfigError> {
+        // toml's message carries "at line L, column C" and the offending snippet
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: origin.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    /// Checks what serde cannot: ranges, and that the plant can be built.
+    pub fn validate(&self, origin: &Path) -> Result<(), ConfigError> {
+        let bad = |field, value, need| ConfigError::Invalid {
+            path: origin.to_owned(),
+            field,
+            value,
+            need,
+        };
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 100_000.0) {
+            return Err(bad("rate_hz", self.rate_hz, "finite, > 0 and <= 100000"));
+        }
+        if !(self.delay_periods.is_finite() && (0.0..=1.0).contains(&self.delay_periods)) {
+            return Err(bad("delay_periods", self.delay_periods, "within [0, 1]"));
+        }
+        if self.watchdog_cycles == 0 {
+            return Err(bad("watchdog_cycles", 0.0, ">= 1"));
+        }
+        if self.watchdog_timeout_ms == 0 {
+            return Err(bad("watchdog_timeout_ms", 0.0, ">= 1"));
+        }
+        if self.status_interval_ms == 0 {
+            return Err(bad("status_interval_ms", 0.0, ">= 1"));
+        }
+        if !(self.oil_temperature_c.is_finite()
+            && (-40.0..=150.0).contains(&self.oil_temperature_c))
+        {
+            return Err(bad(
+                "oil_temperature_c",
+                self.oil_temperature_c,
+                "within [-40, 150] (the bus range)",
+            ));
+        }
+        ValvePlant::new(self.plant).map_err(|source| ConfigError::Plant {
+            path: origin.to_owned(),
+            source,
+        })?;
+        Ok(())
+    }
+
+    /// Control period, s, computed as the offline simulation does (`1 / rate`).
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+
+    /// Actuation delay, s, computed as the offline simulation does.
+    pub fn delay_s(&self) -> f64 {
+        let period_s = self.period_s();
+        (self.delay_periods * period_s).min(period_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_gives_the_defaults() {
+        let cfg = EmulatorConfig::parse("", Path::new("plant.toml")).unwrap();
+        assert_eq!(cfg, EmulatorConfig::default());
+    }
+
+    #[test]
+    fn unknown_field_is_named_with_file_and_line() {
+        let text = "rate_hz = 2000.0\n\n[plant]\nmax_step_s = 5e-6\nbogus = 1\n";
+        let err = EmulatorConfig::parse(text, Path::new("bench/plant.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bench/plant.toml"), "{err}");
+        assert!(err.contains("line 5"), "{err}");
+        assert!(err.contains("bogus"), "{err}");
+    }
+
+    #[test]
+    fn nested_plant_fields_parse_and_ranges_are_checked() {
+        let text = "delay_periods = 0.5\n[plant]\ninitial_position_m = 1e-3\n[plant.noise]\nstd_m = 1e-7\nseed = 7\n";
+        let cfg = EmulatorConfig::parse(text, Path::new("p.toml")).unwrap();
+        assert_eq!(cfg.delay_periods, 0.5);
+        assert_eq!(cfg.plant.initial_position_m, 1e-3);
+        assert_eq!(cfg.plant.noise.seed, 7);
+        let err = EmulatorConfig::parse("delay_periods = 2.0", Path::new("p.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("delay_periods"), "{err}");
+        let err = EmulatorConfig::parse("[plant]\nmax_step_s = -1.0", Path::new("p.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("max_step_s"), "{err}");
+    }
+}

@@ -1,0 +1,368 @@
+//! The valve as the bench sees it on the bus, without I/O: Sync(k) advances the plant to t_k
+//! with the commands then in force and yields ValveFeedback(k) + ValvePressures(k); PilotCommand
+//! frames feed the valve state machine and the command watchdog.
+//!
+//! # Timing (the offline simulation's, bit for bit)
+//!
+//! Emulated time is `k * period` from the Sync's cycle number, independent of when frames
+//! arrive. At Sync(k) the plant integrates every cycle c since the previous Sync with
+//! [`ValvePlant::advance_cycle`]`(c T, T, delta, u_{c-1}, u_c)`: u_{c-1} until t_c + delta, u_c
+//! after. u_c is the PilotCommand of cycle c if it arrived before Sync(c+1); otherwise it is
+//! *late*: counted, and the previous command stays in force (u_c = u_{c-1}). Since emulated time
+//! only moves at Syncs, the same "before the next Sync" rule holds for any delta in [0, T].
+//!
+//! # State machine (`ValveState`)
+//!
+//! - `Init` until the first Sync, then `Disabled` (pilot 0).
+//! - `Disabled` -> `Active` on an on-time command with Enable = 1; it is applied.
+//! - `Active` -> `Hold` for a cycle without an on-time valid command (the previous command is
+//!   held); back to `Active` with the next on-time command.
+//! - `Active`/`Hold` -> `Fault(CommandWatchdog)`, pilot 0, after `watchdog_cycles` cycles in a
+//!   row without an on-time valid command, or `watchdog_timeout_ms` of wall-clock time without
+//!   one (the bench went silent).
+//! - Any command with Enable = 0 (even a late one: disabling is always safe) -> `Disabled`,
+//!   pilot 0 from t_k + delta.
+//! - **Re-enable rule**: `Fault` is left only through `Disabled`: the bench must send at least
+//!   one valid command with Enable = 0 (acknowledging the fault) before a command with
+//!   Enable = 1 is obeyed again. Enabled commands in `Fault` are refused and counted.
+//! - A Sync whose cycle is not after the previous one (0 included) starts a new run: the plant
+//!   is reset to its initial state, the command in force becomes 0, `Active`/`Hold` become
+//!   `Disabled`; `Fault` stays.
+
+pub mod config;
+
+use serde::Serialize;
+use spoolbench_can::codec::{FaultCode, PilotCommand, ValveFeedback, ValvePressures, ValveState};
+use spoolbench_can::{unwrap_cycle, ValveStatus};
+
+use crate::plant::{PlantError, ValvePlant};
+pub use config::{ConfigError, EmulatorConfig};
+
+/// Raw bus limit of `ValveFeedback.Position` (DBC range +-0.025 m at 0.1 um).
+const POSITION_RAW_LIMIT: i32 = 250_000;
+/// Syncs further apart than this are a new time base, not cycles to integrate (a bench that
+/// restarted with another counter would otherwise make the emulator integrate for minutes).
+const MAX_SYNC_GAP_CYCLES: u64 = 100_000;
+
+/// Counters of the emulator process (printed at exit).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct EmulatorCounters {
+    /// Syncs received (valid frames).
+    pub syncs: u64,
+    /// Runs started (a Sync not after the previous one, or the first Sync).
+    pub runs: u64,
+    /// Cycles integrated (Sync gaps included).
+    pub cycles_integrated: u64,
+    /// Cycles whose Sync never came (integrated with the command in force).
+    pub syncs_skipped: u64,
+    /// Sync gaps too large to integrate (taken as a new time base).
+    pub sync_jumps: u64,
+    /// PilotCommands applied on time.
+    pub commands_on_time: u64,
+    /// PilotCommands that arrived after the next Sync (the previous command stayed in force).
+    pub commands_late: u64,
+    /// Cycles, while enabled, whose command was missing at the next Sync (held).
+    pub commands_missing: u64,
+    /// PilotCommands for a cycle after the last Sync (refused).
+    pub commands_future: u64,
+    /// Second PilotCommand for the same cycle (the first one counts).
+    pub commands_duplicate: u64,
+    /// Enabled commands refused in `Fault` (re-enable rule) or before any Sync.
+    pub commands_refused: u64,
+    /// Frames failing the E2E/format checks (CRC, DLC, repeated counter, range).
+    pub rejected_frames: u64,
+    /// Frames lost before us, from skipped alive counters.
+    pub lost_frames: u64,
+    /// Frames with identifiers this valve does not own (ignored).
+    pub foreign_frames: u64,
+    /// Watchdog trips.
+    pub watchdog_faults: u64,
+    /// Feedback positions outside the bus range (sent saturated).
+    pub position_saturated: u64,
+    /// Transport receive errors.
+    pub transport_errors: u64,
+}
+
+/// The two frames answering Sync(k).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SyncReply {
+    pub feedback: ValveFeedback,
+    pub pressures: ValvePressures,
+}
+
+/// What became of a PilotCommand.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandOutcome {
+    OnTime,
+    Late,
+    Future,
+    Duplicate,
+    Refused,
+    Disabled,
+}
+
+/// The emulated valve.
+#[derive(Debug)]
+pub struct Emulator {
+    cfg: EmulatorConfig,
+    plant: ValvePlant,
+    period_s: f64,
+    delay_s: f64,
+    state: ValveState,
+    fault: FaultCode,
+    last_sync: Option<u64>,
+    /// The command in force at the end of the last integrated cycle, V (as commanded; the
+    /// plant clamps and quantises).
+    u_prev_v: f64,
+    /// The on-time command of cycle `last_sync`, V (0 for a disable).
+    pending_v: Option<f64>,
+    cycles_without_command: u32,
+    counters: EmulatorCounters,
+}
+
+impl Emulator {
+    pub fn new(cfg: EmulatorConfig) -> Result<Self, PlantError> {
+        Ok(Self {
+            plant: ValvePlant::new(cfg.plant)?,
+            period_s: cfg.period_s(),
+            delay_s: cfg.delay_s(),
+            cfg,
+            state: ValveState::Init,
+            fault: FaultCode::None,
+            last_sync: None,
+            u_prev_v: 0.0,
+            pending_v: None,
+            cycles_without_command: 0,
+            counters: EmulatorCounters::default(),
+        })
+    }
+
+    pub fn config(&self) -> &EmulatorConfig {
+        &self.cfg
+    }
+
+    pub fn plant(&self) -> &ValvePlant {
+        &self.plant
+    }
+
+    pub fn state(&self) -> ValveState {
+        self.state
+    }
+
+    pub fn fault(&self) -> FaultCode {
+        self.fault
+    }
+
+    pub fn counters(&self) -> &EmulatorCounters {
+        &self.counters
+    }
+
+    pub fn counters_mut(&mut self) -> &mut EmulatorCounters {
+        &mut self.counters
+    }
+
+    /// The heartbeat frame's content.
+    pub fn status(&self) -> ValveStatus {
+        ValveStatus {
+            state: self.state,
+            fault: self.fault,
+            cycle_low: self.last_sync.unwrap_or(0) as u8,
+        }
+    }
+
+    fn enabled(&self) -> bool {
+        matches!(self.state, ValveState::Active | ValveState::Hold)
+    }
+
+    fn trip_watchdog(&mut self) {
+        self.state = ValveState::Fault;
+        self.fault = FaultCode::CommandWatchdog;
+        self.u_prev_v = 0.0;
+        self.pending_v = None;
+        self.counters.watchdog_faults += 1;
+    }
+
+    fn start_run(&mut self) {
+        self.plant.reset();
+        self.u_prev_v = 0.0;
+        self.pending_v = None;
+        self.cycles_without_command = 0;
+        if self.state != ValveState::Fault {
+            self.state = ValveState::Disabled;
+        }
+        self.counters.runs += 1;
+    }
+
+    /// Sync(cycle) arrived: integrate up to t_cycle and answer. Errors only when the plant
+    /// refuses a cycle (it diverged to a non-finite state).
+    pub fn on_sync(&mut self, cycle: u32) -> Result<SyncReply, PlantError> {
+        self.counters.syncs += 1;
+        // full cycle number, continued across the 32-bit wrap
+        let k = match self.last_sync {
+            Some(prev) => {
+                let delta = u64::from(cycle.wrapping_sub(prev as u32));
+                if delta < 1 << 31 {
+                    prev + delta
+                } else {
+                    u64::from(cycle)
+                }
+            }
+            None => u64::from(cycle),
+        };
+        match self.last_sync {
+            None => self.start_run(),
+            Some(prev) if k <= prev => self.start_run(),
+            Some(prev) if k - prev > MAX_SYNC_GAP_CYCLES => {
+                self.counters.sync_jumps += 1;
+                self.pending_v = None;
+            }
+            Some(prev) => {
+                for c in prev..k {
+                    let u_new_v = self.command_for_cycle(c == prev);
+                    self.plant.advance_cycle(
+                        c as f64 * self.period_s,
+                        self.period_s,
+                        self.delay_s,
+                        self.u_prev_v,
+                        u_new_v,
+                    )?;
+                    self.u_prev_v = u_new_v;
+                    self.counters.cycles_integrated += 1;
+                    if c != prev {
+                        self.counters.syncs_skipped += 1;
+                    }
+                }
+            }
+        }
+        self.last_sync = Some(k);
+        self.pending_v = None;
+        Ok(self.reply(cycle))
+    }
+
+    /// The command acting from t_c + delta in cycle c (`own_sync`: c had a Sync, so its
+    /// command may have come); runs the hold/watchdog logic.
+    fn command_for_cycle(&mut self, own_sync: bool) -> f64 {
+        let commanded = if own_sync {
+            self.pending_v.take()
+        } else {
+            None
+        };
+        if let Some(u) = commanded {
+            self.cycles_without_command = 0;
+            return if self.enabled() { u } else { 0.0 };
+        }
+        if !self.enabled() {
+            return 0.0;
+        }
+        self.counters.commands_missing += 1;
+        self.cycles_without_command = self.cycles_without_command.saturating_add(1);
+        if self.cycles_without_command >= self.cfg.watchdog_cycles {
+            self.trip_watchdog();
+            return 0.0;
+        }
+        self.state = ValveState::Hold;
+        self.u_prev_v
+    }
+
+    fn reply(&mut self, cycle: u32) -> SyncReply {
+        let y = self.plant.measured_position_m();
+        let raw = spoolbench_can::scale::position_to_raw(y).unwrap_or(if y > 0.0 {
+            i32::MAX
+        } else {
+            i32::MIN
+        });
+        if raw.abs() > POSITION_RAW_LIMIT {
+            self.counters.position_saturated += 1;
+        }
+        let feedback = ValveFeedback {
+            cycle_low: cycle as u8,
+            state: self.state,
+            position_raw: raw.clamp(-POSITION_RAW_LIMIT, POSITION_RAW_LIMIT),
+        };
+        let p = self.plant.config().params;
+        let load_pa = self.plant.state().load_pressure_pa;
+        let load_pa = if load_pa.is_finite() {
+            load_pa.clamp(-32e6, 32e6)
+        } else {
+            0.0
+        };
+        let pressures = ValvePressures::new(
+            cycle,
+            p.supply_pa.clamp(0.0, 40e6),
+            load_pa,
+            self.cfg.oil_temperature_c,
+        )
+        // the values were clamped to the DBC ranges above; only NaN could fail
+        .unwrap_or(ValvePressures {
+            cycle_low: cycle as u8,
+            supply_raw: 0,
+            load_raw: 0,
+            oil_temperature_raw: 0,
+        });
+        SyncReply {
+            feedback,
+            pressures,
+        }
+    }
+
+    /// A valid (decoded, E2E-checked) PilotCommand arrived.
+    pub fn on_command(&mut self, cmd: &PilotCommand) -> CommandOutcome {
+        let Some(prev) = self.last_sync else {
+            if !cmd.enable {
+                self.state = ValveState::Disabled;
+                return CommandOutcome::Disabled;
+            }
+            self.counters.commands_refused += 1;
+            return CommandOutcome::Refused;
+        };
+        let c32 = unwrap_cycle(prev as u32, cmd.cycle_low);
+        let c = prev.wrapping_add_signed(i64::from(c32.wrapping_sub(prev as u32) as i32));
+        let on_time = c == prev;
+        if !cmd.enable {
+            // disabling is always obeyed, even late; it acknowledges a fault
+            self.state = ValveState::Disabled;
+            self.fault = FaultCode::None;
+            self.cycles_without_command = 0;
+            if on_time {
+                self.pending_v = Some(0.0);
+            } else if c < prev {
+                self.counters.commands_late += 1;
+            }
+            return CommandOutcome::Disabled;
+        }
+        if c < prev {
+            self.counters.commands_late += 1;
+            return CommandOutcome::Late;
+        }
+        if c > prev {
+            self.counters.commands_future += 1;
+            return CommandOutcome::Future;
+        }
+        if self.pending_v.is_some() {
+            self.counters.commands_duplicate += 1;
+            return CommandOutcome::Duplicate;
+        }
+        if matches!(self.state, ValveState::Fault | ValveState::Init) {
+            self.counters.commands_refused += 1;
+            return CommandOutcome::Refused;
+        }
+        self.state = ValveState::Active;
+        self.pending_v = Some(cmd.pilot_v());
+        self.counters.commands_on_time += 1;
+        CommandOutcome::OnTime
+    }
+
+    /// Wall-clock watchdog: call when no valid command came for `watchdog_timeout_ms`. Returns
+    /// true if the valve went to `Fault`.
+    pub fn on_command_timeout(&mut self) -> bool {
+        if self.enabled() {
+            self.trip_watchdog();
+            true
+        } else {
+            false
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
