@@ -59,7 +59,7 @@ use core::time::Duration;
 use std::os::fd::RawFd;
 use std::time::Instant;
 
-use iceoryx2::node::NodeView;
+use iceoryx2::node::{NodeCleanupFailure, NodeView};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -415,9 +415,49 @@ fn create_node(bench_id: &str, node_name: &str) -> Result<Node<Ipc>, IpcError> {
     Ok(node)
 }
 
-/// iceoryx2's socket timeout is microsecond-granular and a zero timeval means "forever": never
-/// pass it less than 1 us.
-const MIN_WAIT: Duration = Duration::from_micros(1);
+/// Blocks until `listener` has a notification or `timeout` passes, then hands every pending
+/// event id to `on_event` (none on timeout). Returns whether it woke on a notification.
+///
+/// Why not `Listener::timed_wait`: it sets `SO_RCVTIMEO` on the listener's Unix datagram socket,
+/// and the kernel rounds that timeout up to whole jiffies (1/HZ, 4 ms at HZ=250), far coarser
+/// than a deadline inside a 100 us period (and a zero timeval would mean "forever"). `ppoll` on
+/// the same descriptor uses a high-resolution timer (no timer slack for SCHED_FIFO threads); the
+/// notifications are then taken with the non-blocking `Listener::try_wait`, which resets
+/// iceoryx2's notification state so that the next notify sends a fresh wake-up. A signal
+/// (EINTR) returns early, as a timeout would.
+#[inline]
+pub fn wait_listener(
+    listener: &Listener<Ipc>,
+    timeout: Duration,
+    mut on_event: impl FnMut(usize),
+) -> Result<bool, HotPathError> {
+    let mut pfd = libc::pollfd {
+        // SAFETY: the descriptor is owned by the listener, alive for this call.
+        fd: unsafe { listener.file_descriptor().native_handle() },
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
+    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+    if rc < 0 {
+        return if std::io::Error::last_os_error().raw_os_error() == Some(libc::EINTR) {
+            Ok(false)
+        } else {
+            Err(HotPathError::Wait)
+        };
+    }
+    if rc == 0 {
+        return Ok(false);
+    }
+    listener
+        .try_wait(|a| on_event(a.id.as_value()))
+        .map_err(|_| HotPathError::Wait)?;
+    Ok(true)
+}
 
 // ---------------------------------------------------------------------------------------------
 // Core side
@@ -549,44 +589,11 @@ impl CorePorts {
         }
     }
 
-    /// Blocks until the daemon notifies or `timeout` passes, never spinning. Returns true if a
-    /// notification arrived; pending notifications are consumed.
-    ///
-    /// Why not `Listener::timed_wait`: it sets `SO_RCVTIMEO` on the listener's Unix datagram
-    /// socket, and the kernel rounds that timeout up to whole jiffies (1/HZ, 4 ms at HZ=250),
-    /// far coarser than a deadline inside a 100 us period. `ppoll` on the same descriptor uses
-    /// a high-resolution timer (no timer slack for SCHED_FIFO threads); the notifications are
-    /// then taken with the non-blocking `Listener::try_wait`.
+    /// Blocks until the daemon notifies or `timeout` passes, never spinning (see
+    /// [`wait_listener`]). Returns true if a notification arrived; they are consumed.
     #[inline]
     pub fn wait_daemon(&self, timeout: Duration) -> Result<bool, HotPathError> {
-        let mut pfd = libc::pollfd {
-            // SAFETY: the descriptor is owned by the listener, alive as long as `self`.
-            fd: unsafe { self.from_daemon.file_descriptor().native_handle() },
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ts = libc::timespec {
-            tv_sec: timeout.as_secs() as libc::time_t,
-            tv_nsec: timeout.subsec_nanos() as libc::c_long,
-        };
-        // SAFETY: one valid pollfd, a valid timespec, no signal mask change.
-        let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
-        if rc < 0 {
-            // EINTR (a signal, e.g. the stop request) is not a failure: the caller re-checks.
-            return if std::io::Error::last_os_error().raw_os_error() == Some(libc::EINTR) {
-                Ok(false)
-            } else {
-                Err(HotPathError::Wait)
-            };
-        }
-        if rc == 0 {
-            return Ok(false);
-        }
-        let mut any = false;
-        self.from_daemon
-            .try_wait(|_| any = true)
-            .map_err(|_| HotPathError::Wait)?;
-        Ok(any)
+        wait_listener(&self.from_daemon, timeout, |_| {})
     }
 
     /// Consumes pending notifications without blocking.
@@ -730,17 +737,13 @@ impl DaemonPorts {
         unsafe { self.from_core.file_descriptor().native_handle() }
     }
 
-    /// Blocks until the core notifies or `timeout` passes (iceoryx2 Listener timed wait).
+    /// Blocks until the core notifies or `timeout` passes (ppoll on the iceoryx2 listener, see
+    /// [`wait_listener`]: precise timeouts, no spinning). `timed_out` is set when nothing came.
     pub fn wait(&mut self, timeout: Duration) -> Result<DaemonWake, IpcError> {
         let mut wake = DaemonWake::default();
-        let n = self
-            .from_core
-            .timed_wait(
-                |a| Self::mark(&mut wake, a.id.as_value()),
-                timeout.max(MIN_WAIT),
-            )
-            .map_err(|e| self.runtime_err("Listener::timed_wait", e))?;
-        wake.timed_out = n == 0;
+        let woke = wait_listener(&self.from_core, timeout, |id| Self::mark(&mut wake, id))
+            .map_err(|e| self.runtime_err("wait on the to_daemon listener", e))?;
+        wake.timed_out = !woke;
         Ok(wake)
     }
 
@@ -856,8 +859,13 @@ impl DaemonPorts {
         .map_err(|e| self.runtime_err("Node::list", e))?;
         let any_dead = !dead.is_empty();
         for v in dead {
-            v.try_remove_stale_resources()
-                .map_err(|e| self.runtime_err("remove stale resources of dead core", e))?;
+            match v.try_remove_stale_resources() {
+                // someone else (any iceoryx2 node start cleans dead nodes) got there first
+                Ok(())
+                | Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp)
+                | Err(NodeCleanupFailure::AnotherInstanceIsCleaningUpTheNode) => {}
+                Err(e) => return Err(self.runtime_err("remove stale resources of dead core", e)),
+            }
         }
         if found == CoreLiveness::Absent && any_dead {
             found = CoreLiveness::Died;

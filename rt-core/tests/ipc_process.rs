@@ -114,7 +114,15 @@ fn a_killed_core_is_detected_and_does_not_block_the_next_one() {
         saw_dead = daemon.wait(Duration::from_millis(50)).unwrap().core_died;
     }
     assert!(saw_dead, "NOTIFIER_DEAD after the dead core was cleaned up");
-    assert_eq!(daemon.check_core().unwrap(), CoreLiveness::Absent);
+    // (a concurrent cleaner may still be finishing: give it a moment)
+    let end = Instant::now() + Duration::from_secs(5);
+    while daemon.check_core().unwrap() != CoreLiveness::Absent {
+        assert!(
+            Instant::now() < end,
+            "the dead core's node is never removed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
 
     // a new core opens the same services and completes a run
     let core = spawn_core(&bench, 0.3);
