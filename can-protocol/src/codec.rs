@@ -127,6 +127,27 @@ pub struct ValveFeedback {
 }
 
 impl ValveFeedback {
+    /// Largest |position_raw| the DBC allows: 250000 = 25 mm.
+    pub const POSITION_RAW_MAX: i32 = 250_000;
+
+    /// Like [`Self::new`], but a position beyond +-25 mm is clamped to the range (a saturated
+    /// sensor) instead of refused; the flag says whether it was. NaN reads as 0, clamped.
+    pub fn new_saturating(cycle: u32, state: ValveState, position_m: f64) -> (Self, bool) {
+        let limit = f64::from(Self::POSITION_RAW_MAX);
+        let raw = (position_m / scale::POSITION_LSB_M).round();
+        let clamped = if raw.is_nan() {
+            0.0
+        } else {
+            raw.clamp(-limit, limit)
+        };
+        let fb = Self {
+            cycle_low: cycle as u8,
+            state,
+            position_raw: clamped as i32,
+        };
+        (fb, clamped != raw)
+    }
+
     /// Feedback for cycle `cycle` at `position_m`, quantised by [`scale::position_to_raw`].
     pub fn new(cycle: u32, state: ValveState, position_m: f64) -> Result<Self, EncodeError> {
         let position_raw =
@@ -172,6 +193,51 @@ pub struct ValvePressures {
 }
 
 impl ValvePressures {
+    /// Largest supply_raw the DBC allows: 40000 = 40 MPa.
+    pub const SUPPLY_RAW_MAX: u16 = 40_000;
+    /// Largest |load_raw| the DBC allows: 32000 = 32 MPa.
+    pub const LOAD_RAW_MAX: i16 = 32_000;
+    /// Largest oil_temperature_raw the DBC allows: 190 = 150 degC.
+    pub const OIL_TEMPERATURE_RAW_MAX: u8 = 190;
+
+    /// Like [`Self::new`], but each value is clamped to its DBC range (NaN reads as the range's
+    /// lower end); the flag says whether any was clamped.
+    pub fn new_saturating(
+        cycle: u32,
+        supply_pa: f64,
+        load_pa: f64,
+        oil_temperature_c: f64,
+    ) -> (Self, bool) {
+        let clamp = |value: f64, lsb: f64, offset: f64, lo: f64, hi: f64| {
+            let raw = ((value - offset) / lsb).round();
+            let c = if raw.is_nan() { lo } else { raw.clamp(lo, hi) };
+            (c, c != raw)
+        };
+        let (s, s_sat) = clamp(
+            supply_pa,
+            scale::PRESSURE_LSB_PA,
+            0.0,
+            0.0,
+            f64::from(Self::SUPPLY_RAW_MAX),
+        );
+        let load_max = f64::from(Self::LOAD_RAW_MAX);
+        let (l, l_sat) = clamp(load_pa, scale::PRESSURE_LSB_PA, 0.0, -load_max, load_max);
+        let (t, t_sat) = clamp(
+            oil_temperature_c,
+            scale::TEMPERATURE_LSB_C,
+            scale::TEMPERATURE_OFFSET_C,
+            0.0,
+            f64::from(Self::OIL_TEMPERATURE_RAW_MAX),
+        );
+        let p = Self {
+            cycle_low: cycle as u8,
+            supply_raw: s as u16,
+            load_raw: l as i16,
+            oil_temperature_raw: t as u8,
+        };
+        (p, s_sat || l_sat || t_sat)
+    }
+
     /// Pressures for cycle `cycle`, rounded to the bus resolution.
     pub fn new(
         cycle: u32,
@@ -228,6 +294,11 @@ pub struct PilotCommand {
 }
 
 impl PilotCommand {
+    /// Largest |pilot_raw| the DBC allows: 1000000 = 10 V.
+    pub const PILOT_RAW_MAX: i32 = 1_000_000;
+    /// Largest |pilot voltage| the DBC allows, V.
+    pub const PILOT_MAX_V: f64 = Self::PILOT_RAW_MAX as f64 * scale::PILOT_LSB_V;
+
     /// Command for cycle `cycle`, quantised by [`scale::pilot_to_raw`].
     pub fn new(cycle: u32, enable: bool, pilot_v: f64) -> Result<Self, EncodeError> {
         let pilot_raw = scale::pilot_to_raw(pilot_v).ok_or(EncodeError::NotRepresentable {
@@ -757,6 +828,33 @@ mod tests {
         let c = PilotCommand::new(1, true, 9.999_94).unwrap();
         assert_eq!(c.pilot_raw, 999_994);
         assert_eq!(c.pilot_v(), scale::quantise_pilot(9.999_94));
+    }
+
+    #[test]
+    fn saturating_constructors_clamp_to_the_dbc_range() {
+        let (fb, sat) = ValveFeedback::new_saturating(3, ValveState::Active, 0.1);
+        assert!(sat);
+        assert_eq!(fb.position_raw, ValveFeedback::POSITION_RAW_MAX);
+        let (fb, sat) = ValveFeedback::new_saturating(3, ValveState::Active, -0.001);
+        assert!(!sat);
+        assert_eq!(
+            fb,
+            ValveFeedback::new(3, ValveState::Active, -0.001).unwrap()
+        );
+        assert!(ValveFeedback::new_saturating(0, ValveState::Init, f64::NAN).1);
+        let (p, sat) = ValvePressures::new_saturating(1, 5e7, -4e7, 200.0);
+        assert!(sat);
+        assert_eq!(
+            (p.supply_pa(), p.load_pa(), p.oil_temperature_c()),
+            (40e6, -32e6, 150.0)
+        );
+        let (p, sat) = ValvePressures::new_saturating(1, 5e6, 1e5, 40.0);
+        assert!(!sat);
+        assert_eq!(p, ValvePressures::new(1, 5e6, 1e5, 40.0).unwrap());
+        for m in [Message::ValveFeedback(fb), Message::ValvePressures(p)] {
+            assert!(m.encode_with_alive(0).is_ok());
+        }
+        assert_eq!(PilotCommand::PILOT_MAX_V, 10.0);
     }
 
     #[test]
