@@ -6,6 +6,7 @@
 //! candump logs and of SocketCAN's `SO_TIMESTAMPNS`).
 
 pub mod cannelloni;
+pub mod memory;
 pub mod socketcan;
 pub mod udp;
 
@@ -19,6 +20,7 @@ use std::sync::Arc;
 use std::time::{SystemTime, UNIX_EPOCH};
 use thiserror::Error;
 
+pub use self::memory::MemoryTransport;
 pub use self::socketcan::SocketCanTransport;
 pub use self::udp::UdpTransport;
 
