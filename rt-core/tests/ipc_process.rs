@@ -6,7 +6,10 @@ use std::process::{Child, Command as Process, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use spoolbench_core::controllers::ControllerKind;
 use spoolbench_core::ipc::{command_flags, CoreLiveness, DaemonPorts, Feedback};
+use spoolbench_core::reference::Case;
+use spoolbench_core::rt::{CoreArgs, CoreSummary, StopReason};
 
 fn bench_id(name: &str) -> String {
     static N: AtomicU64 = AtomicU64::new(0);
@@ -18,24 +21,32 @@ fn bench_id(name: &str) -> String {
 }
 
 fn spawn_core(bench: &str, duration_s: f64) -> Child {
-    Process::new(env!("CARGO_BIN_EXE_spoolbench-core"))
-        .args([
-            "--bench",
-            bench,
-            "--rate",
-            "500",
-            "--controller",
-            "C3",
-            "--case",
-            "3",
-        ])
-        .args(["--duration", &duration_s.to_string()])
+    let args = CoreArgs {
+        rate_hz: 500.0,
+        controller: ControllerKind::C3,
+        case: Case::Three,
+        duration_s: Some(duration_s),
         // a test must not take the machine's CPUs away from everyone else
-        .args(["--priority", "0", "--no-mlock", "--start-lead-ms", "20"])
+        priority: 0,
+        no_mlock: true,
+        start_lead_ms: 20,
+        ..CoreArgs::new(bench)
+    };
+    Process::new(env!("CARGO_BIN_EXE_spoolbench-core"))
+        .args(args.to_args())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn spoolbench-core")
+}
+
+fn summary(out: &std::process::Output) -> CoreSummary {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON summary")
 }
 
 /// Answers CycleStarts until `until` says stop; returns (cycle starts seen, FINAL seen).
@@ -133,15 +144,12 @@ fn a_killed_core_is_detected_and_does_not_block_the_next_one() {
         |_, fin| fin,
     );
     let out = core.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     assert!(fin && starts > 0);
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON summary");
-    assert_eq!(summary["reason"], "Completed");
-    assert_eq!(summary["bench"], bench.as_str());
+    let s = summary(&out);
+    assert_eq!(s.reason, StopReason::Completed);
+    assert_eq!(s.bench, bench);
+    // 0.3 s at 500 Hz: each of the 150 grid points either ran or was skipped
+    assert_eq!(s.cycles_run + s.skipped_cycles, 150);
 }
 
 #[test]
@@ -167,13 +175,7 @@ fn sigterm_ends_a_run_cleanly() {
     );
     assert!(fin, "FINAL command after SIGTERM");
     let out = core.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON summary");
-    assert_eq!(summary["reason"], "Stopped");
+    assert_eq!(summary(&out).reason, StopReason::Stopped);
     // the clean exit dropped the notifier, which tells the listeners
     let end = Instant::now() + Duration::from_secs(5);
     while !dropped && Instant::now() < end {
@@ -196,14 +198,10 @@ fn a_core_starts_over_the_remains_of_a_killed_core_with_no_daemon() {
     first.kill().unwrap();
     first.wait().unwrap();
     let out = spawn_core(&bench, 0.1).wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON summary");
-    assert_eq!(summary["reason"], "Completed");
+    let s = summary(&out);
+    assert_eq!(s.reason, StopReason::Completed);
     // no daemon: every cycle missed its feedback and the core went safe
-    assert_eq!(summary["missed_feedback"], summary["cycles_run"]);
-    assert_eq!(summary["safe_state_entries"], 1);
+    assert_eq!(s.missed_feedback, s.cycles_run);
+    assert_eq!(s.safe_state_entries, 1);
+    assert!(s.wake_latency.is_some() && s.feedback_rtt.is_none());
 }

@@ -3,66 +3,15 @@
 //! a JSON summary on stdout, and exits 0; SIGINT/SIGTERM end the run early, just as cleanly.
 
 use std::process::ExitCode;
-use std::str::FromStr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Parser;
-use spoolbench_core::controllers::{self, ControllerKind};
+use spoolbench_core::controllers;
 use spoolbench_core::ipc::CorePorts;
-use spoolbench_core::reference::{Case, Reference};
-use spoolbench_core::rt::{self, LatencySummary, LoopConfig, RtConfig};
+use spoolbench_core::reference::Reference;
+use spoolbench_core::rt::{self, CoreArgs, CoreSummary, LatencySummary, LoopConfig, RtConfig};
 use spoolbench_plant::ValveParams;
-
-#[derive(Debug, Parser)]
-#[command(
-    version,
-    about = "The spoolbench hard-periodic core: one controller, one run"
-)]
-struct Args {
-    /// Bench id (names the iceoryx2 services: spoolbench/<bench>/...).
-    #[arg(long)]
-    bench: String,
-    /// Control rate in Hz.
-    #[arg(long, default_value_t = 1000.0)]
-    rate: f64,
-    /// Controller: C1, C2 or C3.
-    #[arg(long, default_value = "C1")]
-    controller: String,
-    /// Reference case 1-4.
-    #[arg(long, default_value = "3")]
-    case: String,
-    /// Run length in seconds (default: the case's default duration).
-    #[arg(long)]
-    duration: Option<f64>,
-    /// Actuation delay in periods (0..=1) the controller is discretised for.
-    #[arg(long, default_value_t = 1.0)]
-    delay: f64,
-    /// SCHED_FIFO priority 1-99; 0 keeps SCHED_OTHER.
-    #[arg(long, default_value_t = 80)]
-    priority: i32,
-    /// Pin the core thread to this CPU.
-    #[arg(long)]
-    cpu: Option<usize>,
-    /// Feedback deadline as a fraction of the period, in (0, 1).
-    #[arg(long, default_value_t = 0.8)]
-    feedback_deadline: f64,
-    /// Consecutive feedback misses before the safe command.
-    #[arg(long, default_value_t = 10)]
-    max_misses: u32,
-    /// Publish a CoreStats sample every this many cycles (0: only at the end).
-    #[arg(long, default_value_t = 1000)]
-    stats_every: u64,
-    /// Do not call mlockall.
-    #[arg(long)]
-    no_mlock: bool,
-    /// Delay between opening the ports and cycle 0, in milliseconds.
-    #[arg(long, default_value_t = 100)]
-    start_lead_ms: u64,
-    /// Run id carried by every sample (default: derived from pid and clock).
-    #[arg(long)]
-    run_id: Option<u64>,
-}
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -91,50 +40,30 @@ fn install_signal_handlers() -> Result<(), String> {
     Ok(())
 }
 
-#[derive(serde::Serialize)]
-struct Summary {
-    bench: String,
-    run_id: u64,
-    controller: &'static str,
-    case: u8,
-    rate_hz: f64,
-    reason: rt::StopReason,
-    last_cycle: Option<u64>,
-    cycles_run: u64,
-    overruns: u64,
-    skipped_cycles: u64,
-    missed_feedback: u64,
-    stale_feedback: u64,
-    future_feedback: u64,
-    safe_state_entries: u64,
-    ipc_errors: u64,
-    wake_latency: Option<LatencySummary>,
-    exec: Option<LatencySummary>,
-    feedback_rtt: Option<LatencySummary>,
-    rt: rt::RtReport,
-}
-
-fn run(args: Args) -> Result<(), String> {
-    let kind =
-        ControllerKind::from_str(&args.controller).map_err(|e| format!("--controller: {e}"))?;
-    let case = Case::from_str(&args.case).map_err(|e| format!("--case: {e}"))?;
-    let duration_s = args.duration.unwrap_or_else(|| case.default_duration_s());
+fn run(args: CoreArgs) -> Result<(), String> {
+    let (kind, case) = (args.controller, args.case);
+    let duration_s = args.duration_s.unwrap_or_else(|| case.default_duration_s());
     if !(duration_s.is_finite() && duration_s > 0.0) {
         return Err(format!(
             "--duration: {duration_s} s is not a positive number"
         ));
     }
-    let mut controller = controllers::build(kind, &ValveParams::TABLE_2, args.rate, args.delay)
-        .map_err(|e| format!("controller {kind}: {e}"))?;
+    let mut controller = controllers::build(
+        kind,
+        &ValveParams::TABLE_2,
+        args.rate_hz,
+        args.delay_periods,
+    )
+    .map_err(|e| format!("controller {kind}: {e}"))?;
     let cfg = LoopConfig {
         run_id: args.run_id.unwrap_or_else(rt::core_loop::default_run_id),
         // the cycle count as the offline simulation computes it, so the two runs line up
-        total_cycles: Some((duration_s * args.rate).round() as u64),
+        total_cycles: Some((duration_s * args.rate_hz).round() as u64),
         feedback_deadline_fraction: args.feedback_deadline,
         max_consecutive_misses: args.max_misses,
         stats_every: args.stats_every,
         start_lead: Duration::from_millis(args.start_lead_ms),
-        ..LoopConfig::for_rate(args.rate)
+        ..LoopConfig::for_rate(args.rate_hz)
     };
     cfg.validate().map_err(|e| e.to_string())?;
     install_signal_handlers()?;
@@ -149,7 +78,7 @@ fn run(args: Args) -> Result<(), String> {
     rt_report.warn_if_degraded();
 
     // t_k = k * T exactly as the offline simulation computes it (bit-for-bit comparisons)
-    let period_s = 1.0 / args.rate;
+    let period_s = 1.0 / args.rate_hz;
     let reference = Reference::new(case);
     let mut sample = |k: u64| reference.sample(k as f64 * period_s);
     let report = rt::run(
@@ -163,12 +92,12 @@ fn run(args: Args) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
 
     let s = &report.stats;
-    let summary = Summary {
+    let summary = CoreSummary {
         bench: args.bench.clone(),
         run_id: report.run_id,
-        controller: kind.name(),
+        controller: kind.name().to_string(),
         case: case.number(),
-        rate_hz: args.rate,
+        rate_hz: args.rate_hz,
         reason: report.reason,
         last_cycle: report.last_cycle,
         cycles_run: s.cycles_run,
@@ -178,6 +107,7 @@ fn run(args: Args) -> Result<(), String> {
         stale_feedback: s.stale_feedback,
         future_feedback: s.future_feedback,
         safe_state_entries: s.safe_state_entries,
+        controller_faults: s.controller_faults,
         ipc_errors: s.ipc_errors,
         wake_latency: LatencySummary::of(&s.wake_latency),
         exec: LatencySummary::of(&s.exec),
@@ -194,7 +124,7 @@ fn run(args: Args) -> Result<(), String> {
 fn main() -> ExitCode {
     // iceoryx2's own warnings (e.g. "no config file") are noise here; IOX2_LOG_LEVEL overrides
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    match run(Args::parse()) {
+    match run(CoreArgs::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("spoolbench-core: {e}");

@@ -10,11 +10,13 @@
 //! published sample (pinned by `tests/ipc_no_alloc.rs`; `rt::setup` keeps that off the kernel).
 
 pub mod core_loop;
+pub mod process;
 pub mod setup;
 pub mod stats;
 pub mod timer;
 
 pub use core_loop::{run, LoopConfig, LoopError, Reference, RunReport, StopReason};
+pub use process::{core_exe, CoreArgs, CoreSummary};
 pub use setup::{apply as apply_rt, RtConfig, RtReport};
 pub use stats::{DurationHistogram, LatencySummary, LoopStats};
 pub use timer::{monotonic_ns, PeriodicTimer, Tick};

@@ -39,7 +39,7 @@ impl Default for RtConfig {
 }
 
 /// The outcome of one setup step.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Outcome {
     Applied,
     NotRequested,
@@ -54,7 +54,7 @@ impl Outcome {
 }
 
 /// What [`apply`] managed to do; print it with `Display` or log it.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct RtReport {
     pub sched_fifo: Outcome,
     pub mlockall: Outcome,

@@ -182,7 +182,7 @@ impl LoopStats {
 }
 
 /// p50/p99/p99.9/max of a histogram, in microseconds, for printing.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LatencySummary {
     pub samples: u64,
     pub min_us: f64,

@@ -1,0 +1,176 @@
+//! The `spoolbench-core` process contract: its command line (typed, so the daemon/CLI that
+//! starts it per run cannot get a flag wrong) and the JSON summary it prints on stdout at exit.
+
+use std::path::PathBuf;
+
+use crate::controllers::ControllerKind;
+use crate::reference::Case;
+use crate::rt::core_loop::StopReason;
+use crate::rt::setup::RtReport;
+use crate::rt::stats::LatencySummary;
+
+/// The command line of `spoolbench-core`.
+#[derive(Debug, Clone, PartialEq, clap::Parser)]
+#[command(
+    name = "spoolbench-core",
+    version,
+    about = "The spoolbench hard-periodic core: one controller, one run"
+)]
+pub struct CoreArgs {
+    /// Bench id (names the iceoryx2 services: spoolbench/<bench>/...).
+    #[arg(long)]
+    pub bench: String,
+    /// Control rate in Hz.
+    #[arg(long = "rate", default_value_t = 1000.0)]
+    pub rate_hz: f64,
+    /// Controller (C1, C2, C3 or any other `ControllerKind` name).
+    #[arg(long, default_value = "C1")]
+    pub controller: ControllerKind,
+    /// Reference case 1-4.
+    #[arg(long, default_value = "3")]
+    pub case: Case,
+    /// Run length in seconds (default: the case's default duration).
+    #[arg(long = "duration")]
+    pub duration_s: Option<f64>,
+    /// Actuation delay in periods (0..=1) the controller is discretised for.
+    #[arg(long = "delay", default_value_t = 1.0)]
+    pub delay_periods: f64,
+    /// SCHED_FIFO priority 1-99; 0 keeps SCHED_OTHER.
+    #[arg(long, default_value_t = 80)]
+    pub priority: i32,
+    /// Pin the core thread to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Feedback deadline as a fraction of the period, in (0, 1).
+    #[arg(long, default_value_t = 0.8)]
+    pub feedback_deadline: f64,
+    /// Consecutive feedback misses before the safe command.
+    #[arg(long, default_value_t = 10)]
+    pub max_misses: u32,
+    /// Publish a CoreStats sample every this many cycles (0: only at the end).
+    #[arg(long, default_value_t = 1000)]
+    pub stats_every: u64,
+    /// Do not call mlockall (nor keep the heap).
+    #[arg(long)]
+    pub no_mlock: bool,
+    /// Delay between opening the ports and cycle 0, in milliseconds.
+    #[arg(long, default_value_t = 100)]
+    pub start_lead_ms: u64,
+    /// Run id carried by every sample (default: derived from pid and clock).
+    #[arg(long)]
+    pub run_id: Option<u64>,
+}
+
+impl CoreArgs {
+    /// The defaults of every optional flag, for a bench.
+    pub fn new(bench: &str) -> Self {
+        <Self as clap::Parser>::parse_from(["spoolbench-core", "--bench", bench])
+    }
+
+    /// The argument list (without the program name) that parses back to `self`.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = vec![
+            "--bench".into(),
+            self.bench.clone(),
+            "--rate".into(),
+            self.rate_hz.to_string(),
+            "--controller".into(),
+            self.controller.to_string(),
+            "--case".into(),
+            self.case.to_string(),
+            "--delay".into(),
+            self.delay_periods.to_string(),
+            "--priority".into(),
+            self.priority.to_string(),
+            "--feedback-deadline".into(),
+            self.feedback_deadline.to_string(),
+            "--max-misses".into(),
+            self.max_misses.to_string(),
+            "--stats-every".into(),
+            self.stats_every.to_string(),
+            "--start-lead-ms".into(),
+            self.start_lead_ms.to_string(),
+        ];
+        if let Some(d) = self.duration_s {
+            a.extend(["--duration".into(), d.to_string()]);
+        }
+        if let Some(c) = self.cpu {
+            a.extend(["--cpu".into(), c.to_string()]);
+        }
+        if let Some(r) = self.run_id {
+            a.extend(["--run-id".into(), r.to_string()]);
+        }
+        if self.no_mlock {
+            a.push("--no-mlock".into());
+        }
+        a
+    }
+}
+
+/// The JSON object `spoolbench-core` prints on stdout (one line) when a run ends.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CoreSummary {
+    pub bench: String,
+    pub run_id: u64,
+    pub controller: String,
+    pub case: u8,
+    pub rate_hz: f64,
+    pub reason: StopReason,
+    pub last_cycle: Option<u64>,
+    pub cycles_run: u64,
+    pub overruns: u64,
+    pub skipped_cycles: u64,
+    pub missed_feedback: u64,
+    pub stale_feedback: u64,
+    pub future_feedback: u64,
+    pub safe_state_entries: u64,
+    pub controller_faults: u64,
+    pub ipc_errors: u64,
+    pub wake_latency: Option<LatencySummary>,
+    pub exec: Option<LatencySummary>,
+    pub feedback_rtt: Option<LatencySummary>,
+    pub rt: RtReport,
+}
+
+/// Where the `spoolbench-core` executable is: next to the running executable (installed
+/// binaries, `target/<profile>/`), or one directory up (test and bench executables live in
+/// `target/<profile>/deps/`). `None` if neither exists.
+pub fn core_exe() -> Option<PathBuf> {
+    let me = std::env::current_exe().ok()?;
+    let dir = me.parent()?;
+    [dir.to_path_buf(), dir.parent()?.to_path_buf()]
+        .into_iter()
+        .map(|d| d.join("spoolbench-core"))
+        .find(|p| p.is_file())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[test]
+    fn to_args_parses_back_to_the_same_arguments() {
+        let mut a = CoreArgs::new("b1");
+        a.rate_hz = 5000.0;
+        a.controller = ControllerKind::C2;
+        a.case = Case::Four;
+        a.duration_s = Some(2.5);
+        a.delay_periods = 0.5;
+        a.priority = 0;
+        a.cpu = Some(1);
+        a.no_mlock = true;
+        a.run_id = Some(42);
+        let argv = std::iter::once("spoolbench-core".to_string()).chain(a.to_args());
+        assert_eq!(CoreArgs::parse_from(argv), a);
+        let d = CoreArgs::new("b2");
+        let argv = std::iter::once("spoolbench-core".to_string()).chain(d.to_args());
+        assert_eq!(CoreArgs::parse_from(argv), d);
+    }
+
+    #[test]
+    fn a_bad_controller_is_a_parse_error_naming_it() {
+        let e = CoreArgs::try_parse_from(["x", "--bench", "b", "--controller", "C9"]).unwrap_err();
+        assert!(e.to_string().contains("C9"), "{e}");
+    }
+}
