@@ -12,6 +12,10 @@ use spoolbench_core::sim::TraceSample;
 use super::sim::JobResult;
 
 const SIZE: (u32, u32) = (1100, 800);
+/// Points per plotted series after min/max decimation (two per bucket).
+const BUCKETS: usize = 1500;
+/// Case 4's step, magnified as in the paper's Figure 9b, s.
+const CASE4_ZOOM_S: std::ops::Range<f64> = 9.95..10.45;
 const FONT: &str = "sans-serif";
 
 /// Writes every plot for `results` into `dir` (created if missing); returns the files written.
@@ -36,14 +40,27 @@ pub fn write_all(dir: &Path, results: &[JobResult]) -> anyhow::Result<Vec<PathBu
         let delay = f64::from_bits(delay_bits);
         let stem = format!("case{case}_{rate_hz}Hz_delay{delay}");
         let title = format!("case {case}, {rate_hz} Hz, delay {delay} period(s)");
-        let path = dir.join(format!("{stem}_tracking.svg"));
-        tracking(&path, &title, &runs).with_context(|| format!("plotting {}", path.display()))?;
-        written.push(path);
-        if runs.iter().any(|r| has_estimate(&r.outcome.trace)) {
-            let path = dir.join(format!("{stem}_disturbance.svg"));
-            disturbance(&path, &title, &runs)
+        let full = time_range(&runs);
+        let mut windows = vec![("", full.clone())];
+        if case == 4 && full.end > CASE4_ZOOM_S.end {
+            windows.push(("_zoom", CASE4_ZOOM_S));
+        }
+        for (suffix, window) in windows {
+            let title = if suffix.is_empty() {
+                title.clone()
+            } else {
+                format!("{title}, magnified")
+            };
+            let path = dir.join(format!("{stem}{suffix}_tracking.svg"));
+            tracking(&path, &title, &runs, window.clone())
                 .with_context(|| format!("plotting {}", path.display()))?;
             written.push(path);
+            if runs.iter().any(|r| has_estimate(&r.outcome.trace)) {
+                let path = dir.join(format!("{stem}{suffix}_disturbance.svg"));
+                disturbance(&path, &title, &runs, window)
+                    .with_context(|| format!("plotting {}", path.display()))?;
+                written.push(path);
+            }
         }
     }
     Ok(written)
@@ -81,7 +98,8 @@ fn time_range(runs: &[&JobResult]) -> std::ops::Range<f64> {
         .iter()
         .filter_map(|r| r.outcome.trace.last().map(|s| s.t_s))
         .fold(0.0, f64::max);
-    0.0..end.max(1e-3)
+    // Half-open ranges: reach just past the last sample.
+    0.0..end.max(1e-3) * (1.0 + 1e-12) + 1e-12
 }
 
 /// The runs whose error sets the y range: the stable ones (an unstable run would flatten the
@@ -136,19 +154,51 @@ fn panel(
     Ok(())
 }
 
-fn finite_points(trace: &[TraceSample], f: impl Fn(&TraceSample) -> f64) -> Vec<(f64, f64)> {
-    trace
+/// The finite values of `f` inside `window`, decimated to the min and max of each of
+/// `BUCKETS` consecutive chunks (in time order), so that no peak is lost.
+fn finite_points(
+    trace: &[TraceSample],
+    window: &std::ops::Range<f64>,
+    f: impl Fn(&TraceSample) -> f64,
+) -> Vec<(f64, f64)> {
+    let inside: Vec<(f64, f64)> = trace
         .iter()
+        .filter(|s| window.contains(&s.t_s))
         .map(|s| (s.t_s, f(s)))
         .filter(|(_, v)| v.is_finite())
-        .collect()
+        .collect();
+    let chunk = inside.len().div_ceil(BUCKETS).max(1);
+    if chunk == 1 {
+        return inside;
+    }
+    let mut out = Vec::with_capacity(2 * BUCKETS);
+    for c in inside.chunks(chunk) {
+        let lo = c
+            .iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("chunk not empty");
+        let hi = c
+            .iter()
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .expect("chunk not empty");
+        if lo.0 <= hi.0 {
+            out.extend([*lo, *hi]);
+        } else {
+            out.extend([*hi, *lo]);
+        }
+    }
+    out
 }
 
-fn tracking(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<()> {
+fn tracking(
+    path: &Path,
+    title: &str,
+    runs: &[&JobResult],
+    x: std::ops::Range<f64>,
+) -> anyhow::Result<()> {
     let root = SVGBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(SIZE.1 / 2);
-    let x = time_range(runs);
     const MM: f64 = 1e3;
 
     let mut pos: Vec<Series> = Vec::new();
@@ -156,7 +206,7 @@ fn tracking(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<()>
         pos.push((
             "reference".to_owned(),
             BLACK,
-            finite_points(&first.outcome.trace, |s| s.ref_pos_m * MM),
+            finite_points(&first.outcome.trace, &x, |s| s.ref_pos_m * MM),
         ));
     }
     for r in runs {
@@ -164,7 +214,7 @@ fn tracking(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<()>
         pos.push((
             name.clone(),
             colour(&name),
-            finite_points(&r.outcome.trace, |s| s.pos_m * MM),
+            finite_points(&r.outcome.trace, &x, |s| s.pos_m * MM),
         ));
     }
     // Keep a diverged spool from squashing the reference into a line: scale on the reference
@@ -188,7 +238,7 @@ fn tracking(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<()>
         .iter()
         .map(|r| {
             let name = r.summary.controller.clone();
-            let points = finite_points(&r.outcome.trace, |s| (s.pos_m - s.ref_pos_m) * MM);
+            let points = finite_points(&r.outcome.trace, &x, |s| (s.pos_m - s.ref_pos_m) * MM);
             (name.clone(), colour(&name), points)
         })
         .collect();
@@ -209,11 +259,15 @@ fn tracking(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<()>
     Ok(())
 }
 
-fn disturbance(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<()> {
+fn disturbance(
+    path: &Path,
+    title: &str,
+    runs: &[&JobResult],
+    x: std::ops::Range<f64>,
+) -> anyhow::Result<()> {
     let root = SVGBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE)?;
     let (top, bottom) = root.split_vertically(SIZE.1 / 2);
-    let x = time_range(runs);
     // D is of the order of 1e6 m/s^3: plot in 1e6 m/s^3.
     const SCALE: f64 = 1e-6;
     let observed: Vec<&&JobResult> = runs
@@ -226,7 +280,7 @@ fn disturbance(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<
         d.push((
             "true D".to_owned(),
             BLACK,
-            finite_points(&first.outcome.trace, |s| s.dist_true_m_s3 * SCALE),
+            finite_points(&first.outcome.trace, &x, |s| s.dist_true_m_s3 * SCALE),
         ));
     }
     for r in &observed {
@@ -234,7 +288,7 @@ fn disturbance(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<
         d.push((
             format!("{name} estimate"),
             colour(&name),
-            finite_points(&r.outcome.trace, |s| s.dist_est_m_s3 * SCALE),
+            finite_points(&r.outcome.trace, &x, |s| s.dist_est_m_s3 * SCALE),
         ));
     }
     let true_range = range(d[0].2.iter().map(|p| p.1));
@@ -270,7 +324,7 @@ fn disturbance(path: &Path, title: &str, runs: &[&JobResult]) -> anyhow::Result<
         .iter()
         .map(|r| {
             let name = r.summary.controller.clone();
-            let points = finite_points(&r.outcome.trace, |s| {
+            let points = finite_points(&r.outcome.trace, &x, |s| {
                 if s.t_s >= r.job.cfg.transient_s {
                     100.0 * (s.dist_est_m_s3 - s.dist_true_m_s3) / max_d
                 } else {

@@ -187,8 +187,9 @@ where
     Ok(unique)
 }
 
-/// Plot traces keep about this many samples per run.
-const TRACE_SAMPLES: u64 = 5_000;
+/// Plot traces keep at least this many samples per run (every cycle up to it: the plots
+/// decimate by min/max, so peaks survive, and case 4's zoom on its 0.1 s ramp stays sharp).
+const TRACE_SAMPLES: u64 = 200_000;
 /// Cycles between progress-bar updates.
 const PROGRESS_CHUNK: u64 = 20_000;
 
@@ -305,10 +306,11 @@ fn print_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<(
             if s.stable { "yes" } else { "NO" },
         )?;
     }
+    let transient_s = results.first().map_or(0.0, |r| r.job.cfg.transient_s);
     writeln!(
         out,
         "max_err% = 100 max|y - x1d| / max|x1d|, rms likewise, dist_err% = 100 max|D^ - D| / max|D|, \
-         all over t >= transient (0.1 s); paper: Section 4 and Conclusions."
+         all over t >= {transient_s} s; paper: Section 4 and Conclusions."
     )?;
     Ok(())
 }
