@@ -42,6 +42,10 @@ pub struct DiscreteObserver<const N: usize> {
     d_y: SVector<f64, 3>,
     /// State in scaled coordinates.
     state: SVector<f64, N>,
+    /// The state of an observer that has seen a spool at rest at 1 m for ever (scaled).
+    rest_state_per_m: SVector<f64, N>,
+    /// Start from `rest_state_per_m * y_0` instead of zero (a bumpless start).
+    start_at_rest: bool,
     y_prev: f64,
     hu_older: f64,
     hu_newer: f64,
@@ -90,6 +94,12 @@ impl<const N: usize> DiscreteObserver<N> {
         let (_, int_early) = exp_with_input(&a, &b_u, delay_s);
         let (phi_rest, int_late) = exp_with_input(&a, &b_u, period_s - delay_s);
         let gamma_u_early = &phi_rest * int_early;
+        // At rest the state is the equilibrium for a constant y and no input: -A^-1 b_y y.
+        let rest = a
+            .clone()
+            .lu()
+            .solve(&(-&b_y))
+            .unwrap_or_else(|| DVector::zeros(N));
 
         Self {
             phi: SMatrix::from_iterator(phi.iter().copied()),
@@ -100,11 +110,20 @@ impl<const N: usize> DiscreteObserver<N> {
             c: SMatrix::from_iterator(c.iter().copied()),
             d_y: SVector::from_iterator(obs.d_y.iter().copied()),
             state: SVector::zeros(),
+            rest_state_per_m: SVector::from_iterator(rest.iter().copied()),
+            start_at_rest: false,
             y_prev: 0.0,
             hu_older: 0.0,
             hu_newer: 0.0,
             started: false,
         }
+    }
+
+    /// Starts from the state of a spool at rest at the first sample instead of from zero, so
+    /// that a start away from zero does not make the high-gain stages peak.
+    pub fn with_start_at_rest(mut self) -> Self {
+        self.start_at_rest = true;
+        self
     }
 
     /// Advances over the interval that ended with the sample `y_m` and returns the outputs at it.
@@ -115,6 +134,8 @@ impl<const N: usize> DiscreteObserver<N> {
                 + self.gamma_y1 * (y_m - self.y_prev)
                 + self.gamma_u_early * self.hu_older
                 + self.gamma_u_late * self.hu_newer;
+        } else if self.start_at_rest {
+            self.state = self.rest_state_per_m * y_m;
         }
         self.started = true;
         self.y_prev = y_m;
@@ -125,6 +146,11 @@ impl<const N: usize> DiscreteObserver<N> {
     pub fn commit_input(&mut self, hu: f64) {
         self.hu_older = self.hu_newer;
         self.hu_newer = hu;
+    }
+
+    /// The input h u committed last (the command computed in the previous cycle).
+    pub fn last_input(&self) -> f64 {
+        self.hu_newer
     }
 
     /// The discrete transition matrix in scaled coordinates (for stability checks).

@@ -89,11 +89,26 @@ impl Default for PidGains {
 }
 
 /// Every controller gain in one place.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerGains {
     pub backstepping: BacksteppingGains,
     pub cascaded: CascadedLesoGains,
     pub standard: StandardLesoGains,
     pub pid: PidGains,
+    /// Bandwidth of the low-pass on the disturbance estimate in the variant C1-qs, rad/s (not
+    /// in the paper; well above the paper's 3.14 rad/s d2, well below the 7.3 krad/s mode).
+    pub quasi_static_dist_bandwidth_rad_s: f64,
+}
+
+impl Default for ControllerGains {
+    fn default() -> Self {
+        Self {
+            backstepping: BacksteppingGains::default(),
+            cascaded: CascadedLesoGains::default(),
+            standard: StandardLesoGains::default(),
+            pid: PidGains::default(),
+            quasi_static_dist_bandwidth_rad_s: 300.0,
+        }
+    }
 }

@@ -46,3 +46,27 @@ pub fn backstepping(
         h,
     }
 }
+
+/// The law for loops sampled below the hydraulic mode (a variant, not in the paper).
+///
+/// Below its ~7.3 krad/s hydraulic mode the valve is quasi-static: x3' ~ 0 in Eq. 7 gives
+/// x2 = (h u + D - (B/m) x3) / h1_coeff, a velocity source. The law then commands the velocity
+/// x1d' - k1 z1 through that inverse, compensating D with the observer's x̂4, and leaves the fast
+/// mode, which a 1-2 kHz loop cannot shape anyway, to its own damping.
+pub fn quasi_static(
+    model: &NominalModel,
+    k1: f64,
+    position_m: f64,
+    x_hat: [f64; 3],
+    r: &RefSample,
+) -> LawOutput {
+    let z1 = position_m - r.pos_m;
+    let vel_cmd_m_s = r.vel_m_s - k1 * z1;
+    let num = model.h1_coeff * vel_cmd_m_s + model.damping_per_mass * r.acc_m_s2 - x_hat[2];
+    let p_ld = model.expected_load_pressure_pa(r.pos_m, r.vel_m_s, r.acc_m_s2);
+    let h = model.h(p_ld, if num >= 0.0 { 1.0 } else { -1.0 });
+    LawOutput {
+        pilot_v: num / h,
+        h,
+    }
+}

@@ -8,12 +8,14 @@ mod law;
 pub mod model;
 pub mod observers;
 mod pid;
+mod predictor;
 
 pub use discretise::{ContinuousObserver, DiscreteObserver};
 pub use gains::ControllerGains;
 pub use law::{backstepping, LawOutput};
 pub use model::NominalModel;
 pub use pid::Pid;
+pub use predictor::Predictor;
 
 use crate::controller::{Controller, Estimates, RefSample};
 use gains::BacksteppingGains;
@@ -30,18 +32,32 @@ pub enum ControllerKind {
     C2,
     /// High-gain PID.
     C3,
+    /// Not in the paper: C1 with a delay-compensating predictor (see [`Predictor`]), for the
+    /// 1-2 kHz loops with a full period of actuation delay that a real CAN bus imposes.
+    C1Pred,
+    /// Not in the paper: the cascaded LESO with the predictor and the quasi-static law of
+    /// [`law::quasi_static`], for loops sampled below the valve's hydraulic mode.
+    C1Qs,
 }
 
 impl ControllerKind {
     pub const PAPER: [ControllerKind; 3] =
         [ControllerKind::C1, ControllerKind::C2, ControllerKind::C3];
-    pub const ALL: [ControllerKind; 3] = Self::PAPER;
+    pub const ALL: [ControllerKind; 5] = [
+        ControllerKind::C1,
+        ControllerKind::C2,
+        ControllerKind::C3,
+        ControllerKind::C1Pred,
+        ControllerKind::C1Qs,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             ControllerKind::C1 => "C1",
             ControllerKind::C2 => "C2",
             ControllerKind::C3 => "C3",
+            ControllerKind::C1Pred => "C1-pred",
+            ControllerKind::C1Qs => "C1-qs",
         }
     }
 
@@ -70,7 +86,7 @@ impl FromStr for ControllerKind {
 /// A controller configuration that cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ControllerError {
-    #[error("unknown controller {0:?} (expected one of C1, C2, C3)")]
+    #[error("unknown controller {0:?} (expected one of C1, C2, C3, C1-pred, C1-qs)")]
     UnknownKind(String),
     #[error("control rate {0} Hz is not a positive finite number")]
     BadRate(f64),
@@ -109,7 +125,16 @@ pub struct ObserverBackstepping<const N: usize> {
     model: NominalModel,
     gains: BacksteppingGains,
     observer: DiscreteObserver<N>,
+    predictor: Option<Predictor>,
+    quasi_static: Option<QuasiStatic>,
     estimates: Estimates,
+}
+
+/// State of the quasi-static law (variant C1-qs): the low-passed disturbance estimate.
+#[derive(Debug, Clone, Copy)]
+struct QuasiStatic {
+    pole: f64,
+    dist_m_s3: f64,
 }
 
 impl<const N: usize> ObserverBackstepping<N> {
@@ -125,8 +150,28 @@ impl<const N: usize> ObserverBackstepping<N> {
             model,
             gains,
             observer: DiscreteObserver::new(observer, timing.period_s, timing.delay_s),
+            predictor: None,
+            quasi_static: None,
             estimates: Estimates::NONE,
         }
+    }
+
+    /// Evaluates the law on the state predicted `horizon_s` ahead instead of the present one,
+    /// and starts the observer at rest at the first sample (no start-up peaking).
+    pub fn with_predictor(mut self, horizon_s: f64) -> Self {
+        self.predictor = Some(Predictor::new(&self.model, horizon_s));
+        self.observer = self.observer.with_start_at_rest();
+        self
+    }
+
+    /// Replaces the backstepping law by [`law::quasi_static`], with the disturbance estimate
+    /// low-passed at `dist_bandwidth_rad_s` (requires a predictor for the delay).
+    pub fn with_quasi_static_law(mut self, dist_bandwidth_rad_s: f64, period_s: f64) -> Self {
+        self.quasi_static = Some(QuasiStatic {
+            pole: (-dist_bandwidth_rad_s * period_s).exp(),
+            dist_m_s3: 0.0,
+        });
+        self
     }
 
     pub fn observer(&self) -> &DiscreteObserver<N> {
@@ -142,7 +187,23 @@ impl<const N: usize> Controller for ObserverBackstepping<N> {
     fn step(&mut self, position_m: f64, reference: &RefSample) -> f64 {
         let x = self.observer.update(position_m);
         let x_hat = [x[0], x[1], x[2]];
-        let law = backstepping(&self.model, &self.gains, position_m, x_hat, reference);
+        let law = match &self.predictor {
+            None => backstepping(&self.model, &self.gains, position_m, x_hat, reference),
+            Some(p) => {
+                let (y_pred, x_pred, r_pred) =
+                    p.predict(position_m, x_hat, self.observer.last_input(), reference);
+                match &mut self.quasi_static {
+                    Some(qs) => {
+                        // Only the slow part of D is the valve's to compensate: its fast part
+                        // is the hydraulic mode the quasi-static law leaves alone.
+                        qs.dist_m_s3 = qs.pole * qs.dist_m_s3 + (1.0 - qs.pole) * x_pred[2];
+                        let x_slow = [x_pred[0], x_pred[1], qs.dist_m_s3];
+                        law::quasi_static(&self.model, self.gains.k1, y_pred, x_slow, &r_pred)
+                    }
+                    None => backstepping(&self.model, &self.gains, y_pred, x_pred, &r_pred),
+                }
+            }
+        };
         let limit_v = self.model.params.pilot_limit_v;
         let pilot_v = spoolbench_can::scale::quantise_pilot(law.pilot_v.clamp(-limit_v, limit_v));
         // The observer must see the command that really acts, saturated and quantised.
@@ -161,6 +222,9 @@ impl<const N: usize> Controller for ObserverBackstepping<N> {
 
     fn reset(&mut self) {
         self.observer.reset();
+        if let Some(qs) = &mut self.quasi_static {
+            qs.dist_m_s3 = 0.0;
+        }
         self.estimates = Estimates::NONE;
     }
 }
@@ -245,8 +309,32 @@ pub fn build_with_gains(
             &observers::standard(&model, &gains.standard),
             timing,
         )),
+        ControllerKind::C1Pred => AnyController::Cascaded(
+            ObserverBackstepping::new(
+                "C1-pred",
+                model,
+                gains.backstepping,
+                &observers::cascaded(&model, &gains.cascaded),
+                timing,
+            )
+            .with_predictor(timing.delay_s + 0.5 * timing.period_s),
+        ),
+        ControllerKind::C1Qs => AnyController::Cascaded(
+            ObserverBackstepping::new(
+                "C1-qs",
+                model,
+                gains.backstepping,
+                &observers::cascaded(&model, &gains.cascaded),
+                timing,
+            )
+            .with_predictor(timing.delay_s + 0.5 * timing.period_s)
+            .with_quasi_static_law(gains.quasi_static_dist_bandwidth_rad_s, timing.period_s),
+        ),
         ControllerKind::C3 => {
             AnyController::Pid(Pid::new(gains.pid, timing.period_s, nominal.pilot_limit_v))
         }
     })
 }
+
+#[cfg(test)]
+mod tests;

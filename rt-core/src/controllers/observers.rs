@@ -39,33 +39,35 @@ pub fn cascaded(model: &NominalModel, gains: &CascadedLesoGains) -> ContinuousOb
     }
 }
 
-/// The standard LESO of active disturbance rejection control: the extended state z4 is the
-/// *total* disturbance f = h1(x2) - (B/m) x3 + D of the third channel, so the observer is the bare
-/// integrator chain z1' = z2 + b1 e, z2' = z3 + b2 e, z3' = z4 + b3 e + h u, z4' = b4 e (e = y - z1)
-/// with the bandwidth parametrisation b = [4w, 6w^2, 4w^3, w^4], i.e. all four poles at -omega.
-/// Its third output is D = f - h1(z2) + (B/m) z3, so the law of Eq. 35 (which adds h1 and B/m x3
-/// back) sees the same quantity from both observers.
+/// The standard fourth-order LESO with the same model knowledge as the cascaded one:
+/// z1' = z2 + b1 e, z2' = z3 + b2 e, z3' = z4 + b3 e + h u + h1(z2) - (B/m) z3, z4' = b4 e
+/// (e = y - z1), with the textbook bandwidth parametrisation b = [4w, 6w^2, 4w^3, w^4].
 ///
-/// Why not carry the model terms inside the observer as the cascaded one does: with Table 2's
-/// hydraulic stiffness (h1 coefficient 5.3e7 1/s^2, about 6 w^2) the textbook gains would then
-/// leave a pole at -107 rad/s, and gains re-placed at -omega for that model make the velocity and
-/// acceleration estimates so sensitive to a changing D that the loop diverges under the paper's
-/// d2 (both measured; see the README's reproduction notes).
+/// Those gains put the four poles at -omega only for the bare integrator chain. With Table 2's
+/// hydraulic stiffness in the third channel (h1 coefficient 5.3e7 1/s^2, about 6 w^2) the
+/// estimation error's poles move to about -9190, -1520 +- 8930j and -107 rad/s: the slow one is
+/// why C2 tracks worse than C1, whose cascade is triangular and keeps its stage poles at
+/// -l_i/eps whatever the model terms. Two alternatives were measured and rejected (README,
+/// reproduction notes): gains re-placed at -omega for this model (closed loop stable when linear,
+/// but the velocity/acceleration estimates become so sensitive to a changing D that the loop
+/// diverges under the paper's d2), and the model-free LESO of ADRC, whose linearised closed loop
+/// with the law of Eq. 35 has the hydraulic mode unstable (+9 +- 7320j rad/s).
 pub fn standard(model: &NominalModel, gains: &StandardLesoGains) -> ContinuousObserver {
     let w = gains.omega_rad_s;
     let beta = [4.0 * w, 6.0 * w * w, 4.0 * w.powi(3), w.powi(4)];
+    let (a1, cb) = (model.h1_coeff, model.damping_per_mass);
     #[rustfmt::skip]
     let a = DMatrix::from_row_slice(4, 4, &[
         -beta[0], 1.0, 0.0, 0.0,
         -beta[1], 0.0, 1.0, 0.0,
-        -beta[2], 0.0, 0.0, 1.0,
+        -beta[2], -a1, -cb, 1.0,
         -beta[3], 0.0, 0.0, 0.0,
     ]);
     #[rustfmt::skip]
     let c = DMatrix::from_row_slice(3, 4, &[
-        0.0, 1.0,            0.0,                    0.0,
-        0.0, 0.0,            1.0,                    0.0,
-        0.0, model.h1_coeff, model.damping_per_mass, 1.0,
+        0.0, 1.0, 0.0, 0.0,
+        0.0, 0.0, 1.0, 0.0,
+        0.0, 0.0, 0.0, 1.0,
     ]);
     ContinuousObserver {
         a,

@@ -1,0 +1,235 @@
+//! Properties of the discretised observers and of the law, computed, not asserted constants.
+
+use super::gains::{CascadedLesoGains, PidGains, StandardLesoGains};
+use super::*;
+use crate::controller::RefSample;
+use nalgebra::{DMatrix, DVector};
+
+fn model() -> NominalModel {
+    NominalModel::new(&ValveParams::TABLE_2)
+}
+
+fn spectral_radius<const N: usize>(m: nalgebra::SMatrix<f64, N, N>) -> f64 {
+    // The eigenvalue routine is unreliable for the defective clusters these matrices have;
+    // Gelfand's formula on a high power is not.
+    let mut p = m;
+    for _ in 0..10 {
+        p = p * p;
+    }
+    p.norm().powf(1.0 / 1024.0)
+}
+
+/// e^{A T} x0 by RK4 with many small steps, in the observer's scaled coordinates.
+fn propagate_rk4(a: &DMatrix<f64>, x0: &DVector<f64>, t: f64, steps: usize) -> DVector<f64> {
+    let h = t / steps as f64;
+    let mut x = x0.clone();
+    for _ in 0..steps {
+        let k1 = a * &x;
+        let k2 = a * (&x + &k1 * (h / 2.0));
+        let k3 = a * (&x + &k2 * (h / 2.0));
+        let k4 = a * (&x + &k3 * h);
+        x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+    }
+    x
+}
+
+#[test]
+fn discrete_observers_are_stable_at_every_rate_and_delay() {
+    let m = model();
+    let c1 = observers::cascaded(&m, &CascadedLesoGains::default());
+    let c2 = observers::standard(&m, &StandardLesoGains::default());
+    for rate_hz in [1000.0, 2000.0, 5000.0, 10_000.0] {
+        let t = 1.0 / rate_hz;
+        for delay in [0.0, 0.5 * t, t] {
+            let d1: DiscreteObserver<3> = DiscreteObserver::new(&c1, t, delay);
+            let d2: DiscreteObserver<4> = DiscreteObserver::new(&c2, t, delay);
+            // C1's stages are -l_i/eps; C2's slowest error pole is -107 rad/s (see
+            // `observers::standard`): the discrete radius is e^{-p T}.
+            let slowest_c1 = (-1.0 / 3.3e-4 * t).exp();
+            let slowest_c2 = (-107.0 * t).exp();
+            let r1 = spectral_radius(d1.transition());
+            let r2 = spectral_radius(d2.transition());
+            // Gelfand's estimate converges slowly for repeated poles: ask for 80 % of the design
+            // decay rate, which a wrong discretisation (or Euler's) misses by far at 1 kHz.
+            assert!(r1 < 1.0 && r1 <= slowest_c1.powf(0.8), "{rate_hz}: C1 {r1}");
+            assert!(r2 < 1.0 && r2 <= slowest_c2.powf(0.8), "{rate_hz}: C2 {r2}");
+        }
+    }
+}
+
+#[test]
+fn matrix_exponential_agrees_with_fine_integration() {
+    let m = model();
+    for obs in [
+        observers::cascaded(&m, &CascadedLesoGains::default()),
+        observers::standard(&m, &StandardLesoGains::default()),
+    ] {
+        let n = obs.a.nrows();
+        let s = DMatrix::from_diagonal(&obs.scale);
+        let s_inv = DMatrix::from_diagonal(&obs.scale.map(|v| 1.0 / v));
+        let a = &s_inv * &obs.a * &s;
+        let t = 1e-3;
+        let phi = (&a * t).exp();
+        for j in 0..n {
+            let mut e = DVector::zeros(n);
+            e[j] = 1.0;
+            let reference = propagate_rk4(&a, &e, t, 20_000);
+            let diff = (phi.column(j) - &reference).norm();
+            assert!(diff < 1e-9 * (1.0 + reference.norm()), "column {j}: {diff}");
+        }
+    }
+}
+
+#[test]
+fn cascaded_observer_is_exact_for_a_ramp_at_any_rate() {
+    // A spool moving at constant speed with no command: x2 = v, x3 = 0, and Eq. 9 then needs
+    // D = -h1(x2) = h1_coeff * v. The ramp-invariant discretisation gets this exactly.
+    let m = model();
+    let v_m_s = 0.01;
+    for rate_hz in [1000.0, 10_000.0] {
+        let t = 1.0 / rate_hz;
+        let mut obs: DiscreteObserver<3> = DiscreteObserver::new(
+            &observers::cascaded(&m, &CascadedLesoGains::default()),
+            t,
+            t,
+        );
+        let mut out = nalgebra::Vector3::zeros();
+        for k in 0..(0.05 * rate_hz) as usize {
+            out = obs.update(v_m_s * k as f64 * t);
+            obs.commit_input(0.0);
+        }
+        assert!((out[0] - v_m_s).abs() < 1e-9, "{rate_hz}: x2 {}", out[0]);
+        assert!(out[1].abs() < 1e-6, "{rate_hz}: x3 {}", out[1]);
+        let d = m.h1_coeff * v_m_s;
+        assert!(
+            (out[2] - d).abs() < 1e-6 * d,
+            "{rate_hz}: x4 {} vs {d}",
+            out[2]
+        );
+    }
+}
+
+#[test]
+fn standard_observer_tracks_the_same_ramp() {
+    let m = model();
+    let t = 1e-4;
+    let mut obs: DiscreteObserver<4> = DiscreteObserver::new(
+        &observers::standard(&m, &StandardLesoGains::default()),
+        t,
+        0.0,
+    );
+    let mut out = nalgebra::Vector3::zeros();
+    for k in 0..1000 {
+        out = obs.update(0.01 * k as f64 * t);
+        obs.commit_input(0.0);
+    }
+    assert!((out[0] - 0.01).abs() < 1e-6);
+    assert!((out[2] - m.h1_coeff * 0.01).abs() < 1e-4 * m.h1_coeff * 0.01);
+}
+
+#[test]
+fn law_with_exact_state_commands_the_reference_jerk() {
+    // On the trajectory (z1 = z2 = z3 = 0) with exact estimates, h u must equal
+    // x1d''' - h1(x2) + (B/m) x3 - D, the feed-forward of Eq. 35.
+    let m = model();
+    let r = RefSample {
+        t_s: 0.3,
+        pos_m: 0.004,
+        vel_m_s: 0.006,
+        acc_m_s2: -0.01,
+        jerk_m_s3: 0.02,
+    };
+    let d = 2.0e6;
+    let out = backstepping(
+        &m,
+        &gains::BacksteppingGains::default(),
+        r.pos_m,
+        [r.vel_m_s, r.acc_m_s2, d],
+        &r,
+    );
+    let hu = out.pilot_v * out.h;
+    let expected = r.jerk_m_s3 + m.h1_coeff * r.vel_m_s + m.damping_per_mass * r.acc_m_s2 - d;
+    assert!((hu - expected).abs() < 1e-9 * expected.abs());
+    // And the sign inside h follows the command: a negative command sees P_s + P_Ld.
+    let p_ld = m.expected_load_pressure_pa(r.pos_m, r.vel_m_s, r.acc_m_s2);
+    let expected_h = m.h(p_ld, expected.signum());
+    assert_eq!(out.h, expected_h);
+}
+
+#[test]
+fn every_controller_brings_an_offset_spool_back() {
+    // Case 4 holds x1d = 0 until t = 10 s: start the spool 1 mm off and let each controller
+    // bring it back, at the paper's 10 kHz and at the bench's 1 kHz with a full period of delay.
+    use crate::reference::Case;
+    use crate::sim::{SimConfig, Simulation};
+    for (kind, rate_hz, delay) in [
+        (ControllerKind::C1, 10_000.0, 0.0),
+        (ControllerKind::C2, 10_000.0, 0.0),
+        (ControllerKind::C3, 10_000.0, 0.0),
+        (ControllerKind::C1Qs, 1000.0, 1.0),
+        (ControllerKind::C1Pred, 1000.0, 1.0),
+    ] {
+        let cfg = SimConfig {
+            rate_hz,
+            delay_periods: delay,
+            duration_s: Some(0.4),
+            initial_offset_m: 1e-3,
+            // Without d2, whose steady offset on C2 and C3 is the reproduction table's business.
+            disturbance: spoolbench_plant::Disturbance {
+                flow_amplitude_mm3_s: 0.0,
+                ..spoolbench_plant::Disturbance::PAPER
+            },
+            ..SimConfig::paper(Case::Four)
+        };
+        let c = build(kind, &cfg.nominal_params, rate_hz, delay).unwrap();
+        let out = Simulation::new(&cfg, c, 1).unwrap().run();
+        let last = out.trace.last().unwrap();
+        // PID's loop gain (kp * 0.22 m/s/V = 67 1/s) leaves e^{-67 * 0.4} of the offset. C1-pred
+        // at 1 kHz keeps a lightly damped ~17 rad/s mode (the backstepping law cancels a
+        // hydraulic stiffness the 1 kHz loop cannot see; C1-qs exists for that): it only has
+        // to have shrunk the offset by half.
+        let limit_m = if kind == ControllerKind::C1Pred {
+            0.5e-3
+        } else {
+            20e-6
+        };
+        assert!(out.diverged.is_none(), "{kind}: {:?}", out.diverged);
+        assert!(last.pos_m.abs() < limit_m, "{kind}: {} m", last.pos_m);
+    }
+}
+
+#[test]
+fn pid_freezes_its_integral_while_saturated() {
+    let gains = PidGains::default();
+    let mut pid = Pid::new(gains, 1e-3, 10.0);
+    let far = RefSample {
+        pos_m: 1.0,
+        ..RefSample::default()
+    };
+    for _ in 0..1000 {
+        assert_eq!(pid.step(0.0, &far), 10.0);
+    }
+    // Back at the reference, the output is the integral alone; without the anti-windup it
+    // would be ki * 1 m * 1 s = 50 V.
+    let here = RefSample::default();
+    let u = pid.step(0.0, &here);
+    assert!(u.abs() < 1e-9, "{u}");
+}
+
+#[test]
+fn bad_timing_and_names_are_refused() {
+    let p = ValveParams::TABLE_2;
+    assert_eq!(
+        build(ControllerKind::C1, &p, 0.0, 0.0).unwrap_err(),
+        ControllerError::BadRate(0.0)
+    );
+    assert_eq!(
+        build(ControllerKind::C1, &p, 1000.0, 1.5).unwrap_err(),
+        ControllerError::BadDelay(1.5)
+    );
+    assert!("c1-PRED".parse::<ControllerKind>().is_ok());
+    assert!(matches!(
+        "C4".parse::<ControllerKind>(),
+        Err(ControllerError::UnknownKind(_))
+    ));
+}
