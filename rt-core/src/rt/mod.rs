@@ -8,6 +8,13 @@
 //! code makes no allocation, takes no lock and logs nothing; all buffers (statistics included)
 //! exist before the first cycle. iceoryx2 0.10 itself allocates and frees one small `Rc` per
 //! published sample (pinned by `tests/ipc_no_alloc.rs`; `rt::setup` keeps that off the kernel).
+//!
+//! System calls per cycle (checked with `strace -f` against the `echo_daemon` example):
+//! `clock_nanosleep` once; `sendto` 0-2 times (iceoryx2 sends a wake-up datagram for CycleStart
+//! and for Command only when the daemon has consumed the previous one); `ppoll` + `recvfrom`
+//! only when Feedback(k) was not already there; one more `sendto` every `stats_every` cycles.
+//! When a peer (re)connects, e.g. after a daemon restart, iceoryx2 maps its segments inside the
+//! next send/receive (`openat`, `mmap`, ...): a one-off, visible as a long cycle.
 
 pub mod core_loop;
 pub mod process;
