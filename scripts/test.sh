@@ -1,0 +1,59 @@
+#!/usr/bin/env bash
+# The project's test command: installs what the tests need on a fresh Debian machine (apt, pip),
+# then format and lint checks, the whole workspace test suite, the paper reproduction run, and the
+# VM stage with a real vcan0 (skip it with --no-vm).
+#
+# Usage: scripts/test.sh [--no-vm] [--no-install]
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+
+vm=1
+install=1
+for arg in "$@"; do
+    case "$arg" in
+        --no-vm) vm=0 ;;
+        --no-install) install=0 ;;
+        *) echo "scripts/test.sh: unknown argument '$arg' (use --no-vm, --no-install)" >&2; exit 2 ;;
+    esac
+done
+
+step() { printf '\n=== %s (%s)\n' "$*" "$(date -u +%H:%M:%S)"; }
+
+if [ "$install" -eq 1 ]; then
+    step "installing test dependencies"
+    if command -v apt-get >/dev/null 2>&1; then
+        apt_packages="can-utils chromium"
+        [ "$vm" -eq 0 ] || apt_packages="$apt_packages $(grep -v '^#' tests/vm/apt-packages.txt | tr '\n' ' ')"
+        missing=""
+        for p in $apt_packages; do
+            dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing="$missing $p"
+        done
+        if [ -n "$missing" ]; then
+            export DEBIAN_FRONTEND=noninteractive
+            apt-get update -qq
+            # shellcheck disable=SC2086
+            apt-get install -y -qq --no-install-recommends $missing
+        fi
+    fi
+    python3 -m pip install -q --disable-pip-version-check cantools mcap mcap-ros2-support 2>&1 \
+        | grep -v "Running pip as the 'root' user" || true
+fi
+
+step "cargo fmt --check"
+cargo fmt --all -- --check
+
+step "cargo clippy -D warnings"
+cargo clippy --workspace --all-targets -- -D warnings
+
+step "cargo test"
+cargo test --workspace
+
+step "paper reproduction (offline, all cases and controllers, 10 kHz)"
+cargo run --release -q -p spoolbench-daemon --bin spoolbench -- sim --case all --controller all \
+    --rate 10000 --format table
+
+if [ "$vm" -eq 1 ]; then
+    step "VM stage: real vcan0 in qemu"
+    tests/vm/ci.sh
+fi
+step "all tests passed"
