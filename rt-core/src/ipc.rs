@@ -259,6 +259,8 @@ pub enum IpcError {
         what: String,
         detail: String,
     },
+    #[error("bench {bench}: another spoolbench-core (pid {pid}) is already running on it")]
+    CoreAlreadyRunning { bench: String, pid: i32 },
     #[error("bench {bench}: iceoryx2 {step} failed: {detail}")]
     Runtime {
         bench: String,
@@ -479,8 +481,35 @@ pub struct CorePorts {
 
 impl CorePorts {
     /// Creates the core's node (cleaning up dead nodes first), every service and every port.
+    /// Refuses with [`IpcError::CoreAlreadyRunning`] when a live core already serves the bench
+    /// (two cores would both command the valve).
     pub fn open(bench_id: &str) -> Result<CorePorts, IpcError> {
-        let node = create_node(bench_id, &core_node_name(bench_id))?;
+        let name = core_node_name(bench_id);
+        let node = create_node(bench_id, &name)?;
+        let mut other: Option<i32> = None;
+        Node::<Ipc>::list(node.config(), |state| {
+            if let NodeState::Alive(v) = &state {
+                if v.id() != node.id()
+                    && v.details().as_ref().map(|d| d.name().as_str()) == Some(name.as_str())
+                {
+                    other = v.details().as_ref().map(|d| d.process_id().value());
+                    return CallbackProgression::Stop;
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| IpcError::Setup {
+            bench: bench_id.to_string(),
+            step: "Node::list",
+            what: name.clone(),
+            detail: format!("{e:?}"),
+        })?;
+        if let Some(pid) = other {
+            return Err(IpcError::CoreAlreadyRunning {
+                bench: bench_id.to_string(),
+                pid,
+            });
+        }
         let o = Opener {
             bench: bench_id,
             node: &node,

@@ -507,3 +507,18 @@ fn a_non_finite_command_is_replaced_by_the_safe_one() {
     assert_eq!(faults.len(), 1);
     assert!(log.commands.iter().all(|c| c.pilot_v.is_finite()));
 }
+
+#[test]
+fn a_second_core_on_the_same_bench_is_refused() {
+    let bench = bench_id("twice");
+    let first = CorePorts::open(&bench).expect("first core");
+    match CorePorts::open(&bench) {
+        Err(spoolbench_core::ipc::IpcError::CoreAlreadyRunning { pid, .. }) => {
+            assert_eq!(pid as u32, std::process::id())
+        }
+        Err(e) => panic!("wrong error: {e}"),
+        Ok(_) => panic!("two cores on one bench"),
+    }
+    drop(first);
+    CorePorts::open(&bench).expect("the bench is free again");
+}
