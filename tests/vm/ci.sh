@@ -3,16 +3,20 @@
 # installed): the harness self-test, then the smoke test, inside one overall time limit.
 # The bench run inside the VM is to be appended here once the bench binaries exist.
 #
-# Usage: tests/vm/ci.sh [--skip-selftest]      environment: SPOOLBENCH_VM_CI_LIMIT_S (default 540)
+# Usage: tests/vm/ci.sh [--skip-selftest] [--no-probe]
+#   environment: SPOOLBENCH_VM_CI_LIMIT_S (default 540)
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
 run_selftest=1
-case "${1:-}" in
-    "") ;;
-    --skip-selftest) run_selftest=0 ;;
-    *) die "unknown argument '$1' (see --help in the header)" ;;
-esac
+smoke_args=()
+for arg in "$@"; do
+    case "$arg" in
+        --skip-selftest) run_selftest=0 ;;
+        --no-probe) smoke_args+=(--no-probe) ;;
+        *) die "unknown argument '$arg' (see the header of $0)" ;;
+    esac
+done
 limit_s="${SPOOLBENCH_VM_CI_LIMIT_S:-540}"
 t0="$(now_s)"
 deadline=$(($(date +%s) + limit_s))
@@ -29,5 +33,5 @@ stage() {
 
 stage "build image" "$VM_HARNESS_DIR/build-image.sh" >/dev/null
 [ "$run_selftest" -eq 0 ] || stage selftest "$VM_HARNESS_DIR/selftest.sh"
-stage smoke "$VM_HARNESS_DIR/smoke.sh"
+stage smoke "$VM_HARNESS_DIR/smoke.sh" ${smoke_args[@]+"${smoke_args[@]}"}
 log "ci: VM stage passed in $(elapsed "$t0" "$(now_s)") s"
