@@ -3,3 +3,4 @@
 
 pub mod cli;
 pub mod mcap_log;
+pub mod report_html;

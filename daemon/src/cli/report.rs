@@ -2,6 +2,8 @@
 //! the metrics from its `/control` messages alone, compares them with the recorded summary, and
 //! prints them with the frame, cycle, timing and event statistics.
 //!
+//! `--html OUT` also writes the HTML certification report ([`crate::report_html`]).
+//!
 //! Exit status: 0 when the report was made (an incomplete file or a summary mismatch gives a
 //! WARNING line, and exit 1 with `--strict`); 2 when the file cannot be read (main's error path).
 
@@ -28,6 +30,10 @@ pub struct Args {
     /// differ from the recorded summary.
     #[arg(long)]
     pub strict: bool,
+    /// Also write the self-contained HTML certification report (figures, verdicts, the
+    /// MCAP's SHA-256) to this file.
+    #[arg(long, value_name = "OUT")]
+    pub html: Option<PathBuf>,
 }
 
 /// How the report is printed on stdout.
@@ -42,6 +48,10 @@ pub enum Format {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let file = read_run(&args.run)?;
     let warnings = warnings(&file);
+    if let Some(out) = &args.html {
+        crate::report_html::write_report(&file, out)?;
+        eprintln!("spoolbench report: wrote {}", out.display());
+    }
     match args.format {
         Format::Text => print!("{}", text_report(&file, &warnings)),
         Format::Json => {

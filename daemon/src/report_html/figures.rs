@@ -1,0 +1,177 @@
+//! The report's figures as inline SVG strings (plotters' SVG backend drawing into a String):
+//! line panels in the style of the paper's Figures 3-10 and a latency histogram.
+
+use std::ops::Range;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::decimate;
+
+/// Size of one panel, px (the page scales it down to its width).
+pub const PANEL_PX: (u32, u32) = (1100, 380);
+/// Most points one plotted series may have (min/max decimation keeps its peaks).
+pub const MAX_POINTS: usize = 2000;
+const FONT: &str = "sans-serif";
+
+pub const REFERENCE: RGBColor = RGBColor(0, 0, 0);
+pub const MEASURED: RGBColor = RGBColor(0xd6, 0x27, 0x28);
+pub const ESTIMATE: RGBColor = RGBColor(0x1f, 0x77, 0xb4);
+pub const OTHER: RGBColor = RGBColor(0x2c, 0xa0, 0x2c);
+
+/// A figure could not be drawn (plotters' error, as text: its type is backend-generic).
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw the figure \"{figure}\": {problem}")]
+pub struct FigureError {
+    pub figure: String,
+    pub problem: String,
+}
+
+/// One line of a panel, already in display units.
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub label: String,
+    pub colour: RGBColor,
+    pub points: Vec<(f64, f64)>,
+}
+
+impl Series {
+    /// A series decimated to [`MAX_POINTS`].
+    pub fn new(label: &str, colour: RGBColor, points: &[(f64, f64)]) -> Self {
+        Self {
+            label: label.to_owned(),
+            colour,
+            points: decimate::min_max(points, MAX_POINTS),
+        }
+    }
+}
+
+/// The finite range of `values` widened by 5 %, never empty.
+fn padded(values: impl Iterator<Item = f64>) -> Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return -1.0..1.0;
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-12 + lo.abs().max(hi.abs()) * 1e-6);
+    (lo - pad)..(hi + pad)
+}
+
+fn plot_err<E: std::fmt::Debug>(figure: &str) -> impl Fn(E) -> FigureError + '_ {
+    move |e| FigureError {
+        figure: figure.to_owned(),
+        problem: format!("{e:?}"),
+    }
+}
+
+/// A time-series panel: `series` against t (s), as an SVG document string.
+pub fn line_panel(title: &str, y_desc: &str, series: &[Series]) -> Result<String, FigureError> {
+    let err = plot_err(title);
+    let x = padded(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+    let y = padded(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PANEL_PX).into_drawing_area();
+        root.fill(&WHITE).map_err(&err)?;
+        draw_lines(&root, title, y_desc, x, y, series).map_err(&err)?;
+        root.present().map_err(&err)?;
+    }
+    Ok(svg)
+}
+
+fn draw_lines(
+    area: &DrawingArea<SVGBackend<'_>, Shift>,
+    title: &str,
+    y_desc: &str,
+    x: Range<f64>,
+    y: Range<f64>,
+    series: &[Series],
+) -> Result<(), DrawingAreaErrorKind<std::io::Error>> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (FONT, 20))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x, y)?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_desc)
+        .draw()?;
+    for s in series {
+        let c = s.colour;
+        chart
+            .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(1)))?
+            .label(s.label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()?;
+    Ok(())
+}
+
+/// One bar of a histogram: `[lower, upper)` in display units and its count.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bar {
+    pub lower: f64,
+    pub upper: f64,
+    pub count: u64,
+}
+
+/// A histogram on a logarithmic x axis (the core's buckets are log-spaced), as SVG.
+pub fn histogram(title: &str, x_desc: &str, bars: &[Bar]) -> Result<String, FigureError> {
+    let err = plot_err(title);
+    let bars: Vec<Bar> = bars
+        .iter()
+        .copied()
+        .filter(|b| b.count > 0 && b.upper > b.lower && b.upper.is_finite())
+        .map(|b| Bar {
+            // The log axis has no zero: the first linear bucket starts just above it.
+            lower: b.lower.max(b.upper * 0.5),
+            ..b
+        })
+        .collect();
+    let lo = bars.iter().map(|b| b.lower).fold(f64::INFINITY, f64::min);
+    let hi = bars.iter().map(|b| b.upper).fold(0.0, f64::max);
+    let (x, ymax) = if lo.is_finite() && hi > lo {
+        (
+            lo * 0.8..hi * 1.25,
+            bars.iter().map(|b| b.count).max().unwrap_or(1),
+        )
+    } else {
+        (1.0..10.0, 1)
+    };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PANEL_PX).into_drawing_area();
+        root.fill(&WHITE).map_err(&err)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x.log_scale(), 0u64..ymax + ymax / 10 + 1)
+            .map_err(&err)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_desc)
+            .y_desc("cycles")
+            .draw()
+            .map_err(&err)?;
+        chart
+            .draw_series(
+                bars.iter()
+                    .map(|b| Rectangle::new([(b.lower, 0), (b.upper, b.count)], ESTIMATE.filled())),
+            )
+            .map_err(&err)?;
+        root.present().map_err(&err)?;
+    }
+    Ok(svg)
+}

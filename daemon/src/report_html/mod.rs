@@ -1,0 +1,741 @@
+//! The certification report of one run: a single self-contained HTML file (inline CSS and SVG,
+//! no script, no external URL) with the configuration, software, figures, statistics and
+//! every verdict with its numbers, and the SHA-256 of the MCAP it was made from.
+
+mod checks;
+mod decimate;
+mod figures;
+
+use std::fmt::Write as _;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+use spoolbench_core::rt::stats::DurationHistogram;
+
+use crate::cli::report::warnings;
+use crate::mcap_log::{HistogramKind, RunFile};
+
+pub use checks::{checks, Check};
+pub use decimate::min_max;
+pub use figures::{FigureError, MAX_POINTS};
+
+use figures::{Bar, Series, ESTIMATE, MEASURED, OTHER, REFERENCE};
+
+/// What can go wrong making the report; each names the file or the figure.
+#[derive(Debug, thiserror::Error)]
+pub enum HtmlReportError {
+    #[error("cannot read {path} to hash it")]
+    Hash {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot write the HTML report {path}")]
+    Write {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Figure(#[from] FigureError),
+}
+
+/// SHA-256 of the file at `path`, lower-case hex.
+pub fn sha256_file(path: &Path) -> Result<String, HtmlReportError> {
+    let err = |source| HtmlReportError::Hash {
+        path: path.to_owned(),
+        source,
+    };
+    let mut f = std::fs::File::open(path).map_err(err)?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = f.read(&mut buf).map_err(err)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Ok(hasher
+        .finalize()
+        .iter()
+        .fold(String::with_capacity(64), |mut s, b| {
+            let _ = write!(s, "{b:02x}");
+            s
+        }))
+}
+
+/// Hashes the MCAP `file` was read from, renders the report and writes it to `out`.
+pub fn write_report(file: &RunFile, out: &Path) -> Result<(), HtmlReportError> {
+    let sha = sha256_file(&file.path)?;
+    let html = render(file, &sha)?;
+    std::fs::write(out, html).map_err(|source| HtmlReportError::Write {
+        path: out.to_owned(),
+        source,
+    })
+}
+
+/// `<`, `>`, `&` and quotes escaped for text and attribute values.
+pub fn escape(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    for c in s.chars() {
+        match c {
+            '<' => out.push_str("&lt;"),
+            '>' => out.push_str("&gt;"),
+            '&' => out.push_str("&amp;"),
+            '"' => out.push_str("&quot;"),
+            '\'' => out.push_str("&#39;"),
+            c => out.push(c),
+        }
+    }
+    out
+}
+
+/// A number as the text report prints it (6 decimals), or its name when not finite.
+pub fn fmt_f64(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.6}")
+    } else {
+        format!("{x}")
+    }
+}
+
+fn fmt_opt(x: Option<f64>) -> String {
+    x.map_or_else(|| "-".to_owned(), fmt_f64)
+}
+
+const CSS: &str = "
+body { font-family: sans-serif; margin: 2em auto; max-width: 1150px; color: #222; }
+h1 { font-size: 1.6em; } h2 { border-bottom: 1px solid #ccc; padding-bottom: .2em; margin-top: 1.6em; }
+table { border-collapse: collapse; margin: .5em 0; }
+td, th { border: 1px solid #ccc; padding: .25em .6em; text-align: left; vertical-align: top; }
+td.num { text-align: right; font-family: monospace; }
+code, pre, .mono { font-family: monospace; }
+pre { background: #f6f6f6; padding: .6em; white-space: pre-wrap; word-break: break-all; }
+.banner { padding: .8em 1em; margin: 1em 0; font-weight: bold; border-radius: 4px; }
+.incomplete { background: #fdd; border: 2px solid #c00; color: #900; }
+.warning { background: #ffe9b3; border: 1px solid #d90; }
+.ok { background: #dfd; border: 1px solid #393; }
+.verdict { font-weight: bold; text-transform: uppercase; padding: 0 .4em; border-radius: 3px; }
+.v-pass { background: #cfc; color: #060; } .v-fail { background: #fcc; color: #900; }
+.v-inconclusive { background: #eee; color: #555; } .v-error { background: #f9c; color: #603; }
+figure { margin: 1em 0; } figure svg { max-width: 100%; height: auto; border: 1px solid #ddd; }
+figcaption { font-size: .9em; color: #555; }
+";
+
+/// The whole report for `file`, whose bytes hash to `mcap_sha256` (hex).
+pub fn render(file: &RunFile, mcap_sha256: &str) -> Result<String, HtmlReportError> {
+    let mut h = String::new();
+    let title = match &file.metadata {
+        Some(m) => format!(
+            "spoolbench run {}: case {} {} at {} Hz",
+            m.run.run_id, m.run.case, m.run.controller, m.run.rate_hz
+        ),
+        None => format!("spoolbench run {}", file.path.display()),
+    };
+    // Writing into a String cannot fail: the results are ignored on purpose.
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n\
+         <title>{}</title>\n<style>{CSS}</style>\n</head>\n<body>\n<h1>{}</h1>\n",
+        escape(&title),
+        escape(&title)
+    );
+    header(&mut h, file, mcap_sha256);
+    configuration(&mut h, file);
+    verdicts(&mut h, file);
+    figures_section(&mut h, file)?;
+    metrics_section(&mut h, file);
+    frames_section(&mut h, file);
+    timing_section(&mut h, file);
+    events_section(&mut h, file);
+    metadata_records(&mut h, file);
+    h.push_str("</body>\n</html>\n");
+    Ok(h)
+}
+
+fn row(h: &mut String, cells: &[&str]) {
+    h.push_str("<tr>");
+    for c in cells {
+        let _ = write!(h, "<td>{}</td>", escape(c));
+    }
+    h.push_str("</tr>\n");
+}
+
+fn kv_table(h: &mut String, id: &str, rows: &[(&str, String)]) {
+    let _ = writeln!(h, "<table id=\"{id}\">");
+    for (k, v) in rows {
+        row(h, &[k, v]);
+    }
+    h.push_str("</table>\n");
+}
+
+fn header(h: &mut String, file: &RunFile, sha: &str) {
+    let ws = warnings(file);
+    if !file.is_complete() {
+        let _ = writeln!(
+            h,
+            "<div class=\"banner incomplete\" id=\"incomplete\">INCOMPLETE run log: the run did not \
+             end cleanly; every figure and number below covers only the {} cycles that reached \
+             the file, and no verdict of the daemon was recorded.</div>",
+            file.cycles.len()
+        );
+    }
+    for w in &ws {
+        let _ = writeln!(
+            h,
+            "<div class=\"banner warning\">WARNING: {}</div>",
+            escape(w)
+        );
+    }
+    if ws.is_empty() {
+        h.push_str("<div class=\"banner ok\">Complete run log; the recorded summary matches the metrics recomputed from /control.</div>\n");
+    }
+    let mut rows = vec![
+        ("MCAP file", file.path.display().to_string()),
+        ("size (bytes)", file.file_bytes.to_string()),
+        ("SHA-256", sha.to_owned()),
+        ("written by", file.library.clone()),
+        (
+            "complete",
+            if file.is_complete() { "yes" } else { "NO" }.to_owned(),
+        ),
+    ];
+    if let Some(m) = &file.metadata {
+        rows.push(("software version", m.software.version.clone()));
+        rows.push(("git revision", m.software.git_revision.clone()));
+    }
+    rows.push((
+        "report made by",
+        format!(
+            "spoolbench {} (git {})",
+            env!("CARGO_PKG_VERSION"),
+            env!("SPOOLBENCH_GIT_REVISION")
+        ),
+    ));
+    h.push_str("<h2>Provenance</h2>\n");
+    kv_table(h, "provenance", &rows);
+}
+
+fn verdicts(h: &mut String, file: &RunFile) {
+    h.push_str("<h2>Verdicts</h2>\n<table id=\"verdicts\">\n<tr><th>check</th><th>verdict</th><th>numbers behind it</th></tr>\n");
+    for c in checks(file) {
+        let v = c.verdict.as_str();
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td><span class=\"verdict v-{v}\">{v}</span></td><td class=\"mono\">{}</td></tr>",
+            escape(&c.name),
+            escape(&c.evidence)
+        );
+    }
+    h.push_str("</table>\n");
+}
+
+/// Picks a power-of-1000 display scale for values up to `max_abs`: (factor, unit prefix).
+fn scale_for(max_abs: f64) -> (f64, &'static str) {
+    const STEPS: [(f64, &str); 7] = [
+        (1e-9, "1e9 "),
+        (1e-6, "1e6 "),
+        (1e-3, "1e3 "),
+        (1.0, ""),
+        (1e3, "1e-3 "),
+        (1e6, "1e-6 "),
+        (1e9, "1e-9 "),
+    ];
+    for (factor, name) in STEPS {
+        if max_abs * factor >= 1.0 {
+            return (factor, name);
+        }
+    }
+    (1.0, "")
+}
+
+fn figure(h: &mut String, id: &str, svg: &str, caption: &str) {
+    let _ = writeln!(
+        h,
+        "<figure id=\"{id}\">\n{svg}\n<figcaption>{}</figcaption>\n</figure>",
+        escape(caption)
+    );
+}
+
+fn figures_section(h: &mut String, file: &RunFile) -> Result<(), HtmlReportError> {
+    h.push_str("<h2>Figures</h2>\n");
+    let c = &file.cycles;
+    if c.is_empty() {
+        h.push_str("<p>No /control messages: nothing to plot.</p>\n");
+    } else {
+        const MM: f64 = 1e3;
+        const UM: f64 = 1e6;
+        let series = |f: &dyn Fn(&crate::mcap_log::CycleRecord) -> f64| -> Vec<(f64, f64)> {
+            c.iter().map(|r| (r.t_s, f(r))).collect()
+        };
+        let svg = figures::line_panel(
+            "position tracking: reference x1d and measured y",
+            "position (mm)",
+            &[
+                Series::new(
+                    "reference x1d",
+                    REFERENCE,
+                    &series(&|r| r.ref_position_m * MM),
+                ),
+                Series::new("measured y", MEASURED, &series(&|r| r.position_m * MM)),
+            ],
+        )?;
+        figure(
+            h,
+            "fig-tracking",
+            &svg,
+            "Tracking (as the paper's Figures 3a, 5a, 7a, 9a).",
+        );
+        let svg = figures::line_panel(
+            "tracking error y - x1d",
+            "error (um)",
+            &[Series::new("error", MEASURED, &series(&|r| r.error_m * UM))],
+        )?;
+        figure(
+            h,
+            "fig-error",
+            &svg,
+            "Tracking error (as Figures 3b, 5b, 7b, 9c).",
+        );
+
+        if c.iter().any(|r| r.x4_hat_m_s3.is_finite()) {
+            let has_truth = c.iter().any(|r| r.true_disturbance_m_s3.is_finite());
+            let max_abs = c
+                .iter()
+                .flat_map(|r| [r.x4_hat_m_s3, r.true_disturbance_m_s3])
+                .filter(|v| v.is_finite())
+                .fold(0.0, |m: f64, v| m.max(v.abs()));
+            let (factor, prefix) = scale_for(max_abs);
+            let mut lines = Vec::new();
+            if has_truth {
+                lines.push(Series::new(
+                    "true D",
+                    REFERENCE,
+                    &series(&|r| r.true_disturbance_m_s3 * factor),
+                ));
+            }
+            lines.push(Series::new(
+                "estimate x4_hat",
+                ESTIMATE,
+                &series(&|r| r.x4_hat_m_s3 * factor),
+            ));
+            let svg = figures::line_panel(
+                "lumped disturbance D (Eq. 8) and its estimate x4_hat",
+                &format!("D ({prefix}m/s^3)"),
+                &lines,
+            )?;
+            figure(
+                h,
+                "fig-disturbance",
+                &svg,
+                if has_truth {
+                    "Disturbance estimate against the true D (as Figures 4a, 6a, 8a, 10a)."
+                } else {
+                    "Disturbance estimate (as Figures 4a, 6a, 8a, 10a); the true D was not recorded."
+                },
+            );
+            if has_truth {
+                // Normalised as dist_est_err_pct: by max|D| after the transient.
+                let transient = file.transient_s();
+                let max_d = c
+                    .iter()
+                    .filter(|r| r.t_s >= transient)
+                    .map(|r| r.true_disturbance_m_s3.abs())
+                    .filter(|v| v.is_finite())
+                    .fold(0.0, f64::max)
+                    .max(f64::MIN_POSITIVE);
+                let pts: Vec<(f64, f64)> = c
+                    .iter()
+                    .filter(|r| r.t_s >= transient)
+                    .map(|r| {
+                        (
+                            r.t_s,
+                            100.0 * (r.x4_hat_m_s3 - r.true_disturbance_m_s3) / max_d,
+                        )
+                    })
+                    .collect();
+                let svg = figures::line_panel(
+                    "estimation error (x4_hat - D) / max|D|, after the transient",
+                    "error (%)",
+                    &[Series::new("estimation error", ESTIMATE, &pts)],
+                )?;
+                figure(
+                    h,
+                    "fig-disturbance-error",
+                    &svg,
+                    "Estimation error (as Figures 4b, 6b, 8b, 10b).",
+                );
+            }
+        } else {
+            h.push_str("<p>The controller of this run has no observer (x4_hat is NaN throughout): no disturbance figure.</p>\n");
+        }
+        let svg = figures::line_panel(
+            "pilot command u",
+            "pilot voltage (V)",
+            &[Series::new(
+                "pilot command",
+                OTHER,
+                &series(&|r| r.pilot_command_v),
+            )],
+        )?;
+        figure(
+            h,
+            "fig-pilot",
+            &svg,
+            "The pilot voltage the controller computed in each cycle.",
+        );
+    }
+    latency_figure(h, file)?;
+    Ok(())
+}
+
+fn latency_figure(h: &mut String, file: &RunFile) -> Result<(), HtmlReportError> {
+    const US: f64 = 1e-3;
+    let snapshot = file
+        .histograms
+        .iter()
+        .filter(|r| r.kind == HistogramKind::WakeLatency)
+        .max_by_key(|r| (r.cycle, r.total_count));
+    let (bars, caption) = if let Some(s) = snapshot {
+        let bars: Vec<Bar> = (0..s.counts.len())
+            .map(|i| Bar {
+                lower: s.bin_lower_ns[i] as f64 * US,
+                // The overflow bucket ends at u64::MAX: draw it up to the recorded maximum.
+                upper: s.bin_upper_ns[i].min(s.max_ns.max(s.bin_lower_ns[i]) + 1) as f64 * US,
+                count: s.counts[i],
+            })
+            .collect();
+        let mean = if s.total_count > 0 {
+            s.sum_ns as f64 / s.total_count as f64 * US
+        } else {
+            f64::NAN
+        };
+        (
+            bars,
+            format!(
+                "Wake-up latency of the core, the last cumulative snapshot on /timing/histogram \
+                 (cycle {}): {} cycles, min {:.3} us, mean {:.3} us, max {:.3} us.",
+                s.cycle,
+                s.total_count,
+                s.min_ns as f64 * US,
+                mean,
+                s.max_ns as f64 * US
+            ),
+        )
+    } else if !file.timing.is_empty() {
+        let mut hist = DurationHistogram::new();
+        for t in &file.timing {
+            hist.record(t.wake_latency_ns);
+        }
+        let bars = hist
+            .buckets
+            .iter()
+            .enumerate()
+            .filter(|(_, &n)| n > 0)
+            .map(|(i, &n)| {
+                let (lo, hi) = DurationHistogram::bucket_range(i);
+                Bar {
+                    lower: lo as f64 * US,
+                    upper: hi.min(hist.max_ns + 1) as f64 * US,
+                    count: n,
+                }
+            })
+            .collect();
+        (
+            bars,
+            format!(
+                "Wake-up latency from the {} /timing records (no histogram snapshot was \
+                 recorded: one sample per record).",
+                file.timing.len()
+            ),
+        )
+    } else {
+        h.push_str("<p>No timing was recorded: no latency histogram.</p>\n");
+        return Ok(());
+    };
+    let svg = figures::histogram("wake-up latency", "latency (us, log scale)", &bars)?;
+    figure(h, "fig-latency", &svg, &caption);
+    if !file.timing.is_empty() {
+        let anchor = file.metadata.as_ref().map(|m| m.clock.cycle0_monotonic_ns);
+        let t0 = anchor.unwrap_or(file.timing[0].t_monotonic_ns);
+        let pts: Vec<(f64, f64)> = file
+            .timing
+            .iter()
+            .map(|t| {
+                (
+                    (t.t_monotonic_ns as f64 - t0 as f64) * 1e-9,
+                    t.wake_latency_max_ns as f64 * US,
+                )
+            })
+            .collect();
+        let svg = figures::line_panel(
+            "largest wake-up latency per /timing record",
+            "latency (us)",
+            &[Series::new("wake_latency_max", ESTIMATE, &pts)],
+        )?;
+        figure(h, "fig-latency-time", &svg, "Wake-up latency over the run.");
+    }
+    Ok(())
+}
+
+fn metrics_section(h: &mut String, file: &RunFile) {
+    let m = file.recompute_metrics();
+    let recorded = file.summary.as_ref().map(|s| s.metrics);
+    let differing = file
+        .compare_with_summary()
+        .map(|c| c.differing)
+        .unwrap_or_default();
+    let _ = writeln!(
+        h,
+        "<h2>Metrics</h2>\n<p>Recomputed from the /control messages alone (t &gt;= {} s, {} samples), \
+         against the daemon's recorded summary.</p>",
+        file.transient_s(),
+        m.samples
+    );
+    h.push_str("<table id=\"metrics\">\n<tr><th>metric</th><th>recomputed</th><th>recorded</th><th>comparison</th></tr>\n");
+    let rows: [(&str, String, Option<String>); 6] = [
+        (
+            "max_err_pct",
+            fmt_f64(m.max_err_pct),
+            recorded.map(|r| fmt_f64(r.max_err_pct)),
+        ),
+        (
+            "rms_err_pct",
+            fmt_f64(m.rms_err_pct),
+            recorded.map(|r| fmt_f64(r.rms_err_pct)),
+        ),
+        (
+            "max_abs_err_m",
+            format!("{:.6e}", m.max_abs_err_m),
+            recorded.map(|r| format!("{:.6e}", r.max_abs_err_m)),
+        ),
+        (
+            "dist_est_err_pct",
+            fmt_opt(m.dist_est_err_pct),
+            recorded.map(|r| fmt_opt(r.dist_est_err_pct)),
+        ),
+        (
+            "stable",
+            m.stable.to_string(),
+            recorded.map(|r| r.stable.to_string()),
+        ),
+        (
+            "samples",
+            m.samples.to_string(),
+            recorded.map(|r| r.samples.to_string()),
+        ),
+    ];
+    for (name, now, rec) in rows {
+        let cmp = match &rec {
+            None => "no summary",
+            Some(_) if differing.contains(&name) => "DIFFERS",
+            Some(_) => "same",
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td>{name}</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td>{cmp}</td></tr>",
+            escape(&now),
+            escape(rec.as_deref().unwrap_or("-"))
+        );
+    }
+    h.push_str("</table>\n");
+    if let Some(s) = &file.summary {
+        kv_table(
+            h,
+            "summary",
+            &[
+                ("daemon verdict", s.verdict.as_str().to_owned()),
+                ("end reason", s.end_reason.clone()),
+                ("lost frames", s.lost_frames.to_string()),
+                ("late frames", s.late_frames.to_string()),
+                ("rejected frames", s.rejected_frames.to_string()),
+                ("overruns", s.overruns.to_string()),
+                ("missed feedback", s.missed_feedback.to_string()),
+                ("cycles expected", s.cycles_expected.to_string()),
+                ("cycles logged", s.cycles_logged.to_string()),
+            ],
+        );
+    }
+    let cs = file.cycle_stats();
+    let opt = |c: Option<u64>| c.map_or("-".to_owned(), |c| c.to_string());
+    kv_table(
+        h,
+        "cycles",
+        &[
+            ("cycles on /control", cs.logged.to_string()),
+            (
+                "first .. last",
+                format!("{} .. {}", opt(cs.first_cycle), opt(cs.last_cycle)),
+            ),
+            ("missing", cs.missing.to_string()),
+            ("out of order", cs.out_of_order.to_string()),
+            ("stale", cs.stale.to_string()),
+            ("disabled", cs.disabled.to_string()),
+        ],
+    );
+}
+
+fn frames_section(h: &mut String, file: &RunFile) {
+    let fs = file.frame_stats();
+    let _ = writeln!(
+        h,
+        "<h2>Frame statistics</h2>\n<p>{} received, {} sent; {} error, {} remote, {} CAN FD, {} extended-id frames.</p>",
+        fs.rx, fs.tx, fs.error_frames, fs.rtr_frames, fs.fd_frames, fs.extended_frames
+    );
+    h.push_str("<table id=\"frames\">\n<tr><th>direction</th><th>id</th><th>frames</th><th>rate (Hz)</th><th>payload bytes</th></tr>\n");
+    for (&(dir, id, ext), st) in &fs.by_id {
+        let span_s = (st.last_monotonic_ns - st.first_monotonic_ns) as f64 * 1e-9;
+        let rate = if span_s > 0.0 && st.count > 1 {
+            format!("{:.1}", (st.count - 1) as f64 / span_s)
+        } else {
+            "-".to_owned()
+        };
+        let id_text = if ext {
+            format!("{id:#010x}")
+        } else {
+            format!("{id:#05x}")
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td>{dir}</td><td class=\"num\">{id_text}</td><td class=\"num\">{}</td><td class=\"num\">{rate}</td><td class=\"num\">{}</td></tr>",
+            st.count, st.payload_bytes
+        );
+    }
+    h.push_str("</table>\n");
+}
+
+fn timing_section(h: &mut String, file: &RunFile) {
+    h.push_str("<h2>Timing</h2>\n");
+    let t = &file.timing;
+    let Some(last) = t.last() else {
+        h.push_str("<p>No /timing records.</p>\n");
+        return;
+    };
+    kv_table(
+        h,
+        "timing",
+        &[
+            ("/timing records", t.len().to_string()),
+            (
+                "wake latency max (ns)",
+                t.iter()
+                    .map(|r| r.wake_latency_max_ns)
+                    .max()
+                    .unwrap_or(0)
+                    .to_string(),
+            ),
+            (
+                "execution time max (ns)",
+                t.iter()
+                    .map(|r| r.exec_max_ns)
+                    .max()
+                    .unwrap_or(0)
+                    .to_string(),
+            ),
+            ("overruns (total)", last.overruns_total.to_string()),
+            (
+                "missed feedback (total)",
+                last.missed_feedback_total.to_string(),
+            ),
+            ("histogram snapshots", file.histograms.len().to_string()),
+        ],
+    );
+}
+
+/// Events listed in full up to this many (the counts table always covers all of them).
+const EVENTS_LISTED: usize = 500;
+
+fn events_section(h: &mut String, file: &RunFile) {
+    h.push_str("<h2>Events</h2>\n");
+    let counts = file.event_counts();
+    if counts.is_empty() {
+        h.push_str("<p>No events.</p>\n");
+        return;
+    }
+    h.push_str("<table id=\"event-counts\">\n<tr><th>code</th><th>count</th></tr>\n");
+    for (code, n) in &counts {
+        row(h, &[code, &n.to_string()]);
+    }
+    h.push_str("</table>\n<table id=\"events\">\n<tr><th>t (s)</th><th>cycle</th><th>level</th><th>code</th><th>text</th></tr>\n");
+    let t0 = file
+        .metadata
+        .as_ref()
+        .map_or(0, |m| m.clock.cycle0_monotonic_ns);
+    for e in file.events.iter().take(EVENTS_LISTED) {
+        let t = (e.t_monotonic_ns as f64 - t0 as f64) * 1e-9;
+        row(
+            h,
+            &[
+                &format!("{t:.6}"),
+                &e.cycle.to_string(),
+                e.level.as_str(),
+                e.code.as_str(),
+                &e.text,
+            ],
+        );
+    }
+    h.push_str("</table>\n");
+    if file.events.len() > EVENTS_LISTED {
+        let _ = writeln!(
+            h,
+            "<p>{} more events are in the MCAP file (/events).</p>",
+            file.events.len() - EVENTS_LISTED
+        );
+    }
+}
+
+fn configuration(h: &mut String, file: &RunFile) {
+    h.push_str("<h2>Configuration</h2>\n");
+    if let Some(m) = &file.metadata {
+        let r = &m.run;
+        kv_table(
+            h,
+            "run",
+            &[
+                ("run id", r.run_id.clone()),
+                ("case", r.case.to_string()),
+                ("controller", r.controller.clone()),
+                ("rate (Hz)", r.rate_hz.to_string()),
+                ("delay (periods)", r.delay_periods.to_string()),
+                ("planned duration (s)", r.duration_s.to_string()),
+                ("transient excluded (s)", r.transient_s.to_string()),
+                ("host", m.host.hostname.clone()),
+                ("kernel", m.host.kernel.clone()),
+                ("clock source", m.host.clock_source.clone()),
+            ],
+        );
+        if !m.config_toml.is_empty() {
+            let _ = writeln!(
+                h,
+                "<h3>Bench configuration (TOML)</h3>\n<pre id=\"config-toml\">{}</pre>",
+                escape(&m.config_toml)
+            );
+        }
+    } else {
+        h.push_str("<p>No spoolbench.run metadata: not a spoolbench run log?</p>\n");
+    }
+}
+
+/// Every metadata record as written, so that nothing in the file is left out of the report.
+fn metadata_records(h: &mut String, file: &RunFile) {
+    h.push_str("<h2>Metadata records</h2>\n");
+    for (name, map) in &file.metadata_records {
+        let _ = writeln!(
+            h,
+            "<h4>{}</h4>\n<table class=\"metadata\" data-record=\"{}\">",
+            escape(name),
+            escape(name)
+        );
+        for (k, v) in map {
+            let _ = writeln!(
+                h,
+                "<tr><td>{}</td><td class=\"mono\">{}</td></tr>",
+                escape(k),
+                escape(v)
+            );
+        }
+        h.push_str("</table>\n");
+    }
+}
