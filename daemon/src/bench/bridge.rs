@@ -1,0 +1,976 @@
+//! The bridge task: one tokio task owns the CAN transport and the run in progress. It turns the
+//! core's CycleStart(k) into Sync(k) and Command(k) into PilotCommand(k), the valve's
+//! ValveFeedback(k) into the core's Feedback(k), logs everything to the run's MCAP file, and
+//! supervises the core (a core that dies, hangs or exits early gets the valve commanded to its
+//! safe state and the run finished).
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use spoolbench_can::codec::{
+    DecodeError, Decoder, Encoder, FaultCode, Message, PilotCommand, Sync, ValvePressures,
+    ValveState,
+};
+use spoolbench_can::transport::realtime_ns;
+use spoolbench_can::{unwrap_cycle, AnyTransport, CanFrame, CanTransport, Received};
+use spoolbench_core::ipc::{command_flags, Command, CoreLiveness, CoreStats, CycleStart, Feedback};
+use spoolbench_core::metrics::{MetricsAccumulator, DEFAULT_TRANSIENT_S};
+use spoolbench_core::rt::monotonic_ns;
+use spoolbench_core::sim::RunSummary as SimRow;
+use tokio::sync::{mpsc, oneshot};
+
+use super::config::BenchConfig;
+use super::ipc_thread::{FeedbackSender, FromIpc};
+use super::launch;
+use super::scenario::{RunResult, Status, ValidScenario};
+use crate::mcap_log::{
+    ClockAnchor, CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags,
+    FrameRecord, HistogramRecord, LogHandle, RunInfo, RunLog, RunMetadata, RunSummary,
+    TimingRecord, Verdict,
+};
+
+/// Pilot range on the bus (DBC `PilotVoltage` -10..10 V).
+const PILOT_BUS_LIMIT_V: f64 = 10.0;
+/// After the core's FINAL command, how long to wait for its final statistics.
+const FINAL_STATS_GRACE: Duration = Duration::from_secs(1);
+/// Beyond the scenario's duration, how long a run may take before it is ended as hung.
+const RUN_OVERTIME: Duration = Duration::from_secs(30);
+/// How long a daemon shutdown waits for the run in progress to end cleanly.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
+/// Per-kind cap on events logged for repetitive conditions (late/rejected frames); the rest
+/// are counted in the summary only.
+const MAX_REPEATED_EVENTS: u64 = 100;
+
+/// Requests to the bridge (from the API, the core's process watcher and the signal handler).
+#[derive(Debug)]
+pub enum Ctl {
+    Start(
+        Box<ValidScenario>,
+        oneshot::Sender<Result<(String, PathBuf), StartError>>,
+    ),
+    Stop(oneshot::Sender<Option<String>>),
+    CoreExited {
+        name: String,
+        how: String,
+        stdout: String,
+    },
+    Shutdown(oneshot::Sender<()>),
+}
+
+/// Why a run could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    #[error("a run is in progress: {0}")]
+    Busy(String),
+    #[error("run log {0} exists already (pick another name)")]
+    Exists(PathBuf),
+    #[error("{0}")]
+    Failed(String),
+}
+
+struct ActiveRun {
+    sc: ValidScenario,
+    run_id: u64,
+    period_s: f64,
+    mcap: PathBuf,
+    log: RunLog,
+    handle: LogHandle,
+    metrics: MetricsAccumulator,
+    core_pid: Option<u32>,
+    core_exited: bool,
+    started: Instant,
+    first_cycle_seen: bool,
+    final_cmd_at: Option<Instant>,
+    final_stats: Option<Box<CoreStats>>,
+    stop_requested: bool,
+    cycles_logged: u64,
+    last_cycle: Option<u64>,
+    late_feedback: u64,
+    rejected: u64,
+    lost: u64,
+    foreign: u64,
+    safe_commands: u64,
+    missed_feedback: u64,
+    overruns: u64,
+    in_safe: bool,
+    stale: bool,
+    valve_lost: bool,
+    core_lost: bool,
+    last_valve_rx: Instant,
+    repeated_events: [u64; 2],
+}
+
+impl ActiveRun {
+    fn event(&self, cycle: u64, level: EventLevel, code: EventCode, text: String) {
+        match level {
+            EventLevel::Warning | EventLevel::Error | EventLevel::Fatal => {
+                tracing::warn!(run = %self.sc.name, cycle, code = code.as_str(), "{text}")
+            }
+            _ => tracing::info!(run = %self.sc.name, cycle, code = code.as_str(), "{text}"),
+        }
+        self.handle.log_event(&EventRecord {
+            t_monotonic_ns: monotonic_ns(),
+            cycle,
+            level,
+            code,
+            text,
+        });
+    }
+
+    fn cycle_now(&self) -> u64 {
+        self.last_cycle.unwrap_or(0)
+    }
+}
+
+/// The bridge: transport, codec state, the run in progress and the shared status.
+pub struct Bridge {
+    cfg: BenchConfig,
+    config_text: String,
+    transport: AnyTransport,
+    encoder: Encoder,
+    decoder: Decoder,
+    feedback: FeedbackSender,
+    status: Arc<Mutex<Status>>,
+    ctl_tx: mpsc::UnboundedSender<Ctl>,
+    run: Option<ActiveRun>,
+    last_sync: Option<u64>,
+    sync_tx_ns: Box<[u64; 256]>,
+    forwarded: Box<[u64; 256]>,
+    pressures: Option<ValvePressures>,
+    valve: Option<(ValveState, FaultCode)>,
+    foreign_total: u64,
+    runs_completed: u64,
+}
+
+fn frame_record(t_ns: u64, dir: Direction, frame: &CanFrame) -> Option<FrameRecord> {
+    let flags = FrameFlags {
+        extended: frame.id().is_extended(),
+        rtr: frame.is_remote(),
+        error_frame: frame.is_error(),
+        fd: frame.is_fd(),
+    };
+    let dlc = frame.len() as u8;
+    FrameRecord::new(t_ns, dir, frame.id().raw(), flags, dlc, frame.data()).ok()
+}
+
+/// CLOCK_REALTIME receive stamp of a transport mapped onto CLOCK_MONOTONIC.
+fn rx_monotonic_ns(rx_realtime_ns: u64) -> u64 {
+    let mono = monotonic_ns();
+    let age = realtime_ns().saturating_sub(rx_realtime_ns);
+    mono.saturating_sub(age)
+}
+
+/// The full cycle number of an 8-bit `Cycle` field, near the last Sync.
+fn full_cycle(last_sync: u64, low: u8) -> u64 {
+    let c32 = unwrap_cycle(last_sync as u32, low);
+    last_sync.wrapping_add_signed(i64::from(c32.wrapping_sub(last_sync as u32) as i32))
+}
+
+impl Bridge {
+    pub fn new(
+        cfg: BenchConfig,
+        config_text: String,
+        transport: AnyTransport,
+        feedback: FeedbackSender,
+        status: Arc<Mutex<Status>>,
+        ctl_tx: mpsc::UnboundedSender<Ctl>,
+    ) -> Self {
+        Self {
+            cfg,
+            config_text,
+            transport,
+            encoder: Encoder::new(),
+            decoder: Decoder::new(),
+            feedback,
+            status,
+            ctl_tx,
+            run: None,
+            last_sync: None,
+            sync_tx_ns: Box::new([0; 256]),
+            forwarded: Box::new([u64::MAX; 256]),
+            pressures: None,
+            valve: None,
+            foreign_total: 0,
+            runs_completed: 0,
+        }
+    }
+
+    /// Runs until `Ctl::Shutdown`.
+    pub async fn serve(
+        mut self,
+        mut from_ipc: mpsc::UnboundedReceiver<FromIpc>,
+        mut ctl: mpsc::UnboundedReceiver<Ctl>,
+    ) {
+        let mut shutdown: Option<(Instant, oneshot::Sender<()>)> = None;
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            tokio::select! {
+                biased;
+                m = from_ipc.recv() => match m {
+                    Some(m) => self.on_ipc(m).await,
+                    None => {
+                        tracing::error!("the iceoryx2 thread ended; the bench cannot work without it");
+                        self.end_run("daemon error: iceoryx2 thread ended".into()).await;
+                        return;
+                    }
+                },
+                r = self.transport.recv() => self.on_rx(r).await,
+                c = ctl.recv() => match c {
+                    Some(Ctl::Shutdown(done)) => {
+                        if let Some(pid) = self.run.as_ref().and_then(|r| r.core_pid) {
+                            // the core ends cleanly on SIGTERM; its final statistics end the run
+                            launch::signal_pid(pid, libc::SIGTERM);
+                        }
+                        shutdown = Some((Instant::now() + SHUTDOWN_GRACE, done));
+                    }
+                    None => return,
+                    Some(c) => self.on_ctl(c).await,
+                },
+                _ = tick.tick() => {
+                    self.on_tick().await;
+                    if let Some((deadline, _)) = &shutdown {
+                        if self.run.is_none() || Instant::now() > *deadline {
+                            self.end_run("stopped: daemon shutdown".into()).await;
+                            if let Some((_, done)) = shutdown.take() {
+                                let _ = done.send(());
+                            }
+                            return;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    async fn send(&mut self, msg: Message) -> Option<u64> {
+        let frame = match self.encoder.encode(&msg) {
+            Ok(f) => f,
+            Err(e) => {
+                tracing::error!("cannot encode {:?}: {e}", msg.kind());
+                return None;
+            }
+        };
+        let result = self.transport.send(&frame).await;
+        let t = monotonic_ns();
+        if let Some(run) = &self.run {
+            if let Some(rec) = frame_record(t, Direction::Tx, &frame) {
+                run.handle.log_frame(&rec);
+            }
+        }
+        match result {
+            Ok(()) => Some(t),
+            Err(e) => {
+                tracing::warn!("send {:?}: {e}", msg.kind());
+                None
+            }
+        }
+    }
+
+    async fn send_safe_command(&mut self, why: &str) {
+        let cycle = self.last_sync.unwrap_or(0);
+        let cmd = PilotCommand::new(cycle as u32, false, 0.0).expect("0 V is representable");
+        self.send(Message::PilotCommand(cmd)).await;
+        if let Some(run) = &mut self.run {
+            run.safe_commands += 1;
+            run.event(
+                cycle,
+                EventLevel::Warning,
+                EventCode::SafeState,
+                format!("valve commanded to its safe state (disabled, 0 V): {why}"),
+            );
+        }
+    }
+
+    async fn on_ipc(&mut self, m: FromIpc) {
+        match m {
+            FromIpc::CycleStart(cs, _t_rx) => self.on_cycle_start(cs).await,
+            FromIpc::Command(cmd, _t_rx) => self.on_command(&cmd).await,
+            FromIpc::Stats(st) => self.on_stats(st).await,
+            FromIpc::CoreConnected => tracing::info!("a core connected"),
+            FromIpc::CoreDisconnected => tracing::info!("a core disconnected"),
+            FromIpc::CoreDied => {
+                self.core_lost("the core died (iceoryx2 cleaned up its remains)")
+                    .await
+            }
+            FromIpc::CoreSilent {
+                silent_for,
+                liveness,
+            } => {
+                let hung = liveness == CoreLiveness::Alive;
+                let text = format!(
+                    "core silent for {} ms ({})",
+                    silent_for.as_millis(),
+                    if hung { "alive but hung" } else { "gone" }
+                );
+                if hung {
+                    if let Some(pid) = self.run.as_ref().and_then(|r| r.core_pid) {
+                        // a hung core would come back at any moment with stale commands
+                        launch::signal_pid(pid, libc::SIGKILL);
+                    }
+                }
+                self.core_lost(&text).await;
+            }
+            FromIpc::Error(e) => tracing::error!("iceoryx2: {e}"),
+        }
+    }
+
+    /// The core was lost: relevant only while a run is live and the core has not finished.
+    async fn core_lost(&mut self, why: &str) {
+        let Some(run) = &mut self.run else {
+            tracing::info!("{why} (no run in progress)");
+            return;
+        };
+        if !run.first_cycle_seen || run.final_cmd_at.is_some() {
+            return;
+        }
+        run.core_lost = true;
+        let cycle = run.cycle_now();
+        run.event(
+            cycle,
+            EventLevel::Error,
+            EventCode::CoreLost,
+            why.to_owned(),
+        );
+        self.end_run(format!("core lost: {why}")).await;
+    }
+
+    async fn on_cycle_start(&mut self, cs: CycleStart) {
+        let k = cs.cycle;
+        let t = self.send(Message::Sync(Sync { cycle: k as u32 })).await;
+        self.last_sync = Some(k);
+        self.sync_tx_ns[(k % 256) as usize] = t.unwrap_or_else(monotonic_ns);
+        if let Some(run) = &mut self.run {
+            if cs.run_id == run.run_id && !run.first_cycle_seen {
+                run.first_cycle_seen = true;
+                run.last_valve_rx = Instant::now();
+                run.event(
+                    k,
+                    EventLevel::Info,
+                    EventCode::RunStart,
+                    format!("first cycle {k} of run {:#x}", cs.run_id),
+                );
+            }
+        }
+    }
+
+    async fn on_command(&mut self, cmd: &Command) {
+        if cmd.flags & command_flags::FINAL != 0 {
+            self.send_safe_command("the core ended its run").await;
+            if let Some(run) = &mut self.run {
+                run.final_cmd_at.get_or_insert_with(Instant::now);
+                run.missed_feedback = run.missed_feedback.max(cmd.missed_feedback_total);
+                run.overruns = run.overruns.max(cmd.overruns_total);
+            }
+            return;
+        }
+        let finite = cmd.pilot_v.is_finite();
+        let pilot_v = if finite {
+            cmd.pilot_v.clamp(-PILOT_BUS_LIMIT_V, PILOT_BUS_LIMIT_V)
+        } else {
+            0.0
+        };
+        let enable = cmd.enable && finite;
+        let frame = PilotCommand::new(cmd.cycle as u32, enable, pilot_v)
+            .expect("a clamped pilot voltage is representable");
+        self.send(Message::PilotCommand(frame)).await;
+        let Some(run) = &mut self.run else { return };
+        if cmd.run_id != run.run_id {
+            return;
+        }
+        let rec = CycleRecord::from_command(cmd, run.period_s);
+        rec.push_metrics(&mut run.metrics);
+        run.handle.log_cycle(&rec);
+        run.handle.log_timing(&TimingRecord::from_command(cmd));
+        run.cycles_logged += 1;
+        run.last_cycle = Some(cmd.cycle);
+        run.missed_feedback = cmd.missed_feedback_total;
+        run.overruns = cmd.overruns_total;
+        let safe = cmd.flags & command_flags::SAFE_STATE != 0;
+        if safe {
+            run.safe_commands += 1;
+        }
+        if safe != run.in_safe {
+            run.in_safe = safe;
+            let (level, text) = if safe {
+                (
+                    EventLevel::Error,
+                    format!(
+                        "the core commands the safe state ({} feedback misses in a row)",
+                        cmd.consecutive_missed
+                    ),
+                )
+            } else {
+                (EventLevel::Info, "the core left the safe state".to_owned())
+            };
+            run.event(cmd.cycle, level, EventCode::SafeState, text);
+        }
+        let stale = cmd.flags & command_flags::STALE != 0;
+        if stale && !run.stale {
+            run.event(
+                cmd.cycle,
+                EventLevel::Warning,
+                EventCode::MissedFeedback,
+                format!(
+                    "no feedback for cycle {} in time: previous command held",
+                    cmd.cycle
+                ),
+            );
+        }
+        run.stale = stale;
+    }
+
+    async fn on_stats(&mut self, st: Box<CoreStats>) {
+        let Some(run) = &mut self.run else { return };
+        if st.run_id != run.run_id {
+            return;
+        }
+        for rec in HistogramRecord::from_core_stats(monotonic_ns(), &st) {
+            run.handle.log_histogram(&rec);
+        }
+        run.overruns = st.stats.overruns;
+        run.missed_feedback = st.stats.missed_feedback;
+        if st.final_sample {
+            run.final_stats = Some(st);
+            let reason = if run.stop_requested {
+                "stopped".to_owned()
+            } else {
+                "completed".to_owned()
+            };
+            self.end_run(reason).await;
+        }
+    }
+
+    async fn on_rx(&mut self, r: Result<Received, spoolbench_can::TransportError>) {
+        let (frame, rx_time) = match r {
+            Ok(Received::Frame { frame, rx_time_ns }) => (frame, rx_time_ns),
+            Ok(Received::Event {
+                event,
+                error_frame,
+                rx_time_ns,
+            }) => {
+                if let Some(run) = &self.run {
+                    if let Some(rec) =
+                        frame_record(rx_monotonic_ns(rx_time_ns), Direction::Rx, &error_frame)
+                    {
+                        run.handle.log_frame(&rec);
+                    }
+                    run.event(
+                        run.cycle_now(),
+                        EventLevel::Warning,
+                        EventCode::Other("bus_event".into()),
+                        format!("bus event {event:?}"),
+                    );
+                }
+                return;
+            }
+            Err(e) => {
+                tracing::warn!("CAN receive: {e}");
+                // a persistent error must not spin this task
+                tokio::time::sleep(Duration::from_millis(5)).await;
+                return;
+            }
+        };
+        let t_rx = rx_monotonic_ns(rx_time);
+        if let Some(run) = &self.run {
+            if let Some(rec) = frame_record(t_rx, Direction::Rx, &frame) {
+                run.handle.log_frame(&rec);
+            }
+        }
+        let msg = match self.decoder.decode(&frame) {
+            Ok(m) => m,
+            Err(DecodeError::SkippedCounter { lost, value, .. }) => {
+                if let Some(run) = &mut self.run {
+                    run.lost += u64::from(lost);
+                }
+                value
+            }
+            Err(DecodeError::UnknownId { .. }) => {
+                self.foreign_total += 1;
+                if let Some(run) = &mut self.run {
+                    run.foreign += 1;
+                }
+                return;
+            }
+            Err(e) => {
+                if let Some(run) = &mut self.run {
+                    run.rejected += 1;
+                    if run.repeated_events[1] < MAX_REPEATED_EVENTS {
+                        run.repeated_events[1] += 1;
+                        run.event(
+                            run.cycle_now(),
+                            EventLevel::Warning,
+                            EventCode::RejectedFrame,
+                            e.to_string(),
+                        );
+                    }
+                }
+                return;
+            }
+        };
+        match msg {
+            Message::ValveFeedback(fb) => {
+                self.note_valve(fb.state, None);
+                let Some(last) = self.last_sync else { return };
+                let cycle = full_cycle(last, fb.cycle_low);
+                let slot = (cycle % 256) as usize;
+                if cycle == last && self.forwarded[slot] != cycle {
+                    self.forwarded[slot] = cycle;
+                    let p = self.pressures;
+                    self.feedback.send(Feedback {
+                        cycle,
+                        position_m: fb.position_m(),
+                        load_pa: p.map_or(f64::NAN, |p| p.load_pa()),
+                        supply_pa: p.map_or(f64::NAN, |p| p.supply_pa()),
+                        oil_temp_c: p.map_or(f64::NAN, |p| p.oil_temperature_c()),
+                        valve_state: fb.state as u32,
+                        flags: 0,
+                        t_sync_tx_ns: self.sync_tx_ns[slot],
+                        t_can_rx_ns: t_rx,
+                        t_ipc_tx_ns: 0,
+                    });
+                } else if cycle < last {
+                    if let Some(run) = &mut self.run {
+                        run.late_feedback += 1;
+                        if run.repeated_events[0] < MAX_REPEATED_EVENTS {
+                            run.repeated_events[0] += 1;
+                            run.event(
+                                last,
+                                EventLevel::Warning,
+                                EventCode::LateFrame,
+                                format!("ValveFeedback({cycle}) arrived after Sync({last})"),
+                            );
+                        }
+                    }
+                }
+            }
+            Message::ValvePressures(p) => {
+                self.pressures = Some(p);
+                if let Some(run) = &mut self.run {
+                    run.last_valve_rx = Instant::now();
+                }
+            }
+            Message::ValveStatus(s) => self.note_valve(s.state, Some(s.fault)),
+            // the bench's own messages from another node: not ours to act on
+            Message::Sync(_) | Message::PilotCommand(_) => {
+                self.foreign_total += 1;
+                if let Some(run) = &mut self.run {
+                    run.foreign += 1;
+                }
+            }
+        }
+    }
+
+    fn note_valve(&mut self, state: ValveState, fault: Option<FaultCode>) {
+        let fault = fault.unwrap_or(self.valve.map_or(FaultCode::None, |v| v.1));
+        let fault = if state == ValveState::Fault {
+            fault
+        } else {
+            FaultCode::None
+        };
+        let before = self.valve.replace((state, fault));
+        if let Some(run) = &mut self.run {
+            run.last_valve_rx = Instant::now();
+            if run.valve_lost {
+                run.valve_lost = false;
+                run.event(
+                    run.cycle_now(),
+                    EventLevel::Info,
+                    EventCode::Other("valve_back".into()),
+                    "the valve answers again".into(),
+                );
+            }
+            if before != Some((state, fault)) {
+                let (level, code) = if state == ValveState::Fault {
+                    (EventLevel::Error, EventCode::Fault)
+                } else {
+                    (EventLevel::Info, EventCode::StateChange)
+                };
+                run.event(
+                    run.cycle_now(),
+                    level,
+                    code,
+                    format!("valve {} (fault {})", state.name(), fault.name()),
+                );
+            }
+        }
+    }
+
+    async fn on_tick(&mut self) {
+        self.publish_status();
+        let valve_silence = Duration::from_millis(self.cfg.supervision.valve_silence_ms);
+        let start_timeout = Duration::from_millis(self.cfg.supervision.start_timeout_ms);
+        let Some(run) = &mut self.run else { return };
+        if !run.first_cycle_seen && run.started.elapsed() > start_timeout {
+            if let Some(pid) = run.core_pid {
+                launch::signal_pid(pid, libc::SIGKILL);
+            }
+            run.core_lost = true;
+            run.event(
+                0,
+                EventLevel::Error,
+                EventCode::CoreLost,
+                format!(
+                    "the core sent no cycle within {} ms",
+                    start_timeout.as_millis()
+                ),
+            );
+            self.end_run("error: the core did not start".into()).await;
+            return;
+        }
+        if run.first_cycle_seen
+            && run.final_cmd_at.is_none()
+            && !run.valve_lost
+            && run.last_valve_rx.elapsed() > valve_silence
+        {
+            run.valve_lost = true;
+            run.event(
+                run.cycle_now(),
+                EventLevel::Error,
+                EventCode::Other("valve_lost".into()),
+                format!(
+                    "no frame from the valve for {} ms",
+                    run.last_valve_rx.elapsed().as_millis()
+                ),
+            );
+        }
+        if run
+            .final_cmd_at
+            .is_some_and(|t| t.elapsed() > FINAL_STATS_GRACE)
+        {
+            self.end_run("completed (no final statistics from the core)".into())
+                .await;
+            return;
+        }
+        let limit = Duration::from_secs_f64(run.sc.duration_s) + start_timeout + RUN_OVERTIME;
+        if run.started.elapsed() > limit {
+            if let Some(pid) = run.core_pid {
+                launch::signal_pid(pid, libc::SIGKILL);
+            }
+            run.core_lost = true;
+            self.end_run("error: the run overran its duration".into())
+                .await;
+        }
+    }
+
+    fn publish_status(&self) {
+        let mut st = self.status.lock().unwrap_or_else(|p| p.into_inner());
+        st.state = if self.run.is_some() {
+            "running".into()
+        } else {
+            "idle".into()
+        };
+        st.current = self.run.as_ref().map(|r| r.sc.name.clone());
+        st.cycle = self.run.as_ref().and_then(|r| r.last_cycle);
+        st.valve_state = self.valve.map(|v| v.0.name().to_owned());
+        st.valve_fault = self.valve.map(|v| v.1.name().to_owned());
+        st.runs_completed = self.runs_completed;
+        st.foreign_frames_total = self.foreign_total;
+    }
+
+    async fn on_ctl(&mut self, c: Ctl) {
+        match c {
+            Ctl::Start(sc, reply) => {
+                let r = self.start_run(*sc);
+                self.publish_status();
+                let _ = reply.send(r);
+            }
+            Ctl::Stop(reply) => {
+                let name = self.run.as_mut().map(|run| {
+                    run.stop_requested = true;
+                    if let Some(pid) = run.core_pid {
+                        // the core ends cleanly on SIGTERM: FINAL command, final statistics
+                        launch::signal_pid(pid, libc::SIGTERM);
+                    }
+                    run.sc.name.clone()
+                });
+                let _ = reply.send(name);
+            }
+            Ctl::CoreExited { name, how, stdout } => {
+                let current = self.run.as_ref().is_some_and(|r| r.sc.name == name);
+                if current {
+                    if let Some(run) = &mut self.run {
+                        run.core_exited = true;
+                        run.core_pid = None;
+                    }
+                    let finished = self.run.as_ref().is_some_and(|r| r.final_cmd_at.is_some());
+                    if finished {
+                        self.end_run("completed".into()).await;
+                    } else {
+                        let why = format!("the core exited before the end of its run ({how})");
+                        if self.run.as_ref().is_some_and(|r| r.first_cycle_seen) {
+                            self.core_lost(&why).await;
+                        } else {
+                            if let Some(run) = &mut self.run {
+                                run.core_lost = true;
+                                run.event(0, EventLevel::Error, EventCode::CoreLost, why.clone());
+                            }
+                            self.end_run(format!("error: {why}")).await;
+                        }
+                    }
+                }
+                if !stdout.trim().is_empty() {
+                    tracing::info!(run = %name, "core summary: {}", stdout.trim());
+                }
+            }
+            Ctl::Shutdown(_) => {}
+        }
+    }
+
+    fn start_run(&mut self, sc: ValidScenario) -> Result<(String, PathBuf), StartError> {
+        if let Some(run) = &self.run {
+            return Err(StartError::Busy(run.sc.name.clone()));
+        }
+        let mcap = self.cfg.log_dir.join(format!("{}.mcap", sc.name));
+        if mcap.exists() {
+            return Err(StartError::Exists(mcap));
+        }
+        let run_id = spoolbench_core::rt::core_loop::default_run_id();
+        let mut meta = RunMetadata::new(RunInfo {
+            run_id: sc.name.clone(),
+            case: sc.case.number(),
+            controller: sc.controller.name().to_owned(),
+            rate_hz: sc.rate_hz,
+            delay_periods: sc.delay_periods,
+            duration_s: sc.duration_s,
+            transient_s: DEFAULT_TRANSIENT_S,
+        });
+        // cycle 0 comes start_lead_ms after the core opens its ports; the anchor is refined
+        // from nothing better here, so it is read now plus the lead
+        let lead_ns = self.cfg.core.start_lead_ms * 1_000_000;
+        let now = ClockAnchor::now();
+        meta.clock = ClockAnchor {
+            cycle0_monotonic_ns: now.cycle0_monotonic_ns + lead_ns,
+            cycle0_unix_ns: now.cycle0_unix_ns + lead_ns,
+        };
+        meta.config_toml = self.config_text.clone();
+        meta.controller_params = serde_json::json!({
+            "kind": sc.controller.name(),
+            "nominal_params": spoolbench_plant::ValveParams::TABLE_2,
+            "rate_hz": sc.rate_hz,
+            "delay_periods": sc.delay_periods,
+        });
+        meta.plant_params = self.emulator_params_json();
+        meta.extra
+            .insert("bench_id".into(), self.cfg.bench_id.clone());
+        meta.extra
+            .insert("transport".into(), self.cfg.transport.clone());
+        meta.extra
+            .insert("core_run_id".into(), format!("{run_id:#x}"));
+        meta.extra
+            .insert("core_priority".into(), self.cfg.core.priority.to_string());
+        meta.extra.insert(
+            "core_feedback_deadline".into(),
+            self.cfg.core.feedback_deadline.to_string(),
+        );
+        let log = RunLog::create(&mcap, &meta).map_err(|e| {
+            if mcap.exists() {
+                StartError::Exists(mcap.clone())
+            } else {
+                StartError::Failed(format!("{e:#}"))
+            }
+        })?;
+        let handle = log.handle();
+        let child = launch::spawn_core(&self.cfg, &sc, run_id)
+            .map_err(|e| StartError::Failed(format!("cannot start the core: {e:#}")));
+        let child = match child {
+            Ok(c) => c,
+            Err(e) => {
+                // the log stays, with the reason, so the attempt is on record
+                handle.log_event(&EventRecord {
+                    t_monotonic_ns: monotonic_ns(),
+                    cycle: 0,
+                    level: EventLevel::Error,
+                    code: EventCode::CoreLost,
+                    text: e.to_string(),
+                });
+                let summary = RunSummary {
+                    metrics: MetricsAccumulator::new(DEFAULT_TRANSIENT_S).finish(),
+                    verdict: Verdict::Error,
+                    end_reason: e.to_string(),
+                    lost_frames: 0,
+                    late_frames: 0,
+                    rejected_frames: 0,
+                    overruns: 0,
+                    missed_feedback: 0,
+                    cycles_expected: sc.cycles(),
+                    cycles_logged: 0,
+                };
+                std::thread::spawn(move || log.finish(&summary));
+                return Err(e);
+            }
+        };
+        let core_pid = child.id();
+        let name = sc.name.clone();
+        let ctl_tx = self.ctl_tx.clone();
+        tokio::spawn(async move {
+            let (how, stdout) = match child.wait_with_output().await {
+                Ok(out) => (
+                    launch::describe_exit(&out.status),
+                    String::from_utf8_lossy(&out.stdout).into_owned(),
+                ),
+                Err(e) => (format!("wait failed: {e}"), String::new()),
+            };
+            let _ = ctl_tx.send(Ctl::CoreExited { name, how, stdout });
+        });
+        tracing::info!(
+            run = %sc.name,
+            "run started: case {} {} at {} Hz, delay {} periods, {} s -> {}",
+            sc.case.number(),
+            sc.controller.name(),
+            sc.rate_hz,
+            sc.delay_periods,
+            sc.duration_s,
+            mcap.display()
+        );
+        let result = (sc.name.clone(), mcap.clone());
+        self.decoder.reset_all();
+        self.run = Some(ActiveRun {
+            period_s: 1.0 / sc.rate_hz,
+            sc,
+            run_id,
+            mcap,
+            log,
+            handle,
+            metrics: MetricsAccumulator::new(DEFAULT_TRANSIENT_S),
+            core_pid,
+            core_exited: false,
+            started: Instant::now(),
+            first_cycle_seen: false,
+            final_cmd_at: None,
+            final_stats: None,
+            stop_requested: false,
+            cycles_logged: 0,
+            last_cycle: None,
+            late_feedback: 0,
+            rejected: 0,
+            lost: 0,
+            foreign: 0,
+            safe_commands: 0,
+            missed_feedback: 0,
+            overruns: 0,
+            in_safe: false,
+            stale: false,
+            valve_lost: false,
+            core_lost: false,
+            last_valve_rx: Instant::now(),
+            repeated_events: [0; 2],
+        });
+        Ok(result)
+    }
+
+    fn emulator_params_json(&self) -> serde_json::Value {
+        let Some(emu) = &self.cfg.emulator else {
+            return serde_json::json!({ "emulated": false });
+        };
+        let cfg = match &emu.config {
+            Some(p) => spoolbench_plant::emulator::EmulatorConfig::load(p)
+                .map(|c| serde_json::to_value(c).unwrap_or_default())
+                .unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() })),
+            None => serde_json::to_value(spoolbench_plant::emulator::EmulatorConfig::default())
+                .unwrap_or_default(),
+        };
+        serde_json::json!({ "emulated": true, "emulator": cfg, "transport": emu.transport })
+    }
+
+    /// Ends the run in progress (if any): safe command, summary, MCAP finished.
+    async fn end_run(&mut self, reason: String) {
+        if self.run.is_none() {
+            return;
+        }
+        self.send_safe_command(&reason).await;
+        let Some(run) = self.run.take() else { return };
+        if !run.core_exited && (run.core_lost || reason.starts_with("error")) {
+            if let Some(pid) = run.core_pid {
+                launch::signal_pid(pid, libc::SIGKILL);
+            }
+        }
+        let metrics = run.metrics.finish();
+        let cycles_expected = run.sc.cycles();
+        let verdict = if run.core_lost || reason.starts_with("error") {
+            Verdict::Error
+        } else if !metrics.stable {
+            Verdict::Fail
+        } else if run.missed_feedback > 0 || run.cycles_logged < cycles_expected {
+            Verdict::Inconclusive
+        } else {
+            Verdict::Pass
+        };
+        run.event(
+            run.cycle_now(),
+            EventLevel::Info,
+            EventCode::RunStop,
+            format!("run ended: {reason}"),
+        );
+        let summary = RunSummary {
+            metrics,
+            verdict,
+            end_reason: reason.clone(),
+            lost_frames: run.lost,
+            late_frames: run.late_feedback,
+            rejected_frames: run.rejected,
+            overruns: run.overruns,
+            missed_feedback: run.missed_feedback,
+            cycles_expected,
+            cycles_logged: run.cycles_logged,
+        };
+        let dropped = run.handle.dropped();
+        let log = run.log;
+        let finished = tokio::task::spawn_blocking(move || log.finish(&summary)).await;
+        match finished {
+            Ok(Ok(stats)) => tracing::info!(
+                run = %run.sc.name,
+                "run log {} finished: {} bytes, {} dropped",
+                stats.path.display(),
+                stats.bytes,
+                stats.dropped
+            ),
+            Ok(Err(e)) => tracing::error!(run = %run.sc.name, "run log: {e:#}"),
+            Err(e) => tracing::error!(run = %run.sc.name, "run log writer task: {e}"),
+        }
+        let row = SimRow::new(
+            run.sc.case,
+            run.sc.controller.name(),
+            run.sc.rate_hz,
+            run.sc.delay_periods,
+            &metrics,
+        );
+        let result = RunResult {
+            name: run.sc.name.clone(),
+            mcap: run.mcap.clone(),
+            summary: row,
+            end_reason: reason,
+            verdict: verdict.as_str().to_owned(),
+            cycles_expected,
+            cycles_logged: run.cycles_logged,
+            late_feedback: run.late_feedback,
+            missed_feedback: run.missed_feedback,
+            rejected_frames: run.rejected,
+            lost_frames: run.lost,
+            foreign_frames: run.foreign,
+            overruns: run.overruns,
+            safe_commands: run.safe_commands,
+            valve_lost: run.valve_lost,
+            core_lost: run.core_lost,
+            log_records_dropped: dropped,
+        };
+        tracing::info!(
+            run = %result.name,
+            "run ended ({}): verdict {}, max_err {:.3} %, {} cycles logged of {}, {} late, {} missed",
+            result.end_reason,
+            result.verdict,
+            result.summary.max_err_pct,
+            result.cycles_logged,
+            result.cycles_expected,
+            result.late_feedback,
+            result.missed_feedback
+        );
+        self.runs_completed += 1;
+        {
+            let mut st = self.status.lock().unwrap_or_else(|p| p.into_inner());
+            st.last_result = Some(result);
+        }
+        self.publish_status();
+    }
+}

@@ -1,0 +1,293 @@
+//! The bench configuration (`bench.toml`): transport, log directory, API address, core and
+//! emulator settings, supervision limits. Unknown fields are errors naming the file and line.
+
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use spoolbench_can::TransportConfig;
+
+/// The whole bench, as loaded from TOML. Relative paths are relative to the file's directory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BenchConfig {
+    /// Names the iceoryx2 services (`spoolbench/<bench_id>/...`): `[A-Za-z0-9_-]`, 1-48 chars.
+    pub bench_id: String,
+    /// The daemon's CAN transport URL (see spoolbench-can's README).
+    pub transport: String,
+    /// Where run logs go; the daemon never writes anywhere else.
+    pub log_dir: PathBuf,
+    /// Control API address; must be a loopback address.
+    pub api: SocketAddr,
+    pub core: CoreSettings,
+    /// The plant emulator `spoolbench run`/`demo` start; absent: a real valve is on the bus.
+    pub emulator: Option<EmulatorSettings>,
+    pub supervision: Supervision,
+}
+
+/// How the daemon starts the core process for a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CoreSettings {
+    /// SCHED_FIFO priority 1-99 (0: SCHED_OTHER). Without the privilege the core runs anyway
+    /// and says so.
+    pub priority: i32,
+    /// CPU to pin the core thread to.
+    pub cpu: Option<usize>,
+    /// Feedback deadline as a fraction of the period, (0, 1).
+    pub feedback_deadline: f64,
+    /// Consecutive feedback misses before the core sends the safe command.
+    pub max_misses: u32,
+    /// Time between the core opening its ports and cycle 0, ms.
+    pub start_lead_ms: u64,
+    /// `spoolbench-core` binary (default: next to the daemon's own executable).
+    pub binary: Option<PathBuf>,
+}
+
+/// The emulator process of a simulated bench.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatorSettings {
+    /// The emulator's transport URL.
+    pub transport: String,
+    /// Its TOML configuration (plant, watchdog); default settings without it.
+    pub config: Option<PathBuf>,
+    /// `spoolbench-plant-emulator` binary (default: next to the current executable).
+    pub binary: Option<PathBuf>,
+}
+
+/// Supervision limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Supervision {
+    /// A core silent this long during a run is lost: safe state, run ended, ms.
+    pub core_silence_ms: u64,
+    /// A valve (no frame from it) silent this long during a run is reported, ms.
+    pub valve_silence_ms: u64,
+    /// The core must send its first cycle within this time of being started, ms.
+    pub start_timeout_ms: u64,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            bench_id: "bench0".into(),
+            transport: "udp://127.0.0.1:20000?remote=127.0.0.1:20001".into(),
+            log_dir: PathBuf::from("runs"),
+            api: SocketAddr::from(([127, 0, 0, 1], 7878)),
+            core: CoreSettings::default(),
+            emulator: None,
+            supervision: Supervision::default(),
+        }
+    }
+}
+
+impl Default for CoreSettings {
+    fn default() -> Self {
+        Self {
+            priority: 80,
+            cpu: None,
+            feedback_deadline: 0.9,
+            max_misses: 10,
+            start_lead_ms: 200,
+            binary: None,
+        }
+    }
+}
+
+impl Default for EmulatorSettings {
+    fn default() -> Self {
+        Self {
+            transport: "udp://127.0.0.1:20001".into(),
+            config: None,
+            binary: None,
+        }
+    }
+}
+
+impl Default for Supervision {
+    fn default() -> Self {
+        Self {
+            core_silence_ms: 250,
+            valve_silence_ms: 200,
+            start_timeout_ms: 10_000,
+        }
+    }
+}
+
+/// A bench configuration that cannot be used; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchConfigError {
+    #[error("cannot read bench config {path}: {source}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("bench config {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("bench config {path}: `{field}`: {problem}")]
+    Invalid {
+        path: PathBuf,
+        field: &'static str,
+        problem: String,
+    },
+}
+
+impl BenchConfig {
+    /// Reads, parses and validates `path`; relative paths inside become relative to its
+    /// directory. Returns the config and its text (recorded in every run log).
+    pub fn load(path: &Path) -> Result<(Self, String), BenchConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| BenchConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        let mut cfg = Self::parse(&text, path)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        cfg.resolve_paths(base);
+        Ok((cfg, text))
+    }
+
+    /// Parses and validates TOML text; `origin` names it in errors (toml's message carries the
+    /// line and column).
+    pub fn parse(text: &str, origin: &Path) -> Result<Self, BenchConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| BenchConfigError::Parse {
+            path: origin.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    fn resolve_paths(&mut self, base: &Path) {
+        let fix = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        fix(&mut self.log_dir);
+        if let Some(b) = self.core.binary.as_mut() {
+            fix(b);
+        }
+        if let Some(e) = self.emulator.as_mut() {
+            if let Some(c) = e.config.as_mut() {
+                fix(c);
+            }
+            if let Some(b) = e.binary.as_mut() {
+                fix(b);
+            }
+        }
+    }
+
+    /// Checks ranges, URLs and ids.
+    pub fn validate(&self, origin: &Path) -> Result<(), BenchConfigError> {
+        let bad = |field, problem: String| BenchConfigError::Invalid {
+            path: origin.to_owned(),
+            field,
+            problem,
+        };
+        spoolbench_core::ipc::validate_bench_id(&self.bench_id)
+            .map_err(|e| bad("bench_id", e.to_string()))?;
+        self.transport
+            .parse::<TransportConfig>()
+            .map_err(|e| bad("transport", e.to_string()))?;
+        if let Some(e) = &self.emulator {
+            e.transport
+                .parse::<TransportConfig>()
+                .map_err(|err| bad("emulator.transport", err.to_string()))?;
+        }
+        if !self.api.ip().is_loopback() {
+            return Err(bad(
+                "api",
+                format!(
+                    "{} is not a loopback address (the API is local only)",
+                    self.api
+                ),
+            ));
+        }
+        if self.log_dir.as_os_str().is_empty() {
+            return Err(bad("log_dir", "is empty".into()));
+        }
+        let c = &self.core;
+        if !(0..=99).contains(&c.priority) {
+            return Err(bad(
+                "core.priority",
+                format!("{} is not within 0..=99", c.priority),
+            ));
+        }
+        if !(c.feedback_deadline > 0.0 && c.feedback_deadline < 1.0) {
+            return Err(bad(
+                "core.feedback_deadline",
+                format!("{} is not within (0, 1)", c.feedback_deadline),
+            ));
+        }
+        if c.max_misses == 0 {
+            return Err(bad("core.max_misses", "must be >= 1".into()));
+        }
+        let s = &self.supervision;
+        for (field, v) in [
+            ("supervision.core_silence_ms", s.core_silence_ms),
+            ("supervision.valve_silence_ms", s.valve_silence_ms),
+            ("supervision.start_timeout_ms", s.start_timeout_ms),
+        ] {
+            if v == 0 {
+                return Err(bad(field, "must be >= 1".into()));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_parse_from_an_empty_file() {
+        assert_eq!(
+            BenchConfig::parse("", Path::new("b.toml")).unwrap(),
+            BenchConfig::default()
+        );
+    }
+
+    #[test]
+    fn errors_name_file_line_and_field() {
+        let e = BenchConfig::parse(
+            "bench_id = \"b\"\n[core]\nprio = 3\n",
+            Path::new("x/bench.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("x/bench.toml") && e.contains("line 3") && e.contains("prio"),
+            "{e}"
+        );
+        let e = BenchConfig::parse("api = \"0.0.0.0:80\"", Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("loopback"), "{e}");
+        let e = BenchConfig::parse("transport = \"tcp://x\"", Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("transport"), "{e}");
+        let e = BenchConfig::parse("bench_id = \"../x\"", Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bench_id"), "{e}");
+    }
+
+    #[test]
+    fn relative_paths_follow_the_file() {
+        let mut cfg = BenchConfig::parse(
+            "log_dir = \"logs\"\n[emulator]\nconfig = \"plant.toml\"\n",
+            Path::new("b.toml"),
+        )
+        .unwrap();
+        cfg.resolve_paths(Path::new("/etc/bench"));
+        assert_eq!(cfg.log_dir, PathBuf::from("/etc/bench/logs"));
+        assert_eq!(
+            cfg.emulator.unwrap().config,
+            Some(PathBuf::from("/etc/bench/plant.toml"))
+        );
+    }
+}

@@ -1,0 +1,16 @@
+//! The bench daemon: the iceoryx2 <-> CAN bridge with its MCAP log and core supervision
+//! (`bridge`), the local control API (`api`), the bench configuration, and the orchestration
+//! of emulator + daemon + core used by `spoolbench run`, `spoolbench demo` and the tests.
+
+pub mod api;
+pub mod bridge;
+pub mod client;
+pub mod config;
+pub mod ipc_thread;
+pub mod launch;
+pub mod orchestrate;
+pub mod scenario;
+pub mod server;
+
+pub use config::BenchConfig;
+pub use scenario::{RunResult, Scenario, Status};

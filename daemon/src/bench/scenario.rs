@@ -1,0 +1,245 @@
+//! What a run is asked to do ([`Scenario`]) and what it produced ([`RunResult`]), plus the
+//! daemon's [`Status`]: the JSON bodies of the control API.
+
+use std::path::PathBuf;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+use spoolbench_core::controllers::ControllerKind;
+use spoolbench_core::reference::Case;
+use spoolbench_core::sim::RunSummary;
+
+/// Highest control rate the bench accepts, Hz (issue 4: 1-10 kHz).
+pub const MAX_RATE_HZ: f64 = 10_000.0;
+/// Longest run the API accepts, s.
+pub const MAX_DURATION_S: f64 = 3600.0;
+/// Longest run name.
+pub const MAX_NAME_LEN: usize = 64;
+
+/// One scenario: `POST /runs` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// The paper's case, 1-4.
+    pub case: u8,
+    /// "C1", "C2", "C3", "C1-pred".
+    pub controller: String,
+    pub rate_hz: f64,
+    /// Actuation delay the controller is designed for, periods in [0, 1].
+    pub delay_periods: f64,
+    /// Run length, s (default: the case's).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// Run name = MCAP file stem (default: derived from the scenario and the time).
+    #[serde(default)]
+    pub name: Option<String>,
+}
+
+/// Why a scenario or name was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("scenario `{field}`: {problem}")]
+pub struct ScenarioError {
+    pub field: &'static str,
+    pub problem: String,
+}
+
+/// A checked scenario, with the parsed case and controller.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidScenario {
+    pub case: Case,
+    pub controller: ControllerKind,
+    pub rate_hz: f64,
+    pub delay_periods: f64,
+    pub duration_s: f64,
+    pub name: String,
+}
+
+impl ValidScenario {
+    /// Number of cycles, computed as the offline simulation and the core compute it.
+    pub fn cycles(&self) -> u64 {
+        (self.duration_s * self.rate_hz).round() as u64
+    }
+}
+
+/// Checks a run name: 1-64 characters of `[A-Za-z0-9_.-]`, not starting with `.`, so that
+/// `<log_dir>/<name>.mcap` can never leave the log directory.
+pub fn validate_name(name: &str) -> Result<(), ScenarioError> {
+    let bad = |problem: &str| ScenarioError {
+        field: "name",
+        problem: format!("{name:?} {problem}"),
+    };
+    if name.is_empty() || name.len() > MAX_NAME_LEN {
+        return Err(bad("must be 1 to 64 characters"));
+    }
+    if name.starts_with('.') {
+        return Err(bad("must not start with '.'"));
+    }
+    if !name
+        .bytes()
+        .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'-' | b'.'))
+    {
+        return Err(bad("may only hold A-Z a-z 0-9 _ - ."));
+    }
+    Ok(())
+}
+
+impl Scenario {
+    /// Checks every field; `now_unix_s` makes the default name unique.
+    pub fn validate(&self, now_unix_s: u64) -> Result<ValidScenario, ScenarioError> {
+        let bad = |field, problem: String| ScenarioError { field, problem };
+        let case =
+            Case::from_str(&self.case.to_string()).map_err(|e| bad("case", e.to_string()))?;
+        let controller = ControllerKind::from_str(&self.controller)
+            .map_err(|e| bad("controller", e.to_string()))?;
+        if !(self.rate_hz.is_finite() && self.rate_hz >= 1.0 && self.rate_hz <= MAX_RATE_HZ) {
+            return Err(bad(
+                "rate_hz",
+                format!("{} is not within [1, 10000] Hz", self.rate_hz),
+            ));
+        }
+        if !(self.delay_periods.is_finite() && (0.0..=1.0).contains(&self.delay_periods)) {
+            return Err(bad(
+                "delay_periods",
+                format!("{} is not within [0, 1]", self.delay_periods),
+            ));
+        }
+        let duration_s = self.duration_s.unwrap_or_else(|| case.default_duration_s());
+        if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_DURATION_S) {
+            return Err(bad(
+                "duration_s",
+                format!("{duration_s} is not within (0, 3600] s"),
+            ));
+        }
+        let name = match &self.name {
+            Some(n) => n.clone(),
+            None => format!(
+                "case{}-{}-{}hz-d{}-{now_unix_s}",
+                case.number(),
+                controller.name(),
+                self.rate_hz,
+                self.delay_periods
+            ),
+        };
+        validate_name(&name)?;
+        Ok(ValidScenario {
+            case,
+            controller,
+            rate_hz: self.rate_hz,
+            delay_periods: self.delay_periods,
+            duration_s,
+            name,
+        })
+    }
+}
+
+/// The outcome of one run (in `GET /status` as `last_result`, and printed by `spoolbench run`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunResult {
+    pub name: String,
+    pub mcap: PathBuf,
+    /// The same JSON row as `spoolbench sim --format json`, computed live by the daemon.
+    pub summary: RunSummary,
+    pub end_reason: String,
+    pub verdict: String,
+    pub cycles_expected: u64,
+    pub cycles_logged: u64,
+    /// ValveFeedback frames that came after the next Sync (not forwarded to the core).
+    pub late_feedback: u64,
+    /// Cycles the core ran without its feedback.
+    pub missed_feedback: u64,
+    /// Frames failing the E2E/format checks.
+    pub rejected_frames: u64,
+    /// Frames lost, from skipped alive counters.
+    pub lost_frames: u64,
+    /// Frames with identifiers the bench does not own (ignored).
+    pub foreign_frames: u64,
+    pub overruns: u64,
+    /// Commands the core sent flagged SAFE_STATE, plus the daemon's own safe commands.
+    pub safe_commands: u64,
+    /// The valve went silent during the run.
+    pub valve_lost: bool,
+    /// The core died or stopped answering during the run.
+    pub core_lost: bool,
+    /// Log records the writer had to drop (full queue).
+    pub log_records_dropped: u64,
+}
+
+/// `GET /status`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    pub bench_id: String,
+    pub transport: String,
+    pub log_dir: PathBuf,
+    /// "idle", "running" or "finishing".
+    pub state: String,
+    /// Name of the run in progress.
+    pub current: Option<String>,
+    /// Last cycle bridged in the current run.
+    pub cycle: Option<u64>,
+    /// Valve state from the last ValveFeedback/ValveStatus, and its fault.
+    pub valve_state: Option<String>,
+    pub valve_fault: Option<String>,
+    pub runs_completed: u64,
+    pub last_result: Option<RunResult>,
+    /// Frames with identifiers the bench does not own, since the daemon started.
+    pub foreign_frames_total: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sc() -> Scenario {
+        Scenario {
+            case: 3,
+            controller: "C1".into(),
+            rate_hz: 1000.0,
+            delay_periods: 1.0,
+            duration_s: Some(5.0),
+            name: None,
+        }
+    }
+
+    #[test]
+    fn names_cannot_leave_the_log_directory() {
+        for bad in [
+            "../x",
+            "a/b",
+            "",
+            ".hidden",
+            "x\0y",
+            "a\\b",
+            &"n".repeat(65),
+        ] {
+            assert!(validate_name(bad).is_err(), "{bad:?} accepted");
+        }
+        for good in ["run-1", "case3_C1.2000hz", "A"] {
+            validate_name(good).unwrap();
+        }
+    }
+
+    #[test]
+    fn scenario_fields_are_checked() {
+        let v = sc().validate(7).unwrap();
+        assert_eq!(v.cycles(), 5000);
+        assert_eq!(v.name, "case3-C1-1000hz-d1-7");
+        let mut s = sc();
+        s.case = 9;
+        assert_eq!(s.validate(0).unwrap_err().field, "case");
+        let mut s = sc();
+        s.controller = "PID".into();
+        assert_eq!(s.validate(0).unwrap_err().field, "controller");
+        let mut s = sc();
+        s.rate_hz = f64::NAN;
+        assert_eq!(s.validate(0).unwrap_err().field, "rate_hz");
+        let mut s = sc();
+        s.delay_periods = 1.5;
+        assert_eq!(s.validate(0).unwrap_err().field, "delay_periods");
+        let mut s = sc();
+        s.name = Some("../../etc/passwd".into());
+        assert_eq!(s.validate(0).unwrap_err().field, "name");
+        let bad_json =
+            r#"{"case":3,"controller":"C1","rate_hz":1000,"delay_periods":1,"path":"/"}"#;
+        assert!(serde_json::from_str::<Scenario>(bad_json).is_err());
+    }
+}
