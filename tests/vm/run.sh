@@ -156,8 +156,10 @@ if [ "$qemu_status" -ne 0 ]; then
     cat "$run_dir/qemu.stdout" >&2
     DIE_STATUS=125 die "qemu exited with status $qemu_status (see above)"
 fi
-grep -q '@@SPOOLBENCH-VM booted' "$console" ||
-    DIE_STATUS=125 die "VM exited without booting (console: $console)"
+if ! grep -q '@@SPOOLBENCH-VM booted' "$console"; then
+    panic="$(grep -m1 -o 'Kernel panic.*' "$console" || true)"
+    DIE_STATUS=125 die "VM exited without booting${panic:+: $panic} (console: $console)"
+fi
 if setup="$(grep -o '@@SPOOLBENCH-VM setup-failed: [^@]*' "$console")"; then
     DIE_STATUS=125 die "guest setup failed: ${setup#*: } (console: $console)"
 fi
