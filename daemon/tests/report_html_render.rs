@@ -9,7 +9,7 @@ use std::process::Command;
 
 use mcap_support::{log_all, synthetic_run, temp_path, SyntheticRun};
 use sha2::{Digest, Sha256};
-use spoolbench_daemon::mcap_log::{Direction, LogOptions, RunLog};
+use spoolbench_daemon::mcap_log::{Direction, HistogramKind, LogOptions, RunLog};
 
 fn write_run(name: &str, duration_s: f64) -> (PathBuf, SyntheticRun) {
     let run = synthetic_run(1000.0, duration_s);
@@ -125,6 +125,20 @@ fn the_report_is_self_contained_and_carries_the_runs_numbers() {
         sizes.iter().any(|&n| n > 1000),
         "decimated, not thinned to nothing: {sizes:?}"
     );
+    // One bar per non-empty bucket of the last wake-latency snapshot.
+    let snapshot = run
+        .histograms
+        .iter()
+        .filter(|h| h.kind == HistogramKind::WakeLatency)
+        .max_by_key(|h| h.cycle)
+        .unwrap();
+    let at = html.find("id=\"fig-latency\"").unwrap();
+    let fig = &html[at..at + html[at..].find("</figure>").unwrap()];
+    assert_eq!(
+        fig.matches("fill=\"#1F77B4\"").count(),
+        snapshot.counts.iter().filter(|&&n| n > 0).count()
+    );
+    assert!(fig.contains(&format!("{} cycles", snapshot.total_count)));
     let verdicts = &html[html.find("id=\"verdicts\"").unwrap()..];
     let verdicts = &verdicts[..verdicts.find("</table>").unwrap()];
     assert!(verdicts.contains(&format!("{} (summary)", run.summary.overruns)));

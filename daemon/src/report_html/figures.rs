@@ -56,7 +56,13 @@ fn padded(values: impl Iterator<Item = f64>) -> Range<f64> {
     if !lo.is_finite() {
         return -1.0..1.0;
     }
-    let pad = ((hi - lo) * 0.05).max(1e-12 + lo.abs().max(hi.abs()) * 1e-6);
+    let magnitude = lo.abs().max(hi.abs());
+    // A constant series gets a 5 % band around it, not a microscopic axis.
+    let pad = if hi - lo > magnitude * 1e-9 {
+        (hi - lo) * 0.05
+    } else {
+        magnitude * 0.05 + 1e-12
+    };
     (lo - pad)..(hi + pad)
 }
 
@@ -125,7 +131,8 @@ pub struct Bar {
     pub count: u64,
 }
 
-/// A histogram on a logarithmic x axis (the core's buckets are log-spaced), as SVG.
+/// A histogram as SVG, on a logarithmic x axis when it spans more than a decade (the core's
+/// buckets are log-spaced).
 pub fn histogram(title: &str, x_desc: &str, bars: &[Bar]) -> Result<String, FigureError> {
     let err = plot_err(title);
     let bars: Vec<Bar> = bars
@@ -152,26 +159,52 @@ pub fn histogram(title: &str, x_desc: &str, bars: &[Bar]) -> Result<String, Figu
     {
         let root = SVGBackend::with_string(&mut svg, PANEL_PX).into_drawing_area();
         root.fill(&WHITE).map_err(&err)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, (FONT, 20))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x.log_scale(), 0u64..ymax + ymax / 10 + 1)
-            .map_err(&err)?;
-        chart
-            .configure_mesh()
-            .x_desc(x_desc)
-            .y_desc("cycles")
-            .draw()
-            .map_err(&err)?;
-        chart
-            .draw_series(
-                bars.iter()
-                    .map(|b| Rectangle::new([(b.lower, 0), (b.upper, b.count)], ESTIMATE.filled())),
-            )
-            .map_err(&err)?;
+        let y = 0u64..ymax + ymax / 10 + 1;
+        // A log axis only gets labels at powers of ten: within one decade, stay linear.
+        if x.end / x.start > 20.0 {
+            let chart = ChartBuilder::on(&root)
+                .caption(title, (FONT, 20))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(80)
+                .build_cartesian_2d(x.log_scale(), y)
+                .map_err(&err)?;
+            draw_bars(chart, &format!("{x_desc}, log scale"), &bars).map_err(&err)?;
+        } else {
+            let chart = ChartBuilder::on(&root)
+                .caption(title, (FONT, 20))
+                .margin(12)
+                .x_label_area_size(40)
+                .y_label_area_size(80)
+                .build_cartesian_2d(x, y)
+                .map_err(&err)?;
+            draw_bars(chart, x_desc, &bars).map_err(&err)?;
+        }
         root.present().map_err(&err)?;
     }
     Ok(svg)
+}
+
+fn draw_bars<X>(
+    mut chart: ChartContext<
+        '_,
+        SVGBackend<'_>,
+        Cartesian2d<X, plotters::coord::types::RangedCoordu64>,
+    >,
+    x_desc: &str,
+    bars: &[Bar],
+) -> Result<(), DrawingAreaErrorKind<std::io::Error>>
+where
+    X: Ranged<ValueType = f64> + plotters::coord::ranged1d::ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_desc(x_desc)
+        .y_desc("cycles")
+        .draw()?;
+    chart.draw_series(
+        bars.iter()
+            .map(|b| Rectangle::new([(b.lower, 0), (b.upper, b.count)], ESTIMATE.filled())),
+    )?;
+    Ok(())
 }

@@ -455,7 +455,7 @@ fn latency_figure(h: &mut String, file: &RunFile) -> Result<(), HtmlReportError>
         h.push_str("<p>No timing was recorded: no latency histogram.</p>\n");
         return Ok(());
     };
-    let svg = figures::histogram("wake-up latency", "latency (us, log scale)", &bars)?;
+    let svg = figures::histogram("wake-up latency", "latency (us)", &bars)?;
     figure(h, "fig-latency", &svg, &caption);
     if !file.timing.is_empty() {
         let anchor = file.metadata.as_ref().map(|m| m.clock.cycle0_monotonic_ns);
