@@ -130,6 +130,12 @@ impl SimConfig {
         if !(self.transient_s.is_finite() && self.transient_s >= 0.0) {
             return bad("transient_s", self.transient_s, "finite and >= 0");
         }
+        if !(self.plant_step_s.is_finite() && self.plant_step_s > 0.0) {
+            return bad("plant_step_s", self.plant_step_s, "finite and > 0");
+        }
+        if !self.initial_offset_m.is_finite() {
+            return bad("initial_offset_m", self.initial_offset_m, "finite");
+        }
         self.nominal_params
             .validate()
             .map_err(|e| SimError::NominalParams(e.to_string()))?;

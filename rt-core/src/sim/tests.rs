@@ -197,6 +197,12 @@ fn config_loads_from_toml_and_names_bad_fields() {
     };
     let err = Simulation::new(&bad, Zero, 0).err().unwrap();
     assert!(err.to_string().contains("delay_periods"), "{err}");
+    let bad = SimConfig {
+        plant_step_s: -1.0,
+        ..SimConfig::default()
+    };
+    let err = Simulation::new(&bad, Zero, 0).err().unwrap();
+    assert!(err.to_string().contains("plant_step_s"), "{err}");
 }
 
 #[test]
