@@ -1,0 +1,83 @@
+//! Cost of one control step of each controller (C1, C2, C3, C1-pred, C1-qs) in a steady state,
+//! and of one reference sample; issue 8 ("the cascaded observer lightens the online computation").
+//!
+//! `cargo bench -p spoolbench-core --bench controllers`
+//!
+//! Steady state: each controller first runs 1 s of case 3 at 10 kHz in closed loop with the
+//! plant, then records the next 4096 (position, reference) pairs it saw; the benchmark replays
+//! them in a ring, so the controller's state and inputs are those of a real run (the floating-point
+//! work of a step does not depend on the data apart from saturation, which steady state avoids).
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use spoolbench_core::controller::{Controller, RefSample};
+use spoolbench_core::controllers::{build, AnyController, ControllerKind};
+use spoolbench_core::reference::{Case, Reference};
+use spoolbench_plant::{PlantConfig, ValveParams, ValvePlant};
+
+const RATE_HZ: f64 = 10_000.0;
+/// Closed-loop time before recording, s: well past the 0.1 s start-up transient of the metrics.
+const WARM_UP_S: f64 = 1.0;
+/// Recorded cycles replayed by the benchmark (a power of two: the ring index is a mask).
+const RING: usize = 4096;
+
+/// A controller after `WARM_UP_S` of closed loop, and the inputs of its next `RING` cycles.
+fn steady_state(kind: ControllerKind, case: Case) -> (AnyController, Vec<(f64, RefSample)>) {
+    let params = ValveParams::TABLE_2;
+    let mut ctrl = build(kind, &params, RATE_HZ, 0.0).expect("controller");
+    let mut plant = ValvePlant::new(PlantConfig::default()).expect("plant");
+    let reference = Reference::new(case);
+    let period_s = 1.0 / RATE_HZ;
+    let warm = (WARM_UP_S * RATE_HZ) as u64;
+    let mut u_prev = 0.0;
+    let mut ring = Vec::with_capacity(RING);
+    for k in 0..warm + RING as u64 {
+        let t = k as f64 * period_s;
+        let y = plant.measured_position_m();
+        let r = reference.sample(t);
+        if k >= warm {
+            ring.push((y, r));
+        }
+        let u = ctrl.step(y, &r);
+        plant
+            .advance_cycle(t, period_s, 0.0, u_prev, u)
+            .expect("plant cycle");
+        u_prev = u;
+    }
+    (ctrl, ring)
+}
+
+fn control_step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("control_step_10kHz_case3");
+    for kind in ControllerKind::ALL {
+        let (mut ctrl, ring) = steady_state(kind, Case::Three);
+        let mut i = 0usize;
+        g.bench_function(kind.name(), |b| {
+            b.iter(|| {
+                let (y, r) = &ring[i];
+                i = (i + 1) & (RING - 1);
+                black_box(ctrl.step(black_box(*y), black_box(r)))
+            })
+        });
+    }
+    g.finish();
+}
+
+fn reference_sample(c: &mut Criterion) {
+    let mut g = c.benchmark_group("reference_sample");
+    for case in [Case::One, Case::Two, Case::Three, Case::Four] {
+        let reference = Reference::new(case);
+        let mut k = 0u64;
+        g.bench_function(format!("case{}", case.number()), |b| {
+            b.iter(|| {
+                k += 1;
+                black_box(reference.sample(black_box(k as f64 * 1e-4)))
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, control_step, reference_sample);
+criterion_main!(benches);
