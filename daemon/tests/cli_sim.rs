@@ -105,3 +105,45 @@ fn bad_arguments_fail_naming_what_was_wrong() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("delay_periods"));
 }
+
+#[test]
+fn a_config_file_runs_its_own_case_and_controller_unless_flags_say_otherwise() {
+    let path = std::env::temp_dir().join(format!("spoolbench-sim-{}.toml", std::process::id()));
+    std::fs::write(
+        &path,
+        "case = 2\ncontroller = \"C3\"\nduration_s = 0.3\nrate_hz = 2000.0\n",
+    )
+    .unwrap();
+    let rows = |extra: &[&str]| {
+        let out = spoolbench()
+            .args(["sim", "--format", "json", "--config"])
+            .arg(&path)
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice::<Vec<serde_json::Value>>(&out.stdout).unwrap()
+    };
+    let own = rows(&[]);
+    assert_eq!(own.len(), 1);
+    assert_eq!(own[0]["case"], 2);
+    assert_eq!(own[0]["controller"], "C3");
+    assert_eq!(own[0]["rate_hz"], 2000.0);
+    let overridden = rows(&["--case", "1,3", "--rate", "5000"]);
+    assert_eq!(overridden.len(), 2);
+    assert_eq!(overridden[1]["case"], 3);
+    assert_eq!(overridden[1]["rate_hz"], 5000.0);
+    std::fs::write(&path, "rate = 1.0\n").unwrap();
+    let out = spoolbench()
+        .args(["sim", "--config"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("rate"));
+    std::fs::remove_file(&path).unwrap();
+}

@@ -19,11 +19,13 @@ use super::plots;
 /// Arguments of `spoolbench sim`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Test case(s): 1, 2, 3, 4 or all; a comma-separated list is accepted.
-    #[arg(long, default_value = "all", value_delimiter = ',')]
+    /// Test case(s): 1, 2, 3, 4 or all; a comma-separated list is accepted [default: all, or
+    /// the --config file's case].
+    #[arg(long, value_delimiter = ',')]
     pub case: Vec<String>,
-    /// Controller(s): C1, C2, C3 or all; a comma-separated list is accepted.
-    #[arg(long, default_value = "all", value_delimiter = ',')]
+    /// Controller(s): C1, C2, C3, a variant (C1-pred, ...) or all; a comma-separated list is
+    /// accepted [default: all, or the --config file's controller].
+    #[arg(long, value_delimiter = ',')]
     pub controller: Vec<String>,
     /// Control rate(s), Hz [default: the config's, 10000]; e.g. 1000,2000,5000,10000.
     #[arg(long, value_delimiter = ',')]
@@ -85,7 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         None => SimConfig::default(),
     };
-    let jobs = grid(&args, &base)?;
+    let jobs = grid(&args, &base, args.config.is_some())?;
     let trace = args.plots.is_some();
     let threads = args.jobs.unwrap_or_else(|| {
         std::thread::available_parallelism().map_or(2, std::num::NonZeroUsize::get)
@@ -122,9 +124,27 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 }
 
 /// The case x controller x rate x delay grid the arguments ask for, in print order.
-pub fn grid(args: &Args, base: &SimConfig) -> anyhow::Result<Vec<Job>> {
-    let cases = parse_all(&args.case, "--case", &Case::ALL)?;
-    let controllers = parse_all(&args.controller, "--controller", &ControllerKind::ALL)?;
+/// Without `--case`/`--controller`, a config file's own case and controller are run, and all of
+/// them without a config file.
+pub fn grid(args: &Args, base: &SimConfig, from_file: bool) -> anyhow::Result<Vec<Job>> {
+    let cases = if args.case.is_empty() {
+        if from_file {
+            vec![base.case]
+        } else {
+            Case::ALL.to_vec()
+        }
+    } else {
+        parse_all(&args.case, "--case", &Case::ALL)?
+    };
+    let controllers = if args.controller.is_empty() {
+        if from_file {
+            vec![base.controller]
+        } else {
+            ControllerKind::ALL.to_vec()
+        }
+    } else {
+        parse_all(&args.controller, "--controller", &ControllerKind::ALL)?
+    };
     let rates = if args.rate.is_empty() {
         vec![base.rate_hz]
     } else {
