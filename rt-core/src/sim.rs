@@ -36,7 +36,9 @@ pub const DIVERGED_POSITION_M: f64 = 0.1;
 pub struct SimConfig {
     /// The paper's test case (1-4): reference trajectory.
     pub case: Case,
-    /// The controller ("C1", "C2", "C3" or a variant), built with the nominal params.
+    /// The controller ("C1", "C2", "C3" or a variant's name such as "C1-pred"), built with the
+    /// nominal params. Written as the name tables and JSON rows print.
+    #[serde(with = "kind_as_name")]
     pub controller: ControllerKind,
     /// Control rate, Hz.
     pub rate_hz: f64,
@@ -397,6 +399,20 @@ impl RunSummary {
             dist_est_err_pct: m.dist_est_err_pct.filter(|d| d.is_finite()),
             stable: m.stable,
         }
+    }
+}
+
+mod kind_as_name {
+    use crate::controllers::ControllerKind;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(k: &ControllerKind, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(k.name())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<ControllerKind, D::Error> {
+        let name = String::deserialize(d)?;
+        name.parse().map_err(serde::de::Error::custom)
     }
 }
 

@@ -189,6 +189,12 @@ fn config_loads_from_toml_and_names_bad_fields() {
     assert_eq!(cfg.true_params.bulk_modulus_pa, 4.9e8);
     assert_eq!(cfg.true_params.mass_kg, 1.05);
     assert_eq!(cfg.nominal_params, ValveParams::TABLE_2);
+    let variant: SimConfig = toml::from_str("controller = \"C1-pred\"").unwrap();
+    assert_eq!(variant.controller.name(), "C1-pred");
+    let back: SimConfig = toml::from_str(&toml::to_string(&variant).unwrap()).unwrap();
+    assert_eq!(back, variant);
+    let err = toml::from_str::<SimConfig>("controller = \"C9\"").unwrap_err();
+    assert!(err.to_string().contains("C9"), "{err}");
     let err = toml::from_str::<SimConfig>("rate = 5.0").unwrap_err();
     assert!(err.to_string().contains("rate"), "{err}");
     let bad = SimConfig {
