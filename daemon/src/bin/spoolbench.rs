@@ -22,6 +22,8 @@ enum Command {
     Can(cli::can::Args),
     /// Report on a run log: metrics recomputed from the MCAP alone, frame statistics, summary.
     Report(cli::report::Args),
+    /// Run a test plan (TOML): a verdict per step with its numbers, JUnit XML, exit 1 on a failure.
+    Test(cli::test::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -30,6 +32,7 @@ fn main() -> std::process::ExitCode {
         Command::Sim(args) => cli::sim::run(args),
         Command::Can(args) => cli::can::run(args),
         Command::Report(args) => cli::report::run(args),
+        Command::Test(args) => cli::test::run(args),
     };
     match result {
         Ok(code) => code,

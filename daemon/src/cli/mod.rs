@@ -4,3 +4,4 @@ pub mod can;
 pub mod plots;
 pub mod report;
 pub mod sim;
+pub mod test;

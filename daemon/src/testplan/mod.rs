@@ -1,0 +1,449 @@
+//! Test plans: a TOML file of steps (scenario, controller, rate, delay, duration, plant
+//! mismatch, pass criteria) run on the bench or the offline simulation, each given a verdict
+//! (pass, fail, inconclusive, error, as CANoe's test modules do) with the numbers behind it.
+//!
+//! ```toml
+//! [plan]
+//! name = "acceptance"
+//! bench = "offline"          # default of every step: "offline" (spoolbench_core::sim) or "bench"
+//!
+//! [[step]]
+//! name = "case3-C1qs-1kHz"
+//! case = 3
+//! controller = "C1-qs"
+//! rate_hz = 1000.0
+//! delay_periods = 1.0
+//! duration_s = 10.0            # optional: the case's own length
+//! mismatch = { mass_kg = 1.1 } # optional: true plant = nominal x factor, per ValveParams field
+//! criteria = ["max_err_pct < 1", "stable == true", "overruns == 0"]
+//! ```
+//!
+//! Verdicts: **error** when the step cannot be judged (bad step, the run failed, a criterion that
+//! does not parse or names an unknown metric); else **fail** when a criterion does not hold;
+//! else **inconclusive** when a criterion's metric was not measured (e.g. `overruns` offline,
+//! a NaN) or the step has no criteria; else **pass**.
+
+mod criterion;
+mod junit;
+mod runners;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::mcap_log::Verdict;
+
+pub use criterion::{Comparator, Criterion, CriterionError};
+pub use junit::junit_xml;
+pub use runners::{default_log_dir, metrics_from_run, BenchRunner, OfflineRunner};
+
+/// Where a step runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BenchKind {
+    /// The offline closed-loop simulation (`spoolbench_core::sim`), no processes, no bus.
+    Offline,
+    /// The HIL bench through `spoolbench run` (core, daemon, emulator, bus).
+    Bench,
+}
+
+impl BenchKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            BenchKind::Offline => "offline",
+            BenchKind::Bench => "bench",
+        }
+    }
+}
+
+/// The `[plan]` table.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanHeader {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Default bench of the steps.
+    #[serde(default = "default_bench")]
+    pub bench: BenchKind,
+}
+
+fn default_bench() -> BenchKind {
+    BenchKind::Offline
+}
+
+/// One `[[step]]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Step {
+    pub name: String,
+    /// The paper's case, 1-4.
+    pub case: u8,
+    /// "C1", "C2", "C3" or a variant ("C1-pred", "C1-qs").
+    pub controller: String,
+    pub rate_hz: f64,
+    #[serde(default)]
+    pub delay_periods: f64,
+    /// Run length, s; default the case's own.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// Overrides the plan's bench.
+    #[serde(default)]
+    pub bench: Option<BenchKind>,
+    /// True plant = nominal (Table 2) with these `ValveParams` fields multiplied by the factor.
+    #[serde(default)]
+    pub mismatch: BTreeMap<String, f64>,
+    /// Fault injections by name (issue 5); no runner supports them yet: a step with faults is
+    /// an error rather than a silently fault-free run.
+    #[serde(default)]
+    pub faults: Vec<String>,
+    /// Pass criteria, `metric comparator number` each (see [`Criterion::parse`]).
+    #[serde(default)]
+    pub criteria: Vec<String>,
+    /// Free text shown with the verdict (e.g. the paper's figure the criterion comes from).
+    #[serde(default)]
+    pub note: String,
+}
+
+/// A whole plan file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    pub plan: PlanHeader,
+    #[serde(rename = "step", default)]
+    pub steps: Vec<Step>,
+}
+
+/// A plan that cannot be read; names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("cannot read test plan {path}")]
+    Read {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("test plan {path} is not valid: {message}")]
+    Parse { path: PathBuf, message: String },
+}
+
+impl Plan {
+    pub fn load(path: &Path) -> Result<Self, PlanError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PlanError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses plan text; `origin` names it in errors. Step names must be unique (they name the
+    /// JUnit test cases and the run logs).
+    pub fn parse(text: &str, origin: &Path) -> Result<Self, PlanError> {
+        let err = |message: String| PlanError::Parse {
+            path: origin.to_owned(),
+            message,
+        };
+        let plan: Plan = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        if plan.steps.is_empty() {
+            return Err(err("it has no [[step]]".to_owned()));
+        }
+        let mut seen = std::collections::BTreeSet::new();
+        for s in &plan.steps {
+            if !seen.insert(s.name.as_str()) {
+                return Err(err(format!("two steps are named {:?}", s.name)));
+            }
+        }
+        Ok(plan)
+    }
+
+    /// The bench a step runs on.
+    pub fn bench_of(&self, step: &Step) -> BenchKind {
+        step.bench.unwrap_or(self.plan.bench)
+    }
+}
+
+/// Every metric a criterion may name, with what it is. A runner reports `None` for one it
+/// does not measure (the offline simulation has no bus and no real-time loop).
+pub const METRICS: [(&str, &str); 16] = [
+    (
+        "max_err_pct",
+        "largest |y - x1d| after the transient, % of max |x1d|",
+    ),
+    (
+        "rms_err_pct",
+        "RMS of y - x1d after the transient, % of max |x1d|",
+    ),
+    ("max_abs_err_m", "largest |y - x1d| after the transient, m"),
+    (
+        "dist_est_err_pct",
+        "largest |x4_hat - D|, % of max |D| (observer controllers, D known)",
+    ),
+    (
+        "stable",
+        "1 when the loop stayed bounded and finite, else 0",
+    ),
+    ("samples", "cycles that entered the metrics"),
+    ("overruns", "core cycles that missed their deadline"),
+    ("missed_feedback", "core cycles without fresh feedback"),
+    ("lost_frames", "frames lost (skipped alive counters)"),
+    ("late_frames", "frames that arrived after their deadline"),
+    ("rejected_frames", "frames failing the E2E/format checks"),
+    ("cycles_missing", "cycles expected but not logged"),
+    (
+        "log_records_dropped",
+        "run-log records dropped by a full writer queue",
+    ),
+    ("wake_latency_max_us", "largest core wake-up latency, us"),
+    ("exec_max_us", "largest core execution time per cycle, us"),
+    (
+        "complete",
+        "1 when the run log is complete (footer, summary), else 0",
+    ),
+];
+
+/// What a runner measured: a value per known metric, `None` when not measured.
+pub type StepMetrics = BTreeMap<&'static str, Option<f64>>;
+
+/// What a run of one step produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepRun {
+    pub metrics: StepMetrics,
+    /// The run log, when the runner wrote one.
+    pub mcap: Option<PathBuf>,
+    /// One line about the run (end reason, cycles).
+    pub detail: String,
+}
+
+/// Runs steps somewhere; `Err` is the reason the step could not be run (an `error` verdict).
+pub trait StepRunner {
+    fn run(&mut self, plan: &Plan, step: &Step) -> Result<StepRun, String>;
+}
+
+/// One criterion and what became of it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CriterionResult {
+    pub text: String,
+    pub verdict: Verdict,
+    /// The measured value, or why there is none.
+    pub evidence: String,
+}
+
+/// The verdict of a step with everything behind it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepReport {
+    pub name: String,
+    pub bench: BenchKind,
+    pub verdict: Verdict,
+    /// Why, in one line (the first failing criterion, the error, ...).
+    pub reason: String,
+    pub criteria: Vec<CriterionResult>,
+    pub run: Option<StepRun>,
+    pub elapsed_s: f64,
+    pub note: String,
+}
+
+fn is_known_metric(name: &str) -> bool {
+    METRICS.iter().any(|(m, _)| *m == name)
+}
+
+/// Judges `run` against the step's criteria (the verdict rules in the module docs).
+pub fn judge(step: &Step, run: &StepRun) -> (Verdict, String, Vec<CriterionResult>) {
+    let mut results = Vec::new();
+    for text in &step.criteria {
+        let r = match Criterion::parse(text) {
+            Err(e) => CriterionResult {
+                text: text.clone(),
+                verdict: Verdict::Error,
+                evidence: e.problem,
+            },
+            Ok(c) if !is_known_metric(&c.metric) => CriterionResult {
+                text: text.clone(),
+                verdict: Verdict::Error,
+                evidence: format!(
+                    "unknown metric `{}` (known: {})",
+                    c.metric,
+                    METRICS.map(|m| m.0).join(", ")
+                ),
+            },
+            Ok(c) => match run.metrics.get(c.metric.as_str()).copied().flatten() {
+                None => CriterionResult {
+                    text: text.clone(),
+                    verdict: Verdict::Inconclusive,
+                    evidence: format!("`{}` is not measured on this bench", c.metric),
+                },
+                Some(v) if v.is_nan() => CriterionResult {
+                    text: text.clone(),
+                    verdict: Verdict::Inconclusive,
+                    evidence: format!("`{}` is NaN", c.metric),
+                },
+                Some(v) => CriterionResult {
+                    text: text.clone(),
+                    verdict: if c.holds(v) {
+                        Verdict::Pass
+                    } else {
+                        Verdict::Fail
+                    },
+                    evidence: format!("{} = {}", c.metric, fmt_value(v)),
+                },
+            },
+        };
+        results.push(r);
+    }
+    let first = |v: Verdict| results.iter().find(|r| r.verdict == v);
+    let (verdict, reason) = if let Some(r) = first(Verdict::Error) {
+        (Verdict::Error, format!("{}: {}", r.text, r.evidence))
+    } else if let Some(r) = first(Verdict::Fail) {
+        (
+            Verdict::Fail,
+            format!("{} does not hold: {}", r.text, r.evidence),
+        )
+    } else if let Some(r) = first(Verdict::Inconclusive) {
+        (Verdict::Inconclusive, format!("{}: {}", r.text, r.evidence))
+    } else if results.is_empty() {
+        (Verdict::Inconclusive, "the step has no criteria".to_owned())
+    } else {
+        (
+            Verdict::Pass,
+            format!("all {} criteria hold", results.len()),
+        )
+    };
+    (verdict, reason, results)
+}
+
+/// A metric value as printed: integers without decimals, others with 6 significant digits.
+pub fn fmt_value(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.6}")
+    }
+}
+
+/// Runs every step of `plan` with the runner for its bench, in order.
+pub fn run_plan(
+    plan: &Plan,
+    offline: &mut dyn StepRunner,
+    bench: &mut dyn StepRunner,
+    mut on_step: impl FnMut(&StepReport),
+) -> Vec<StepReport> {
+    let mut out = Vec::new();
+    for step in &plan.steps {
+        let kind = plan.bench_of(step);
+        let started = std::time::Instant::now();
+        let result = if !step.faults.is_empty() {
+            Err(format!(
+                "faults {:?} requested, but no runner injects faults yet",
+                step.faults
+            ))
+        } else {
+            match kind {
+                BenchKind::Offline => offline.run(plan, step),
+                BenchKind::Bench => bench.run(plan, step),
+            }
+        };
+        let report = match result {
+            Err(e) => StepReport {
+                name: step.name.clone(),
+                bench: kind,
+                verdict: Verdict::Error,
+                reason: e,
+                criteria: Vec::new(),
+                run: None,
+                elapsed_s: started.elapsed().as_secs_f64(),
+                note: step.note.clone(),
+            },
+            Ok(run) => {
+                let (verdict, reason, criteria) = judge(step, &run);
+                StepReport {
+                    name: step.name.clone(),
+                    bench: kind,
+                    verdict,
+                    reason,
+                    criteria,
+                    run: Some(run),
+                    elapsed_s: started.elapsed().as_secs_f64(),
+                    note: step.note.clone(),
+                }
+            }
+        };
+        on_step(&report);
+        out.push(report);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(criteria: &[&str]) -> Step {
+        Step {
+            name: "s".to_owned(),
+            case: 1,
+            controller: "C1".to_owned(),
+            rate_hz: 1000.0,
+            delay_periods: 0.0,
+            duration_s: None,
+            bench: None,
+            mismatch: BTreeMap::new(),
+            faults: Vec::new(),
+            criteria: criteria.iter().map(|s| s.to_string()).collect(),
+            note: String::new(),
+        }
+    }
+
+    fn run(pairs: &[(&'static str, Option<f64>)]) -> StepRun {
+        StepRun {
+            metrics: pairs.iter().copied().collect(),
+            mcap: None,
+            detail: String::new(),
+        }
+    }
+
+    #[test]
+    fn verdicts_follow_the_rules() {
+        let r = run(&[
+            ("max_err_pct", Some(4.0)),
+            ("overruns", None),
+            ("stable", Some(1.0)),
+        ]);
+        let v = |c: &[&str]| judge(&step(c), &r);
+        assert_eq!(v(&["max_err_pct < 6", "stable == true"]).0, Verdict::Pass);
+        let (verdict, reason, _) = v(&["max_err_pct < 3", "stable == true"]);
+        assert_eq!(verdict, Verdict::Fail);
+        assert!(reason.contains("max_err_pct = 4"), "{reason}");
+        assert_eq!(
+            v(&["max_err_pct < 6", "overruns == 0"]).0,
+            Verdict::Inconclusive
+        );
+        // A failure outweighs an unmeasured metric; an error outweighs both.
+        assert_eq!(v(&["max_err_pct < 3", "overruns == 0"]).0, Verdict::Fail);
+        let (verdict, reason, _) = v(&["max_err_pct < 3", "max_error_pct < 6"]);
+        assert_eq!(verdict, Verdict::Error);
+        assert!(
+            reason.contains("unknown metric `max_error_pct`"),
+            "{reason}"
+        );
+        assert_eq!(v(&["max_err_pct <"]).0, Verdict::Error);
+        assert_eq!(v(&[]).0, Verdict::Inconclusive);
+    }
+
+    #[test]
+    fn plans_parse_and_refuse_duplicates_and_unknown_keys() {
+        let ok = "[plan]\nname = \"p\"\n[[step]]\nname = \"a\"\ncase = 1\ncontroller = \"C1\"\nrate_hz = 1000.0\ncriteria = [\"stable == true\"]\n";
+        let plan = Plan::parse(ok, Path::new("p.toml")).unwrap();
+        assert_eq!(plan.bench_of(&plan.steps[0]), BenchKind::Offline);
+        let dup =
+            format!("{ok}[[step]]\nname = \"a\"\ncase = 2\ncontroller = \"C2\"\nrate_hz = 1.0\n");
+        let e = Plan::parse(&dup, Path::new("p.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("p.toml") && e.contains("\"a\""), "{e}");
+        let typo = ok.replace("rate_hz", "rate");
+        let e = Plan::parse(&typo, Path::new("p.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("rate"), "{e}");
+    }
+}

@@ -1,0 +1,250 @@
+//! The two places a step runs: the offline simulation in-process, and the HIL bench through the
+//! `spoolbench run` command (its run log read back, so the verdict rests on the MCAP alone).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::str::FromStr;
+
+use spoolbench_core::controllers::ControllerKind;
+use spoolbench_core::metrics::Metrics;
+use spoolbench_core::reference::Case;
+use spoolbench_core::sim::SimConfig;
+use spoolbench_plant::ValveParams;
+
+use super::{Plan, Step, StepMetrics, StepRun, StepRunner, METRICS};
+use crate::mcap_log::{read_run, RunFile};
+
+fn control_metrics(m: &Metrics) -> StepMetrics {
+    let mut out: StepMetrics = METRICS.iter().map(|(name, _)| (*name, None)).collect();
+    out.insert("max_err_pct", Some(m.max_err_pct));
+    out.insert("rms_err_pct", Some(m.rms_err_pct));
+    out.insert("max_abs_err_m", Some(m.max_abs_err_m));
+    out.insert("dist_est_err_pct", m.dist_est_err_pct);
+    out.insert("stable", Some(f64::from(u8::from(m.stable))));
+    out.insert("samples", Some(m.samples as f64));
+    out
+}
+
+/// The true plant of a step: Table 2 with the mismatch factors applied, field by field.
+fn true_params(step: &Step) -> Result<ValveParams, String> {
+    let mut json = serde_json::to_value(ValveParams::TABLE_2).map_err(|e| e.to_string())?;
+    let fields = json
+        .as_object_mut()
+        .ok_or("ValveParams is not a JSON object")?;
+    for (name, factor) in &step.mismatch {
+        let known: Vec<String> = fields.keys().cloned().collect();
+        let value = fields.get_mut(name).ok_or_else(|| {
+            format!("mismatch: `{name}` is not a ValveParams field (fields: {known:?})")
+        })?;
+        if !(factor.is_finite() && *factor > 0.0) {
+            return Err(format!(
+                "mismatch: factor {factor} for `{name}` must be finite and > 0"
+            ));
+        }
+        let base = value
+            .as_f64()
+            .ok_or_else(|| format!("mismatch: `{name}` is not a number"))?;
+        *value = serde_json::json!(base * factor);
+    }
+    serde_json::from_value(json).map_err(|e| format!("mismatch: {e}"))
+}
+
+/// Runs steps on `spoolbench_core::sim` (the same simulation as `spoolbench sim`).
+#[derive(Debug, Default)]
+pub struct OfflineRunner;
+
+impl OfflineRunner {
+    /// The simulation configuration of a step (Table 2 nominal, the paper's disturbance).
+    pub fn config(step: &Step) -> Result<SimConfig, String> {
+        let case = Case::try_from(step.case).map_err(|e| e.to_string())?;
+        let controller = ControllerKind::from_str(&step.controller).map_err(|e| e.to_string())?;
+        let cfg = SimConfig {
+            case,
+            controller,
+            rate_hz: step.rate_hz,
+            delay_periods: step.delay_periods,
+            duration_s: step.duration_s,
+            true_params: true_params(step)?,
+            ..SimConfig::paper(case)
+        };
+        cfg.validate().map_err(|e| e.to_string())?;
+        Ok(cfg)
+    }
+}
+
+impl StepRunner for OfflineRunner {
+    fn run(&mut self, _plan: &Plan, step: &Step) -> Result<StepRun, String> {
+        let cfg = Self::config(step)?;
+        let outcome = spoolbench_core::sim::run(&cfg, 0).map_err(|e| e.to_string())?;
+        let mut metrics = control_metrics(&outcome.metrics);
+        // The simulation has every cycle by construction.
+        metrics.insert("cycles_missing", Some(0.0));
+        Ok(StepRun {
+            metrics,
+            mcap: None,
+            detail: format!(
+                "offline simulation: {} of {} cycles{}",
+                outcome.cycles_run,
+                cfg.cycles(),
+                outcome
+                    .diverged
+                    .map(|d| format!(", stopped: {d}"))
+                    .unwrap_or_default()
+            ),
+        })
+    }
+}
+
+/// Every metric a run log supports, from the file alone (as `spoolbench report` computes them).
+pub fn metrics_from_run(file: &RunFile) -> StepMetrics {
+    let mut out = control_metrics(&file.recompute_metrics());
+    let s = file.summary.as_ref();
+    let timing_last = file.timing.last();
+    let count = |v: Option<u64>| v.map(|n| n as f64);
+    out.insert(
+        "overruns",
+        count(
+            s.map(|s| s.overruns)
+                .or(timing_last.map(|t| t.overruns_total)),
+        ),
+    );
+    out.insert(
+        "missed_feedback",
+        count(
+            s.map(|s| s.missed_feedback)
+                .or(timing_last.map(|t| t.missed_feedback_total)),
+        ),
+    );
+    out.insert("lost_frames", count(s.map(|s| s.lost_frames)));
+    out.insert("late_frames", count(s.map(|s| s.late_frames)));
+    out.insert("rejected_frames", count(s.map(|s| s.rejected_frames)));
+    out.insert(
+        "cycles_missing",
+        count(s.map(|s| s.cycles_expected.saturating_sub(file.cycles.len() as u64))),
+    );
+    out.insert("log_records_dropped", count(file.writer_records_dropped));
+    let us = |ns: Option<u64>| ns.map(|n| n as f64 * 1e-3);
+    out.insert(
+        "wake_latency_max_us",
+        us(file.timing.iter().map(|t| t.wake_latency_max_ns).max()),
+    );
+    out.insert(
+        "exec_max_us",
+        us(file.timing.iter().map(|t| t.exec_max_ns).max()),
+    );
+    out.insert("complete", Some(f64::from(u8::from(file.is_complete()))));
+    out
+}
+
+/// Runs steps on the HIL bench by calling `spoolbench run` (a private loopback bench under
+/// `log_dir`, or the `--bench` configuration), then judges the run log it wrote.
+#[derive(Debug, Clone)]
+pub struct BenchRunner {
+    /// The `spoolbench` executable (normally this one).
+    pub exe: PathBuf,
+    /// `--bench FILE` for `spoolbench run`, if any.
+    pub bench_config: Option<PathBuf>,
+    /// Where a private bench writes its run logs.
+    pub log_dir: PathBuf,
+    /// Prefix of the run names (keeps the logs of one plan run together).
+    pub run_prefix: String,
+}
+
+impl BenchRunner {
+    fn run_name(&self, step: &Step) -> String {
+        let clean: String = step
+            .name
+            .chars()
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        let mut name = format!("{}{clean}", self.run_prefix);
+        name.truncate(64);
+        name
+    }
+
+    /// The run log `spoolbench run` names on stderr (`... log: PATH`), else `log_dir/NAME.mcap`.
+    fn mcap_path(&self, stderr: &str, name: &str) -> PathBuf {
+        stderr
+            .lines()
+            .filter_map(|l| l.rsplit_once("log: ").map(|(_, p)| p.trim()))
+            .find(|p| p.ends_with(".mcap"))
+            .map_or_else(|| self.log_dir.join(format!("{name}.mcap")), PathBuf::from)
+    }
+}
+
+impl StepRunner for BenchRunner {
+    fn run(&mut self, _plan: &Plan, step: &Step) -> Result<StepRun, String> {
+        if !step.mismatch.is_empty() {
+            return Err(
+                "plant mismatch is only supported offline (the emulator's parameters \
+                        come from the bench configuration)"
+                    .to_owned(),
+            );
+        }
+        let name = self.run_name(step);
+        let mut cmd = Command::new(&self.exe);
+        cmd.arg("run")
+            .args(["--case", &step.case.to_string()])
+            .args(["--controller", &step.controller])
+            .args(["--rate", &step.rate_hz.to_string()])
+            .args(["--delay", &step.delay_periods.to_string()])
+            .args(["--name", &name])
+            .arg("--log-dir")
+            .arg(&self.log_dir);
+        if let Some(d) = step.duration_s {
+            cmd.args(["--duration", &d.to_string()]);
+        }
+        if let Some(b) = &self.bench_config {
+            cmd.arg("--bench").arg(b);
+        }
+        let out = cmd
+            .output()
+            .map_err(|e| format!("cannot start {}: {e}", self.exe.display()))?;
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let mcap = self.mcap_path(&stderr, &name);
+        // Exit 1 is a run the daemon judged failed: its log still carries the evidence.
+        if !matches!(out.status.code(), Some(0 | 1)) || !mcap.exists() {
+            let tail: Vec<&str> = stderr.lines().rev().take(5).collect();
+            return Err(format!(
+                "spoolbench run exited with {} and left no run log at {}: {}",
+                out.status,
+                mcap.display(),
+                tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
+            ));
+        }
+        let file = read_run(&mcap).map_err(|e| format!("{e:#}"))?;
+        let detail = match &file.summary {
+            Some(s) => format!(
+                "bench run {}: {} (daemon verdict {}), {} of {} cycles logged",
+                name,
+                s.end_reason,
+                s.verdict.as_str(),
+                file.cycles.len(),
+                s.cycles_expected
+            ),
+            None => format!(
+                "bench run {name}: INCOMPLETE log, {} cycles",
+                file.cycles.len()
+            ),
+        };
+        Ok(StepRun {
+            metrics: metrics_from_run(&file),
+            mcap: Some(mcap),
+            detail,
+        })
+    }
+}
+
+/// Where the default private bench puts its logs.
+pub fn default_log_dir(plan_path: &Path) -> PathBuf {
+    let stem = plan_path
+        .file_stem()
+        .map_or("plan".into(), |s| s.to_string_lossy().into_owned());
+    PathBuf::from("runs").join(format!("test-{stem}"))
+}
