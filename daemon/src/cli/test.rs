@@ -9,7 +9,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 
-use crate::mcap_log::Verdict;
+use crate::mcap_log::{read_run, Verdict};
+use crate::report_html::{write_report_with, Check};
 use crate::testplan::{
     default_log_dir, junit_xml, run_plan, BenchRunner, OfflineRunner, Plan, StepReport,
 };
@@ -29,6 +30,43 @@ pub struct Args {
     /// Where the private bench writes the steps' run logs [default: runs/test-<plan stem>].
     #[arg(long)]
     pub log_dir: Option<PathBuf>,
+    /// Write the HTML report of every step that left a run log (bench steps) into this
+    /// directory, as `<step>.html`, with the step's criteria among its verdicts.
+    #[arg(long, value_name = "DIR")]
+    pub html_dir: Option<PathBuf>,
+}
+
+/// The HTML report of a step's run log, its criteria listed first.
+fn step_html(dir: &std::path::Path, r: &StepReport) -> anyhow::Result<Option<PathBuf>> {
+    let Some(mcap) = r.run.as_ref().and_then(|run| run.mcap.as_ref()) else {
+        return Ok(None);
+    };
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let file = read_run(mcap)?;
+    let extra: Vec<Check> = r
+        .criteria
+        .iter()
+        .map(|c| Check {
+            name: format!("plan criterion: {}", c.text),
+            verdict: c.verdict,
+            evidence: c.evidence.clone(),
+        })
+        .collect();
+    // Step names are free text: keep the file name to characters every filesystem takes.
+    let stem: String = r
+        .name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let out = dir.join(format!("{stem}.html"));
+    write_report_with(&file, &extra, &out)?;
+    Ok(Some(out))
 }
 
 fn print_report(r: &StepReport) {
@@ -72,6 +110,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         plan.steps.len()
     );
     let reports = run_plan(&plan, &mut OfflineRunner, &mut bench, print_report);
+    if let Some(dir) = &args.html_dir {
+        for r in &reports {
+            if let Some(out) = step_html(dir, r)? {
+                eprintln!("spoolbench test: wrote {}", out.display());
+            }
+        }
+    }
     let count = |v: Verdict| reports.iter().filter(|r| r.verdict == v).count();
     println!(
         "{}: {} pass, {} fail, {} inconclusive, {} error",

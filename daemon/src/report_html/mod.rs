@@ -68,8 +68,17 @@ pub fn sha256_file(path: &Path) -> Result<String, HtmlReportError> {
 
 /// Hashes the MCAP `file` was read from, renders the report and writes it to `out`.
 pub fn write_report(file: &RunFile, out: &Path) -> Result<(), HtmlReportError> {
+    write_report_with(file, &[], out)
+}
+
+/// [`write_report`] with `extra` verdicts (a test plan's criteria) listed first.
+pub fn write_report_with(
+    file: &RunFile,
+    extra: &[Check],
+    out: &Path,
+) -> Result<(), HtmlReportError> {
     let sha = sha256_file(&file.path)?;
-    let html = render(file, &sha)?;
+    let html = render_with(file, &sha, extra)?;
     std::fs::write(out, html).map_err(|source| HtmlReportError::Write {
         path: out.to_owned(),
         source,
@@ -126,6 +135,15 @@ figcaption { font-size: .9em; color: #555; }
 
 /// The whole report for `file`, whose bytes hash to `mcap_sha256` (hex).
 pub fn render(file: &RunFile, mcap_sha256: &str) -> Result<String, HtmlReportError> {
+    render_with(file, mcap_sha256, &[])
+}
+
+/// [`render`] with `extra` verdicts (e.g. a test plan's criteria) before the report's own.
+pub fn render_with(
+    file: &RunFile,
+    mcap_sha256: &str,
+    extra: &[Check],
+) -> Result<String, HtmlReportError> {
     let mut h = String::new();
     let title = match &file.metadata {
         Some(m) => format!(
@@ -144,7 +162,7 @@ pub fn render(file: &RunFile, mcap_sha256: &str) -> Result<String, HtmlReportErr
     );
     header(&mut h, file, mcap_sha256);
     configuration(&mut h, file);
-    verdicts(&mut h, file);
+    verdicts(&mut h, file, extra);
     figures_section(&mut h, file)?;
     metrics_section(&mut h, file);
     frames_section(&mut h, file);
@@ -218,9 +236,9 @@ fn header(h: &mut String, file: &RunFile, sha: &str) {
     kv_table(h, "provenance", &rows);
 }
 
-fn verdicts(h: &mut String, file: &RunFile) {
+fn verdicts(h: &mut String, file: &RunFile, extra: &[Check]) {
     h.push_str("<h2>Verdicts</h2>\n<table id=\"verdicts\">\n<tr><th>check</th><th>verdict</th><th>numbers behind it</th></tr>\n");
-    for c in checks(file) {
+    for c in extra.iter().cloned().chain(checks(file)) {
         let v = c.verdict.as_str();
         let _ = writeln!(
             h,
