@@ -52,6 +52,15 @@ step "paper reproduction (offline, all cases and controllers, 10 kHz)"
 cargo run --release -q -p spoolbench-daemon --bin spoolbench -- sim --case all --controller all \
     --rate 10000 --format table
 
+step "test plans: acceptance (must pass), the paper's (must run: its verdicts are information)"
+cargo run --release -q -p spoolbench-daemon --bin spoolbench -- test tests/plans/acceptance.toml \
+    --junit target/junit-acceptance.xml
+rc=0
+cargo run --release -q -p spoolbench-daemon --bin spoolbench -- test tests/plans/paper.toml \
+    --junit target/junit-paper.xml || rc=$?
+# exit 1 = some of the paper's bounds are not met (expected); 2 or 3 = the plan could not run
+[ "$rc" -le 1 ] || { echo "tests/plans/paper.toml did not run (exit $rc)" >&2; exit 1; }
+
 if [ "$vm" -eq 1 ]; then
     step "VM stage: real vcan0 in qemu"
     tests/vm/ci.sh
