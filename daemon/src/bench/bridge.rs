@@ -21,7 +21,7 @@ use spoolbench_core::sim::RunSummary as SimRow;
 use tokio::sync::{mpsc, oneshot};
 
 use super::config::BenchConfig;
-use super::ipc_thread::{FeedbackSender, FromIpc};
+use super::ipc_side::{FromIpc, IpcSide};
 use super::launch;
 use super::scenario::{RunResult, Status, ValidScenario};
 use crate::mcap_log::{
@@ -130,7 +130,8 @@ pub struct Bridge {
     transport: AnyTransport,
     encoder: Encoder,
     decoder: Decoder,
-    feedback: FeedbackSender,
+    ipc: IpcSide,
+    ipc_batch: Vec<FromIpc>,
     status: Arc<Mutex<Status>>,
     ctl_tx: mpsc::UnboundedSender<Ctl>,
     run: Option<ActiveRun>,
@@ -172,7 +173,7 @@ impl Bridge {
         cfg: BenchConfig,
         config_text: String,
         transport: AnyTransport,
-        feedback: FeedbackSender,
+        ipc: IpcSide,
         status: Arc<Mutex<Status>>,
         ctl_tx: mpsc::UnboundedSender<Ctl>,
     ) -> Self {
@@ -182,7 +183,8 @@ impl Bridge {
             transport,
             encoder: Encoder::new(),
             decoder: Decoder::new(),
-            feedback,
+            ipc,
+            ipc_batch: Vec::with_capacity(64),
             status,
             ctl_tx,
             run: None,
@@ -197,24 +199,25 @@ impl Bridge {
     }
 
     /// Runs until `Ctl::Shutdown`.
-    pub async fn serve(
-        mut self,
-        mut from_ipc: mpsc::UnboundedReceiver<FromIpc>,
-        mut ctl: mpsc::UnboundedReceiver<Ctl>,
-    ) {
+    pub async fn serve(mut self, mut ctl: mpsc::UnboundedReceiver<Ctl>) {
         let mut shutdown: Option<(Instant, oneshot::Sender<()>)> = None;
         let mut tick = tokio::time::interval(Duration::from_millis(20));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
             tokio::select! {
                 biased;
-                m = from_ipc.recv() => match m {
-                    Some(m) => self.on_ipc(m).await,
-                    None => {
-                        tracing::error!("the iceoryx2 thread ended; the bench cannot work without it");
-                        self.end_run("daemon error: iceoryx2 thread ended".into()).await;
+                r = self.ipc.notified() => {
+                    if let Err(e) = r {
+                        tracing::error!("iceoryx2 listener: {e}; the bench cannot work without it");
+                        self.end_run("daemon error: iceoryx2 listener failed".into()).await;
                         return;
                     }
+                    let mut batch = std::mem::take(&mut self.ipc_batch);
+                    self.ipc.drain(&mut batch);
+                    for m in batch.drain(..) {
+                        self.on_ipc(m).await;
+                    }
+                    self.ipc_batch = batch;
                 },
                 r = self.transport.recv() => self.on_rx(r).await,
                 c = ctl.recv() => match c {
@@ -291,7 +294,7 @@ impl Bridge {
             FromIpc::CoreConnected => tracing::info!("a core connected"),
             FromIpc::CoreDisconnected => tracing::info!("a core disconnected"),
             FromIpc::CoreDied => {
-                self.core_lost("the core died (iceoryx2 cleaned up its remains)")
+                self.core_lost("the core died (iceoryx2 cleaned up its remains)", false)
                     .await
             }
             FromIpc::CoreSilent {
@@ -304,26 +307,29 @@ impl Bridge {
                     silent_for.as_millis(),
                     if hung { "alive but hung" } else { "gone" }
                 );
-                if hung {
-                    if let Some(pid) = self.run.as_ref().and_then(|r| r.core_pid) {
-                        // a hung core would come back at any moment with stale commands
-                        launch::signal_pid(pid, libc::SIGKILL);
-                    }
-                }
-                self.core_lost(&text).await;
+                self.core_lost(&text, hung).await;
             }
             FromIpc::Error(e) => tracing::error!("iceoryx2: {e}"),
         }
     }
 
     /// The core was lost: relevant only while a run is live and the core has not finished.
-    async fn core_lost(&mut self, why: &str) {
+    /// `hung`: the core process is alive but silent; it is killed, as it would come back at
+    /// any moment with stale commands.
+    async fn core_lost(&mut self, why: &str, hung: bool) {
         let Some(run) = &mut self.run else {
             tracing::info!("{why} (no run in progress)");
             return;
         };
+        // before its first cycle a silent core is starting (the start timeout covers it);
+        // after its FINAL command it is finishing
         if !run.first_cycle_seen || run.final_cmd_at.is_some() {
             return;
+        }
+        if hung {
+            if let Some(pid) = run.core_pid {
+                launch::signal_pid(pid, libc::SIGKILL);
+            }
         }
         run.core_lost = true;
         let cycle = run.cycle_now();
@@ -379,7 +385,11 @@ impl Bridge {
         if cmd.run_id != run.run_id {
             return;
         }
-        let rec = CycleRecord::from_command(cmd, run.period_s);
+        let mut rec = CycleRecord::from_command(cmd, run.period_s);
+        // the core's safe command after too many misses has no measurement either (NaN
+        // position, no feedback time) but is not flagged STALE: mark it so that it stays out
+        // of the metrics like the other cycles without feedback
+        rec.stale |= cmd.t_feedback_rx_ns == 0 && cmd.pos_m.is_nan();
         rec.push_metrics(&mut run.metrics);
         run.handle.log_cycle(&rec);
         run.handle.log_timing(&TimingRecord::from_command(cmd));
@@ -511,39 +521,9 @@ impl Bridge {
         };
         match msg {
             Message::ValveFeedback(fb) => {
+                // the core is waiting: forward first, bookkeeping (and logging) after
+                self.forward_feedback(&fb, t_rx);
                 self.note_valve(fb.state, None);
-                let Some(last) = self.last_sync else { return };
-                let cycle = full_cycle(last, fb.cycle_low);
-                let slot = (cycle % 256) as usize;
-                if cycle == last && self.forwarded[slot] != cycle {
-                    self.forwarded[slot] = cycle;
-                    let p = self.pressures;
-                    self.feedback.send(Feedback {
-                        cycle,
-                        position_m: fb.position_m(),
-                        load_pa: p.map_or(f64::NAN, |p| p.load_pa()),
-                        supply_pa: p.map_or(f64::NAN, |p| p.supply_pa()),
-                        oil_temp_c: p.map_or(f64::NAN, |p| p.oil_temperature_c()),
-                        valve_state: fb.state as u32,
-                        flags: 0,
-                        t_sync_tx_ns: self.sync_tx_ns[slot],
-                        t_can_rx_ns: t_rx,
-                        t_ipc_tx_ns: 0,
-                    });
-                } else if cycle < last {
-                    if let Some(run) = &mut self.run {
-                        run.late_feedback += 1;
-                        if run.repeated_events[0] < MAX_REPEATED_EVENTS {
-                            run.repeated_events[0] += 1;
-                            run.event(
-                                last,
-                                EventLevel::Warning,
-                                EventCode::LateFrame,
-                                format!("ValveFeedback({cycle}) arrived after Sync({last})"),
-                            );
-                        }
-                    }
-                }
             }
             Message::ValvePressures(p) => {
                 self.pressures = Some(p);
@@ -557,6 +537,44 @@ impl Bridge {
                 self.foreign_total += 1;
                 if let Some(run) = &mut self.run {
                     run.foreign += 1;
+                }
+            }
+        }
+    }
+
+    fn forward_feedback(&mut self, fb: &spoolbench_can::ValveFeedback, t_rx: u64) {
+        let Some(last) = self.last_sync else { return };
+        let cycle = full_cycle(last, fb.cycle_low);
+        let slot = (cycle % 256) as usize;
+        if cycle == last && self.forwarded[slot] != cycle {
+            self.forwarded[slot] = cycle;
+            let p = self.pressures;
+            let sent = self.ipc.send_feedback(Feedback {
+                cycle,
+                position_m: fb.position_m(),
+                load_pa: p.map_or(f64::NAN, |p| p.load_pa()),
+                supply_pa: p.map_or(f64::NAN, |p| p.supply_pa()),
+                oil_temp_c: p.map_or(f64::NAN, |p| p.oil_temperature_c()),
+                valve_state: fb.state as u32,
+                flags: 0,
+                t_sync_tx_ns: self.sync_tx_ns[slot],
+                t_can_rx_ns: t_rx,
+                t_ipc_tx_ns: 0,
+            });
+            if let Err(e) = sent {
+                tracing::warn!("feedback to the core: {e}");
+            }
+        } else if cycle < last {
+            if let Some(run) = &mut self.run {
+                run.late_feedback += 1;
+                if run.repeated_events[0] < MAX_REPEATED_EVENTS {
+                    run.repeated_events[0] += 1;
+                    run.event(
+                        last,
+                        EventLevel::Warning,
+                        EventCode::LateFrame,
+                        format!("ValveFeedback({cycle}) arrived after Sync({last})"),
+                    );
                 }
             }
         }
@@ -591,7 +609,11 @@ impl Bridge {
                     run.cycle_now(),
                     level,
                     code,
-                    format!("valve {} (fault {})", state.name(), fault.name()),
+                    if state == ValveState::Fault && fault == FaultCode::None {
+                        "valve Fault (code follows in ValveStatus)".to_owned()
+                    } else {
+                        format!("valve {} (fault {})", state.name(), fault.name())
+                    },
                 );
             }
         }
@@ -599,6 +621,11 @@ impl Bridge {
 
     async fn on_tick(&mut self) {
         self.publish_status();
+        if self.run.is_some() {
+            if let Some(m) = self.ipc.check_silence() {
+                self.on_ipc(m).await;
+            }
+        }
         let valve_silence = Duration::from_millis(self.cfg.supervision.valve_silence_ms);
         let start_timeout = Duration::from_millis(self.cfg.supervision.start_timeout_ms);
         let Some(run) = &mut self.run else { return };
@@ -700,7 +727,7 @@ impl Bridge {
                     } else {
                         let why = format!("the core exited before the end of its run ({how})");
                         if self.run.as_ref().is_some_and(|r| r.first_cycle_seen) {
-                            self.core_lost(&why).await;
+                            self.core_lost(&why, false).await;
                         } else {
                             if let Some(run) = &mut self.run {
                                 run.core_lost = true;

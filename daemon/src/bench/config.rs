@@ -19,6 +19,12 @@ pub struct BenchConfig {
     pub log_dir: PathBuf,
     /// Control API address; must be a loopback address.
     pub api: SocketAddr,
+    /// SCHED_FIFO priority of the daemon's bridge threads (iceoryx2 thread, tokio workers),
+    /// below the core's; 0: SCHED_OTHER. Without the privilege the daemon runs anyway and
+    /// says so.
+    pub bridge_priority: i32,
+    /// CPU to pin the bridge thread to.
+    pub bridge_cpu: Option<usize>,
     pub core: CoreSettings,
     /// The plant emulator `spoolbench run`/`demo` start; absent: a real valve is on the bus.
     pub emulator: Option<EmulatorSettings>,
@@ -54,6 +60,11 @@ pub struct EmulatorSettings {
     pub config: Option<PathBuf>,
     /// `spoolbench-plant-emulator` binary (default: next to the current executable).
     pub binary: Option<PathBuf>,
+    /// SCHED_FIFO priority of the emulator (it stands for the valve's own controller);
+    /// 0: SCHED_OTHER.
+    pub priority: i32,
+    /// CPU to pin the emulator to.
+    pub cpu: Option<usize>,
 }
 
 /// Supervision limits.
@@ -75,6 +86,8 @@ impl Default for BenchConfig {
             transport: "udp://127.0.0.1:20000?remote=127.0.0.1:20001".into(),
             log_dir: PathBuf::from("runs"),
             api: SocketAddr::from(([127, 0, 0, 1], 7878)),
+            bridge_priority: 70,
+            bridge_cpu: None,
             core: CoreSettings::default(),
             emulator: None,
             supervision: Supervision::default(),
@@ -101,6 +114,8 @@ impl Default for EmulatorSettings {
             transport: "udp://127.0.0.1:20001".into(),
             config: None,
             binary: None,
+            priority: 60,
+            cpu: None,
         }
     }
 }
@@ -207,6 +222,20 @@ impl BenchConfig {
         }
         if self.log_dir.as_os_str().is_empty() {
             return Err(bad("log_dir", "is empty".into()));
+        }
+        if !(0..=99).contains(&self.bridge_priority) {
+            return Err(bad(
+                "bridge_priority",
+                format!("{} is not within 0..=99", self.bridge_priority),
+            ));
+        }
+        if let Some(e) = &self.emulator {
+            if !(0..=99).contains(&e.priority) {
+                return Err(bad(
+                    "emulator.priority",
+                    format!("{} is not within 0..=99", e.priority),
+                ));
+            }
         }
         let c = &self.core;
         if !(0..=99).contains(&c.priority) {

@@ -6,7 +6,7 @@ pub mod api;
 pub mod bridge;
 pub mod client;
 pub mod config;
-pub mod ipc_thread;
+pub mod ipc_side;
 pub mod launch;
 pub mod orchestrate;
 pub mod scenario;

@@ -14,6 +14,31 @@ use super::client::ApiClient;
 use super::config::BenchConfig;
 use super::launch::{self, DAEMON_BIN, EMULATOR_BIN};
 
+/// The 50 % bus-load rule for a run at `rate_hz` on `transport`: refused on a real bus unless
+/// `force`, a warning on vcan/UDP (printed on stderr).
+pub fn check_bus_load(transport: &str, rate_hz: f64, force: bool) -> anyhow::Result<()> {
+    use spoolbench_can::budget::{self, BusBudget, LoadVerdict, TrafficPlan};
+    let config: spoolbench_can::TransportConfig = transport.parse()?;
+    let b = BusBudget::of(TrafficPlan::at_rate(rate_hz))
+        .map_err(|e| anyhow::anyhow!("bus-load budget at {rate_hz} Hz: {e}"))?;
+    match budget::check_planned_load(&b, config.has_bit_timing(), force) {
+        Ok(LoadVerdict::Ok) => {}
+        Ok(LoadVerdict::WarnNoBitTiming { load, over_limit }) => {
+            if over_limit {
+                eprintln!(
+                    "note: planned bus load {:.1} % at {rate_hz} Hz would exceed {:.0} % on a real \
+                     1 Mbit/s bus; {transport} has no bit timing, so the budget is advisory",
+                    load * 100.0,
+                    budget::MAX_PLANNED_LOAD * 100.0
+                );
+            }
+        }
+        Ok(LoadVerdict::Forced(e)) => eprintln!("warning: --force: {e}"),
+        Err(e) => bail!("{e} (use --force to run anyway)"),
+    }
+    Ok(())
+}
+
 /// A free loopback UDP port (the OS picks it; released for the child to bind).
 pub fn free_udp_port() -> anyhow::Result<u16> {
     Ok(UdpSocket::bind("127.0.0.1:0")?.local_addr()?.port())
@@ -35,8 +60,17 @@ pub fn loopback_bench(bench_id: &str, log_dir: &Path) -> anyhow::Result<BenchCon
         api: SocketAddr::from(([127, 0, 0, 1], free_tcp_port()?)),
         ..BenchConfig::default()
     };
+    // on two or more CPUs: the core alone on CPU 1, the daemon and the emulator (which wake
+    // each other every cycle) together on CPU 0, where a wake-up is a context switch, not an
+    // inter-processor interrupt
+    let pin = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
+    if pin {
+        cfg.core.cpu = Some(1);
+        cfg.bridge_cpu = Some(0);
+    }
     cfg.emulator = Some(super::config::EmulatorSettings {
         transport: format!("udp://127.0.0.1:{emu_port}"),
+        cpu: pin.then_some(0),
         ..Default::default()
     });
     Ok(cfg)
@@ -67,11 +101,34 @@ impl BenchProcesses {
         rate_hz: f64,
         delay_periods: f64,
     ) -> anyhow::Result<Self> {
+        Self::start_from(cfg, tag, rate_hz, delay_periods, None)
+    }
+
+    /// As [`Self::start`], with every binary (daemon, core, emulator) taken from `bin_dir`
+    /// instead of next to the current executable (tests use the release build this way).
+    pub fn start_from(
+        cfg: &BenchConfig,
+        tag: &str,
+        rate_hz: f64,
+        delay_periods: f64,
+        bin_dir: Option<&Path>,
+    ) -> anyhow::Result<Self> {
+        let mut cfg = cfg.clone();
+        if let Some(dir) = bin_dir {
+            cfg.core.binary = Some(dir.join(launch::CORE_BIN));
+            if let Some(e) = cfg.emulator.as_mut() {
+                e.binary = Some(dir.join(EMULATOR_BIN));
+            }
+        }
+        let cfg = &cfg;
         std::fs::create_dir_all(&cfg.log_dir)
             .with_context(|| format!("cannot create {}", cfg.log_dir.display()))?;
         let config_path = cfg.log_dir.join(format!("{tag}-bench.toml"));
         let mut abs = cfg.clone();
         abs.log_dir = std::path::absolute(&cfg.log_dir)?;
+        if let Some(b) = abs.core.binary.as_mut() {
+            *b = std::path::absolute(&*b)?;
+        }
         std::fs::write(&config_path, toml::to_string_pretty(&abs)?)
             .with_context(|| format!("cannot write {}", config_path.display()))?;
         let mut emulator = None;
@@ -92,7 +149,12 @@ impl BenchProcesses {
                 .arg("--delay")
                 .arg(delay_periods.to_string())
                 .arg("--stats")
-                .arg(&stats);
+                .arg(&stats)
+                .arg("--priority")
+                .arg(e.priority.to_string());
+            if let Some(cpu) = e.cpu {
+                cmd.arg("--cpu").arg(cpu.to_string());
+            }
             if let Some(c) = &e.config {
                 cmd.arg("--config").arg(c);
             }
@@ -107,7 +169,10 @@ impl BenchProcesses {
             emulator_log = Some(elog);
         }
         let daemon_log = abs.log_dir.join(format!("{tag}-daemon.log"));
-        let bin = launch::sibling_binary(DAEMON_BIN)?;
+        let bin = match bin_dir {
+            Some(dir) => dir.join(DAEMON_BIN),
+            None => launch::sibling_binary(DAEMON_BIN)?,
+        };
         let daemon = Command::new(&bin)
             .arg("--config")
             .arg(&config_path)

@@ -12,16 +12,14 @@ use tokio::sync::{mpsc, oneshot};
 
 use super::bridge::{Bridge, Ctl};
 use super::config::BenchConfig;
+use super::ipc_side::IpcSide;
 use super::scenario::Status;
-use super::{api, ipc_thread};
+use super::{api, launch};
 
 /// Runs the daemon until SIGINT/SIGTERM.
 pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> {
     std::fs::create_dir_all(&cfg.log_dir)
         .with_context(|| format!("cannot create the log directory {}", cfg.log_dir.display()))?;
-    let transport = AnyTransport::open(&cfg.transport)
-        .await
-        .with_context(|| format!("transport {}", cfg.transport))?;
     let status = Arc::new(Mutex::new(Status {
         bench_id: cfg.bench_id.clone(),
         transport: cfg.transport.clone(),
@@ -35,10 +33,6 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
         last_result: None,
         foreign_frames_total: 0,
     }));
-    let (ipc_tx, ipc_rx) = mpsc::unbounded_channel();
-    let silence = Duration::from_millis(cfg.supervision.core_silence_ms);
-    let (feedback, _ipc_thread) = ipc_thread::spawn(cfg.bench_id.clone(), silence, ipc_tx)
-        .context("cannot start the iceoryx2 thread")?;
     let (ctl_tx, ctl_rx) = mpsc::unbounded_channel();
     let listener = tokio::net::TcpListener::bind(cfg.api)
         .await
@@ -51,24 +45,25 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
         cfg.api
     );
     let app = api::router(ctl_tx.clone(), Arc::clone(&status));
-    let bridge = Bridge::new(
-        cfg,
-        config_text,
-        transport,
-        feedback,
-        status,
-        ctl_tx.clone(),
-    );
-    let mut bridge_task = tokio::spawn(bridge.serve(ipc_rx, ctl_rx));
+    let (ready_tx, ready_rx) = oneshot::channel();
+    let bridge_thread =
+        spawn_bridge_thread(cfg, config_text, status, ctl_tx.clone(), ctl_rx, ready_tx)?;
+    ready_rx
+        .await
+        .map_err(|_| anyhow::anyhow!("the bridge thread ended during start-up"))??;
+    let (ended_tx, mut ended_rx) = oneshot::channel::<()>();
+    std::thread::spawn(move || {
+        let _ = bridge_thread.join();
+        let _ = ended_tx.send(());
+    });
     let api_task = tokio::spawn(async move { axum::serve(listener, app).await });
     let mut sigint = signal(SignalKind::interrupt())?;
     let mut sigterm = signal(SignalKind::terminate())?;
     let why = tokio::select! {
         _ = sigint.recv() => "SIGINT",
         _ = sigterm.recv() => "SIGTERM",
-        r = &mut bridge_task => {
+        _ = &mut ended_rx => {
             api_task.abort();
-            r.context("bridge task")?;
             anyhow::bail!("the bridge stopped");
         }
     };
@@ -76,7 +71,70 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
     let (done_tx, done_rx) = oneshot::channel();
     let _ = ctl_tx.send(Ctl::Shutdown(done_tx));
     let _ = tokio::time::timeout(Duration::from_secs(6), done_rx).await;
-    let _ = tokio::time::timeout(Duration::from_secs(1), bridge_task).await;
+    let _ = tokio::time::timeout(Duration::from_secs(1), ended_rx).await;
     api_task.abort();
     Ok(())
+}
+
+/// The bridge's own thread: SCHED_FIFO (if configured), a single-threaded tokio runtime that
+/// owns the transport and the iceoryx2 ports (not `Send`), so that a cycle's frames and samples
+/// never cross a thread.
+fn spawn_bridge_thread(
+    cfg: BenchConfig,
+    config_text: String,
+    status: Arc<Mutex<Status>>,
+    ctl_tx: mpsc::UnboundedSender<Ctl>,
+    ctl_rx: mpsc::UnboundedReceiver<Ctl>,
+    ready: oneshot::Sender<anyhow::Result<()>>,
+) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    std::thread::Builder::new()
+        .name("bridge".into())
+        .spawn(move || {
+            if cfg.bridge_priority > 0 {
+                if let Err(e) = launch::set_thread_fifo(cfg.bridge_priority) {
+                    tracing::warn!(
+                        "the bridge thread stays SCHED_OTHER (latency will suffer): {e}"
+                    );
+                }
+            }
+            if let Some(cpu) = cfg.bridge_cpu {
+                if let Err(e) = launch::set_thread_cpu(cpu) {
+                    tracing::warn!("the bridge thread is not pinned: {e}");
+                }
+            }
+            let rt = match tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt,
+                Err(e) => {
+                    let _ = ready.send(Err(anyhow::anyhow!("bridge runtime: {e}")));
+                    return;
+                }
+            };
+            rt.block_on(async move {
+                let opened = async {
+                    let transport = AnyTransport::open(&cfg.transport)
+                        .await
+                        .with_context(|| format!("transport {}", cfg.transport))?;
+                    let silence = Duration::from_millis(cfg.supervision.core_silence_ms);
+                    let ipc = IpcSide::open(&cfg.bench_id, silence)
+                        .map_err(|e| anyhow::anyhow!("iceoryx2: {e}"))?;
+                    anyhow::Ok((transport, ipc))
+                }
+                .await;
+                let (transport, ipc) = match opened {
+                    Ok(x) => x,
+                    Err(e) => {
+                        let _ = ready.send(Err(e));
+                        return;
+                    }
+                };
+                let _ = ready.send(Ok(()));
+                Bridge::new(cfg, config_text, transport, ipc, status, ctl_tx)
+                    .serve(ctl_rx)
+                    .await;
+            });
+        })
+        .context("cannot start the bridge thread")
 }

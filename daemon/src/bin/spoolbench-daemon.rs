@@ -71,8 +71,8 @@ fn main() -> ExitCode {
             cfg.bench_id = b.clone();
         }
         cfg.validate(&origin)?;
-        let rt = tokio::runtime::Builder::new_multi_thread()
-            .worker_threads(2)
+        // the bridge has its own thread and runtime (`server`); this one serves the API
+        let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
             .context("tokio runtime")?;

@@ -24,6 +24,10 @@ enum Command {
     Report(cli::report::Args),
     /// Run a test plan (TOML): a verdict per step with its numbers, JUnit XML, exit 1 on a failure.
     Test(cli::test::Args),
+    /// Run one scenario on the bench (emulator, daemon, core) and print the sim-shaped JSON row.
+    Run(cli::run::Args),
+    /// The one command: emulator + daemon + core, case 3 with C1, C2, C3, C1-pred, bench beside offline.
+    Demo(cli::demo::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -33,6 +37,8 @@ fn main() -> std::process::ExitCode {
         Command::Can(args) => cli::can::run(args),
         Command::Report(args) => cli::report::run(args),
         Command::Test(args) => cli::test::run(args),
+        Command::Run(args) => cli::run::run(args),
+        Command::Demo(args) => cli::demo::run(args),
     };
     match result {
         Ok(code) => code,

@@ -38,7 +38,9 @@ impl Default for EmulatorConfig {
         Self {
             rate_hz: 1000.0,
             delay_periods: 1.0,
-            watchdog_cycles: 10,
+            // above the core's default hold (10 misses), so that the bench's own policy
+            // (hold, then the safe command) acts before the valve's last line of defence
+            watchdog_cycles: 50,
             watchdog_timeout_ms: 100,
             status_interval_ms: 100,
             oil_temperature_c: 45.0,
