@@ -3,6 +3,7 @@
 
 pub mod disturbance;
 pub mod emulator;
+pub mod faults;
 pub mod params;
 pub mod plant;
 

@@ -1,0 +1,364 @@
+//! The fault plan: which faults the emulator injects, when (in Sync cycles) and how hard, as a
+//! TOML table (`[faults]` of the emulator's file, or a file of its own); unknown fields and
+//! out-of-range values are errors naming the field.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use spoolbench_can::MessageKind;
+
+/// Every fault the emulator can inject; all absent by default (a healthy valve).
+///
+/// Windows are in Sync cycles of the current run: a fault is active for cycles
+/// `from_cycle .. from_cycle + cycles` (`cycles` absent: to the end of the run). Frames the
+/// emulator sends before the first Sync count as cycle 0.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultPlan {
+    /// Seed of the fault generator (ChaCha8: the same seed gives the same faults).
+    pub seed: u64,
+    /// Random frame loss, single frames and bursts.
+    pub loss: Option<LossFault>,
+    /// Added transmission delay and jitter.
+    pub delay: Option<DelayFault>,
+    /// Frames sent with a wrong CRC.
+    pub corrupt_crc: Option<RateFault>,
+    /// Frames sent with the previous frame's alive counter.
+    pub repeat_alive: Option<RateFault>,
+    /// Alive counter jumps (as if frames had been lost before the bench).
+    pub skip_alive: Option<SkipAliveFault>,
+    /// Nothing sent for a window: the valve gone bus-off, as the bench sees it.
+    pub silence: Option<SilenceFault>,
+    /// The position sensor freezes.
+    pub stuck_lvdt: Option<StuckLvdtFault>,
+    /// Extra position-sensor noise on top of the plant's own.
+    pub noise: Option<NoiseFault>,
+    /// The emulator process dies.
+    pub crash: Option<CrashFault>,
+}
+
+/// Which of the emulator's frames a transport fault hits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Target {
+    /// Every frame.
+    #[default]
+    All,
+    /// `ValveFeedback` only (the frame the control loop needs).
+    Feedback,
+    /// `ValvePressures` only.
+    Pressures,
+    /// `ValveStatus` only.
+    Status,
+}
+
+impl Target {
+    /// Whether a frame of `kind` (`None`: not one of ours) is hit.
+    pub fn hits(self, kind: Option<MessageKind>) -> bool {
+        match self {
+            Target::All => true,
+            Target::Feedback => kind == Some(MessageKind::ValveFeedback),
+            Target::Pressures => kind == Some(MessageKind::ValvePressures),
+            Target::Status => kind == Some(MessageKind::ValveStatus),
+        }
+    }
+}
+
+/// A window of Sync cycles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Window {
+    pub from_cycle: u64,
+    /// Length; `None`: to the end of the run.
+    pub cycles: Option<u64>,
+}
+
+impl Window {
+    /// Whether `cycle` is inside.
+    pub fn contains(self, cycle: u64) -> bool {
+        cycle >= self.from_cycle && self.cycles.is_none_or(|n| cycle - self.from_cycle < n)
+    }
+}
+
+/// Random loss: each frame is lost with probability `rate`; with probability `burst_rate` a
+/// burst of `burst_frames` consecutive frames starts.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+    pub target: Target,
+    /// Probability that one frame is lost, [0, 1].
+    pub rate: f64,
+    /// Probability per frame that a burst starts, [0, 1].
+    pub burst_rate: f64,
+    /// Frames lost in a burst (the one that starts it included), >= 1.
+    pub burst_frames: u32,
+}
+
+impl Default for LossFault {
+    fn default() -> Self {
+        Self {
+            from_cycle: 0,
+            cycles: None,
+            target: Target::All,
+            rate: 0.0,
+            burst_rate: 0.0,
+            burst_frames: 1,
+        }
+    }
+}
+
+/// Every hit frame leaves `delay_us` plus a uniform `[0, jitter_us)` later than it was sent
+/// (frames keep their order, as on a CAN bus).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DelayFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+    pub target: Target,
+    /// Fixed added delay, us.
+    pub delay_us: u64,
+    /// Upper bound of the added uniform jitter, us.
+    pub jitter_us: u64,
+}
+
+/// A fault hitting each frame with probability `rate`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RateFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+    pub target: Target,
+    /// Probability per frame, [0, 1] (default 1: every frame in the window).
+    pub rate: f64,
+}
+
+impl Default for RateFault {
+    fn default() -> Self {
+        Self {
+            from_cycle: 0,
+            cycles: None,
+            target: Target::All,
+            rate: 1.0,
+        }
+    }
+}
+
+/// The alive counter of a hit frame jumps `skip` values ahead (and stays consistent after).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SkipAliveFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+    pub target: Target,
+    /// Probability per frame, [0, 1] (default 1).
+    pub rate: f64,
+    /// Counter values skipped, 1..=14 (15 would look like a repeat modulo 16).
+    pub skip: u8,
+}
+
+impl Default for SkipAliveFault {
+    fn default() -> Self {
+        Self {
+            from_cycle: 0,
+            cycles: None,
+            target: Target::All,
+            rate: 1.0,
+            skip: 1,
+        }
+    }
+}
+
+/// Nothing leaves the emulator for `cycles` cycles from `from_cycle`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SilenceFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+    pub target: Target,
+}
+
+/// The LVDT reports the position of `from_cycle` from then on.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StuckLvdtFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+}
+
+/// Extra white Gaussian noise on the reported position.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+    /// Standard deviation, m, >= 0.
+    pub std_m: f64,
+}
+
+/// The emulator dies on receiving Sync(`at_cycle`), before answering it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CrashFault {
+    pub at_cycle: u64,
+    pub mode: CrashMode,
+}
+
+impl Default for CrashFault {
+    fn default() -> Self {
+        Self {
+            at_cycle: 1000,
+            mode: CrashMode::Kill,
+        }
+    }
+}
+
+/// How the emulator dies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CrashMode {
+    /// SIGKILL to itself: no destructor, no exit counters (a power loss).
+    #[default]
+    Kill,
+    /// `abort()`: SIGABRT, as a failed assertion in C would.
+    Abort,
+    /// `exit(70)` (EX_SOFTWARE) without writing the exit counters.
+    Exit,
+}
+
+/// A fault plan that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FaultPlanError {
+    #[error("fault plan {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("`{field}` = {value} must be {need}")]
+    Invalid {
+        /// Dotted path of the field, e.g. `faults.loss.rate`.
+        field: &'static str,
+        value: f64,
+        need: &'static str,
+    },
+}
+
+fn probability(field: &'static str, p: f64) -> Result<(), FaultPlanError> {
+    if p.is_finite() && (0.0..=1.0).contains(&p) {
+        Ok(())
+    } else {
+        Err(FaultPlanError::Invalid {
+            field,
+            value: p,
+            need: "a probability within [0, 1]",
+        })
+    }
+}
+
+fn nonempty(field: &'static str, cycles: Option<u64>) -> Result<(), FaultPlanError> {
+    if cycles == Some(0) {
+        Err(FaultPlanError::Invalid {
+            field,
+            value: 0.0,
+            need: ">= 1 (or absent: to the end of the run)",
+        })
+    } else {
+        Ok(())
+    }
+}
+
+/// Largest added delay accepted: a second is already far beyond any watchdog.
+const MAX_DELAY_US: u64 = 1_000_000;
+
+impl FaultPlan {
+    /// True when no fault is configured.
+    pub fn is_empty(&self) -> bool {
+        *self
+            == FaultPlan {
+                seed: self.seed,
+                ..FaultPlan::default()
+            }
+    }
+
+    /// Parses a standalone fault plan (the fields of `[faults]` at top level); `origin` names
+    /// it in errors, with toml's line and column.
+    pub fn parse(text: &str, origin: &Path) -> Result<Self, FaultPlanError> {
+        let plan: Self = toml::from_str(text).map_err(|e| FaultPlanError::Parse {
+            path: origin.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        plan.validate()?;
+        Ok(plan)
+    }
+
+    /// Checks what serde cannot: probabilities, windows, sizes.
+    pub fn validate(&self) -> Result<(), FaultPlanError> {
+        let bad = |field, value, need| Err(FaultPlanError::Invalid { field, value, need });
+        if let Some(l) = &self.loss {
+            nonempty("faults.loss.cycles", l.cycles)?;
+            probability("faults.loss.rate", l.rate)?;
+            probability("faults.loss.burst_rate", l.burst_rate)?;
+            if l.burst_frames == 0 {
+                return bad("faults.loss.burst_frames", 0.0, ">= 1");
+            }
+        }
+        if let Some(d) = &self.delay {
+            nonempty("faults.delay.cycles", d.cycles)?;
+            if d.delay_us > MAX_DELAY_US {
+                return bad("faults.delay.delay_us", d.delay_us as f64, "<= 1000000");
+            }
+            if d.jitter_us > MAX_DELAY_US {
+                return bad("faults.delay.jitter_us", d.jitter_us as f64, "<= 1000000");
+            }
+        }
+        if let Some(c) = &self.corrupt_crc {
+            nonempty("faults.corrupt_crc.cycles", c.cycles)?;
+            probability("faults.corrupt_crc.rate", c.rate)?;
+        }
+        if let Some(r) = &self.repeat_alive {
+            nonempty("faults.repeat_alive.cycles", r.cycles)?;
+            probability("faults.repeat_alive.rate", r.rate)?;
+        }
+        if let Some(s) = &self.skip_alive {
+            nonempty("faults.skip_alive.cycles", s.cycles)?;
+            probability("faults.skip_alive.rate", s.rate)?;
+            if !(1..=14).contains(&s.skip) {
+                return bad("faults.skip_alive.skip", f64::from(s.skip), "within 1..=14");
+            }
+        }
+        if let Some(s) = &self.silence {
+            nonempty("faults.silence.cycles", s.cycles)?;
+        }
+        if let Some(s) = &self.stuck_lvdt {
+            nonempty("faults.stuck_lvdt.cycles", s.cycles)?;
+        }
+        if let Some(n) = &self.noise {
+            nonempty("faults.noise.cycles", n.cycles)?;
+            if !(n.std_m.is_finite() && n.std_m >= 0.0 && n.std_m <= 0.025) {
+                return bad(
+                    "faults.noise.std_m",
+                    n.std_m,
+                    "finite, >= 0 and <= 0.025 (the position range)",
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+macro_rules! windowed {
+    ($($t:ty),*) => {$(
+        impl $t {
+            /// The cycles it is active in.
+            pub fn window(&self) -> Window {
+                Window { from_cycle: self.from_cycle, cycles: self.cycles }
+            }
+        }
+    )*};
+}
+windowed!(
+    LossFault,
+    DelayFault,
+    RateFault,
+    SkipAliveFault,
+    SilenceFault,
+    StuckLvdtFault,
+    NoiseFault
+);
