@@ -379,6 +379,26 @@ fn the_checker_rejects_what_does_not_exist() {
     std::fs::remove_file(&path).ok();
 }
 
+/// A run log the HIL bench produced (`spoolbench run --case 3 --controller C1-pred --rate 1000
+/// --delay 1 --duration 0.5`: core, daemon and emulator over CAN-over-UDP), kept in
+/// `dashboards/testdata/` so that the layouts are checked against the real thing on every run.
+#[test]
+fn layouts_match_the_kept_bench_run_log() {
+    let path = dashboards().join("testdata/bench-run-case3-C1pred.mcap");
+    let (problems, used) = check_layouts(&path);
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+    assert!(used.len() >= 4, "{used:?}");
+    // It is the bench's file: written by the daemon, with frames both ways and events.
+    let file = spoolbench_daemon::mcap_log::read_run(&path).unwrap();
+    assert!(file.is_complete());
+    assert!(!file.frames.is_empty() && !file.events.is_empty() && !file.timing.is_empty());
+    let meta = file.metadata.as_ref().expect("spoolbench.run metadata");
+    assert!(
+        meta.config_toml.contains("transport"),
+        "a bench configuration"
+    );
+}
+
 /// Bench-produced run logs named in `SPOOLBENCH_LAYOUT_MCAP` (colon-separated paths), e.g. by
 /// the end-to-end bench tests; skipped with a note when the variable is unset.
 #[test]

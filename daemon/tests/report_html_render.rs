@@ -25,7 +25,8 @@ fn write_run(name: &str, duration_s: f64) -> (PathBuf, SyntheticRun) {
 }
 
 fn html_report(mcap: &Path, name: &str) -> String {
-    let out = mcap.with_file_name(format!("{name}-{}.html", std::process::id()));
+    // Next to the test's other files, never beside a kept input in the source tree.
+    let out = temp_path(&format!("{name}-report")).with_extension("html");
     let status = Command::new(env!("CARGO_BIN_EXE_spoolbench"))
         .args(["report", "--html"])
         .arg(&out)
@@ -252,4 +253,28 @@ fn headless_chromium_renders_the_figures() {
     );
     eprintln!("screenshot: {}", png.display());
     std::fs::remove_file(&path).ok();
+}
+
+/// The report of a run log the HIL bench produced (kept in `dashboards/testdata/`): its hash,
+/// the numbers `read_run` gets from it, and a figure for every channel it has.
+#[test]
+fn the_report_of_a_bench_produced_run_log() {
+    let mcap = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../dashboards/testdata/bench-run-case3-C1pred.mcap");
+    let html = html_report(&mcap, "html-bench");
+    let file = spoolbench_daemon::mcap_log::read_run(&mcap).unwrap();
+    let m = file.recompute_metrics();
+    let s = file.summary.as_ref().unwrap();
+    assert!(html.contains(&sha256_hex(&mcap)));
+    assert!(html.contains(&format!("{:.6}", m.max_err_pct)));
+    assert!(html.contains(&format!("{} ({})", s.overruns, "summary")));
+    assert!(html.contains(&format!("{} received", file.frame_stats().rx)));
+    for id in ["fig-tracking", "fig-error", "fig-pilot", "fig-latency"] {
+        assert!(html.contains(&format!("id=\"{id}\"")), "missing #{id}");
+    }
+    // The bench's C1-pred reports its observer's x4_hat; the true D is not known on a bench.
+    if file.cycles.iter().any(|c| c.x4_hat_m_s3.is_finite()) {
+        assert!(html.contains("id=\"fig-disturbance\""));
+        assert!(html.contains("the true D was not recorded"));
+    }
 }
