@@ -1,12 +1,17 @@
 //! Bench binary (not a test): bytes per cycle and writer throughput of the MCAP run log for a
 //! 10 kHz and a 1 kHz run with bus-like payloads, per compression. `cargo bench -p
 //! spoolbench-daemon --bench mcap_log` (add `-- SECONDS` to change the 10 s default).
+//!
+//! `-- paced [SECONDS]`: instead, a real-time run at 10 kHz with every channel (4 frames, the
+//! cycle and timing records per cycle, 3 histograms at 10 Hz) with the daemon's default
+//! options (fsync on), records never retried: dropped records, bytes per cycle, and the CPU time
+//! of the writer thread (getrusage: process minus the producing thread), issue 8.
 
 use std::time::Instant;
 
 use spoolbench_daemon::mcap_log::{
-    ClockAnchor, CycleRecord, Direction, FrameFlags, FrameRecord, LogCompression, LogOptions,
-    RunInfo, RunLog, RunMetadata, RunSummary, TimingRecord, Verdict,
+    ClockAnchor, CycleRecord, Direction, FrameFlags, FrameRecord, HistogramKind, HistogramRecord,
+    LogCompression, LogOptions, RunInfo, RunLog, RunMetadata, RunSummary, TimingRecord, Verdict,
 };
 
 /// The paper's disturbance frequency (it writes 3.14 rad/s, not pi).
@@ -147,12 +152,216 @@ fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
     let _ = std::fs::remove_file(&path);
 }
 
+/// CPU time (user + system) of the process or of the calling thread, s.
+fn cpu_s(who: libc::c_int) -> f64 {
+    // SAFETY: `ru` is a valid, writable rusage; RUSAGE_SELF/RUSAGE_THREAD always exist on Linux.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(who, &mut ru) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(ru.ru_utime) + tv(ru.ru_stime)
+}
+
+fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid timespec, CLOCK_MONOTONIC exists.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+fn sleep_until_ns(t_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: valid timespec; null remain pointer is allowed with TIMER_ABSTIME.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        )
+    };
+}
+
+/// A 10 kHz run in real time: what the daemon logs per cycle, never retried.
+fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
+    let mut meta = RunMetadata::new(RunInfo {
+        run_id: "paced".into(),
+        case: 3,
+        controller: "C1".into(),
+        rate_hz,
+        delay_periods: 1.0,
+        duration_s: seconds,
+        transient_s: 0.1,
+    });
+    meta.clock = ClockAnchor {
+        cycle0_monotonic_ns: 0,
+        cycle0_unix_ns: 1_765_000_000_000_000_000,
+    };
+    let path = std::env::temp_dir().join(format!(
+        "spoolbench-bench-paced-{}-{comp:?}.mcap",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_file(&path);
+    let opts = LogOptions {
+        compression: comp,
+        ..Default::default()
+    };
+    let n = (rate_hz * seconds) as u64;
+    let period = (1e9 / rate_hz) as u64;
+    let (cpu0_all, cpu0_me) = (cpu_s(libc::RUSAGE_SELF), cpu_s(libc::RUSAGE_THREAD));
+    let wall0 = Instant::now();
+    let log = RunLog::create_with_options(&path, &meta, &opts).unwrap();
+    let t0 = monotonic_ns() + 10_000_000;
+    let mut refused = 0u64;
+    let mut late = 0u64;
+    for k in 0..n {
+        let t = t0 + k * period;
+        if monotonic_ns() > t + period {
+            late += 1;
+        }
+        sleep_until_ns(t);
+        let t_s = k as f64 / rate_hz;
+        let r = 0.006 * (1.57 * t_s).sin();
+        let y = (r / 1e-7).round() * 1e-7;
+        let d = 18000.0 * (DIST_FREQ_RAD_S * t_s).sin();
+        let alive = (k % 16) as u8;
+        let pos = ((y / 1e-7) as i32).to_le_bytes();
+        let fb = [
+            alive.wrapping_mul(37),
+            alive,
+            pos[0],
+            pos[1],
+            pos[2],
+            pos[3],
+            0x03,
+            0,
+        ];
+        let pr = [alive.wrapping_mul(5), alive, 0x40, 0x52, 0x80, 0x0C, 65, 0];
+        let u = ((2.0 * (1.57 * t_s).cos() * 1e5) as i32).to_le_bytes();
+        let cmd = [alive.wrapping_mul(11), alive | 0x10, u[0], u[1], u[2], 0];
+        let frames = [
+            (
+                0u64,
+                Direction::Tx,
+                0x080,
+                &[alive.wrapping_mul(3), alive][..],
+            ),
+            (40_000, Direction::Rx, 0x181, &fb[..]),
+            (42_000, Direction::Rx, 0x281, &pr[..]),
+            (60_000, Direction::Tx, 0x201, &cmd[..]),
+        ];
+        let mut ok = true;
+        for (dt, dir, id, data) in frames {
+            let rec = FrameRecord::new(
+                monotonic_ns().max(t + dt),
+                dir,
+                id,
+                FrameFlags::default(),
+                data.len() as u8,
+                data,
+            )
+            .unwrap();
+            ok &= log.log_frame(&rec);
+        }
+        ok &= log.log_cycle(&CycleRecord {
+            cycle: k,
+            t_s,
+            ref_position_m: r,
+            ref_velocity_m_s: 0.006 * 1.57 * (1.57 * t_s).cos(),
+            position_m: y,
+            error_m: y - r,
+            x2_hat_m_s: 0.0094 * (1.57 * t_s).cos(),
+            x3_hat_m_s2: -0.0148 * (1.57 * t_s).sin(),
+            x4_hat_m_s3: d * 1.003,
+            true_disturbance_m_s3: d,
+            pilot_command_v: 2.0 * (1.57 * t_s).cos(),
+            enabled: true,
+            stale: false,
+        });
+        ok &= log.log_timing(&TimingRecord {
+            t_monotonic_ns: t + 70_000,
+            cycle: k,
+            cycles_in_batch: 1,
+            wake_latency_ns: 20_000 + (k * 7919 % 5000),
+            wake_latency_max_ns: 60_000,
+            exec_ns: 4_000 + (k * 31 % 900),
+            exec_max_ns: 9_000,
+            overruns_total: 0,
+            missed_feedback_total: 0,
+        });
+        // The core publishes its histograms at 10 Hz (stats_every); ~60 occupied bins each.
+        if k % (rate_hz as u64 / 10) == 0 {
+            for kind in [
+                HistogramKind::WakeLatency,
+                HistogramKind::Exec,
+                HistogramKind::FeedbackRoundTrip,
+            ] {
+                let lower: Vec<u64> = (0..60).map(|i| 10_000 + i * 1_000).collect();
+                let upper: Vec<u64> = lower.iter().map(|l| l + 1_000).collect();
+                let counts: Vec<u64> = (0..60).map(|i| (k + i) % 97).collect();
+                ok &= log.log_histogram(&HistogramRecord {
+                    t_monotonic_ns: t + 80_000,
+                    cycle: k,
+                    kind,
+                    total_count: counts.iter().sum(),
+                    sum_ns: 0,
+                    min_ns: 10_000,
+                    max_ns: 70_000,
+                    bin_lower_ns: lower,
+                    bin_upper_ns: upper,
+                    counts,
+                });
+            }
+        }
+        refused += u64::from(!ok);
+    }
+    let summary = RunSummary {
+        metrics: spoolbench_core::metrics::MetricsAccumulator::new(0.1).finish(),
+        verdict: Verdict::Pass,
+        end_reason: "completed".into(),
+        lost_frames: 0,
+        late_frames: 0,
+        rejected_frames: 0,
+        overruns: 0,
+        missed_feedback: 0,
+        cycles_expected: n,
+        cycles_logged: n,
+    };
+    let stats = log.finish(&summary).unwrap();
+    let wall = wall0.elapsed().as_secs_f64();
+    let writer_cpu = (cpu_s(libc::RUSAGE_SELF) - cpu0_all) - (cpu_s(libc::RUSAGE_THREAD) - cpu0_me);
+    println!(
+        "paced {rate_hz} Hz {seconds} s {comp:?} fsync: dropped {} (cycles with a refused record {refused}), \
+         producer late cycles {late}, {:.1} bytes/cycle, writer thread CPU {:.3} s = {:.2} % of one core",
+        stats.dropped,
+        stats.bytes as f64 / n as f64,
+        writer_cpu,
+        100.0 * writer_cpu / wall
+    );
+    let _ = std::fs::remove_file(&path);
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; any number on the command line is the run length.
     let seconds = std::env::args()
         .skip(1)
         .find_map(|a| a.parse::<f64>().ok())
         .unwrap_or(10.0);
+    if std::env::args().any(|a| a == "paced") {
+        for comp in [
+            LogCompression::None,
+            LogCompression::Lz4,
+            LogCompression::Zstd,
+        ] {
+            paced(10_000.0, seconds, comp);
+        }
+        return;
+    }
     println!("MCAP run log, {seconds} s runs, 3 frames per cycle; timing/N = one timing record per N cycles");
     for comp in [
         LogCompression::Zstd,
