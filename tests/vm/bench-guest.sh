@@ -6,9 +6,9 @@
 # scenario, the "fault" run the same with cangen flooding vcan0 with a foreign identifier.
 # Each run leaves /out/<run>/: run.mcap, candump.log, daemon.log, emulator.log,
 # emulator-stats.json, status.json (GET /status at the end: last_result), start.json,
-# bench.toml, exit-status.txt (emulator=N daemon=N, "killed" when a stop timed out).
+# bench.toml, plant.toml, exit-status.txt (emulator=N daemon=N, "killed" when a stop timed out).
 # Environment (set by bench.sh): RATE_HZ CASE CONTROLLER DELAY DURATION_S FAULT_DURATION_S
-# FAULT_GAP_MS FOREIGN_ID RUNS ("bench fault", "bench" or "fault").
+# FAULT_GAP_MS FOREIGN_ID PLANT_STEP_S RUNS ("bench fault", "bench" or "fault").
 
 API=127.0.0.1:7878
 IFACE=vcan0
@@ -100,15 +100,23 @@ priority = 80
 [emulator]
 # started by bench-guest.sh itself (the daemon only records this in the run's metadata)
 transport = "socketcan:$IFACE"
+config = "plant.toml"
 priority = 60
+EOF
+    # The RK4 step of the emulated plant: the default 5 us costs 200,000 steps per second of
+    # wall clock whatever the control rate, more than an emulated vCPU has; the host checks
+    # run the offline simulation with the same step (read back from the MCAP's metadata).
+    cat >plant.toml <<EOF
+[plant]
+max_step_s = $PLANT_STEP_S
 EOF
 
     step "$name: candump -l $IFACE"
     vm-candump start "$IFACE" "$dir/candump.log"
 
     step "$name: plant emulator (rate $RATE_HZ Hz, delay $DELAY)"
-    spoolbench-plant-emulator --transport "socketcan:$IFACE" --rate "$RATE_HZ" --delay "$DELAY" \
-        --priority 60 --stats "$dir/emulator-stats.json" 2>emulator.log &
+    spoolbench-plant-emulator --transport "socketcan:$IFACE" --config "$dir/plant.toml" \
+        --rate "$RATE_HZ" --delay "$DELAY" --priority 60 --stats "$dir/emulator-stats.json" 2>emulator.log &
     emu_pid=$!
 
     step "$name: daemon"

@@ -8,8 +8,11 @@
 #
 # Usage: tests/vm/bench.sh [--rate HZ] [--case N] [--controller C] [--delay D] [--duration S]
 #          [--fault-duration S] [--fault-gap-ms MS] [--foreign-id HEX] [--no-fault] [--exact]
-#          [--timeout S] [--no-build]
-#   defaults: 200 Hz, case 3, C1-qs, delay 1 period, 10 s; fault run 3 s of cangen -g 1 -I 7FF
+#          [--plant-step S] [--nice N] [--timeout S] [--no-build]
+#   defaults: 200 Hz, case 3, C1-qs, delay 1 period, 10 s; fault run 3 s of cangen -g 1 -I 7FF;
+#   plant RK4 step 5e-5 s (the emulator's default 5e-6 s is 10x too slow for an emulated vCPU;
+#   the offline simulation of the checks uses the same step); qemu at host niceness -10 (run.sh
+#   --nice: on a busy host the guest's deadlines need the vCPU threads on the CPU; 0 if refused)
 #   --exact     fail unless the metrics equal the simulation's bit for bit (no late feedback)
 #   --no-build  use the binaries already in target/vm/cargo (no cargo call)
 # Output: target/vm/out/bench/ (bench/ and fault/ run dirs, checks-*.txt/json, summary.txt)
@@ -19,7 +22,7 @@ set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
 rate=200 case_n=3 controller=C1-qs delay=1 duration=10 fault_duration=3 fault_gap_ms=1
-foreign_id=7FF with_fault=1 exact=0 run_timeout=300 build=1
+foreign_id=7FF plant_step_s=5e-5 nice_n=-10 with_fault=1 exact=0 run_timeout=300 build=1
 while [ $# -gt 0 ]; do
     case "$1" in
         --rate) rate="${2:?}"; shift 2 ;;
@@ -30,11 +33,13 @@ while [ $# -gt 0 ]; do
         --fault-duration) fault_duration="${2:?}"; shift 2 ;;
         --fault-gap-ms) fault_gap_ms="${2:?}"; shift 2 ;;
         --foreign-id) foreign_id="${2:?}"; shift 2 ;;
+        --plant-step) plant_step_s="${2:?}"; shift 2 ;;
+        --nice) nice_n="${2:?}"; shift 2 ;;
         --no-fault) with_fault=0; shift ;;
         --exact) exact=1; shift ;;
         --timeout) run_timeout="${2:?}"; shift 2 ;;
         --no-build) build=0; shift ;;
-        -h | --help) sed -n '2,19p' "$0"; exit 0 ;;
+        -h | --help) sed -n '2,24p' "$0"; exit 0 ;;
         *) die "unknown argument '$1' (see --help)" ;;
     esac
 done
@@ -44,6 +49,7 @@ done
 for v in "$rate" "$delay" "$duration" "$fault_duration"; do
     [[ "$v" =~ ^[0-9]+(\.[0-9]+)?$ ]] || die "expected a number, got '$v'"
 done
+[[ "$plant_step_s" =~ ^[0-9.]+(e-?[0-9]+)?$ ]] || die "--plant-step takes a number of seconds, got '$plant_step_s'"
 [[ "$foreign_id" =~ ^[0-7]?[0-9A-Fa-f]{1,2}$ ]] || die "--foreign-id takes an 11-bit hex id, got '$foreign_id'"
 # The bench's own identifiers (can-protocol/README.md): a flood on one of them forges bench
 # frames instead of being foreign traffic.
@@ -83,9 +89,10 @@ runs="bench"
 [ "$with_fault" -eq 0 ] || runs="bench fault"
 out="$VM_WORK/out/bench"
 "$VM_HARNESS_DIR/run.sh" --script "$VM_HARNESS_DIR/bench-guest.sh" --bin "$bin_dir" --out "$out" \
-    --timeout "$run_timeout" --env "RATE_HZ=$rate" --env "CASE=$case_n" --env "CONTROLLER=$controller" \
+    --timeout "$run_timeout" --nice "$nice_n" --env "RATE_HZ=$rate" --env "CASE=$case_n" --env "CONTROLLER=$controller" \
     --env "DELAY=$delay" --env "DURATION_S=$duration" --env "FAULT_DURATION_S=$fault_duration" \
-    --env "FAULT_GAP_MS=$fault_gap_ms" --env "FOREIGN_ID=$foreign_id" --env "RUNS=$runs"
+    --env "FAULT_GAP_MS=$fault_gap_ms" --env "FOREIGN_ID=$foreign_id" --env "PLANT_STEP_S=$plant_step_s" \
+    --env "RUNS=$runs"
 t_vm="$(now_s)"
 
 # --- host-side checks ----------------------------------------------------------------------------
@@ -108,7 +115,7 @@ t_end="$(now_s)"
 
 {
     echo "kernel: $(grep '^kernel_package=' "$VM_WORK/image/current/info" | cut -d= -f2)"
-    echo "scenario: case $case_n $controller at $rate Hz, delay $delay periods, ${duration} s; fault run ${fault_duration} s of cangen -g $fault_gap_ms -I $foreign_id"
+    echo "scenario: case $case_n $controller at $rate Hz, delay $delay periods, ${duration} s, plant step $plant_step_s s; fault run ${fault_duration} s of cangen -g $fault_gap_ms -I $foreign_id"
     cat "$out/vm-timing.txt"
     for r in $runs; do
         python3 - "$out/checks-$r.json" <<'EOF'

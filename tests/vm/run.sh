@@ -16,12 +16,14 @@
 #   --smp N / --mem MB  guest CPUs (default 2) and memory (default 2048)
 #   --env NAME=VALUE  exported to the guest script (repeatable)
 #   --kernel-args "..."  extra kernel command line (default: tsc=reliable, see lib.sh)
+#   --nice N        host scheduling niceness of qemu (default 0; e.g. -10 for a real-time guest
+#                   on a busy host; a value the host refuses is reported and 0 is used)
 # Exit status: the guest script's status (0 = success); 124 = timeout; 125 = VM did not boot or
 # its setup failed; 4 = harness error. Every failure prints a line starting with "[vm] ERROR".
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-script="" bin_dir="" out_dir="" run_timeout=300 boot_timeout=60 boot_retries=1 smp=2 mem=2048
+script="" bin_dir="" out_dir="" nice_n=0 run_timeout=300 boot_timeout=60 boot_retries=1 smp=2 mem=2048
 envs=()
 kernel_args="$VM_DEFAULT_KERNEL_ARGS"
 while [ $# -gt 0 ]; do
@@ -36,7 +38,8 @@ while [ $# -gt 0 ]; do
         --mem) mem="${2:?}"; shift 2 ;;
         --env) envs+=("${2:?}"); shift 2 ;;
         --kernel-args) kernel_args="${2?}"; shift 2 ;;
-        -h | --help) sed -n '2,22p' "$0"; exit 0 ;;
+        --nice) nice_n="${2:?}"; shift 2 ;;
+        -h | --help) sed -n '2,24p' "$0"; exit 0 ;;
         *) die "unknown argument '$1' (see --help)" ;;
     esac
 done
@@ -46,6 +49,11 @@ done
 for v in "$run_timeout" "$boot_timeout" "$boot_retries" "$smp" "$mem"; do
     [[ "$v" =~ ^[0-9]+$ ]] || die "timeouts, --smp and --mem take whole numbers, got '$v'"
 done
+[[ "$nice_n" =~ ^-?[0-9]+$ ]] || die "--nice takes a whole number, got '$nice_n'"
+if [ "$nice_n" -ne 0 ] && ! nice -n "$nice_n" true 2>/dev/null; then
+    log "the host refuses niceness $nice_n for qemu (not root?): running it at 0"
+    nice_n=0
+fi
 for e in ${envs[@]+"${envs[@]}"}; do
     [[ "$e" =~ ^[A-Za-z_][A-Za-z0-9_]*=.*$ ]] || die "--env takes NAME=VALUE, got '$e'"
 done
@@ -101,7 +109,9 @@ boot_vm() {
     booted_at=""
     # TCG because KVM is not available on the CI hosts; -nodefaults so that no NIC/VGA/option ROM
     # is emulated; the guest powers off itself, -no-reboot turns a guest panic (panic=-1) into an exit.
-    timeout --kill-after=10 "$run_timeout" qemu-system-x86_64 \
+    # nice: under TCG every guest thread is a share of qemu's vCPU threads; on a host busy with
+    # other work a real-time guest only keeps its deadlines if those threads get the CPU.
+    nice -n "$nice_n" timeout --kill-after=10 "$run_timeout" qemu-system-x86_64 \
         -accel tcg -cpu max -smp "$smp" -m "$mem" \
         -nodefaults -no-reboot -display none -monitor none \
         -serial "file:$console" \
@@ -133,7 +143,7 @@ boot_vm() {
     return 0
 }
 
-log "booting VM (smp=$smp mem=${mem}M timeout=${run_timeout}s) for $script; output in $out_dir"
+log "booting VM (smp=$smp mem=${mem}M timeout=${run_timeout}s nice=$nice_n) for $script; output in $out_dir"
 # A boot that stalls before the guest script starts has no side effects, so it is retried: on a
 # heavily loaded host a TCG boot has been seen to stall silently. Anything later is not retried.
 attempt=1
