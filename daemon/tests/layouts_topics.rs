@@ -93,9 +93,10 @@ impl Definitions {
             .map(|(_, v)| v)
     }
 
-    /// Resolves a field path (`["stamp", "sec"]`, `["data[3]"]`) from the root; `Err` names the
-    /// first segment that does not exist.
-    fn resolve(&self, segments: &[&str]) -> Result<(), String> {
+    /// Resolves a field path (`["stamp", "sec"]`, `["data[3]"]`) from the root: the primitive
+    /// type it ends on (`None`: a message or a whole array); `Err` names the first segment that
+    /// does not exist.
+    fn resolve(&self, segments: &[&str]) -> Result<Option<String>, String> {
         let mut fields = self.lookup(&self.root).ok_or("no root definition")?;
         let mut it = segments.iter().peekable();
         while let Some(seg) = it.next() {
@@ -117,14 +118,14 @@ impl Definitions {
                 if it.peek().is_some() {
                     return Err(format!("{name:?} is a {}, it has no fields", f.type_name));
                 }
-                return Ok(());
+                return Ok((!f.is_array || indexed).then(|| f.type_name.clone()));
             }
             fields = self
                 .lookup(&f.type_name)
                 .ok_or_else(|| format!("type {} of {name:?} is not defined", f.type_name))?;
         }
         // A path ending on a message (not a primitive) is fine for the raw-message panels.
-        Ok(())
+        Ok(None)
     }
 }
 
@@ -167,8 +168,9 @@ impl McapTopics {
             .map(|t| (t.as_str(), &path[t.len()..]))
     }
 
-    /// Checks one reference; `Err` says what is wrong with it.
-    fn check(&self, reference: &str, style: PathStyle) -> Result<String, String> {
+    /// Checks one reference: its topic and the primitive type it ends on; `Err` says what is
+    /// wrong with it.
+    fn check(&self, reference: &str, style: PathStyle) -> Result<(String, Option<String>), String> {
         let seps: &[char] = match style {
             PathStyle::Foxglove => &['.', '{', '['],
             PathStyle::PlotJuggler => &['/'],
@@ -207,7 +209,7 @@ impl McapTopics {
         };
         let segments: Vec<&str> = segments.iter().map(String::as_str).collect();
         defs.resolve(&segments)
-            .map(|()| topic.to_owned())
+            .map(|leaf| (topic.to_owned(), leaf))
             .map_err(|e| format!("{reference:?}: {e}"))
     }
 }
@@ -283,6 +285,11 @@ fn plotjuggler_curves() -> Vec<String> {
         .collect()
 }
 
+/// Whether a plot can draw a field of this type (numbers and booleans, one value per message).
+fn is_plottable(leaf: Option<&str>) -> bool {
+    leaf.is_some_and(|t| !matches!(t, "string" | "wstring"))
+}
+
 /// Checks both layouts against the MCAP at `path`; returns the problems and the topics used.
 fn check_layouts(path: &Path) -> (Vec<String>, BTreeSet<String>) {
     let mcap = read_topics(path);
@@ -290,7 +297,12 @@ fn check_layouts(path: &Path) -> (Vec<String>, BTreeSet<String>) {
     let mut used = BTreeSet::new();
     for (where_, reference) in foxglove_references(&foxglove_layout()) {
         match mcap.check(&reference, PathStyle::Foxglove) {
-            Ok(topic) => {
+            Ok((topic, leaf)) => {
+                if where_.starts_with("Plot!") && !is_plottable(leaf.as_deref()) {
+                    problems.push(format!(
+                        "foxglove layout, {where_}: {reference:?} is a {leaf:?}, not a number"
+                    ));
+                }
                 used.insert(topic);
             }
             Err(e) => problems.push(format!("foxglove layout, {where_}: {e}")),
@@ -298,7 +310,12 @@ fn check_layouts(path: &Path) -> (Vec<String>, BTreeSet<String>) {
     }
     for curve in plotjuggler_curves() {
         match mcap.check(&curve, PathStyle::PlotJuggler) {
-            Ok(topic) => {
+            Ok((topic, leaf)) => {
+                if !is_plottable(leaf.as_deref()) {
+                    problems.push(format!(
+                        "plotjuggler layout: {curve:?} is a {leaf:?}, not a number"
+                    ));
+                }
                 used.insert(topic);
             }
             Err(e) => problems.push(format!("plotjuggler layout: {e}")),
@@ -376,6 +393,19 @@ fn the_checker_rejects_what_does_not_exist() {
     ] {
         assert_eq!(mcap.check(good, style).map(|_| ()), Ok(()), "{good}");
     }
+    // What a plot could not draw: text, a whole array, a message.
+    for (path, style) in [
+        ("/events.text", PathStyle::Foxglove),
+        ("/can/frames/data", PathStyle::PlotJuggler),
+        ("/control/stamp", PathStyle::PlotJuggler),
+    ] {
+        let (_, leaf) = mcap.check(path, style).unwrap();
+        assert!(!is_plottable(leaf.as_deref()), "{path}: {leaf:?}");
+    }
+    let (_, leaf) = mcap
+        .check("/control.x4_hat_m_s3", PathStyle::Foxglove)
+        .unwrap();
+    assert_eq!(leaf.as_deref(), Some("float64"));
     std::fs::remove_file(&path).ok();
 }
 
