@@ -8,7 +8,7 @@
 # emulator-stats.json, status.json (GET /status at the end: last_result), start.json,
 # bench.toml, plant.toml, exit-status.txt (emulator=N daemon=N, "killed" when a stop timed out).
 # Environment (set by bench.sh): RATE_HZ CASE CONTROLLER DELAY DURATION_S FAULT_DURATION_S
-# FAULT_GAP_MS FOREIGN_ID PLANT_STEP_S RUNS ("bench fault", "bench" or "fault").
+# FAULT_GAP_MS FOREIGN_ID PLANT_STEP_S PIN_CPUS (0/1) RUNS ("bench fault", "bench" or "fault").
 
 API=127.0.0.1:7878
 IFACE=vcan0
@@ -80,6 +80,9 @@ http() {
 }
 http_get() { http GET "$1"; }
 
+# pin TEXT: TEXT when PIN_CPUS=1 (core on CPU 1; daemon bridge and emulator on CPU 0).
+pin() { [ "${PIN_CPUS:-0}" -ne 1 ] || echo "$1"; }
+
 # run_one NAME DURATION_S FLOOD(0/1)
 run_one() {
     name="$1" duration="$2" flood="$3"
@@ -93,9 +96,11 @@ transport = "socketcan:$IFACE"
 log_dir = "/tmp/runs"
 api = "$API"
 bridge_priority = 70
+$(pin "bridge_cpu = 0")
 
 [core]
 priority = 80
+$(pin "cpu = 1")
 
 [emulator]
 # started by bench-guest.sh itself (the daemon only records this in the run's metadata)
@@ -114,9 +119,10 @@ EOF
     step "$name: candump -l $IFACE"
     vm-candump start "$IFACE" "$dir/candump.log"
 
+    emu_pin="$(pin "--cpu 0")"
     step "$name: plant emulator (rate $RATE_HZ Hz, delay $DELAY)"
     spoolbench-plant-emulator --transport "socketcan:$IFACE" --config "$dir/plant.toml" \
-        --rate "$RATE_HZ" --delay "$DELAY" --priority 60 --stats "$dir/emulator-stats.json" 2>emulator.log &
+        --rate "$RATE_HZ" --delay "$DELAY" --priority 60 ${emu_pin:+$emu_pin} --stats "$dir/emulator-stats.json" 2>emulator.log &
     emu_pid=$!
 
     step "$name: daemon"

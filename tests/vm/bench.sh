@@ -8,11 +8,15 @@
 #
 # Usage: tests/vm/bench.sh [--rate HZ] [--case N] [--controller C] [--delay D] [--duration S]
 #          [--fault-duration S] [--fault-gap-ms MS] [--foreign-id HEX] [--no-fault] [--exact]
-#          [--plant-step S] [--nice N] [--timeout S] [--no-build]
-#   defaults: 200 Hz, case 3, C1-qs, delay 1 period, 10 s; fault run 3 s of cangen -g 1 -I 7FF;
+#          [--plant-step S] [--nice N] [--pin-cpus] [--smp N] [--timeout S] [--no-build]
+#   defaults: 100 Hz, case 3, C3, delay 1 period, 10 s; fault run 3 s of cangen -g 1 -I 7FF;
+#   one guest CPU (--smp 1: a wake-up across two TCG vCPUs costs ~1 ms on a busy host, which
+#   tripled the feedback round trip; see README); C3 because it is stable at 100 Hz with one
+#   period of delay in the offline simulation (C1/C2/C1-qs are not at this rate);
 #   plant RK4 step 5e-5 s (the emulator's default 5e-6 s is 10x too slow for an emulated vCPU;
 #   the offline simulation of the checks uses the same step); qemu at host niceness -10 (run.sh
 #   --nice: on a busy host the guest's deadlines need the vCPU threads on the CPU; 0 if refused)
+#   --pin-cpus  core on guest CPU 1, daemon bridge and emulator on CPU 0
 #   --exact     fail unless the metrics equal the simulation's bit for bit (no late feedback)
 #   --no-build  use the binaries already in target/vm/cargo (no cargo call)
 # Output: target/vm/out/bench/ (bench/ and fault/ run dirs, checks-*.txt/json, summary.txt)
@@ -21,8 +25,8 @@
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-rate=200 case_n=3 controller=C1-qs delay=1 duration=10 fault_duration=3 fault_gap_ms=1
-foreign_id=7FF plant_step_s=5e-5 nice_n=-10 with_fault=1 exact=0 run_timeout=300 build=1
+rate=100 case_n=3 controller=C3 delay=1 duration=10 fault_duration=3 fault_gap_ms=1
+foreign_id=7FF plant_step_s=5e-5 nice_n=-10 pin_cpus=0 smp=1 with_fault=1 exact=0 run_timeout=300 build=1
 while [ $# -gt 0 ]; do
     case "$1" in
         --rate) rate="${2:?}"; shift 2 ;;
@@ -35,11 +39,13 @@ while [ $# -gt 0 ]; do
         --foreign-id) foreign_id="${2:?}"; shift 2 ;;
         --plant-step) plant_step_s="${2:?}"; shift 2 ;;
         --nice) nice_n="${2:?}"; shift 2 ;;
+        --pin-cpus) pin_cpus=1; shift ;;
+        --smp) smp="${2:?}"; shift 2 ;;
         --no-fault) with_fault=0; shift ;;
         --exact) exact=1; shift ;;
         --timeout) run_timeout="${2:?}"; shift 2 ;;
         --no-build) build=0; shift ;;
-        -h | --help) sed -n '2,24p' "$0"; exit 0 ;;
+        -h | --help) sed -n '2,25p' "$0"; exit 0 ;;
         *) die "unknown argument '$1' (see --help)" ;;
     esac
 done
@@ -89,9 +95,9 @@ runs="bench"
 [ "$with_fault" -eq 0 ] || runs="bench fault"
 out="$VM_WORK/out/bench"
 "$VM_HARNESS_DIR/run.sh" --script "$VM_HARNESS_DIR/bench-guest.sh" --bin "$bin_dir" --out "$out" \
-    --timeout "$run_timeout" --nice "$nice_n" --env "RATE_HZ=$rate" --env "CASE=$case_n" --env "CONTROLLER=$controller" \
+    --timeout "$run_timeout" --nice "$nice_n" --smp "$smp" --env "RATE_HZ=$rate" --env "CASE=$case_n" --env "CONTROLLER=$controller" \
     --env "DELAY=$delay" --env "DURATION_S=$duration" --env "FAULT_DURATION_S=$fault_duration" \
-    --env "FAULT_GAP_MS=$fault_gap_ms" --env "FOREIGN_ID=$foreign_id" --env "PLANT_STEP_S=$plant_step_s" \
+    --env "FAULT_GAP_MS=$fault_gap_ms" --env "FOREIGN_ID=$foreign_id" --env "PLANT_STEP_S=$plant_step_s" --env "PIN_CPUS=$pin_cpus" \
     --env "RUNS=$runs"
 t_vm="$(now_s)"
 
