@@ -196,7 +196,7 @@ pub struct NoiseFault {
     pub std_m: f64,
 }
 
-/// The emulator dies on receiving Sync(`at_cycle`), before answering it.
+/// The emulator dies on receiving the first Sync of cycle >= `at_cycle`, before answering it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CrashFault {

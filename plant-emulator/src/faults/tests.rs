@@ -380,13 +380,13 @@ fn extra_noise_has_its_standard_deviation() {
 }
 
 #[test]
-fn crash_is_due_on_its_cycle_only() {
+fn crash_is_due_from_its_cycle_on() {
     let plan =
         FaultPlan::parse("[crash]\nat_cycle = 250\nmode = \"exit\"", Path::new("f")).unwrap();
     let vf = ValveFaults::new(plan);
     assert_eq!(vf.crash_due(249), None);
     assert_eq!(vf.crash_due(250).map(|c| c.mode), Some(CrashMode::Exit));
-    assert_eq!(vf.crash_due(251), None);
+    assert_eq!(vf.crash_due(251).map(|c| c.at_cycle), Some(250));
 }
 
 #[tokio::test]

@@ -70,9 +70,10 @@ impl ValveFaults {
         }
     }
 
-    /// The crash due on Sync(`cycle`), if any.
+    /// The crash due on Sync(`cycle`), if any: from `at_cycle` on (a bench that skipped that
+    /// cycle number after an overrun must not spare the emulator).
     pub fn crash_due(&self, cycle: u64) -> Option<CrashFault> {
-        self.plan.crash.filter(|c| c.at_cycle == cycle)
+        self.plan.crash.filter(|c| cycle >= c.at_cycle)
     }
 }
 

@@ -1,0 +1,299 @@
+//! Shared harness of the fault tests: release binaries, a loopback bench whose emulator the test
+//! starts, kills and restarts itself (with a fault plan in its TOML), and checks on process
+//! exits and logs ("nothing panics").
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::time::{Duration, Instant};
+
+use spoolbench_daemon::bench::orchestrate::{loopback_bench, BenchProcesses};
+use spoolbench_daemon::bench::{BenchConfig, RunResult, Scenario};
+use spoolbench_daemon::mcap_log::{read_run, RunFile};
+
+pub const RATE_HZ: f64 = 1000.0;
+pub const DELAY_PERIODS: f64 = 1.0;
+/// The core's hold limit in these benches (`[core] max_misses`, the default).
+pub const MAX_MISSES: u32 = 10;
+
+/// One bench at a time: two would share the two CPUs and disturb each other's timing.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+pub fn serial() -> MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("daemon/ is inside the workspace")
+        .to_owned()
+}
+
+/// The release binaries (built once per test process: a debug emulator and controller miss
+/// 1 kHz deadlines on a loaded host). `SPOOLBENCH_FAULTS_EMULATOR` may name another emulator
+/// binary.
+pub struct Bins {
+    /// Directory with `spoolbench-daemon`, `spoolbench-core`, `spoolbench`.
+    pub dir: PathBuf,
+    pub emulator: PathBuf,
+}
+
+pub fn bins() -> &'static Bins {
+    static BINS: OnceLock<Bins> = OnceLock::new();
+    BINS.get_or_init(|| {
+        let root = workspace_root();
+        if std::env::var_os("SPOOLBENCH_FAULTS_NO_BUILD").is_none() {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let status = Command::new(cargo)
+                .current_dir(&root)
+                .args([
+                    "build",
+                    "--release",
+                    "-p",
+                    "spoolbench-daemon",
+                    "-p",
+                    "spoolbench-core",
+                    "-p",
+                    "spoolbench-plant",
+                    "--bins",
+                ])
+                .status()
+                .expect("cannot run cargo build");
+            assert!(
+                status.success(),
+                "cargo build --release of the bench failed"
+            );
+        }
+        let target = std::env::var_os("CARGO_TARGET_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| root.join("target"));
+        let dir = target.join("release");
+        let emulator = std::env::var_os("SPOOLBENCH_FAULTS_EMULATOR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| dir.join("spoolbench-plant-emulator"));
+        Bins { dir, emulator }
+    })
+}
+
+pub fn scratch_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("spoolbench-faults-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+pub fn scenario(name: &str, duration_s: f64) -> Scenario {
+    Scenario {
+        case: 3,
+        controller: "C1-pred".into(),
+        rate_hz: RATE_HZ,
+        delay_periods: DELAY_PERIODS,
+        duration_s: Some(duration_s),
+        name: Some(name.into()),
+    }
+}
+
+/// An emulator process the test owns.
+pub struct Emulator {
+    child: Option<Child>,
+    pub log: PathBuf,
+    pub stats: PathBuf,
+}
+
+impl Emulator {
+    /// Starts the emulator on `transport` with `toml` as its config file (e.g. a `[faults]`
+    /// table).
+    pub fn start(dir: &Path, tag: &str, transport: &str, toml: &str) -> Self {
+        let config = dir.join(format!("{tag}-plant.toml"));
+        std::fs::write(&config, toml).unwrap();
+        let log = dir.join(format!("{tag}-emulator.log"));
+        let stats = dir.join(format!("{tag}-emulator-stats.json"));
+        let _ = std::fs::remove_file(&stats);
+        let child = Command::new(&bins().emulator)
+            .arg("--transport")
+            .arg(transport)
+            .arg("--rate")
+            .arg(RATE_HZ.to_string())
+            .arg("--delay")
+            .arg(DELAY_PERIODS.to_string())
+            .arg("--config")
+            .arg(&config)
+            .arg("--stats")
+            .arg(&stats)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap())
+            .spawn()
+            .expect("cannot start the emulator");
+        Self {
+            child: Some(child),
+            log,
+            stats,
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, Child::id)
+    }
+
+    /// Its exit status once it has exited by itself, waiting up to `timeout`.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let child = self.child.as_mut()?;
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Ok(Some(s)) = child.try_wait() {
+                self.child = None;
+                return Some(s);
+            }
+            if Instant::now() > deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// SIGTERM (it prints its counters), then its exit status and counters.
+    pub fn stop(&mut self) -> (Option<ExitStatus>, Option<serde_json::Value>) {
+        let status = self.child.take().map(|mut c| {
+            // SAFETY: kill() on our own child's pid.
+            unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
+            let deadline = Instant::now() + Duration::from_secs(5);
+            loop {
+                if let Ok(Some(s)) = c.try_wait() {
+                    break s;
+                }
+                if Instant::now() > deadline {
+                    let _ = c.kill();
+                    break c.wait().unwrap();
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        });
+        let stats = std::fs::read_to_string(&self.stats)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok());
+        (status, stats)
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// A loopback bench: the daemon (and through it the core) from the release build, the emulator
+/// left to the test.
+pub struct Bench {
+    pub dir: PathBuf,
+    pub cfg: BenchConfig,
+    /// The emulator's transport URL.
+    pub emulator_transport: String,
+}
+
+impl Bench {
+    pub fn new(tag: &str) -> Self {
+        let dir = scratch_dir(tag);
+        let mut cfg = loopback_bench(&format!("faults-{tag}-{}", std::process::id()), &dir)
+            .expect("loopback bench");
+        let emu = cfg.emulator.take().expect("loopback bench has an emulator");
+        Self {
+            dir,
+            cfg,
+            emulator_transport: emu.transport,
+        }
+    }
+
+    pub fn emulator(&self, tag: &str, toml: &str) -> Emulator {
+        Emulator::start(&self.dir, tag, &self.emulator_transport, toml)
+    }
+
+    pub fn daemon(&self, tag: &str) -> BenchProcesses {
+        BenchProcesses::start_from(&self.cfg, tag, RATE_HZ, DELAY_PERIODS, Some(&bins().dir))
+            .expect("bench start")
+    }
+}
+
+/// Runs `sc` and reads its log.
+pub fn run(daemon: &BenchProcesses, sc: &Scenario) -> (RunResult, RunFile) {
+    let r = daemon
+        .api
+        .run(sc, Duration::from_secs(60))
+        .expect("the run finishes");
+    let log = read_run(&r.mcap).expect("the run log is readable");
+    (r, log)
+}
+
+/// No log of the bench says a thread panicked.
+pub fn assert_no_panic(logs: &[&Path]) {
+    for p in logs {
+        let text = std::fs::read_to_string(p).unwrap_or_default();
+        assert!(
+            !text.contains("panicked"),
+            "{} reports a panic:\n{text}",
+            p.display()
+        );
+    }
+}
+
+/// The exit status of a process that should have ended by itself, cleanly.
+pub fn assert_clean_exit(what: &str, status: Option<ExitStatus>) {
+    let s = status.unwrap_or_else(|| panic!("{what} did not exit"));
+    assert!(s.success(), "{what} exited with {s}");
+}
+
+/// Reads `stats[key]` as u64.
+pub fn stat(stats: &serde_json::Value, path: &[&str]) -> u64 {
+    let mut v = stats;
+    for k in path {
+        v = &v[*k];
+    }
+    v.as_u64()
+        .unwrap_or_else(|| panic!("emulator stats lack {path:?}: {stats}"))
+}
+
+/// Maximal runs of consecutive cycles satisfying `pred`, as (first cycle, length).
+pub fn runs_of(
+    log: &RunFile,
+    pred: impl Fn(&spoolbench_daemon::mcap_log::CycleRecord) -> bool,
+) -> Vec<(u64, u64)> {
+    let mut out = vec![];
+    let mut cur: Option<(u64, u64)> = None;
+    for c in &log.cycles {
+        if pred(c) {
+            cur = Some(match cur {
+                Some((s, n)) => (s, n + 1),
+                None => (c.cycle, 1),
+            });
+        } else if let Some(r) = cur.take() {
+            out.push(r);
+        }
+    }
+    out.extend(cur);
+    out
+}
+
+/// The hold rule on the /control log: a stretch of cycles without fresh feedback holds the
+/// last command (enabled, flagged stale) for at most `MAX_MISSES` cycles; after that the
+/// command is the safe one (disabled). Returns the longest enabled-stale stretch.
+pub fn assert_hold_limit(log: &RunFile) -> u64 {
+    let held = runs_of(log, |c| c.stale && c.enabled);
+    let longest = held.iter().map(|r| r.1).max().unwrap_or(0);
+    assert!(
+        longest <= u64::from(MAX_MISSES),
+        "the last command was held for {longest} cycles (limit {MAX_MISSES}): {held:?}"
+    );
+    longest
+}
+
+pub fn event_count(log: &RunFile, code: &str) -> u64 {
+    log.events
+        .iter()
+        .filter(|e| e.code.as_str() == code)
+        .count() as u64
+}
