@@ -100,3 +100,98 @@ async fn stop_run(State(s): State<ApiState>) -> Reply {
         ),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bench::client::ApiClient;
+    use crate::bench::scenario::Scenario;
+
+    fn status() -> Status {
+        Status {
+            bench_id: "t".into(),
+            transport: "udp://127.0.0.1:1".into(),
+            log_dir: "runs".into(),
+            state: "idle".into(),
+            current: None,
+            cycle: None,
+            valve_state: None,
+            valve_fault: None,
+            runs_completed: 0,
+            last_result: None,
+            foreign_frames_total: 0,
+        }
+    }
+
+    /// The API against a stand-in bridge that accepts every start and has no run to stop.
+    #[test]
+    fn bad_requests_are_refused_before_reaching_the_bridge() {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap();
+        let (ctl_tx, mut ctl_rx) = mpsc::unbounded_channel();
+        let app = router(ctl_tx, Arc::new(Mutex::new(status())));
+        let listener = rt
+            .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
+            .unwrap();
+        let addr = listener.local_addr().unwrap();
+        rt.spawn(async move { axum::serve(listener, app).await });
+        let names = Arc::new(Mutex::new(Vec::new()));
+        let seen = Arc::clone(&names);
+        rt.spawn(async move {
+            while let Some(c) = ctl_rx.recv().await {
+                match c {
+                    Ctl::Start(sc, reply) => {
+                        seen.lock().unwrap().push(sc.name.clone());
+                        let _ = reply.send(Ok((
+                            sc.name.clone(),
+                            format!("runs/{}.mcap", sc.name).into(),
+                        )));
+                    }
+                    Ctl::Stop(reply) => {
+                        let _ = reply.send(None);
+                    }
+                    _ => {}
+                }
+            }
+        });
+        let client_thread = std::thread::spawn(move || {
+            let c = ApiClient::new(addr);
+            assert_eq!(c.status().unwrap().bench_id, "t");
+            let mut sc = Scenario {
+                case: 3,
+                controller: "C1".into(),
+                rate_hz: 1000.0,
+                delay_periods: 1.0,
+                duration_s: Some(1.0),
+                name: Some("../../etc/x".into()),
+            };
+            let e = c.start(&sc).unwrap_err().to_string();
+            assert!(e.contains("400") && e.contains("name"), "{e}");
+            sc.name = Some("ok-run".into());
+            sc.rate_hz = 1e6;
+            let e = c.start(&sc).unwrap_err().to_string();
+            assert!(e.contains("400") && e.contains("rate_hz"), "{e}");
+            sc.rate_hz = 1000.0;
+            assert_eq!(c.start(&sc).unwrap(), "ok-run");
+            let e = c.stop().unwrap_err().to_string();
+            assert!(e.contains("409"), "{e}");
+            // an unknown field is refused by the schema (deny_unknown_fields)
+            let agent: ureq::Agent = ureq::Agent::config_builder()
+                .http_status_as_error(false)
+                .build()
+                .into();
+            let r = agent
+                .post(format!("http://{addr}/runs"))
+                .header("content-type", "application/json")
+                .send(r#"{"case":3,"controller":"C1","rate_hz":1000,"delay_periods":1,"log_dir":"/"}"#)
+                .unwrap();
+            assert_eq!(r.status(), 400);
+        });
+        client_thread.join().unwrap();
+        // the stand-in bridge saw exactly the one valid start
+        assert_eq!(*names.lock().unwrap(), vec!["ok-run".to_owned()]);
+    }
+}

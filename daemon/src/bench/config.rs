@@ -272,6 +272,17 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_example_file_is_the_defaults_plus_an_emulator() {
+        let text = include_str!("../../bench.example.toml");
+        let cfg = BenchConfig::parse(text, Path::new("bench.example.toml")).unwrap();
+        let expected = BenchConfig {
+            emulator: Some(EmulatorSettings::default()),
+            ..BenchConfig::default()
+        };
+        assert_eq!(cfg, expected);
+    }
+
+    #[test]
     fn defaults_parse_from_an_empty_file() {
         assert_eq!(
             BenchConfig::parse("", Path::new("b.toml")).unwrap(),

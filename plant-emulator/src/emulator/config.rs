@@ -153,6 +153,13 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_example_file_is_the_defaults() {
+        let text = include_str!("../../plant.example.toml");
+        let cfg = EmulatorConfig::parse(text, Path::new("plant.example.toml")).unwrap();
+        assert_eq!(cfg, EmulatorConfig::default());
+    }
+
+    #[test]
     fn empty_file_gives_the_defaults() {
         let cfg = EmulatorConfig::parse("", Path::new("plant.toml")).unwrap();
         assert_eq!(cfg, EmulatorConfig::default());
