@@ -2,6 +2,7 @@
 //! CLI), it runs one controller against the bench's iceoryx2 services for `--duration`, prints
 //! a JSON summary on stdout, and exits 0; SIGINT/SIGTERM end the run early, just as cleanly.
 
+use std::io::Write;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -114,10 +115,14 @@ fn run(args: CoreArgs) -> Result<(), String> {
         feedback_rtt: LatencySummary::of(&s.feedback_rtt),
         rt: rt_report,
     };
-    println!(
-        "{}",
-        serde_json::to_string(&summary).map_err(|e| format!("summary JSON: {e}"))?
-    );
+    let json = serde_json::to_string(&summary).map_err(|e| format!("summary JSON: {e}"))?;
+    // the daemon reading this may be gone (SIGKILLed): a closed pipe is reported, not a panic
+    if let Err(e) = writeln!(std::io::stdout(), "{json}") {
+        let _ = writeln!(
+            std::io::stderr(),
+            "spoolbench-core: summary not delivered: {e}"
+        );
+    }
     Ok(())
 }
 
