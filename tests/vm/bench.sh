@@ -17,7 +17,8 @@
 #   the offline simulation of the checks uses the same step); qemu at host niceness -10 (run.sh
 #   --nice: on a busy host the guest's deadlines need the vCPU threads on the CPU; 0 if refused)
 #   --pin-cpus  core on guest CPU 1, daemon bridge and emulator on CPU 0
-#   --exact     fail unless the metrics equal the simulation's bit for bit (no late feedback)
+#   --exact     fail on timing too: every cycle run, no late or missed feedback, metrics equal to
+#               the simulation's bit for bit (without it those are reported as NOTE lines)
 #   --no-build  use the binaries already in target/vm/cargo (no cargo call)
 # Output: target/vm/out/bench/ (bench/ and fault/ run dirs, checks-*.txt/json, summary.txt)
 # Exit status: 0 all checks passed; 1 a check failed; run.sh's statuses (124 timeout, 125 no
@@ -45,7 +46,7 @@ while [ $# -gt 0 ]; do
         --exact) exact=1; shift ;;
         --timeout) run_timeout="${2:?}"; shift 2 ;;
         --no-build) build=0; shift ;;
-        -h | --help) sed -n '2,25p' "$0"; exit 0 ;;
+        -h | --help) sed -n '2,/^set /{/^set /d;p}' "$0"; exit 0 ;;
         *) die "unknown argument '$1' (see --help)" ;;
     esac
 done
@@ -139,5 +140,5 @@ EOF
     done
     echo "build: $(elapsed "$t_start" "$t_built") s, VM run: $(elapsed "$t_built" "$t_vm") s, checks: $(elapsed "$t_vm" "$t_end") s"
 } | tee "$out/summary.txt"
-[ "$status" -eq 0 ] || die "bench checks failed (see $out/checks-*.txt)"
+[ "$status" -eq 0 ] || DIE_STATUS=1 die "bench checks failed (see $out/checks-*.txt)"
 log "bench in the VM passed"

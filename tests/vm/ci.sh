@@ -1,27 +1,36 @@
 #!/usr/bin/env bash
 # CI entry point of the VM stage (for .ci/run, after the apt packages in apt-packages.txt are
-# installed): the harness self-test, the smoke test, then the whole bench on vcan0
-# (tests/vm/bench.sh: static build, plain run + foreign-flood run, host checks), inside one
-# overall time limit.
+# installed): the VM image, the smoke test (can-utils on vcan0, candump log checked), then the
+# whole bench on vcan0 (tests/vm/bench.sh: static build, plain run + foreign-flood run, host
+# checks), inside one overall time limit.
 #
-# Usage: tests/vm/ci.sh [--skip-selftest] [--no-probe] [--no-bench] [--bench-arg ARG]...
-#   --bench-arg ARG  passed on to bench.sh (repeatable), e.g. --bench-arg --rate --bench-arg 100
-#   environment: SPOOLBENCH_VM_CI_LIMIT_S (default 540)
+# Usage: tests/vm/ci.sh [--with-selftest] [--with-probe] [--no-bench] [--bench-arg ARG]...
+#   --with-selftest  also the harness self-test (~1.5 min)
+#   --with-probe     also the smoke test's static probe (its own cold build: ~2.5 min); the bench
+#                    covers SocketCAN + tokio and iceoryx2 in the guest, so CI leaves it out
+#   --no-bench       image and smoke only
+#   --bench-arg ARG  passed on to bench.sh (repeatable), e.g. --bench-arg --rate --bench-arg 200
+#   (--skip-selftest and --no-probe, the former opt-outs, are accepted and are the default now)
+#   environment: SPOOLBENCH_VM_CI_LIMIT_S (default 600: the whole stage, cold static build
+#   included, must fit in 10 minutes)
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-run_selftest=1 run_bench=1
+run_selftest=0 run_bench=1 with_probe=0
 smoke_args=() bench_args=()
 while [ $# -gt 0 ]; do
     case "$1" in
+        --with-selftest) run_selftest=1; shift ;;
+        --with-probe) with_probe=1; shift ;;
         --skip-selftest) run_selftest=0; shift ;;
-        --no-probe) smoke_args+=(--no-probe); shift ;;
+        --no-probe) with_probe=0; shift ;;
         --no-bench) run_bench=0; shift ;;
         --bench-arg) bench_args+=("${2:?--bench-arg needs a value}"); shift 2 ;;
         *) die "unknown argument '$1' (see the header of $0)" ;;
     esac
 done
-limit_s="${SPOOLBENCH_VM_CI_LIMIT_S:-540}"
+[ "$with_probe" -eq 1 ] || smoke_args+=(--no-probe)
+limit_s="${SPOOLBENCH_VM_CI_LIMIT_S:-600}"
 t0="$(now_s)"
 deadline=$(($(date +%s) + limit_s))
 
