@@ -278,3 +278,33 @@ fn the_report_of_a_bench_produced_run_log() {
         assert!(html.contains("the true D was not recorded"));
     }
 }
+
+/// A summary that the file's own messages do not reproduce: the verdict fails and shows both
+/// numbers, and the warning says which metric differs.
+#[test]
+fn a_summary_that_does_not_reproduce_fails_with_both_numbers() {
+    let mut run = synthetic_run(1000.0, 2.0);
+    let recorded = run.metrics.max_err_pct * 1.5;
+    run.summary.metrics.max_err_pct = recorded;
+    let path = temp_path("html-mismatch");
+    let log = RunLog::create_with_options(&path, &run.meta, &LogOptions::default()).unwrap();
+    log_all(&log, &run);
+    log.finish(&run.summary).unwrap();
+    let html = html_report(&path, "html-mismatch");
+    let at = html.find("summary reproduces from /control").unwrap();
+    let row = &html[at..at + html[at..].find("</tr>").unwrap()];
+    assert!(row.contains("v-fail"), "{row}");
+    assert!(
+        row.contains(&format!(
+            "max_err_pct: recomputed {:.6}, recorded {:.6}",
+            run.metrics.max_err_pct, recorded
+        )),
+        "{row}"
+    );
+    assert!(html.contains("MISMATCH"));
+    assert!(
+        !html.contains("id=\"incomplete\""),
+        "complete, only inconsistent"
+    );
+    std::fs::remove_file(&path).ok();
+}
