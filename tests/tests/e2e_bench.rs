@@ -381,3 +381,77 @@ fn killing_the_emulator_mid_run_puts_the_valve_safe_and_the_log_stays_complete()
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn killing_the_core_mid_run_puts_the_valve_safe_and_finishes_the_log() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let bins = release_bins();
+    let dir = scratch_dir("corekill");
+    let cfg = loopback_bench(&format!("e2e-core-{}", std::process::id()), &dir).unwrap();
+    let bench = BenchProcesses::start_from(&cfg, "corekill", RATE_HZ, DELAY_PERIODS, Some(bins))
+        .unwrap_or_else(|e| panic!("bench did not start: {e:#}"));
+    let name = bench.api.start(&scenario("corekill", 5.0)).unwrap();
+    std::thread::sleep(Duration::from_millis(2000));
+    let st = bench.api.status().unwrap();
+    let pid = st
+        .core_pid
+        .expect("the daemon reports the core's pid during a run");
+    // SAFETY: SIGKILL to the core the daemon this test started has started.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGKILL);
+    }
+    let result = bench
+        .api
+        .wait_result(&name, Duration::from_secs(20))
+        .unwrap_or_else(|e| panic!("{e:#}\n{}", tail(&bench.daemon_log)));
+    let daemon_log = bench.daemon_log.clone();
+    // the daemon survives its core: the next run works
+    let next = bench
+        .api
+        .run(&scenario("after-corekill", 1.0), Duration::from_secs(30))
+        .unwrap_or_else(|e| panic!("{e:#}\n{}", tail(&daemon_log)));
+    drop(bench);
+    assert!(result.core_lost, "{result:?}");
+    assert!(
+        result.end_reason.starts_with("core lost"),
+        "{}",
+        result.end_reason
+    );
+    assert_eq!(result.verdict, "error");
+    assert!(
+        result.cycles_logged > 1000 && result.cycles_logged < 4000,
+        "{}",
+        result.cycles_logged
+    );
+    assert_eq!(next.end_reason, "completed", "{next:?}");
+
+    let run = read_run(&result.mcap).expect("the MCAP reads back");
+    assert!(run.completeness.is_complete(), "{:?}", run.completeness);
+    let events = run.event_counts();
+    assert!(
+        events.get("core_lost").copied().unwrap_or(0) > 0,
+        "{events:?}"
+    );
+    assert!(
+        events.get("safe_state").copied().unwrap_or(0) > 0,
+        "{events:?}"
+    );
+    let summary = run.summary.as_ref().expect("summary record");
+    assert!(summary.end_reason.starts_with("core lost"));
+    let last_cmd = run
+        .frames
+        .iter()
+        .rev()
+        .filter(|f| f.direction == Direction::Tx)
+        .find_map(|f| match decode(f) {
+            Some(Message::PilotCommand(p)) => Some(p),
+            _ => None,
+        })
+        .expect("PilotCommand frames in the log");
+    assert!(!last_cmd.enable && last_cmd.pilot_raw == 0, "{last_cmd:?}");
+    eprintln!(
+        "e2e core kill: {} ({} cycles), events {events:?}",
+        result.end_reason, result.cycles_logged
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -115,6 +115,7 @@ mod tests {
             state: "idle".into(),
             current: None,
             cycle: None,
+            core_pid: None,
             valve_state: None,
             valve_fault: None,
             runs_completed: 0,

@@ -690,6 +690,7 @@ impl Bridge {
         };
         st.current = self.run.as_ref().map(|r| r.sc.name.clone());
         st.cycle = self.run.as_ref().and_then(|r| r.last_cycle);
+        st.core_pid = self.run.as_ref().and_then(|r| r.core_pid);
         st.valve_state = self.valve.map(|v| v.0.name().to_owned());
         st.valve_fault = self.valve.map(|v| v.1.name().to_owned());
         st.runs_completed = self.runs_completed;

@@ -176,6 +176,8 @@ pub struct Status {
     pub current: Option<String>,
     /// Last cycle bridged in the current run.
     pub cycle: Option<u64>,
+    /// Process id of the current run's core.
+    pub core_pid: Option<u32>,
     /// Valve state from the last ValveFeedback/ValveStatus, and its fault.
     pub valve_state: Option<String>,
     pub valve_fault: Option<String>,

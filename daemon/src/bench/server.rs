@@ -27,6 +27,7 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
         state: "idle".into(),
         current: None,
         cycle: None,
+        core_pid: None,
         valve_state: None,
         valve_fault: None,
         runs_completed: 0,
