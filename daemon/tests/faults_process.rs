@@ -1,0 +1,251 @@
+//! Process faults on the real three-process bench: SIGINT and SIGTERM of the daemon finish the
+//! run's MCAP with its summary; after SIGKILL of the daemon the MCAP is readable up to its last
+//! flush, `spoolbench report` says INCOMPLETE, the valve's command watchdog trips, and a new
+//! daemon runs on the same bench (the stale iceoryx2 services and the orphaned core do not block
+//! it); a core killed mid-run is detected by the daemon (safe command, run ended, log complete)
+//! and the next run starts a new core.
+
+mod faults_support;
+
+use std::path::PathBuf;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use faults_support::*;
+use spoolbench_can::{decode_unchecked, CanFrame, CanId, Message, PilotCommand};
+use spoolbench_daemon::bench::launch::signal_pid;
+use spoolbench_daemon::mcap_log::{read_run, Direction, RunFile};
+
+/// Starts a run of `duration_s` and returns the MCAP path it will write.
+fn start_run(
+    daemon: &spoolbench_daemon::bench::orchestrate::BenchProcesses,
+    bench: &Bench,
+    name: &str,
+    duration_s: f64,
+) -> PathBuf {
+    let started = daemon
+        .api
+        .start(&scenario(name, duration_s))
+        .expect("start");
+    bench.dir.join(format!("{started}.mcap"))
+}
+
+/// Waits until the daemon reports a cycle >= `cycle` of the current run.
+fn wait_cycle(daemon: &spoolbench_daemon::bench::orchestrate::BenchProcesses, cycle: u64) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < deadline {
+        if let Ok(s) = daemon.api.status() {
+            if s.cycle.is_some_and(|c| c >= cycle) {
+                return;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("the run never reached cycle {cycle}");
+}
+
+fn wait_pid_gone(pid: u32, timeout: Duration) -> bool {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        // gone, or a zombie waiting for its parent
+        if stat.is_empty() || stat.split(' ').nth(2) == Some("Z") {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    false
+}
+
+/// Children of `pid` (the daemon's core).
+fn children(pid: u32) -> Vec<u32> {
+    let mut out = vec![];
+    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for t in tasks.flatten() {
+            let text = std::fs::read_to_string(t.path().join("children")).unwrap_or_default();
+            out.extend(
+                text.split_whitespace()
+                    .filter_map(|s| s.parse::<u32>().ok()),
+            );
+        }
+    }
+    out
+}
+
+/// The PilotCommands the daemon sent, from the raw frames of the log.
+fn pilot_commands_sent(log: &RunFile) -> Vec<PilotCommand> {
+    log.frames
+        .iter()
+        .filter(|f| f.direction == Direction::Tx && !f.extended)
+        .filter(|f| f.id == u32::from(spoolbench_can::spec::PILOT_COMMAND.id))
+        .filter_map(|f| {
+            let frame = CanFrame::new_data(CanId::Standard(f.id as u16), f.data()).ok()?;
+            match decode_unchecked(&frame) {
+                Ok((Message::PilotCommand(c), _)) => Some(c),
+                _ => None,
+            }
+        })
+        .collect()
+}
+
+fn stop_signal_finishes_the_log(sig: libc::c_int, tag: &str) {
+    let _g = serial();
+    let bench = Bench::new(tag);
+    let mut emu = bench.emulator(tag, "");
+    let daemon = bench.daemon(tag);
+    let mcap = start_run(&daemon, &bench, tag, 10.0);
+    wait_cycle(&daemon, 1000);
+    let pid = daemon.daemon_pid().unwrap();
+    signal_pid(pid, sig);
+    assert!(
+        wait_pid_gone(pid, Duration::from_secs(10)),
+        "the daemon did not exit on signal {sig}"
+    );
+    let daemon_log = daemon.daemon_log.clone();
+    drop(daemon);
+    let (status, _) = emu.stop();
+    assert_clean_exit("emulator", status);
+    assert_no_panic(&[&daemon_log, &emu.log]);
+    let log = read_run(&mcap).expect("readable");
+    assert!(log.completeness.is_complete(), "{:?}", log.completeness);
+    let s = log.summary.as_ref().expect("summary");
+    assert!(s.cycles_logged >= 1000, "{} cycles", s.cycles_logged);
+    assert!(
+        s.cycles_logged < 10_000,
+        "the run was cut short, yet {} cycles",
+        s.cycles_logged
+    );
+    assert_eq!(s.cycles_logged, log.cycles.len() as u64);
+    let sent = pilot_commands_sent(&log);
+    let last = sent.last().expect("PilotCommands on the bus");
+    assert!(
+        !last.enable && last.pilot_raw == 0,
+        "the last command on the bus is not the safe one: {last:?}"
+    );
+}
+
+#[test]
+fn sigterm_of_the_daemon_finishes_the_mcap() {
+    stop_signal_finishes_the_log(libc::SIGTERM, "sigterm");
+}
+
+#[test]
+fn sigint_of_the_daemon_finishes_the_mcap() {
+    stop_signal_finishes_the_log(libc::SIGINT, "sigint");
+}
+
+#[test]
+fn sigkill_of_the_daemon_leaves_a_readable_incomplete_log_and_a_restartable_bench() {
+    let _g = serial();
+    let tag = "sigkill";
+    let bench = Bench::new(tag);
+    let mut emu = bench.emulator(tag, "");
+    let daemon = bench.daemon(tag);
+    let mcap = start_run(&daemon, &bench, tag, 6.0);
+    // past one periodic flush (about 1 s)
+    wait_cycle(&daemon, 2500);
+    let pid = daemon.daemon_pid().unwrap();
+    let cores = children(pid);
+    signal_pid(pid, libc::SIGKILL);
+    assert!(wait_pid_gone(pid, Duration::from_secs(5)));
+    let daemon_log = daemon.daemon_log.clone();
+    drop(daemon);
+
+    let log = read_run(&mcap).expect("a killed daemon's log is readable");
+    assert!(!log.completeness.is_complete(), "{:?}", log.completeness);
+    assert!(log.summary.is_none());
+    assert!(
+        log.cycles.len() >= 1000,
+        "only {} cycles survived a SIGKILL at cycle 2500",
+        log.cycles.len()
+    );
+    let out = Command::new(bins().dir.join("spoolbench"))
+        .arg("report")
+        .arg(&mcap)
+        .output()
+        .expect("spoolbench report");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("INCOMPLETE"), "{text}");
+    assert!(!text.contains("panicked"), "{text}");
+
+    // the orphaned core finishes its run by itself (no daemon: it misses every feedback and
+    // commands the safe state into the void)
+    for c in &cores {
+        assert!(
+            wait_pid_gone(*c, Duration::from_secs(15)),
+            "the core {c} outlived its daemon by more than its run"
+        );
+    }
+    // the valve saw its commands stop: watchdog, pilot 0, Fault
+    std::thread::sleep(Duration::from_millis(300));
+
+    // a new daemon on the same bench: the killed one's iceoryx2 services must not block it
+    let daemon2 = bench.daemon("sigkill2");
+    let (r2, log2) = run(&daemon2, &scenario("after-sigkill", 2.0));
+    let daemon2_log = daemon2.daemon_log.clone();
+    drop(daemon2);
+    let (status, stats) = emu.stop();
+    assert_clean_exit("emulator", status);
+    assert_no_panic(&[&daemon_log, &daemon2_log, &emu.log]);
+    let stats = stats.expect("emulator stats");
+    assert!(
+        stat(&stats, &["watchdog_faults"]) >= 1,
+        "the valve's watchdog did not trip when the daemon died: {stats}"
+    );
+    assert!(log2.completeness.is_complete());
+    assert!(!r2.end_reason.starts_with("error"), "{}", r2.end_reason);
+    let enabled = log2.cycles.iter().filter(|c| c.enabled).count();
+    assert!(
+        enabled as f64 > 0.9 * log2.cycles.len() as f64,
+        "the run after the restart commanded {enabled} of {} cycles enabled",
+        log2.cycles.len()
+    );
+    eprintln!(
+        "after SIGKILL: commands refused by the valve {}, its final state {}",
+        stats["commands_refused"], stats["final_state"]
+    );
+}
+
+#[test]
+fn a_killed_core_is_detected_and_the_next_run_starts_a_new_one() {
+    let _g = serial();
+    let tag = "corekill";
+    let bench = Bench::new(tag);
+    let mut emu = bench.emulator(tag, "");
+    let daemon = bench.daemon(tag);
+    let mcap = start_run(&daemon, &bench, tag, 6.0);
+    wait_cycle(&daemon, 1000);
+    let cores = children(daemon.daemon_pid().unwrap());
+    assert_eq!(cores.len(), 1, "one core under the daemon: {cores:?}");
+    signal_pid(cores[0], libc::SIGKILL);
+    let r = daemon
+        .api
+        .wait_result(tag, Duration::from_secs(20))
+        .expect("the run ends after its core died");
+    assert!(r.core_lost, "{r:?}");
+    assert_eq!(r.mcap, mcap);
+    let log = read_run(&mcap).unwrap();
+    assert!(log.completeness.is_complete(), "{:?}", log.completeness);
+    assert!(event_count(&log, "core_lost") >= 1, "{:?}", log.events);
+    // the daemon's own safe command went out on the bus after the core died
+    let safe_after = pilot_commands_sent(&log)
+        .iter()
+        .rev()
+        .take_while(|c| !c.enable)
+        .filter(|c| c.pilot_raw == 0)
+        .count();
+    assert!(safe_after >= 1, "no disabled PilotCommand on the bus");
+
+    let (r2, log2) = run(&daemon, &scenario("after-corekill", 2.0));
+    let daemon_log = daemon.daemon_log.clone();
+    drop(daemon);
+    let (status, _) = emu.stop();
+    assert_clean_exit("emulator", status);
+    assert_no_panic(&[&daemon_log, &emu.log]);
+    assert!(!r2.end_reason.starts_with("error"), "{}", r2.end_reason);
+    assert!(log2.completeness.is_complete());
+}
