@@ -4,7 +4,7 @@
 # spoolbench-core for the run) as separate processes on socketcan:vcan0, one scenario through the
 # daemon's control API, then everything stopped in reverse order. The "bench" run is the plain
 # scenario, the "fault" run the same with cangen flooding vcan0 with a foreign identifier.
-# Each run leaves /out/<run>/: run.mcap, candump.log, daemon.log, emulator.log,
+# Each run leaves /out/<run>/ (written in tmpfs, copied after the run): run.mcap, candump.log, daemon.log, emulator.log,
 # emulator-stats.json, status.json (GET /status at the end: last_result), start.json,
 # bench.toml, plant.toml, exit-status.txt (emulator=N daemon=N, "killed" when a stop timed out).
 # Environment (set by bench.sh): RATE_HZ CASE CONTROLLER DELAY DURATION_S FAULT_DURATION_S
@@ -86,7 +86,9 @@ pin() { [ "${PIN_CPUS:-0}" -ne 1 ] || echo "$1"; }
 # run_one NAME DURATION_S FLOOD(0/1)
 run_one() {
     name="$1" duration="$2" flood="$3"
-    dir="/out/$name"
+    # Everything is written to tmpfs and copied to /out (9p) after the run: a log line written
+    # straight to 9p is a round trip to the host, and the daemon logs from its bridge thread.
+    dir="/tmp/bench-out/$name"
     mkdir -p "$dir" /tmp/runs
     cd "$dir" || fail "cd $dir"
     : >exit-status.txt
@@ -182,11 +184,12 @@ EOF
     echo "$name: exit statuses: $(tr '\n' ' ' <exit-status.txt)"
     echo "$name: candump $(wc -l <candump.log) frames, MCAP $(wc -c <run.mcap) bytes"
     cd /out || fail "cd /out"
+    cp -r "$dir" /out/ || fail "$name: cannot copy $dir to /out"
 }
 
-# Whatever happens, what the daemon wrote so far comes back (the MCAP is readable when cut short).
+# Whatever happens, what the run wrote so far comes back (the MCAP is readable when cut short).
 # shellcheck disable=SC2154 # rc is assigned inside the trap
-trap 'rc=$?; [ "$rc" -eq 0 ] || { mkdir -p /out/tmp-runs; cp /tmp/runs/*.mcap /out/tmp-runs/ 2>/dev/null || true; }' EXIT
+trap 'rc=$?; [ "$rc" -eq 0 ] || { mkdir -p /out/tmp-runs; cp /tmp/runs/*.mcap /out/tmp-runs/ 2>/dev/null; cp -r /tmp/bench-out/. /out/ 2>/dev/null; true; }' EXIT
 
 export NO_COLOR=1 RUST_LOG="${RUST_LOG:-info}"
 for r in $RUNS; do
