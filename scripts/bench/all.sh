@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Every figure of BENCHMARKS.md in one go, outputs under target/bench-results/ (issue 8).
+# Usage: scripts/bench/all.sh   (root: SCHED_FIFO; ~12 min on the 2-core VM)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+OUT=target/bench-results
+mkdir -p "$OUT"
+{ date -u +%FT%TZ; uname -srv; nproc; grep -m1 'model name' /proc/cpuinfo; cat /proc/loadavg; } >"$OUT/machine.txt"
+CRIT='--warm-up-time 1 --measurement-time 3'
+cargo bench -q -p spoolbench-core --bench controllers -- $CRIT 2>&1 | grep -E 'time:|^[A-Za-z0-9_/-]+$' >"$OUT/criterion-controllers.txt"
+cargo bench -q -p spoolbench-plant --bench plant -- $CRIT 2>&1 | grep -E 'time:|^[A-Za-z0-9_/-]+$' >"$OUT/criterion-plant.txt"
+cargo bench -q -p spoolbench-can --bench codec -- $CRIT 2>&1 | grep -E 'time:|^[A-Za-z0-9_/-]+$' >"$OUT/criterion-codec.txt"
+scripts/bench/instructions.sh 20000 >"$OUT/instructions.md"
+scripts/bench/latency_vs_cyclictest.sh 3 6 >"$OUT/latency.md"
+cargo bench -q -p spoolbench-daemon --bench mcap_log -- paced 20 2>&1 | grep '^paced' >"$OUT/mcap-paced.txt"
+scripts/bench/sim_speed.sh 1 3 >"$OUT/sim_speed.md"
+echo "results in $OUT"
