@@ -4,7 +4,8 @@
 # spoolbench-plant-emulator, spoolbench-daemon and the spoolbench-core it starts, all on
 # socketcan:vcan0; a plain run, then a short run under a foreign cangen flood) and checks what
 # came back with tests/vm/checks/check_bench.py (capture = MCAP frames, cantools decoding and
-# positions, metrics = offline simulation, foreign frames counted).
+# positions, metrics = offline simulation, foreign frames counted; checks/test_check_bench.py then
+# shows that damaged copies of the capture fail those checks).
 #
 # Usage: tests/vm/bench.sh [--rate HZ] [--case N] [--controller C] [--delay D] [--duration S]
 #          [--fault-duration S] [--fault-gap-ms MS] [--foreign-id HEX] [--no-fault] [--exact]
@@ -118,6 +119,12 @@ for r in $runs; do
         status=1
     fi
 done
+# The checks must be able to fail: damaged copies of the capture are rejected.
+if [ "$status" -eq 0 ] &&
+    ! python3 "$VM_HARNESS_DIR/checks/test_check_bench.py" "$out/bench" --dbc "$REPO_ROOT/can-protocol/spoolbench.dbc" \
+        --spoolbench "$rel/spoolbench" | tee "$out/checks-selftest.txt"; then
+    status=1
+fi
 t_end="$(now_s)"
 
 {

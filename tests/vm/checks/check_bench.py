@@ -478,9 +478,13 @@ def main() -> int:
         emu = json.loads((d / "emulator-stats.json").read_text()) if (d / "emulator-stats.json").is_file() else {}
         c.facts["emulator_foreign"] = emu.get("foreign_frames")
         c.ok(mcap_foreign > 0 and result.get("foreign_frames") == mcap_foreign,
-             f"foreign frames ignored and counted: {result.get('foreign_frames')} counted by the daemon = "
-             f"{mcap_foreign} id {args.foreign_id:03X} frames in /can/frames ({dump_foreign} in the whole capture, "
-             f"the emulator counted {emu.get('foreign_frames')})")
+             f"foreign frames ignored and counted by the daemon: {result.get('foreign_frames')} counted = "
+             f"{mcap_foreign} id {args.foreign_id:03X} frames in /can/frames")
+        # cangen starts after the emulator and stops before it, candump runs around both: the
+        # emulator saw every flood frame of the capture
+        c.ok(emu.get("foreign_frames") == dump_foreign,
+             f"foreign frames ignored and counted by the emulator: {emu.get('foreign_frames')} counted = "
+             f"{dump_foreign} id {args.foreign_id:03X} frames in the whole capture")
     else:
         c.ok(mcap_foreign == 0 and result.get("foreign_frames") == 0,
              f"no foreign frames in a run without flood ({result.get('foreign_frames')} counted)")
