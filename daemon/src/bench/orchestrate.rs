@@ -63,6 +63,10 @@ pub fn loopback_bench(bench_id: &str, log_dir: &Path) -> anyhow::Result<BenchCon
     // on two or more CPUs: the core alone on CPU 1, the daemon and the emulator (which wake
     // each other every cycle) together on CPU 0, where a wake-up is a context switch, not an
     // inter-processor interrupt
+    // hold the last command through a stall of the host of up to 25 cycles before the safe
+    // command (which resets the controller): the shared hosts these benches run on stall for
+    // several milliseconds now and then
+    cfg.core.max_misses = 25;
     let pin = std::thread::available_parallelism().is_ok_and(|n| n.get() >= 2);
     if pin {
         cfg.core.cpu = Some(1);

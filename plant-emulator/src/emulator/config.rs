@@ -19,7 +19,7 @@ pub struct EmulatorConfig {
     pub rate_hz: f64,
     /// Actuation delay delta in periods, [0, 1]: PilotCommand(k) acts from t_k + delta.
     pub delay_periods: f64,
-    /// Cycles (Syncs) in a row without an on-time valid command, while enabled, after which the
+    /// Syncs in a row not followed by an on-time valid command, while enabled, after which the
     /// valve goes to pilot 0 and `Fault(CommandWatchdog)`; >= 1.
     pub watchdog_cycles: u32,
     /// Wall-clock time without a valid command while enabled after which the watchdog also

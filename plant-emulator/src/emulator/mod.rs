@@ -17,9 +17,11 @@
 //! - `Disabled` -> `Active` on an on-time command with Enable = 1; it is applied.
 //! - `Active` -> `Hold` for a cycle without an on-time valid command (the previous command is
 //!   held); back to `Active` with the next on-time command.
-//! - `Active`/`Hold` -> `Fault(CommandWatchdog)`, pilot 0, after `watchdog_cycles` cycles in a
-//!   row without an on-time valid command, or `watchdog_timeout_ms` of wall-clock time without
-//!   one (the bench went silent).
+//! - `Active`/`Hold` -> `Fault(CommandWatchdog)`, pilot 0, after `watchdog_cycles` Syncs in a
+//!   row not followed by an on-time valid command, or `watchdog_timeout_ms` of wall-clock time
+//!   without one (the bench went silent). Cycles the bench skipped (no Sync: an overrun of the
+//!   core) hold the command in force without counting towards the cycle watchdog: no command
+//!   was due in them.
 //! - Any command with Enable = 0 (even a late one: disabling is always safe) -> `Disabled`,
 //!   pilot 0 from t_k + delta.
 //! - **Re-enable rule**: `Fault` is left only through `Disabled`: the bench must send at least
@@ -253,6 +255,12 @@ impl Emulator {
         }
         if !self.enabled() {
             return 0.0;
+        }
+        if !own_sync {
+            // no Sync, so no command was due: the bench skipped the cycle (an overrun); a
+            // silent bench is the wall-clock watchdog's case
+            self.state = ValveState::Hold;
+            return self.u_prev_v;
         }
         self.counters.commands_missing += 1;
         self.cycles_without_command = self.cycles_without_command.saturating_add(1);

@@ -179,3 +179,21 @@ fn future_and_duplicate_commands_are_refused() {
     assert_eq!(emu.counters().commands_future, 1);
     assert_eq!(emu.counters().commands_duplicate, 1);
 }
+
+#[test]
+fn skipped_syncs_do_not_trip_the_cycle_watchdog() {
+    let mut cfg = cfg(1.0);
+    cfg.watchdog_cycles = 3;
+    let mut emu = Emulator::new(cfg).unwrap();
+    emu.on_sync(0).unwrap();
+    emu.on_command(&cmd(0, true, 1.0));
+    emu.on_sync(1).unwrap();
+    emu.on_command(&cmd(1, true, 1.0));
+    // the bench skipped cycles 2..9 (an overrun), then goes on
+    emu.on_sync(10).unwrap();
+    assert_eq!(emu.state(), ValveState::Hold);
+    assert_eq!(emu.counters().syncs_skipped, 8);
+    assert_eq!(emu.counters().commands_missing, 0);
+    assert_eq!(emu.on_command(&cmd(10, true, 1.0)), CommandOutcome::OnTime);
+    assert_eq!(emu.state(), ValveState::Active);
+}
