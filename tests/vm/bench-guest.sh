@@ -8,7 +8,8 @@
 # emulator-stats.json, status.json (GET /status at the end: last_result), start.json,
 # bench.toml, plant.toml, exit-status.txt (emulator=N daemon=N, "killed" when a stop timed out).
 # Environment (set by bench.sh): RATE_HZ CASE CONTROLLER DELAY DURATION_S FAULT_DURATION_S
-# FAULT_GAP_MS FOREIGN_ID PLANT_STEP_S PIN_CPUS (0/1) RUNS ("bench fault", "bench" or "fault").
+# FAULT_GAP_MS FOREIGN_ID PLANT_STEP_S PIN_CPUS (0/1) WARMUP_S RUNS (words out of "warmup bench
+# fault", run in that order).
 
 API=127.0.0.1:7878
 IFACE=vcan0
@@ -198,6 +199,10 @@ export NO_COLOR=1 RUST_LOG="${RUST_LOG:-info}"
 echo 0 >/proc/sys/kernel/randomize_va_space
 for r in $RUNS; do
     case "$r" in
+    # a short unchecked run first: qemu translates guest code on its first execution, keyed
+    # by virtual address (hence no ASLR above); the first bench run's first cycles missed
+    # their feedback without it
+    warmup) run_one warmup "${WARMUP_S:-1}" 0 ;;
     bench) run_one bench "$DURATION_S" 0 ;;
     fault) run_one fault "$FAULT_DURATION_S" 1 ;;
     *) fail "unknown run '$r' in RUNS" ;;

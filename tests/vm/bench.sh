@@ -9,7 +9,7 @@
 #
 # Usage: tests/vm/bench.sh [--rate HZ] [--case N] [--controller C] [--delay D] [--duration S]
 #          [--fault-duration S] [--fault-gap-ms MS] [--foreign-id HEX] [--no-fault] [--exact]
-#          [--plant-step S] [--nice N] [--pin-cpus] [--smp N] [--timeout S] [--no-build]
+#          [--plant-step S] [--nice N] [--pin-cpus] [--smp N] [--warmup S] [--timeout S] [--no-build]
 #   defaults: 100 Hz, case 3, C3, delay 1 period, 10 s; fault run 3 s of cangen -g 1 -I 7FF;
 #   one guest CPU (--smp 1: a wake-up across two TCG vCPUs costs ~1 ms on a busy host, which
 #   tripled the feedback round trip; see README); C3 because it is stable at 100 Hz with one
@@ -17,6 +17,9 @@
 #   plant RK4 step 5e-5 s (the emulator's default 5e-6 s is 10x too slow for an emulated vCPU;
 #   the offline simulation of the checks uses the same step); qemu at host niceness -10 (run.sh
 #   --nice: on a busy host the guest's deadlines need the vCPU threads on the CPU; 0 if refused)
+#   --warmup S  an unchecked run of S s first (default 1; 0: none): qemu translates guest code on
+#               its first execution, which cost the first cycles of the first run their feedback
+#               (kept in target/vm/out/bench/warmup/, not checked)
 #   --pin-cpus  core on guest CPU 1, daemon bridge and emulator on CPU 0
 #   --exact     fail on timing too: every cycle run, no late or missed feedback, metrics equal to
 #               the simulation's bit for bit (without it those are reported as NOTE lines)
@@ -28,7 +31,7 @@ set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
 rate=100 case_n=3 controller=C3 delay=1 duration=10 fault_duration=3 fault_gap_ms=1
-foreign_id=7FF plant_step_s=5e-5 nice_n=-10 pin_cpus=0 smp=1 with_fault=1 exact=0 run_timeout=300 build=1
+foreign_id=7FF plant_step_s=5e-5 nice_n=-10 pin_cpus=0 smp=1 warmup_s=1 with_fault=1 exact=0 run_timeout=300 build=1
 while [ $# -gt 0 ]; do
     case "$1" in
         --rate) rate="${2:?}"; shift 2 ;;
@@ -43,6 +46,7 @@ while [ $# -gt 0 ]; do
         --nice) nice_n="${2:?}"; shift 2 ;;
         --pin-cpus) pin_cpus=1; shift ;;
         --smp) smp="${2:?}"; shift 2 ;;
+        --warmup) warmup_s="${2:?}"; shift 2 ;;
         --no-fault) with_fault=0; shift ;;
         --exact) exact=1; shift ;;
         --timeout) run_timeout="${2:?}"; shift 2 ;;
@@ -54,7 +58,7 @@ done
 for v in "$case_n" "$run_timeout" "$fault_gap_ms"; do
     [[ "$v" =~ ^[0-9]+$ ]] || die "expected a whole number, got '$v'"
 done
-for v in "$rate" "$delay" "$duration" "$fault_duration"; do
+for v in "$rate" "$delay" "$duration" "$fault_duration" "$warmup_s"; do
     [[ "$v" =~ ^[0-9]+(\.[0-9]+)?$ ]] || die "expected a number, got '$v'"
 done
 [[ "$plant_step_s" =~ ^[0-9.]+(e-?[0-9]+)?$ ]] || die "--plant-step takes a number of seconds, got '$plant_step_s'"
@@ -95,12 +99,14 @@ t_built="$(now_s)"
 
 runs="bench"
 [ "$with_fault" -eq 0 ] || runs="bench fault"
+guest_runs="$runs"
+awk -v w="$warmup_s" 'BEGIN { exit !(w > 0) }' && guest_runs="warmup $runs"
 out="$VM_WORK/out/bench"
 "$VM_HARNESS_DIR/run.sh" --script "$VM_HARNESS_DIR/bench-guest.sh" --bin "$bin_dir" --out "$out" \
     --timeout "$run_timeout" --nice "$nice_n" --smp "$smp" --env "RATE_HZ=$rate" --env "CASE=$case_n" --env "CONTROLLER=$controller" \
     --env "DELAY=$delay" --env "DURATION_S=$duration" --env "FAULT_DURATION_S=$fault_duration" \
     --env "FAULT_GAP_MS=$fault_gap_ms" --env "FOREIGN_ID=$foreign_id" --env "PLANT_STEP_S=$plant_step_s" --env "PIN_CPUS=$pin_cpus" \
-    --env "RUNS=$runs"
+    --env "WARMUP_S=$warmup_s" --env "RUNS=$guest_runs"
 t_vm="$(now_s)"
 
 # --- host-side checks ----------------------------------------------------------------------------
