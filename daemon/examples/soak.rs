@@ -1,0 +1,216 @@
+//! Soak bench (not a test): runs the three-process bench (plant emulator, daemon, core; CAN over
+//! UDP on loopback) for a long time (default 10 min) at 1 kHz and prints samples expected and
+//! logged, lost and late frames, missed feedback, overruns, and the resident memory (VmRSS) of
+//! each process at the start and the end of the run.
+//!
+//! `cargo build --release --workspace --bins && cargo run --release -p spoolbench-daemon
+//! --example soak -- --duration-s 120`
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Parser;
+use spoolbench_daemon::bench::orchestrate::{loopback_bench, BenchProcesses};
+use spoolbench_daemon::bench::Scenario;
+use spoolbench_daemon::mcap_log::read_run;
+
+#[derive(Debug, Parser)]
+struct Args {
+    /// Run length, s.
+    #[arg(long, default_value_t = 600.0)]
+    duration_s: f64,
+    /// Control rate, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    rate_hz: f64,
+    /// Actuation delay, periods.
+    #[arg(long, default_value_t = 1.0)]
+    delay_periods: f64,
+    #[arg(long, default_value = "C1-pred")]
+    controller: String,
+    #[arg(long, default_value_t = 3)]
+    case: u8,
+    /// Where the run log goes (removed at the end unless --keep).
+    #[arg(long, default_value = "/tmp/spoolbench-soak")]
+    log_dir: PathBuf,
+    /// Keep the MCAP.
+    #[arg(long)]
+    keep: bool,
+    /// Also read the whole MCAP back and count its cycles (slow for long runs).
+    #[arg(long)]
+    verify: bool,
+}
+
+/// VmRSS of `pid`, KiB.
+fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+}
+
+/// Child pids of `pid` (the daemon's core).
+fn children(pid: u32) -> Vec<u32> {
+    let mut out = vec![];
+    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for t in tasks.flatten() {
+            let text = std::fs::read_to_string(t.path().join("children")).unwrap_or_default();
+            out.extend(
+                text.split_whitespace()
+                    .filter_map(|s| s.parse::<u32>().ok()),
+            );
+        }
+    }
+    out
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Rss {
+    daemon_kib: Option<u64>,
+    core_kib: Option<u64>,
+    emulator_kib: Option<u64>,
+}
+
+fn sample(bench: &BenchProcesses) -> Rss {
+    let daemon = bench.daemon_pid();
+    Rss {
+        daemon_kib: daemon.and_then(rss_kib),
+        core_kib: daemon
+            .map(children)
+            .and_then(|c| c.first().copied())
+            .and_then(rss_kib),
+        emulator_kib: bench.emulator_pid().and_then(rss_kib),
+    }
+}
+
+fn show(v: Option<u64>) -> String {
+    v.map_or("?".into(), |k| format!("{:.1} MiB", k as f64 / 1024.0))
+}
+
+fn wait_cycle(bench: &BenchProcesses, cycle: u64, timeout: Duration) -> anyhow::Result<()> {
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline {
+        if bench.api.status()?.cycle.is_some_and(|c| c >= cycle) {
+            return Ok(());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    anyhow::bail!("the run did not reach cycle {cycle}")
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    std::fs::create_dir_all(&args.log_dir)?;
+    let cfg = loopback_bench(&format!("soak-{}", std::process::id()), &args.log_dir)?;
+    let bench = BenchProcesses::start(&cfg, "soak", args.rate_hz, args.delay_periods)?;
+    let sc = Scenario {
+        case: args.case,
+        controller: args.controller.clone(),
+        rate_hz: args.rate_hz,
+        delay_periods: args.delay_periods,
+        duration_s: Some(args.duration_s),
+        name: Some(format!("soak-{}", std::process::id())),
+    };
+    let t0 = Instant::now();
+    let name = bench.api.start(&sc).context("starting the soak run")?;
+    let cycles = (args.duration_s * args.rate_hz).round() as u64;
+    // "start": once the run is in its stride (2 s in, or 10 % of a short run)
+    let warm = ((2.0 * args.rate_hz) as u64).min(cycles / 10);
+    wait_cycle(&bench, warm, Duration::from_secs(30))?;
+    let start = sample(&bench);
+    let end_at = cycles.saturating_sub((args.rate_hz as u64).min(cycles / 10));
+    let mut next_print = Instant::now() + Duration::from_secs(30);
+    loop {
+        let st = bench.api.status()?;
+        if st.cycle.is_some_and(|c| c >= end_at) || st.current.is_none() {
+            break;
+        }
+        if Instant::now() >= next_print {
+            next_print += Duration::from_secs(30);
+            let r = sample(&bench);
+            eprintln!(
+                "soak: cycle {:?}, RSS daemon {} core {} emulator {}",
+                st.cycle,
+                show(r.daemon_kib),
+                show(r.core_kib),
+                show(r.emulator_kib)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let end = sample(&bench);
+    let r = bench
+        .api
+        .wait_result(&name, Duration::from_secs(120))
+        .context("the soak run's result")?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    let mcap_bytes = std::fs::metadata(&r.mcap).map_or(0, |m| m.len());
+    let verified = if args.verify {
+        Some(read_run(&r.mcap)?.cycles.len())
+    } else {
+        None
+    };
+    let emu = bench.stop();
+
+    println!(
+        "soak: {} s at {} Hz, case {} {}, delay {} periods, UDP loopback",
+        args.duration_s, args.rate_hz, args.case, args.controller, args.delay_periods
+    );
+    println!(
+        "  end:                 {} (verdict {})",
+        r.end_reason, r.verdict
+    );
+    println!("  wall time:           {wall_s:.1} s");
+    println!("  samples expected:    {}", r.cycles_expected);
+    println!("  samples logged:      {}", r.cycles_logged);
+    if let Some(n) = verified {
+        println!("  cycles read back:    {n}");
+    }
+    println!("  missed feedback:     {}", r.missed_feedback);
+    println!("  late frames:         {}", r.late_feedback);
+    println!("  lost frames:         {}", r.lost_frames);
+    println!("  rejected frames:     {}", r.rejected_frames);
+    println!("  overruns:            {}", r.overruns);
+    println!("  log records dropped: {}", r.log_records_dropped);
+    println!(
+        "  MCAP size:           {:.1} MiB",
+        mcap_bytes as f64 / (1 << 20) as f64
+    );
+    println!(
+        "  VmRSS daemon:        {} -> {}",
+        show(start.daemon_kib),
+        show(end.daemon_kib)
+    );
+    println!(
+        "  VmRSS core:          {} -> {}",
+        show(start.core_kib),
+        show(end.core_kib)
+    );
+    println!(
+        "  VmRSS emulator:      {} -> {}",
+        show(start.emulator_kib),
+        show(end.emulator_kib)
+    );
+    if let Some(e) = emu {
+        println!(
+            "  emulator: commands late {}, missing {}, watchdog faults {}",
+            e["commands_late"], e["commands_missing"], e["watchdog_faults"]
+        );
+    }
+    if !args.keep {
+        let _ = std::fs::remove_file(&r.mcap);
+        remove_bench_files(&args.log_dir);
+    }
+    Ok(())
+}
+
+/// The soak's side files (configs, stderr logs, emulator counters).
+fn remove_bench_files(dir: &Path) {
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let n = e.file_name();
+        if n.to_string_lossy().starts_with("soak-") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
