@@ -14,7 +14,7 @@ use spoolbench_daemon::mcap_log::{read_run, RunFile};
 
 pub const RATE_HZ: f64 = 1000.0;
 pub const DELAY_PERIODS: f64 = 1.0;
-/// The core's hold limit in these benches (`[core] max_misses`, the default).
+/// The core's hold limit in these benches (`[core] max_misses`, set by [`Bench::new`]).
 pub const MAX_MISSES: u32 = 10;
 
 /// One bench at a time: two would share the two CPUs and disturb each other's timing.
@@ -202,6 +202,8 @@ impl Bench {
         let mut cfg = loopback_bench(&format!("faults-{tag}-{}", std::process::id()), &dir)
             .expect("loopback bench");
         let emu = cfg.emulator.take().expect("loopback bench has an emulator");
+        // the hold limit the matrix is written for, whatever the loopback default is
+        cfg.core.max_misses = MAX_MISSES;
         Self {
             dir,
             cfg,
