@@ -6,6 +6,11 @@
 //! cycle and timing records per cycle, 3 histograms at 10 Hz) with the daemon's default
 //! options (fsync on), records never retried: dropped records, bytes per cycle, and the CPU time
 //! of the writer thread (getrusage: process minus the producing thread), issue 8.
+//!
+//! `-- rtt RUN.mcap`: the round trip seen by the daemon in a run log (`spoolbench run`):
+//! ValveFeedback(k) received -> PilotCommand(k) sent (daemon -> iceoryx2 -> core -> iceoryx2 ->
+//! daemon), Sync(k) sent -> ValveFeedback(k) received (transport + emulator), the core's
+//! wake-up latency and execution time, and the wire time of the frames at 1 Mbit/s.
 
 use std::time::Instant;
 
@@ -346,7 +351,90 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
     let _ = std::fs::remove_file(&path);
 }
 
+/// p50 / p99 / max in us of a set of durations in ns (nearest rank).
+fn quantiles_us(v: &mut [u64]) -> String {
+    if v.is_empty() {
+        return "no samples".into();
+    }
+    v.sort_unstable();
+    let q = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1] as f64 / 1e3;
+    format!(
+        "n={} p50={:.1} us p99={:.1} us p99.9={:.1} us max={:.1} us",
+        v.len(),
+        q(0.5),
+        q(0.99),
+        q(0.999),
+        q(1.0)
+    )
+}
+
+fn rtt(path: &std::path::Path) {
+    use spoolbench_can::{budget, decode_unchecked, CanFrame, CanId, Message};
+    let run = spoolbench_daemon::mcap_log::read_run(path).expect("reading the run log");
+    let mut sync_tx: [Option<u64>; 256] = [None; 256];
+    let mut fb_rx: [Option<u64>; 256] = [None; 256];
+    let (mut bus, mut sw) = (Vec::new(), Vec::new());
+    let mut bits = std::collections::BTreeMap::new();
+    for f in &run.frames {
+        let Ok(id) = CanId::standard(f.id as u16) else {
+            continue;
+        };
+        let Ok(frame) = CanFrame::new_data(id, f.data()) else {
+            continue;
+        };
+        let Ok((msg, _)) = decode_unchecked(&frame) else {
+            continue;
+        };
+        bits.insert(format!("{:?}", msg.kind()), budget::bits_of(&frame));
+        let c = msg.cycle_low() as usize;
+        match (msg, f.direction) {
+            (Message::Sync(_), Direction::Tx) => sync_tx[c] = Some(f.t_monotonic_ns),
+            (Message::ValveFeedback(_), Direction::Rx) => {
+                if let Some(t) = sync_tx[c].take() {
+                    bus.push(f.t_monotonic_ns.saturating_sub(t));
+                }
+                fb_rx[c] = Some(f.t_monotonic_ns);
+            }
+            (Message::PilotCommand(_), Direction::Tx) => {
+                if let Some(t) = fb_rx[c].take() {
+                    sw.push(f.t_monotonic_ns.saturating_sub(t));
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut wake: Vec<u64> = run.timing.iter().map(|t| t.wake_latency_ns).collect();
+    let mut exec: Vec<u64> = run.timing.iter().map(|t| t.exec_ns).collect();
+    println!("rtt {}", path.display());
+    println!(
+        "  ValveFeedback rx -> PilotCommand tx (daemon+iceoryx2+core): {}",
+        quantiles_us(&mut sw)
+    );
+    println!(
+        "  Sync tx -> ValveFeedback rx (transport+emulator):           {}",
+        quantiles_us(&mut bus)
+    );
+    println!(
+        "  core wake-up latency:                                    {}",
+        quantiles_us(&mut wake)
+    );
+    println!(
+        "  core execution (wake to end of work):                    {}",
+        quantiles_us(&mut exec)
+    );
+    for (kind, b) in bits {
+        if let Some(b) = b {
+            println!("  wire time at 1 Mbit/s, worst-case stuffing: {kind} {b} bits = {b} us");
+        }
+    }
+}
+
 fn main() {
+    if let Some(i) = std::env::args().position(|a| a == "rtt") {
+        let path = std::env::args().nth(i + 1).expect("rtt RUN.mcap");
+        rtt(std::path::Path::new(&path));
+        return;
+    }
     // `cargo bench` passes `--bench`; any number on the command line is the run length.
     let seconds = std::env::args()
         .skip(1)

@@ -12,6 +12,14 @@ cargo bench -q -p spoolbench-plant --bench plant -- $CRIT 2>&1 | grep -E 'time:|
 cargo bench -q -p spoolbench-can --bench codec -- $CRIT 2>&1 | grep -E 'time:|^[A-Za-z0-9_/-]+$' >"$OUT/criterion-codec.txt"
 scripts/bench/instructions.sh 20000 >"$OUT/instructions.md"
 scripts/bench/latency_vs_cyclictest.sh 3 6 >"$OUT/latency.md"
+cargo build --release -q -p spoolbench-daemon -p spoolbench-plant -p spoolbench-core --bins
 cargo bench -q -p spoolbench-daemon --bench mcap_log -- paced 20 2>&1 | grep '^paced' >"$OUT/mcap-paced.txt"
+# round trip on the UDP-loopback bench (daemon + core + emulator), from the run logs
+RUNS=$(mktemp -d)
+for rate in 1000 10000; do
+  target/release/spoolbench run --rate "$rate" --duration 10 --log-dir "$RUNS" --name "rtt$rate" >/dev/null 2>"$OUT/run-$rate.txt" || true
+  cargo bench -q -p spoolbench-daemon --bench mcap_log -- rtt "$RUNS/rtt$rate.mcap" >"$OUT/rtt-$rate.txt" 2>&1 || true
+done
+rm -rf "$RUNS"
 scripts/bench/sim_speed.sh 1 3 >"$OUT/sim_speed.md"
 echo "results in $OUT"
