@@ -84,7 +84,7 @@ if [ "$build" -eq 1 ]; then
     (
         cd "$REPO_ROOT"
         RUSTFLAGS="-C target-feature=+crt-static" CARGO_PROFILE_RELEASE_DEBUG=0 CARGO_TARGET_DIR="$cargo_dir" \
-            timeout 1500 cargo build --release --locked --target x86_64-unknown-linux-gnu -q \
+            timeout --foreground 1500 cargo build --release --locked --target x86_64-unknown-linux-gnu -q \
             -p spoolbench-daemon -p spoolbench-core -p spoolbench-plant --bins
     ) || die "building the static bench binaries failed"
 fi

@@ -38,7 +38,7 @@ HOST_TOOLS=(chrt taskset)
 
 mkdir -p "$VM_WORK/cache" "$VM_WORK/kernel" "$VM_WORK/image"
 exec 9>"$VM_WORK/.build.lock"
-timeout 600 flock 9 || die "could not lock $VM_WORK/.build.lock within 600 s (another build stuck?)"
+timeout --foreground 600 flock 9 || die "could not lock $VM_WORK/.build.lock within 600 s (another build stuck?)"
 
 # --- kernel package -----------------------------------------------------------------------------
 if [ -n "${SPOOLBENCH_VM_KERNEL_DEB:-}" ]; then
@@ -46,15 +46,15 @@ if [ -n "${SPOOLBENCH_VM_KERNEL_DEB:-}" ]; then
     [ -f "$kdeb" ] || die "SPOOLBENCH_VM_KERNEL_DEB='$kdeb' does not exist"
 else
     # The meta package points at the current ABI package; its version is whatever apt has now.
-    kpkg="$(timeout 60 apt-cache depends linux-image-amd64 2>/dev/null |
+    kpkg="$(timeout --foreground 60 apt-cache depends linux-image-amd64 2>/dev/null |
         awk '/Depends: linux-image-[0-9]/ { print $2; exit }')"
     [ -n "$kpkg" ] || die "apt-cache cannot resolve linux-image-amd64 (run 'apt-get update' first)"
-    kver="$(timeout 60 apt-cache policy "$kpkg" | awk '/Candidate:/ { print $2; exit }')"
+    kver="$(timeout --foreground 60 apt-cache policy "$kpkg" | awk '/Candidate:/ { print $2; exit }')"
     if [ -z "$kver" ] || [ "$kver" = "(none)" ]; then die "apt has no candidate version for $kpkg"; fi
     kdeb="$(ls "$VM_WORK/cache/${kpkg}_${kver//:/%3a}_"*.deb 2>/dev/null | head -n1 || true)"
     if [ -z "$kdeb" ]; then
         log "downloading $kpkg=$kver"
-        (cd "$VM_WORK/cache" && timeout 600 apt-get download -q "$kpkg=$kver" 2>&1 |
+        (cd "$VM_WORK/cache" && timeout --foreground 600 apt-get download -q "$kpkg=$kver" 2>&1 |
             grep -v 'Download is performed unsandboxed' >&2) ||
             die "apt-get download $kpkg=$kver failed"
         kdeb="$(ls "$VM_WORK/cache/${kpkg}_${kver//:/%3a}_"*.deb 2>/dev/null | head -n1 || true)"
@@ -67,7 +67,7 @@ if [ ! -e "$kroot/.extracted" ]; then
     log "extracting $(basename "$kdeb")"
     rm -rf "$kroot" "$kroot.tmp"
     mkdir -p "$kroot.tmp"
-    timeout 300 dpkg-deb -x "$kdeb" "$kroot.tmp" || die "dpkg-deb -x $kdeb failed"
+    timeout --foreground 300 dpkg-deb -x "$kdeb" "$kroot.tmp" || die "dpkg-deb -x $kdeb failed"
     # Newer Debian kernels ship modules under usr/lib; depmod/modprobe -d look under lib/.
     if [ ! -d "$kroot.tmp/lib/modules" ] && [ -d "$kroot.tmp/usr/lib/modules" ]; then
         ln -s usr/lib "$kroot.tmp/lib"
@@ -80,7 +80,7 @@ kuname="$(ls "$kroot/lib/modules" | head -n1)"
 vmlinuz="$kroot/boot/vmlinuz-$kuname"
 [ -f "$vmlinuz" ] || die "no boot/vmlinuz-$kuname in $kdeb"
 [ -f "$kroot/lib/modules/$kuname/modules.dep" ] ||
-    timeout 120 depmod -b "$kroot" "$kuname" || die "depmod -b $kroot $kuname failed"
+    timeout --foreground 120 depmod -b "$kroot" "$kuname" || die "depmod -b $kroot $kuname failed"
 
 # --- cache key: everything that goes into the image ----------------------------------------------
 host_pkgs="$(dpkg-query -W -f='${Package}=${Version} ' busybox-static can-utils util-linux 2>/dev/null || true)"
@@ -106,7 +106,7 @@ if [ ! -e "$image/.done" ]; then
     : >"$root/lib/modules/spoolbench/load-order"
     declare -A seen=()
     for m in "${GUEST_MODULES[@]}"; do
-        deps="$(timeout 60 modprobe -d "$kroot" -S "$kuname" --show-depends "$m" 2>&1)" ||
+        deps="$(timeout --foreground 60 modprobe -d "$kroot" -S "$kuname" --show-depends "$m" 2>&1)" ||
             die "module '$m' not found in $kname: $deps"
         while read -r verb path _; do
             [ "$verb" = insmod ] || continue
@@ -147,8 +147,8 @@ if [ ! -e "$image/.done" ]; then
     echo "$kname" >"$root/etc/spoolbench-vm-kernel"
 
     (cd "$root" && find . -print0 | LC_ALL=C sort -z |
-        timeout 120 cpio --null -o -H newc --owner=0:0 --quiet) |
-        timeout 120 zstd -q -10 >"$image.tmp/base.cpio.zst" || die "packing the initramfs failed"
+        timeout --foreground 120 cpio --null -o -H newc --owner=0:0 --quiet) |
+        timeout --foreground 120 zstd -q -10 >"$image.tmp/base.cpio.zst" || die "packing the initramfs failed"
     cp "$vmlinuz" "$image.tmp/vmlinuz"
     {
         echo "kernel_package=$kname"

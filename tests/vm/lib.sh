@@ -14,6 +14,9 @@ VM_WORK="${SPOOLBENCH_VM_WORK:-$REPO_ROOT/target/vm}"
 # shellcheck disable=SC2034
 VM_DEFAULT_KERNEL_ARGS="${SPOOLBENCH_VM_KERNEL_ARGS:-tsc=reliable}"
 
+# Host-side `timeout`s are `--foreground`: a plain `timeout` puts its command in a process group
+# of its own, where the kill of an outer limit (ci.sh's stage timeout) never reaches it (seen: a
+# cargo build outliving a timed-out CI stage).
 log() { printf '[vm %(%H:%M:%S)T] %s\n' -1 "$*" >&2; }
 die() {
     printf '[vm] ERROR: %s\n' "$*" >&2
@@ -40,7 +43,7 @@ make_initrd() {
     [ -f "$base" ] || die "make_initrd: no base initramfs $base"
     {
         (cd "$stage" && find . -print0 | LC_ALL=C sort -z |
-            timeout 300 cpio --null -o -H newc --owner=0:0 --quiet) || die "cpio of $stage failed"
+            timeout --foreground 300 cpio --null -o -H newc --owner=0:0 --quiet) || die "cpio of $stage failed"
         cat "$base"
     } >"$out.tmp"
     mv "$out.tmp" "$out"

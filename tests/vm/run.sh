@@ -111,7 +111,7 @@ boot_vm() {
     # is emulated; the guest powers off itself, -no-reboot turns a guest panic (panic=-1) into an exit.
     # nice: under TCG every guest thread is a share of qemu's vCPU threads; on a host busy with
     # other work a real-time guest only keeps its deadlines if those threads get the CPU.
-    nice -n "$nice_n" timeout --kill-after=10 "$run_timeout" qemu-system-x86_64 \
+    nice -n "$nice_n" timeout --foreground --kill-after=10 "$run_timeout" qemu-system-x86_64 \
         -accel tcg -cpu max -smp "$smp" -m "$mem" \
         -nodefaults -no-reboot -display none -monitor none \
         -serial "file:$console" \

@@ -36,7 +36,7 @@ if [ "$with_probe" -eq 1 ]; then
         cd "$VM_HARNESS_DIR/probe"
         # --target keeps RUSTFLAGS (static linking) away from build scripts and proc macros.
         RUSTFLAGS="-C target-feature=+crt-static" CARGO_TARGET_DIR="$VM_WORK/cargo" \
-            timeout 1200 cargo build --release --locked --target x86_64-unknown-linux-gnu -q
+            timeout --foreground 1200 cargo build --release --locked --target x86_64-unknown-linux-gnu -q
     ) || die "building tests/vm/probe failed"
     install -m 0755 "$VM_WORK/cargo/x86_64-unknown-linux-gnu/release/spoolbench-vm-probe" "$bin_dir/"
 fi
