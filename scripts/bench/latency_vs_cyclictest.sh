@@ -11,7 +11,7 @@
 # 0 for the whole script, since cyclictest sets it for itself by default and our loop does not.
 # Load: `stress-ng --cpu <ncpu>` (SCHED_OTHER, every CPU), bounded by its --timeout.
 #
-# Usage: scripts/bench/latency_vs_cyclictest.sh [CHUNK_S=5] [CHUNKS=2] [CPU=1] [PRIO=80]
+# Usage: [SKIP_BUILD=1] scripts/bench/latency_vs_cyclictest.sh [CHUNK_S=5] [CHUNKS=2] [CPU=1] [PRIO=80]
 # Needs root (SCHED_FIFO, mlockall), cyclictest (apt rt-tests), stress-ng, python3.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -23,7 +23,7 @@ NCPU=$(nproc)
 MAIN_CPU=$(( (CPU + 1) % NCPU ))
 command -v cyclictest >/dev/null || { echo "cyclictest missing: apt-get install -y rt-tests" >&2; exit 1; }
 command -v stress-ng >/dev/null || { echo "stress-ng missing: apt-get install -y stress-ng" >&2; exit 1; }
-cargo build --release -q -p spoolbench-core --example latency_raw
+[[ ${SKIP_BUILD:-0} == 1 ]] || cargo build --release -q -p spoolbench-core --example latency_raw
 OURS=target/release/examples/latency_raw
 TMP=$(mktemp -d)
 STRESS_PID=""
