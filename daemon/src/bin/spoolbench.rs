@@ -26,7 +26,7 @@ enum Command {
     Test(cli::test::Args),
     /// Run one scenario on the bench (emulator, daemon, core) and print the sim-shaped JSON row.
     Run(cli::run::Args),
-    /// The one command: emulator + daemon + core, case 3 with C1, C2, C3, C1-pred, bench beside offline.
+    /// The one command: emulator + daemon + core, case 3 with every controller, bench beside offline.
     Demo(cli::demo::Args),
 }
 

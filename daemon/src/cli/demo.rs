@@ -1,6 +1,6 @@
 //! `spoolbench demo`: the README's one command. Starts the plant emulator, the daemon and (per
 //! run) the core as separate processes on the best transport present (vcan0 if it exists, else
-//! UDP on loopback), runs case 3 with C1, C2, C3 and C1-pred, and prints the bench's numbers
+//! UDP on loopback), runs case 3 with C1, C2, C3 and the variants C1-pred and C1-qs, and prints the bench's numbers
 //! beside the offline simulation's for the same case, rate and delay, with the MCAP paths.
 
 use std::path::{Path, PathBuf};
@@ -16,19 +16,14 @@ use crate::bench::config::EmulatorSettings;
 use crate::bench::orchestrate::{check_bus_load, loopback_bench, BenchProcesses};
 use crate::bench::{RunResult, Scenario};
 
-/// The controllers the demo runs, in order.
-pub const DEMO_CONTROLLERS: [ControllerKind; 4] = [
-    ControllerKind::C1,
-    ControllerKind::C2,
-    ControllerKind::C3,
-    ControllerKind::C1Pred,
-];
+/// The controllers the demo runs, in order: the paper's three, then our variants.
+pub const DEMO_CONTROLLERS: [ControllerKind; 5] = ControllerKind::ALL;
 
 /// Arguments of `spoolbench demo`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Control rate, Hz. 2 kHz with one period of delay: the offline study finds all four
-    /// controllers stable on case 3 there (`spoolbench sim --case 3 --rate 2000 --delay 1`).
+    /// Control rate, Hz. 2 kHz with one period of delay: the offline study finds every
+    /// controller stable on case 3 there (`spoolbench sim --case 3 --rate 2000 --delay 1`).
     #[arg(long, default_value_t = 2000.0)]
     pub rate: f64,
     /// Actuation delay, periods.
