@@ -193,6 +193,8 @@ EOF
 trap 'rc=$?; [ "$rc" -eq 0 ] || { mkdir -p /out/tmp-runs; cp /tmp/runs/*.mcap /out/tmp-runs/ 2>/dev/null; cp -r /tmp/bench-out/. /out/ 2>/dev/null; true; }' EXIT
 
 export NO_COLOR=1 RUST_LOG="${RUST_LOG:-info}"
+# shared libraries of a dynamically linked build (bench.sh --dynamic)
+[ ! -d "$VM_BIN/lib" ] || export LD_LIBRARY_PATH="$VM_BIN/lib"
 # No ASLR in this throw-away VM: qemu keys its translated code by virtual address, so with the
 # binaries at the same addresses a later run reuses what an earlier one translated (seen: the
 # fault run's cycle 0 got its feedback in time only like this; one sample on a busy host).

@@ -10,6 +10,7 @@
 # Usage: tests/vm/bench.sh [--rate HZ] [--case N] [--controller C] [--delay D] [--duration S]
 #          [--fault-duration S] [--fault-gap-ms MS] [--foreign-id HEX] [--no-fault] [--exact]
 #          [--plant-step S] [--nice N] [--pin-cpus] [--smp N] [--warmup S] [--timeout S] [--no-build]
+#          [--dynamic]
 #   defaults: 100 Hz, case 3, C3, delay 1 period, 10 s; fault run 3 s of cangen -g 1 -I 7FF;
 #   one guest CPU (--smp 1: a wake-up across two TCG vCPUs costs ~1 ms on a busy host, which
 #   tripled the feedback round trip; see README); C3 because it is stable at 100 Hz with one
@@ -23,7 +24,10 @@
 #   --pin-cpus  core on guest CPU 1, daemon bridge and emulator on CPU 0
 #   --exact     fail on timing too: every cycle run, no late or missed feedback, metrics equal to
 #               the simulation's bit for bit (without it those are reported as NOTE lines)
-#   --no-build  use the binaries already in target/vm/cargo (no cargo call)
+#   --no-build  use the binaries already built (no cargo call)
+#   --dynamic   the ordinary release build in target/release instead of the static one (shares
+#               every dependency with `cargo build --release`; a cold static build alone took
+#               more than 9.5 min here), debug-stripped, with libgcc_s/libm for the guest
 # Output: target/vm/out/bench/ (bench/ and fault/ run dirs, checks-*.txt/json, summary.txt)
 # Exit status: 0 all checks passed; 1 a check failed; run.sh's statuses (124 timeout, 125 no
 # boot, 4 harness error) for the VM part.
@@ -31,7 +35,7 @@ set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
 rate=100 case_n=3 controller=C3 delay=1 duration=10 fault_duration=3 fault_gap_ms=1
-foreign_id=7FF plant_step_s=5e-5 nice_n=-10 pin_cpus=0 smp=1 warmup_s=1 with_fault=1 exact=0 run_timeout=300 build=1
+foreign_id=7FF plant_step_s=5e-5 nice_n=-10 pin_cpus=0 smp=1 warmup_s=1 dynamic=0 with_fault=1 exact=0 run_timeout=300 build=1
 while [ $# -gt 0 ]; do
     case "$1" in
         --rate) rate="${2:?}"; shift 2 ;;
@@ -51,6 +55,7 @@ while [ $# -gt 0 ]; do
         --exact) exact=1; shift ;;
         --timeout) run_timeout="${2:?}"; shift 2 ;;
         --no-build) build=0; shift ;;
+        --dynamic) dynamic=1; shift ;;
         -h | --help) sed -n '2,/^set /{/^set /d;p}' "$0"; exit 0 ;;
         *) die "unknown argument '$1' (see --help)" ;;
     esac
@@ -76,7 +81,20 @@ t_start="$(now_s)"
 cargo_dir="$VM_WORK/cargo"
 rel="$cargo_dir/x86_64-unknown-linux-gnu/release"
 bins=(spoolbench-daemon spoolbench-core spoolbench-plant-emulator)
-if [ "$build" -eq 1 ]; then
+if [ "$dynamic" -eq 1 ]; then
+    # The ordinary release build (target/release, shared with `cargo build --release`): no
+    # second copy of every dependency. The guest gets debug-stripped copies and the shared
+    # libraries ldd names that its base image lacks (it has libc and the loader).
+    cargo_dir="${CARGO_TARGET_DIR:-$REPO_ROOT/target}"
+    rel="$cargo_dir/release"
+    if [ "$build" -eq 1 ]; then
+        need_cmd cargo
+        log "building the bench binaries (release, dynamically linked, target dir $cargo_dir)"
+        (cd "$REPO_ROOT" && CARGO_TARGET_DIR="$cargo_dir" timeout --foreground 1500 cargo build --release --locked -q \
+            -p spoolbench-daemon -p spoolbench-core -p spoolbench-plant --bins) ||
+            die "building the bench binaries failed"
+    fi
+elif [ "$build" -eq 1 ]; then
     need_cmd cargo
     log "building the bench binaries static (target dir $cargo_dir)"
     # --target keeps RUSTFLAGS (static linking) away from build scripts and proc macros; no
@@ -94,7 +112,18 @@ done
 bin_dir="$VM_WORK/bin/bench"
 rm -rf "$bin_dir"
 mkdir -p "$bin_dir"
-for b in "${bins[@]}"; do ln -s "$rel/$b" "$bin_dir/$b"; done
+if [ "$dynamic" -eq 1 ]; then
+    need_cmd objcopy ldd
+    mkdir -p "$bin_dir/lib"
+    for b in "${bins[@]}"; do
+        objcopy --strip-debug "$rel/$b" "$bin_dir/$b" || die "objcopy --strip-debug $rel/$b failed"
+        while read -r lib; do
+            case "$(basename "$lib")" in libc.so.* | ld-linux*) ;; *) cp -L "$lib" "$bin_dir/lib/" ;; esac
+        done < <(ldd "$rel/$b" | awk '$2 == "=>" && $3 ~ /^\// { print $3 }')
+    done
+else
+    for b in "${bins[@]}"; do ln -s "$rel/$b" "$bin_dir/$b"; done
+fi
 t_built="$(now_s)"
 
 runs="bench"

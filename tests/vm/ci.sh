@@ -4,11 +4,14 @@
 # whole bench on vcan0 (tests/vm/bench.sh: static build, plain run + foreign-flood run, host
 # checks), inside one overall time limit.
 #
-# Usage: tests/vm/ci.sh [--with-selftest] [--with-probe] [--no-bench] [--bench-arg ARG]...
+# Usage: tests/vm/ci.sh [--with-selftest] [--with-probe] [--no-bench] [--static] [--bench-arg ARG]...
 #   --with-selftest  also the harness self-test (~1.5 min)
 #   --with-probe     also the smoke test's static probe (its own cold build: ~2.5 min); the bench
 #                    covers SocketCAN + tokio and iceoryx2 in the guest, so CI leaves it out
 #   --no-bench       image and smoke only
+#   --static         the bench's static build (bench.sh's default) instead of --dynamic, the
+#                    ordinary release build that the test stage before this one has warmed: a
+#                    cold static build alone took more than 9.5 min on the 2-core dev host
 #   --bench-arg ARG  passed on to bench.sh (repeatable), e.g. --bench-arg --rate --bench-arg 200
 #   (--skip-selftest and --no-probe, the former opt-outs, are accepted and are the default now)
 #   environment: SPOOLBENCH_VM_CI_LIMIT_S (default 600: the whole stage, cold static build
@@ -16,7 +19,7 @@
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-run_selftest=0 run_bench=1 with_probe=0
+run_selftest=0 run_bench=1 with_probe=0 static=0
 smoke_args=() bench_args=()
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -25,11 +28,13 @@ while [ $# -gt 0 ]; do
         --skip-selftest) run_selftest=0; shift ;;
         --no-probe) with_probe=0; shift ;;
         --no-bench) run_bench=0; shift ;;
+        --static) static=1; shift ;;
         --bench-arg) bench_args+=("${2:?--bench-arg needs a value}"); shift 2 ;;
         *) die "unknown argument '$1' (see the header of $0)" ;;
     esac
 done
 [ "$with_probe" -eq 1 ] || smoke_args+=(--no-probe)
+[ "$static" -eq 1 ] || bench_args=(--dynamic ${bench_args[@]+"${bench_args[@]}"})
 limit_s="${SPOOLBENCH_VM_CI_LIMIT_S:-600}"
 t0="$(now_s)"
 deadline=$(($(date +%s) + limit_s))
