@@ -11,7 +11,7 @@ cargo bench -q -p spoolbench-core --bench controllers -- $CRIT 2>&1 | grep -E 't
 cargo bench -q -p spoolbench-plant --bench plant -- $CRIT 2>&1 | grep -E 'time:|^[A-Za-z0-9_/-]+$' >"$OUT/criterion-plant.txt"
 cargo bench -q -p spoolbench-can --bench codec -- $CRIT 2>&1 | grep -E 'time:|^[A-Za-z0-9_/-]+$' >"$OUT/criterion-codec.txt"
 scripts/bench/instructions.sh 20000 >"$OUT/instructions.md"
-scripts/bench/latency_vs_cyclictest.sh 3 6 >"$OUT/latency.md"
+scripts/bench/latency_vs_cyclictest.sh 1 18 >"$OUT/latency.md"
 cargo build --release -q -p spoolbench-daemon -p spoolbench-plant -p spoolbench-core --bins
 cargo bench -q -p spoolbench-daemon --bench mcap_log -- paced 20 2>&1 | grep '^paced' >"$OUT/mcap-paced.txt"
 # round trip on the UDP-loopback bench (daemon + core + emulator), from the run logs
