@@ -88,26 +88,35 @@ def die(msg: str) -> None:
     sys.exit(2)
 
 
-def read_candump(path: Path) -> list[Frame]:
-    """The capture, parsed by cantools' own candump log reader; any unparsable line is an error."""
+CANDUMP_TIME = re.compile(r"^\((\d+)\.(\d{6})\)")
+
+
+def read_candump(path: Path) -> tuple[list[Frame], list[int]]:
+    """The capture, parsed by cantools' own candump log reader (any unparsable line is an
+    error), and each frame's kernel receive time, us since the epoch (from the line itself:
+    cantools turns it into a datetime)."""
     frames = []
+    times_us = []
     with path.open() as f:
         for n, (line, parsed) in enumerate(cantools.logreader.Parser(f).iterlines(keep_unknowns=True), 1):
-            if parsed is None:
+            m = CANDUMP_TIME.match(line)
+            if parsed is None or m is None:
                 die(f"{path}:{n}: cantools cannot parse the candump line {line.strip()!r}")
             frames.append(Frame(parsed.frame_id, bytes(parsed.data)))
-    return frames
+            times_us.append(int(m.group(1)) * 1_000_000 + int(m.group(2)))
+    return frames, times_us
 
 
 @dataclass
 class McapRun:
     frames: list[tuple[int, Frame]]  # (direction 0 rx / 1 tx, frame), in logging order
+    stamps_ns: list[int]  # each frame's log stamp, ns since the epoch
     control: list[object]  # decoded ControlCycle messages by cycle
     metadata: dict[str, dict[str, str]]
 
 
 def read_mcap(path: Path) -> McapRun:
-    frames: list[tuple[int, int, Frame]] = []
+    frames: list[tuple[int, int, Frame, int]] = []
     control = []
     metadata: dict[str, dict[str, str]] = {}
     with path.open("rb") as f:
@@ -118,7 +127,8 @@ def read_mcap(path: Path) -> McapRun:
             if channel.topic == "/can/frames":
                 if msg.error_frame or msg.rtr or msg.fd or msg.extended:
                     die(f"{path}: /can/frames message {message.sequence} is not a classic 11-bit data frame")
-                frames.append((message.sequence, msg.direction, Frame(msg.id, bytes(msg.data))))
+                frames.append((message.sequence, msg.direction, Frame(msg.id, bytes(msg.data)),
+                               msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec))
             else:
                 control.append(msg)
         for m in reader.iter_metadata():
@@ -127,7 +137,7 @@ def read_mcap(path: Path) -> McapRun:
     # the daemon's processing order (log_time of a tx frame is taken after send() returned).
     frames.sort(key=lambda t: t[0])
     control.sort(key=lambda c: c.cycle)
-    return McapRun([(d, fr) for _, d, fr in frames], control, metadata)
+    return McapRun([(d, fr) for _, d, fr, _ in frames], [t for *_, t in frames], control, metadata)
 
 
 def find_block(haystack: list[Frame], needle: list[Frame]) -> int | None:
@@ -233,6 +243,23 @@ def check_frames(c: Checks, dump: list[Frame], run: McapRun) -> list[int] | None
         "per identifier the order is exact"
     )
     return positions  # type: ignore[return-value]
+
+
+def check_times(c: Checks, dump_times_us: list[int], run: McapRun, positions: list[int], strict: bool) -> None:
+    """A received frame's MCAP stamp is the kernel's receive time that candump also logs (the
+    same skb timestamp on vcan), mapped through the run's clock anchor; a sent frame's is taken
+    after send() returned, so it can only be later than the capture's."""
+    rx = [(run.stamps_ns[j] // 1000) - dump_times_us[p] for j, ((d, _), p) in enumerate(zip(run.frames, positions)) if d == 0]
+    tx = [(run.stamps_ns[j] // 1000) - dump_times_us[p] for j, ((d, _), p) in enumerate(zip(run.frames, positions)) if d == 1]
+    if rx:
+        worst = max(rx, key=abs)
+        c.facts["rx_stamp_minus_capture_us"] = {"max_abs": abs(worst), "median": sorted(rx)[len(rx) // 2]}
+        c.timing(abs(worst) <= 100, f"the MCAP's receive stamps are the capture's kernel times: {len(rx)} frames, "
+                 f"largest difference {worst} us (limit 100 us; both are the same skb timestamp)", strict)
+    if tx:
+        c.facts["tx_stamp_minus_capture_us"] = {"min": min(tx), "median": sorted(tx)[len(tx) // 2], "max": max(tx)}
+        c.ok(min(tx) >= -100, f"the MCAP's send stamps are not before the frames reached the bus: {len(tx)} frames, "
+             f"stamp - capture time min {min(tx)} us, median {sorted(tx)[len(tx) // 2]} us, max {max(tx)} us")
 
 
 def unwrap_cycle(last_sync: int, low: int) -> int:
@@ -460,12 +487,14 @@ def main() -> int:
     for k in ("late_feedback", "missed_feedback", "overruns", "safe_commands", "foreign_frames", "verdict"):
         c.facts[k] = result.get(k)
 
-    dump = read_candump(d / "candump.log")
+    dump, dump_times_us = read_candump(d / "candump.log")
     run = read_mcap(d / "run.mcap")
     db = cantools.database.load_file(str(args.dbc), strict=True)
 
     # 2. frames, 3. decoding, 4. metrics
     positions = check_frames(c, dump, run)
+    if positions is not None:
+        check_times(c, dump_times_us, run, positions, args.exact)
     check_decoding(c, db, dump, run, args.foreign_id if args.fault else None, positions, result)
     check_metrics(c, args.spoolbench, d / "run.mcap", run, result, args.exact)
 
