@@ -40,10 +40,9 @@ fn main() -> Result<(), String> {
     if !(args.rate.is_finite() && args.rate > 0.0) {
         return Err(format!("--rate {}: not a positive rate", args.rate));
     }
+    // Reserved before `apply_rt`: its mlockall(MCL_CURRENT) makes these pages resident, so no
+    // page fault lands inside the loop.
     let mut latencies_ns: Vec<u64> = Vec::with_capacity(args.cycles as usize);
-    // Touch the buffer before mlockall so that no page fault lands inside the loop.
-    latencies_ns.resize(args.cycles as usize, 0);
-    latencies_ns.clear();
     let report = rt::apply_rt(&RtConfig {
         fifo_priority: (args.priority != 0).then_some(args.priority),
         cpu: args.cpu,
