@@ -14,6 +14,9 @@ use spoolbench_can::codec::{DecodeError, Decoder, Encoder, Message};
 use spoolbench_can::transport::CounterSnapshot;
 use spoolbench_can::{AnyTransport, CanFrame, CanTransport, Received};
 use spoolbench_plant::emulator::{CommandOutcome, Emulator, EmulatorConfig, EmulatorCounters};
+use spoolbench_plant::faults::{
+    crash_now, FaultPlan, FaultStats, FaultyTransport, ValveFaultStats, ValveFaults,
+};
 use tokio::signal::unix::{signal, SignalKind};
 use tokio::time::Instant;
 
@@ -36,6 +39,9 @@ struct Args {
     /// Override the config's actuation delay, periods.
     #[arg(long)]
     delay: Option<f64>,
+    /// Fault plan (TOML, the fields of `[faults]`), replacing the config's `[faults]`.
+    #[arg(long)]
+    faults: Option<PathBuf>,
     /// Write the exit counters to this file instead of stdout.
     #[arg(long)]
     stats: Option<PathBuf>,
@@ -71,6 +77,8 @@ struct ExitStats<'a> {
     transport_sequence_gaps: u64,
     transport_decode_failures: u64,
     transport_foreign: u64,
+    faults: FaultStats,
+    valve_faults: ValveFaultStats,
 }
 
 fn init_logging(format: LogFormat) {
@@ -134,6 +142,11 @@ fn load_config(args: &Args) -> anyhow::Result<EmulatorConfig> {
     if let Some(d) = args.delay {
         cfg.delay_periods = d;
     }
+    if let Some(path) = &args.faults {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("--faults {}", path.display()))?;
+        cfg.faults = FaultPlan::parse(&text, path)?;
+    }
     cfg.validate(&origin)?;
     Ok(cfg)
 }
@@ -141,7 +154,8 @@ fn load_config(args: &Args) -> anyhow::Result<EmulatorConfig> {
 /// The process: the emulator plus its transport, encoder and decoder.
 struct Valve {
     emu: Emulator,
-    transport: AnyTransport,
+    transport: FaultyTransport<AnyTransport>,
+    valve_faults: ValveFaults,
     encoder: Encoder,
     decoder: Decoder,
     last_valid_command: Instant,
@@ -183,7 +197,14 @@ impl Valve {
         match msg {
             Message::Sync(s) => match self.emu.on_sync(s.cycle) {
                 Ok(reply) => {
-                    self.send(Message::ValveFeedback(reply.feedback)).await;
+                    if let Some(c) = self.valve_faults.crash_due(u64::from(s.cycle)) {
+                        tracing::error!("fault plan: crash ({:?}) at Sync({})", c.mode, s.cycle);
+                        crash_now(c.mode);
+                    }
+                    let mut feedback = reply.feedback;
+                    self.valve_faults
+                        .apply_feedback(u64::from(s.cycle), &mut feedback);
+                    self.send(Message::ValveFeedback(feedback)).await;
                     self.send(Message::ValvePressures(reply.pressures)).await;
                 }
                 Err(e) => tracing::error!("plant refused cycle {}: {e}", s.cycle),
@@ -212,14 +233,21 @@ impl Valve {
     }
 }
 
-async fn serve(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<(Emulator, CounterSnapshot)> {
+async fn serve(
+    args: &Args,
+    cfg: EmulatorConfig,
+) -> anyhow::Result<(Emulator, CounterSnapshot, FaultStats, ValveFaultStats)> {
     let transport = AnyTransport::open(&args.transport)
         .await
         .with_context(|| format!("--transport {}", args.transport))?;
     let counters = transport.counters();
+    if !cfg.faults.is_empty() {
+        tracing::warn!("fault plan active: {:?}", cfg.faults);
+    }
     let mut valve = Valve {
         emu: Emulator::new(cfg)?,
-        transport,
+        transport: FaultyTransport::new(transport, cfg.faults),
+        valve_faults: ValveFaults::new(cfg.faults),
         encoder: Encoder::new(),
         decoder: Decoder::new(),
         last_valid_command: Instant::now(),
@@ -271,7 +299,13 @@ async fn serve(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<(Emulator, Co
             }
         }
     }
-    Ok((valve.emu, counters.snapshot()))
+    let faults = valve.transport.stats();
+    Ok((
+        valve.emu,
+        counters.snapshot(),
+        faults,
+        valve.valve_faults.stats(),
+    ))
 }
 
 fn main() -> ExitCode {
@@ -301,7 +335,7 @@ fn main() -> ExitCode {
             .enable_all()
             .build()
             .context("tokio runtime")?;
-        let (emu, t) = rt.block_on(serve(&args, cfg))?;
+        let (emu, t, faults, valve_faults) = rt.block_on(serve(&args, cfg))?;
         let stats = ExitStats {
             transport: &args.transport,
             rate_hz: cfg.rate_hz,
@@ -314,6 +348,8 @@ fn main() -> ExitCode {
             transport_sequence_gaps: t.rx_sequence_gaps,
             transport_decode_failures: t.decode_failures,
             transport_foreign: t.rx_foreign,
+            faults,
+            valve_faults,
         };
         let json = serde_json::to_string_pretty(&stats)?;
         match &args.stats {

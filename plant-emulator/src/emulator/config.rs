@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::faults::{FaultPlan, FaultPlanError};
 use crate::plant::{PlantConfig, PlantError, ValvePlant};
 
 /// Everything the emulator process needs besides its transport, loadable from `plant.toml`.
@@ -31,6 +32,8 @@ pub struct EmulatorConfig {
     pub oil_temperature_c: f64,
     /// The true plant: parameters, disturbances, sensor noise, initial offset, RK4 step.
     pub plant: PlantConfig,
+    /// Faults to inject (`[faults]`, see `crate::faults`); none by default.
+    pub faults: FaultPlan,
 }
 
 impl Default for EmulatorConfig {
@@ -45,6 +48,7 @@ impl Default for EmulatorConfig {
             status_interval_ms: 100,
             oil_temperature_c: 45.0,
             plant: PlantConfig::default(),
+            faults: FaultPlan::default(),
         }
     }
 }
@@ -67,6 +71,12 @@ pub enum ConfigError {
         field: &'static str,
         value: f64,
         need: &'static str,
+    },
+    #[error("emulator config {path}: {source}")]
+    Faults {
+        path: PathBuf,
+        #[source]
+        source: FaultPlanError,
     },
     #[error("emulator config {path}: plant: {source}")]
     Plant {
@@ -129,6 +139,12 @@ impl EmulatorConfig {
                 "within [-40, 150] (the bus range)",
             ));
         }
+        self.faults
+            .validate()
+            .map_err(|source| ConfigError::Faults {
+                path: origin.to_owned(),
+                source,
+            })?;
         ValvePlant::new(self.plant).map_err(|source| ConfigError::Plant {
             path: origin.to_owned(),
             source,
