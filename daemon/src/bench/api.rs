@@ -47,10 +47,13 @@ async fn start_run(
     let Json(scenario) = match body {
         Ok(b) => b,
         Err(e) => {
-            return error(
-                StatusCode::BAD_REQUEST,
-                format!("bad scenario: {}", e.body_text()),
-            )
+            // 413 stays 413 (a client must know that size, not syntax, was refused)
+            let code = if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+                e.status()
+            } else {
+                StatusCode::BAD_REQUEST
+            };
+            return error(code, format!("bad scenario: {}", e.body_text()));
         }
     };
     let now_s = std::time::SystemTime::now()

@@ -94,6 +94,8 @@ struct ActiveRun {
     missed_feedback: u64,
     overruns: u64,
     in_safe: bool,
+    /// `latch_safe_state`: the safe state was entered, the valve stays disabled.
+    safe_latched: bool,
     stale: bool,
     valve_lost: bool,
     core_lost: bool,
@@ -377,7 +379,24 @@ impl Bridge {
         } else {
             0.0
         };
-        let enable = cmd.enable && finite;
+        let latch = self.cfg.supervision.latch_safe_state;
+        let latched = match &mut self.run {
+            Some(run) if latch && cmd.run_id == run.run_id => {
+                if cmd.flags & command_flags::SAFE_STATE != 0 && !run.safe_latched {
+                    run.safe_latched = true;
+                    run.event(
+                        cmd.cycle,
+                        EventLevel::Error,
+                        EventCode::SafeState,
+                        "safe state latched: the valve stays disabled until the next run".into(),
+                    );
+                }
+                run.safe_latched
+            }
+            _ => false,
+        };
+        let enable = cmd.enable && finite && !latched;
+        let pilot_v = if latched { 0.0 } else { pilot_v };
         let frame = PilotCommand::new(cmd.cycle as u32, enable, pilot_v)
             .expect("a clamped pilot voltage is representable");
         self.send(Message::PilotCommand(frame)).await;
@@ -879,6 +898,7 @@ impl Bridge {
             missed_feedback: 0,
             overruns: 0,
             in_safe: false,
+            safe_latched: false,
             stale: false,
             valve_lost: false,
             core_lost: false,

@@ -77,6 +77,9 @@ pub struct Supervision {
     pub valve_silence_ms: u64,
     /// The core must send its first cycle within this time of being started, ms.
     pub start_timeout_ms: u64,
+    /// Once the core commands the safe state, keep the valve disabled for the rest of the run
+    /// (the core re-enables by itself when feedback returns); the next run enables again.
+    pub latch_safe_state: bool,
 }
 
 impl Default for BenchConfig {
@@ -126,6 +129,7 @@ impl Default for Supervision {
             core_silence_ms: 250,
             valve_silence_ms: 200,
             start_timeout_ms: 10_000,
+            latch_safe_state: false,
         }
     }
 }
