@@ -22,9 +22,10 @@
 //!
 //! Re-enable: after the safe state the core re-enables by itself on the first fresh feedback
 //! (`RECOVERED`), and the valve's re-enable rule (leave `Fault` only through `Disabled`) is
-//! satisfied by the core's own safe (disabled) commands. A bench engineer would expect the
-//! safe state to latch until an explicit command; `silence_then_latched_safe_state` states that
-//! expectation and is `#[ignore]`d until the daemon latches (see docs/faults.md).
+//! satisfied by the core's own safe (disabled) commands. A bench engineer expects the safe
+//! state to latch until an explicit command: `[supervision] latch_safe_state = true` makes the
+//! daemon do so (disabled commands for the rest of the run; the next run enables), tested by
+//! `latched_safe_state_holds_until_the_next_run` (see docs/faults.md).
 
 mod faults_support;
 
@@ -45,8 +46,18 @@ struct Outcome {
 /// One run with the emulator configured by `toml`; checks the common invariants (run ended,
 /// summary present, no panic, emulator exits cleanly on SIGTERM, hold limit).
 fn run_with(tag: &str, toml: &str) -> Outcome {
+    run_with_bench(tag, toml, |_| {})
+}
+
+/// As [`run_with`], with the bench configuration adjusted by `adjust`.
+fn run_with_bench(
+    tag: &str,
+    toml: &str,
+    adjust: impl FnOnce(&mut spoolbench_daemon::bench::BenchConfig),
+) -> Outcome {
     let _g = serial();
-    let bench = Bench::new(tag);
+    let mut bench = Bench::new(tag);
+    adjust(&mut bench.cfg);
     let mut emu = bench.emulator(tag, toml);
     let daemon = bench.daemon(tag);
     let (r, log) = run(&daemon, &scenario(tag, RUN_S));
@@ -370,18 +381,31 @@ fn emulator_crash_then_restart() {
     );
 }
 
-/// The expectation a bench engineer has and the bench does not meet yet: once in the safe
-/// state, the bench stays there until an explicit command, even when feedback returns.
+/// With `[supervision] latch_safe_state`, the expectation of a bench engineer: once in the
+/// safe state the valve stays disabled for the rest of the run, even though the core
+/// re-enables by itself when feedback returns; the next run (an explicit command) enables.
 #[test]
-#[ignore = "the core re-enables by itself when feedback returns (docs/faults.md)"]
-fn silence_then_latched_safe_state() {
-    let o = run_with(
+fn latched_safe_state_holds_until_the_next_run() {
+    let o = run_with_bench(
         "latch",
         "[faults.silence]\nfrom_cycle = 1000\ncycles = 100\n",
+        |cfg| cfg.supervision.latch_safe_state = true,
     );
-    let first = first_disabled_from(&o.log, WINDOW_FROM).expect("a safe command");
-    assert!(
-        enabled_fraction_from(&o.log, first) < 0.01,
-        "the bench re-enabled without an explicit command"
+    let sent = pilot_commands_sent(&o.log);
+    let first_safe = sent
+        .iter()
+        .position(|c| !c.enable)
+        .expect("a disabled command on the bus");
+    let enabled_after = sent[first_safe..].iter().filter(|c| c.enable).count();
+    assert_eq!(
+        enabled_after, 0,
+        "the daemon re-enabled the valve without an explicit command"
     );
+    // the core itself did re-enable (RECOVERED): the latch is the daemon's
+    assert!(enabled_fraction_from(&o.log, WINDOW_FROM + 200) > 0.9);
+    assert!(o
+        .log
+        .events
+        .iter()
+        .any(|e| e.code.as_str() == "safe_state" && e.text.contains("latched")));
 }

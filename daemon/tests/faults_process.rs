@@ -12,9 +12,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use faults_support::*;
-use spoolbench_can::{decode_unchecked, CanFrame, CanId, Message, PilotCommand};
 use spoolbench_daemon::bench::launch::signal_pid;
-use spoolbench_daemon::mcap_log::{read_run, Direction, RunFile};
+use spoolbench_daemon::mcap_log::read_run;
 
 /// Starts a run of `duration_s` and returns the MCAP path it will write.
 fn start_run(
@@ -70,22 +69,6 @@ fn children(pid: u32) -> Vec<u32> {
         }
     }
     out
-}
-
-/// The PilotCommands the daemon sent, from the raw frames of the log.
-fn pilot_commands_sent(log: &RunFile) -> Vec<PilotCommand> {
-    log.frames
-        .iter()
-        .filter(|f| f.direction == Direction::Tx && !f.extended)
-        .filter(|f| f.id == u32::from(spoolbench_can::spec::PILOT_COMMAND.id))
-        .filter_map(|f| {
-            let frame = CanFrame::new_data(CanId::Standard(f.id as u16), f.data()).ok()?;
-            match decode_unchecked(&frame) {
-                Ok((Message::PilotCommand(c), _)) => Some(c),
-                _ => None,
-            }
-        })
-        .collect()
 }
 
 fn stop_signal_finishes_the_log(sig: libc::c_int, tag: &str) {

@@ -299,3 +299,20 @@ pub fn event_count(log: &RunFile, code: &str) -> u64 {
         .filter(|e| e.code.as_str() == code)
         .count() as u64
 }
+
+/// The PilotCommands the daemon sent, from the raw frames of the log.
+pub fn pilot_commands_sent(log: &RunFile) -> Vec<spoolbench_can::PilotCommand> {
+    use spoolbench_can::{decode_unchecked, CanFrame, CanId, Message};
+    log.frames
+        .iter()
+        .filter(|f| f.direction == spoolbench_daemon::mcap_log::Direction::Tx && !f.extended)
+        .filter(|f| f.id == u32::from(spoolbench_can::spec::PILOT_COMMAND.id))
+        .filter_map(|f| {
+            let frame = CanFrame::new_data(CanId::Standard(f.id as u16), f.data()).ok()?;
+            match decode_unchecked(&frame) {
+                Ok((Message::PilotCommand(c), _)) => Some(c),
+                _ => None,
+            }
+        })
+        .collect()
+}
