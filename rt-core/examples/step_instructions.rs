@@ -28,9 +28,9 @@ const RING: usize = 4096;
 fn message(name: &str) -> Option<Message> {
     Some(match name {
         "Sync" => Message::Sync(Sync { cycle: 123_456 }),
-        "ValveFeedback" => Message::ValveFeedback(
-            ValveFeedback::new(123_456, ValveState::Active, 0.004_321).ok()?,
-        ),
+        "ValveFeedback" => {
+            Message::ValveFeedback(ValveFeedback::new(123_456, ValveState::Active, 0.004_321).ok()?)
+        }
         "ValvePressures" => {
             Message::ValvePressures(ValvePressures::new(123_456, 21e6, 3.2e6, 45.0).ok()?)
         }
@@ -88,8 +88,10 @@ fn plant(period_s: f64, n: u64) -> f64 {
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let (Some(what), Some(n)) = (args.first(), args.get(1).and_then(|s| s.parse::<u64>().ok()))
-    else {
+    let (Some(what), Some(n)) = (
+        args.first(),
+        args.get(1).and_then(|s| s.parse::<u64>().ok()),
+    ) else {
         eprintln!("usage: step_instructions <workload> <n>");
         return ExitCode::from(2);
     };
