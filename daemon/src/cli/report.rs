@@ -240,18 +240,6 @@ fn timing_json(file: &RunFile) -> serde_json::Value {
     })
 }
 
-fn fmt_f64(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x:.6}")
-    } else {
-        format!("{x}")
-    }
-}
-
-fn fmt_opt(x: Option<f64>) -> String {
-    x.map_or_else(|| "-".to_owned(), fmt_f64)
-}
-
 /// The human-readable report.
 pub fn text_report(file: &RunFile, warnings: &[String]) -> String {
     let mut s = String::new();
@@ -318,33 +306,7 @@ pub fn text_report(file: &RunFile, warnings: &[String]) -> String {
             ""
         }
     );
-    let rows: [(&str, String, Option<String>); 5] = [
-        (
-            "max_err_pct",
-            fmt_f64(m.max_err_pct),
-            recorded.map(|r| fmt_f64(r.max_err_pct)),
-        ),
-        (
-            "rms_err_pct",
-            fmt_f64(m.rms_err_pct),
-            recorded.map(|r| fmt_f64(r.rms_err_pct)),
-        ),
-        (
-            "max_abs_err_m",
-            format!("{:.3e}", m.max_abs_err_m),
-            recorded.map(|r| format!("{:.3e}", r.max_abs_err_m)),
-        ),
-        (
-            "dist_est_err_pct",
-            fmt_opt(m.dist_est_err_pct),
-            recorded.map(|r| fmt_opt(r.dist_est_err_pct)),
-        ),
-        (
-            "stable",
-            m.stable.to_string(),
-            recorded.map(|r| r.stable.to_string()),
-        ),
-    ];
+    let rows = crate::report_html::metric_rows(&m, recorded.as_ref());
     for (name, now, rec) in rows {
         let verdict = match &rec {
             None => "",

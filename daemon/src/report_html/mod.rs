@@ -11,6 +11,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use sha2::{Digest, Sha256};
+use spoolbench_core::metrics::Metrics;
 use spoolbench_core::rt::stats::DurationHistogram;
 
 use crate::cli::report::warnings;
@@ -112,6 +113,46 @@ pub fn fmt_f64(x: f64) -> String {
 
 fn fmt_opt(x: Option<f64>) -> String {
     x.map_or_else(|| "-".to_owned(), fmt_f64)
+}
+
+/// The metrics as (name, recomputed, recorded) text, for the text and the HTML report alike.
+pub fn metric_rows(
+    m: &Metrics,
+    recorded: Option<&Metrics>,
+) -> [(&'static str, String, Option<String>); 6] {
+    let exp = |x: f64| format!("{x:.6e}");
+    [
+        (
+            "max_err_pct",
+            fmt_f64(m.max_err_pct),
+            recorded.map(|r| fmt_f64(r.max_err_pct)),
+        ),
+        (
+            "rms_err_pct",
+            fmt_f64(m.rms_err_pct),
+            recorded.map(|r| fmt_f64(r.rms_err_pct)),
+        ),
+        (
+            "max_abs_err_m",
+            exp(m.max_abs_err_m),
+            recorded.map(|r| exp(r.max_abs_err_m)),
+        ),
+        (
+            "dist_est_err_pct",
+            fmt_opt(m.dist_est_err_pct),
+            recorded.map(|r| fmt_opt(r.dist_est_err_pct)),
+        ),
+        (
+            "stable",
+            m.stable.to_string(),
+            recorded.map(|r| r.stable.to_string()),
+        ),
+        (
+            "samples",
+            m.samples.to_string(),
+            recorded.map(|r| r.samples.to_string()),
+        ),
+    ]
 }
 
 const CSS: &str = "
@@ -513,38 +554,7 @@ fn metrics_section(h: &mut String, file: &RunFile) {
         m.samples
     );
     h.push_str("<table id=\"metrics\">\n<tr><th>metric</th><th>recomputed</th><th>recorded</th><th>comparison</th></tr>\n");
-    let rows: [(&str, String, Option<String>); 6] = [
-        (
-            "max_err_pct",
-            fmt_f64(m.max_err_pct),
-            recorded.map(|r| fmt_f64(r.max_err_pct)),
-        ),
-        (
-            "rms_err_pct",
-            fmt_f64(m.rms_err_pct),
-            recorded.map(|r| fmt_f64(r.rms_err_pct)),
-        ),
-        (
-            "max_abs_err_m",
-            format!("{:.6e}", m.max_abs_err_m),
-            recorded.map(|r| format!("{:.6e}", r.max_abs_err_m)),
-        ),
-        (
-            "dist_est_err_pct",
-            fmt_opt(m.dist_est_err_pct),
-            recorded.map(|r| fmt_opt(r.dist_est_err_pct)),
-        ),
-        (
-            "stable",
-            m.stable.to_string(),
-            recorded.map(|r| r.stable.to_string()),
-        ),
-        (
-            "samples",
-            m.samples.to_string(),
-            recorded.map(|r| r.samples.to_string()),
-        ),
-    ];
+    let rows = metric_rows(&m, recorded.as_ref());
     for (name, now, rec) in rows {
         let cmp = match &rec {
             None => "no summary",
