@@ -358,17 +358,8 @@ pub fn text_report(file: &RunFile, warnings: &[String]) -> String {
         );
     }
     for (&(dir, id, ext), st) in &fs.by_id {
-        let span_s = (st.last_monotonic_ns - st.first_monotonic_ns) as f64 * 1e-9;
-        let rate = if span_s > 0.0 && st.count > 1 {
-            format!("{:.1}", (st.count - 1) as f64 / span_s)
-        } else {
-            "-".to_owned()
-        };
-        let id_text = if ext {
-            format!("{id:#010x}")
-        } else {
-            format!("{id:#05x}")
-        };
+        let rate = st.rate_text();
+        let id_text = crate::mcap_log::can_id_text(id, ext);
         let _ = writeln!(
             s,
             "  {dir:<3} {id_text:>10} {:>10} {rate:>11} {:>10}",

@@ -63,7 +63,8 @@ pub use metadata::{
     META_SUMMARY,
 };
 pub use reader::{
-    read_run, Completeness, CycleStats, FrameIdStats, FrameStats, RunFile, SummaryComparison,
+    can_id_text, read_run, Completeness, CycleStats, FrameIdStats, FrameStats, RunFile,
+    SummaryComparison,
 };
 pub use records::{
     monotonic_now_ns, ClockAnchor, CycleRecord, Direction, EventCode, EventLevel, EventRecord,

@@ -75,6 +75,28 @@ pub struct FrameIdStats {
     pub payload_bytes: u64,
 }
 
+impl FrameIdStats {
+    /// Mean frame rate between the first and the last frame, as reports print it ("-" when
+    /// there are fewer than two frames or no time between them).
+    pub fn rate_text(&self) -> String {
+        let span_s = (self.last_monotonic_ns - self.first_monotonic_ns) as f64 * 1e-9;
+        if span_s > 0.0 && self.count > 1 {
+            format!("{:.1}", (self.count - 1) as f64 / span_s)
+        } else {
+            "-".to_owned()
+        }
+    }
+}
+
+/// A CAN id as reports print it: 3 hex digits for a standard id, 8 for an extended one.
+pub fn can_id_text(id: u32, extended: bool) -> String {
+    if extended {
+        format!("{id:#010x}")
+    } else {
+        format!("{id:#05x}")
+    }
+}
+
 /// Frame statistics of a run.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct FrameStats {

@@ -614,17 +614,8 @@ fn frames_section(h: &mut String, file: &RunFile) {
     );
     h.push_str("<table id=\"frames\">\n<tr><th>direction</th><th>id</th><th>frames</th><th>rate (Hz)</th><th>payload bytes</th></tr>\n");
     for (&(dir, id, ext), st) in &fs.by_id {
-        let span_s = (st.last_monotonic_ns - st.first_monotonic_ns) as f64 * 1e-9;
-        let rate = if span_s > 0.0 && st.count > 1 {
-            format!("{:.1}", (st.count - 1) as f64 / span_s)
-        } else {
-            "-".to_owned()
-        };
-        let id_text = if ext {
-            format!("{id:#010x}")
-        } else {
-            format!("{id:#05x}")
-        };
+        let rate = st.rate_text();
+        let id_text = crate::mcap_log::can_id_text(id, ext);
         let _ = writeln!(
             h,
             "<tr><td>{dir}</td><td class=\"num\">{id_text}</td><td class=\"num\">{}</td><td class=\"num\">{rate}</td><td class=\"num\">{}</td></tr>",
