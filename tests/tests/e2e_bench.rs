@@ -11,7 +11,6 @@
 //! debug emulator and controller are slow enough to miss 1 kHz deadlines on a loaded host.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::{Mutex, OnceLock};
 use std::time::Duration;
 
@@ -41,31 +40,7 @@ fn workspace_root() -> PathBuf {
 fn release_bins() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| {
-        let root = workspace_root();
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .current_dir(&root)
-            .args([
-                "build",
-                "--release",
-                "-p",
-                "spoolbench-daemon",
-                "-p",
-                "spoolbench-core",
-                "-p",
-                "spoolbench-plant",
-                "--bins",
-            ])
-            .status()
-            .expect("cannot run cargo build");
-        assert!(
-            status.success(),
-            "cargo build --release of the bench binaries failed"
-        );
-        let target = std::env::var_os("CARGO_TARGET_DIR")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| root.join("target"));
-        target.join("release")
+        spoolbench_daemon::bench::launch::build_release_bins(&workspace_root()).unwrap()
     })
 }
 

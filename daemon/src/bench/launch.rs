@@ -40,6 +40,37 @@ pub fn sibling_binary(name: &str) -> anyhow::Result<PathBuf> {
     )
 }
 
+/// The release directory of the workspace at `workspace_root` (`$CARGO_TARGET_DIR` honoured).
+pub fn release_dir(workspace_root: &Path) -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root.join("target"))
+        .join("release")
+}
+
+/// Builds the three bench binaries in release (`cargo build --release --bins` of the daemon,
+/// core and plant packages) for tests that run the processes; returns [`release_dir`].
+pub fn build_release_bins(workspace_root: &Path) -> anyhow::Result<PathBuf> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = std::process::Command::new(&cargo)
+        .current_dir(workspace_root)
+        .args(["build", "--release", "--bins"])
+        .args([
+            "-p",
+            "spoolbench-daemon",
+            "-p",
+            "spoolbench-core",
+            "-p",
+            "spoolbench-plant",
+        ])
+        .status()
+        .with_context(|| format!("cannot run {cargo} build"))?;
+    if !status.success() {
+        bail!("cargo build --release of the bench binaries failed ({status})");
+    }
+    Ok(release_dir(workspace_root))
+}
+
 /// Sends `sig` to our own child `pid`.
 pub fn signal_pid(pid: u32, sig: libc::c_int) {
     if let Ok(pid) = libc::pid_t::try_from(pid) {

@@ -8,6 +8,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Mutex, MutexGuard, OnceLock};
 use std::time::{Duration, Instant};
 
+use spoolbench_daemon::bench::launch::{build_release_bins, release_dir};
 use spoolbench_daemon::bench::orchestrate::{loopback_bench, BenchProcesses};
 use spoolbench_daemon::bench::{BenchConfig, RunResult, Scenario};
 use spoolbench_daemon::mcap_log::{read_run, RunFile};
@@ -44,32 +45,11 @@ pub fn bins() -> &'static Bins {
     static BINS: OnceLock<Bins> = OnceLock::new();
     BINS.get_or_init(|| {
         let root = workspace_root();
-        if std::env::var_os("SPOOLBENCH_FAULTS_NO_BUILD").is_none() {
-            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-            let status = Command::new(cargo)
-                .current_dir(&root)
-                .args([
-                    "build",
-                    "--release",
-                    "-p",
-                    "spoolbench-daemon",
-                    "-p",
-                    "spoolbench-core",
-                    "-p",
-                    "spoolbench-plant",
-                    "--bins",
-                ])
-                .status()
-                .expect("cannot run cargo build");
-            assert!(
-                status.success(),
-                "cargo build --release of the bench failed"
-            );
-        }
-        let target = std::env::var_os("CARGO_TARGET_DIR")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| root.join("target"));
-        let dir = target.join("release");
+        let dir = if std::env::var_os("SPOOLBENCH_FAULTS_NO_BUILD").is_none() {
+            build_release_bins(&root).unwrap()
+        } else {
+            release_dir(&root)
+        };
         let emulator = std::env::var_os("SPOOLBENCH_FAULTS_EMULATOR")
             .map(PathBuf::from)
             .unwrap_or_else(|| dir.join("spoolbench-plant-emulator"));
