@@ -92,7 +92,10 @@ fn stop_signal_finishes_the_log(sig: libc::c_int, tag: &str) {
     let log = read_run(&mcap).expect("readable");
     assert!(log.completeness.is_complete(), "{:?}", log.completeness);
     let s = log.summary.as_ref().expect("summary");
-    assert!(s.cycles_logged >= 1000, "{} cycles", s.cycles_logged);
+    // the status showed cycle 1000 before the signal: the log holds the cycles up to there
+    // (cycle numbers skipped after overruns are not logged, so count the last cycle, not rows)
+    let last_cycle = log.cycles.last().map_or(0, |c| c.cycle);
+    assert!(last_cycle >= 1000, "logged up to cycle {last_cycle}");
     assert!(
         s.cycles_logged < 10_000,
         "the run was cut short, yet {} cycles",
