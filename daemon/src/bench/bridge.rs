@@ -23,6 +23,7 @@ use tokio::sync::{mpsc, oneshot};
 use super::config::BenchConfig;
 use super::ipc_side::{FromIpc, IpcSide};
 use super::launch;
+use super::live::{LiveFeed, LiveHub};
 use super::scenario::{RunResult, Status, ValidScenario};
 use crate::mcap_log::{
     ClockAnchor, CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags,
@@ -101,6 +102,8 @@ struct ActiveRun {
     core_lost: bool,
     last_valve_rx: Instant,
     repeated_events: [u64; 2],
+    /// Decimated samples and the measured bus load for the live view.
+    live: LiveFeed,
 }
 
 impl ActiveRun {
@@ -144,6 +147,7 @@ pub struct Bridge {
     valve: Option<(ValveState, FaultCode)>,
     foreign_total: u64,
     runs_completed: u64,
+    live: LiveHub,
 }
 
 fn frame_record(t_ns: u64, dir: Direction, frame: &CanFrame) -> Option<FrameRecord> {
@@ -179,7 +183,9 @@ impl Bridge {
         status: Arc<Mutex<Status>>,
         ctl_tx: mpsc::UnboundedSender<Ctl>,
     ) -> Self {
+        let live = LiveHub::new(cfg.live.max_rate_hz);
         Self {
+            live,
             cfg,
             config_text,
             transport,
@@ -198,6 +204,13 @@ impl Bridge {
             foreign_total: 0,
             runs_completed: 0,
         }
+    }
+
+    /// Publishes the runs' live samples on `hub` (by default a hub of the bridge's own that
+    /// nobody subscribes to).
+    pub fn with_live_hub(mut self, hub: LiveHub) -> Self {
+        self.live = hub;
+        self
     }
 
     /// Runs until `Ctl::Shutdown`.
@@ -259,7 +272,8 @@ impl Bridge {
         };
         let result = self.transport.send(&frame).await;
         let t = monotonic_ns();
-        if let Some(run) = &self.run {
+        if let Some(run) = &mut self.run {
+            run.live.bus.count(t, &frame);
             if let Some(rec) = frame_record(t, Direction::Tx, &frame) {
                 run.handle.log_frame(&rec);
             }
@@ -411,7 +425,9 @@ impl Bridge {
         rec.stale |= cmd.t_feedback_rx_ns == 0 && cmd.pos_m.is_nan();
         rec.push_metrics(&mut run.metrics);
         run.handle.log_cycle(&rec);
-        run.handle.log_timing(&TimingRecord::from_command(cmd));
+        let timing = TimingRecord::from_command(cmd);
+        run.handle.log_timing(&timing);
+        run.live.push(&rec, &timing);
         run.cycles_logged += 1;
         run.last_cycle = Some(cmd.cycle);
         run.missed_feedback = cmd.missed_feedback_total;
@@ -502,7 +518,8 @@ impl Bridge {
             }
         };
         let t_rx = rx_monotonic_ns(rx_time);
-        if let Some(run) = &self.run {
+        if let Some(run) = &mut self.run {
+            run.live.bus.count(t_rx, &frame);
             if let Some(rec) = frame_record(t_rx, Direction::Rx, &frame) {
                 run.handle.log_frame(&rec);
             }
@@ -873,6 +890,9 @@ impl Bridge {
         );
         let result = (sc.name.clone(), mcap.clone());
         self.decoder.reset_all();
+        let live =
+            self.live
+                .run_started(&sc.name, sc.controller.name(), sc.case.number(), sc.rate_hz);
         self.run = Some(ActiveRun {
             period_s: 1.0 / sc.rate_hz,
             sc,
@@ -904,6 +924,7 @@ impl Bridge {
             core_lost: false,
             last_valve_rx: Instant::now(),
             repeated_events: [0; 2],
+            live,
         });
         Ok(result)
     }
@@ -1014,6 +1035,7 @@ impl Bridge {
             result.late_feedback,
             result.missed_feedback
         );
+        run.live.end(&result.end_reason);
         self.runs_completed += 1;
         {
             let mut st = self.status.lock().unwrap_or_else(|p| p.into_inner());

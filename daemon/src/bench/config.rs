@@ -25,10 +25,36 @@ pub struct BenchConfig {
     pub bridge_priority: i32,
     /// CPU to pin the bridge thread to.
     pub bridge_cpu: Option<usize>,
+    /// Foxglove WebSocket server address for live publishing; loopback only; absent: none.
+    /// (A plain value: it must come before the tables when the config is written as TOML.)
+    pub foxglove: Option<SocketAddr>,
     pub core: CoreSettings,
     /// The plant emulator `spoolbench run`/`demo` start; absent: a real valve is on the bus.
     pub emulator: Option<EmulatorSettings>,
     pub supervision: Supervision,
+    /// The live view (web dashboard and its WebSocket on the API's address).
+    pub live: LiveSettings,
+}
+
+/// The live web dashboard: served at `http://<api>/` with its WebSocket at `/live/ws`, on the
+/// control API's own loopback address and port (one listener, the same access rule).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LiveSettings {
+    /// Serve the page and its WebSocket.
+    pub web: bool,
+    /// Largest rate of live samples sent to a viewer, Hz, 1..=1000 (what a screen can show);
+    /// faster runs are decimated (see `bench::live`).
+    pub max_rate_hz: f64,
+}
+
+impl Default for LiveSettings {
+    fn default() -> Self {
+        Self {
+            web: true,
+            max_rate_hz: super::live::MAX_LIVE_RATE_HZ,
+        }
+    }
 }
 
 /// How the daemon starts the core process for a run.
@@ -94,6 +120,8 @@ impl Default for BenchConfig {
             core: CoreSettings::default(),
             emulator: None,
             supervision: Supervision::default(),
+            live: LiveSettings::default(),
+            foxglove: None,
         }
     }
 }
@@ -224,6 +252,19 @@ impl BenchConfig {
                 ),
             ));
         }
+        if let Some(f) = self.foxglove.filter(|f| !f.ip().is_loopback()) {
+            return Err(bad(
+                "foxglove",
+                format!("{f} is not a loopback address (the live view is local only)"),
+            ));
+        }
+        let max = super::live::MAX_LIVE_RATE_HZ;
+        if !(self.live.max_rate_hz >= 1.0 && self.live.max_rate_hz <= max) {
+            return Err(bad(
+                "live.max_rate_hz",
+                format!("{} is not within 1..={max}", self.live.max_rate_hz),
+            ));
+        }
         if self.log_dir.as_os_str().is_empty() {
             return Err(bad("log_dir", "is empty".into()));
         }
@@ -314,6 +355,21 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("transport"), "{e}");
+        let e = BenchConfig::parse("foxglove = \"0.0.0.0:8765\"", Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("foxglove") && e.contains("loopback"), "{e}");
+        let e = BenchConfig::parse("[live]\nmax_rate_hz = 2000", Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("live.max_rate_hz"), "{e}");
+        let cfg = BenchConfig::parse(
+            "foxglove = \"127.0.0.1:8765\"\n[live]\nweb = false\nmax_rate_hz = 250",
+            Path::new("b.toml"),
+        )
+        .unwrap();
+        assert_eq!(cfg.foxglove, Some(SocketAddr::from(([127, 0, 0, 1], 8765))));
+        assert!(!cfg.live.web && cfg.live.max_rate_hz == 250.0);
         let e = BenchConfig::parse("bench_id = \"../x\"", Path::new("b.toml"))
             .unwrap_err()
             .to_string();

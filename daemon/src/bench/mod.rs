@@ -8,6 +8,7 @@ pub mod client;
 pub mod config;
 pub mod ipc_side;
 pub mod launch;
+pub mod live;
 pub mod orchestrate;
 pub mod scenario;
 pub mod server;

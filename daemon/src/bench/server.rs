@@ -13,6 +13,7 @@ use tokio::sync::{mpsc, oneshot};
 use super::bridge::{Bridge, Ctl};
 use super::config::BenchConfig;
 use super::ipc_side::IpcSide;
+use super::live::LiveHub;
 use super::scenario::Status;
 use super::{api, launch};
 
@@ -45,10 +46,17 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
         cfg.log_dir.display(),
         cfg.api
     );
+    // the live samples of every run: the web dashboard and the Foxglove server subscribe
+    let live = LiveHub::new(cfg.live.max_rate_hz);
     let app = api::router(ctl_tx.clone(), Arc::clone(&status));
     let (ready_tx, ready_rx) = oneshot::channel();
-    let bridge_thread =
-        spawn_bridge_thread(cfg, config_text, status, ctl_tx.clone(), ctl_rx, ready_tx)?;
+    let bridge = BridgeArgs {
+        status,
+        ctl_tx: ctl_tx.clone(),
+        ctl_rx,
+        live: live.clone(),
+    };
+    let bridge_thread = spawn_bridge_thread(cfg, config_text, bridge, ready_tx)?;
     ready_rx
         .await
         .map_err(|_| anyhow::anyhow!("the bridge thread ended during start-up"))??;
@@ -77,17 +85,29 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
     Ok(())
 }
 
+/// What the bridge thread gets from the daemon besides its configuration.
+struct BridgeArgs {
+    status: Arc<Mutex<Status>>,
+    ctl_tx: mpsc::UnboundedSender<Ctl>,
+    ctl_rx: mpsc::UnboundedReceiver<Ctl>,
+    live: LiveHub,
+}
+
 /// The bridge's own thread: SCHED_FIFO (if configured), a single-threaded tokio runtime that
 /// owns the transport and the iceoryx2 ports (not `Send`), so that a cycle's frames and samples
 /// never cross a thread.
 fn spawn_bridge_thread(
     cfg: BenchConfig,
     config_text: String,
-    status: Arc<Mutex<Status>>,
-    ctl_tx: mpsc::UnboundedSender<Ctl>,
-    ctl_rx: mpsc::UnboundedReceiver<Ctl>,
+    args: BridgeArgs,
     ready: oneshot::Sender<anyhow::Result<()>>,
 ) -> anyhow::Result<std::thread::JoinHandle<()>> {
+    let BridgeArgs {
+        status,
+        ctl_tx,
+        ctl_rx,
+        live,
+    } = args;
     std::thread::Builder::new()
         .name("bridge".into())
         .spawn(move || {
@@ -133,6 +153,7 @@ fn spawn_bridge_thread(
                 };
                 let _ = ready.send(Ok(()));
                 Bridge::new(cfg, config_text, transport, ipc, status, ctl_tx)
+                    .with_live_hub(live)
                     .serve(ctl_rx)
                     .await;
             });
