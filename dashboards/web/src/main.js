@@ -1,0 +1,269 @@
+// spoolbench live dashboard: plots the daemon's decimated live samples (WebSocket /live/ws,
+// JSON `LiveMsg`s of daemon/src/bench/live.rs) and starts/stops runs through the control API
+// the CLI uses (POST /runs, POST /runs/stop, GET /status).
+import uPlot from 'uplot';
+
+/** Bench time kept on screen, s. */
+const WINDOW_S = 10;
+/** The hub sends at most 1 kHz, so a window never holds more than this many samples. */
+const MAX_POINTS = WINDOW_S * 1000 + 1;
+const STATUS_POLL_MS = 1000;
+const RECONNECT_MS = 1000;
+
+const $ = (id) => document.getElementById(id);
+
+// column buffers, one per plotted quantity (null: no value, a gap in the plot)
+const cols = {
+  t: [], ref_mm: [], pos_mm: [], err_um: [], dist: [], cmd_v: [], wake_us: [], exec_us: [],
+  overruns: [], bus_pct: [],
+};
+const scaled = (v, k) => (v === null || v === undefined ? null : v * k);
+
+function push(s) {
+  cols.t.push(s.t_s);
+  cols.ref_mm.push(scaled(s.ref_position_m, 1e3));
+  cols.pos_mm.push(scaled(s.position_m, 1e3));
+  cols.err_um.push(scaled(s.error_m, 1e6));
+  cols.dist.push(s.disturbance_est_m_s3);
+  cols.cmd_v.push(s.pilot_command_v);
+  cols.wake_us.push(s.wake_latency_us);
+  cols.exec_us.push(s.exec_us);
+  cols.overruns.push(s.overruns_total);
+  cols.bus_pct.push(s.bus_load_pct);
+}
+
+function trim() {
+  const t = cols.t;
+  if (t.length === 0) return;
+  const tMin = t[t.length - 1] - WINDOW_S;
+  let n = 0;
+  while (n < t.length && t[n] < tMin) n++;
+  n = Math.max(n, t.length - MAX_POINTS);
+  if (n > 0) for (const c of Object.values(cols)) c.splice(0, n);
+}
+
+function clear() {
+  for (const c of Object.values(cols)) c.length = 0;
+}
+
+const axis = (label) => ({ label, labelSize: 18, size: 60 });
+const PLOTS = [
+  {
+    title: 'Reference vs position', y: 'mm',
+    series: [{ label: 'reference, mm', stroke: '#9aa4b2', width: 2, dash: [6, 4] }, { label: 'position, mm', stroke: '#1f6feb' }],
+    data: () => [cols.t, cols.ref_mm, cols.pos_mm],
+  },
+  {
+    title: 'Tracking error (largest |e| per decimation window)', y: 'µm',
+    series: [{ label: 'error, µm', stroke: '#d1242f' }],
+    data: () => [cols.t, cols.err_um],
+  },
+  {
+    title: 'Disturbance estimate x̂4', y: 'm/s³',
+    series: [{ label: 'x̂4, m/s³', stroke: '#8250df' }],
+    data: () => [cols.t, cols.dist],
+  },
+  {
+    title: 'Pilot command', y: 'V',
+    series: [{ label: 'command, V', stroke: '#1a7f37' }],
+    data: () => [cols.t, cols.cmd_v],
+  },
+  {
+    title: 'Loop timing (window maxima)', y: 'µs',
+    series: [
+      { label: 'wake-up latency, µs', stroke: '#bf8700' },
+      { label: 'execution, µs', stroke: '#0969da' },
+      { label: 'overruns (total)', stroke: '#d1242f', scale: 'count' },
+    ],
+    extraAxes: [{ scale: 'count', side: 1, grid: { show: false }, label: 'overruns', labelSize: 18, size: 50 }],
+    data: () => [cols.t, cols.wake_us, cols.exec_us, cols.overruns],
+  },
+  {
+    title: 'Bus load (1 Mbit/s, last 100 ms)', y: '%',
+    series: [{ label: 'bus load, %', stroke: '#cf222e', fill: 'rgba(207,34,46,0.08)' }],
+    data: () => [cols.t, cols.bus_pct],
+  },
+];
+
+const plots = [];
+function makePlots() {
+  const root = $('plots');
+  for (const p of PLOTS) {
+    const card = document.createElement('div');
+    card.className = 'plot';
+    const h = document.createElement('h2');
+    h.textContent = p.title;
+    card.appendChild(h);
+    root.appendChild(card);
+    const width = Math.max(400, card.clientWidth - 12);
+    const opts = {
+      width, height: 220,
+      scales: { x: { time: false } },
+      series: [{ label: 't, s', value: (u, v) => (v == null ? '–' : v.toFixed(3)) }, ...p.series.map((s) => ({ width: 1, ...s }))],
+      axes: [{ label: 'bench time, s', labelSize: 18 }, axis(p.y), ...(p.extraAxes || [])],
+      legend: { live: true },
+      cursor: { drag: { x: false, y: false } },
+    };
+    const u = new uPlot(opts, p.data(), card);
+    u.root.dataset.title = p.title;
+    plots.push({ u, p, card });
+  }
+  window.addEventListener('resize', () => {
+    for (const { u, card } of plots) u.setSize({ width: Math.max(400, card.clientWidth - 12), height: 220 });
+  });
+}
+
+// what the page received, for people and for the browser test
+const live = {
+  run: null, samples: 0, batches: 0, lagged: 0, lastCycle: null,
+  /** Points currently held by the plots. */
+  plotLength: () => (plots.length ? plots[0].u.data[0].length : 0),
+  /** Per plot: its title and, per series, whether the plot holds a finite value of it. */
+  plotsWithData: () => plots.map(({ u, p }) => ({
+    title: p.title,
+    series: u.data.slice(1).map((col) => col.some((v) => v != null && Number.isFinite(v))),
+  })),
+};
+window.spoolbenchLive = live;
+
+let dirty = false;
+function redraw() {
+  dirty = false;
+  trim();
+  for (const { u, p } of plots) u.setData(p.data());
+  $('sample-count').textContent = String(live.samples);
+  $('sample-count').dataset.count = String(live.samples);
+  $('sample-count').dataset.plotLength = String(live.plotLength());
+  $('lagged').textContent = String(live.lagged);
+  $('lagged').dataset.count = String(live.lagged);
+  if (cols.overruns.length) $('overruns').textContent = String(cols.overruns[cols.overruns.length - 1]);
+}
+function schedule() {
+  if (!dirty) {
+    dirty = true;
+    requestAnimationFrame(redraw);
+  }
+}
+
+function onMessage(m) {
+  switch (m.type) {
+    case 'run_started':
+      if (!live.run || live.run.name !== m.name) {
+        clear();
+        live.samples = 0;
+        live.batches = 0;
+      }
+      live.run = m;
+      $('run-name').textContent = `${m.name} (case ${m.case}, ${m.controller}, ${m.rate_hz} Hz)`;
+      $('decimation').textContent = String(m.decimation);
+      schedule();
+      break;
+    case 'samples':
+      for (const s of m.samples) push(s);
+      live.samples += m.samples.length;
+      live.batches += 1;
+      live.lastCycle = m.samples[m.samples.length - 1].cycle;
+      schedule();
+      break;
+    case 'run_ended':
+      note(`run ${m.name} ended: ${m.reason}`);
+      schedule();
+      break;
+    case 'lagged':
+      // this page fell behind the bench and the daemon dropped the oldest batches
+      live.lagged += m.batches;
+      schedule();
+      break;
+    default:
+      break;
+  }
+}
+
+function connect() {
+  const ws = new WebSocket(`${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/live/ws`);
+  ws.onopen = () => { $('bench').textContent = `connected to ${location.host}`; };
+  ws.onmessage = (ev) => {
+    try {
+      onMessage(JSON.parse(ev.data));
+    } catch (e) {
+      console.error('bad live message', e);
+    }
+  };
+  ws.onclose = () => {
+    $('bench').textContent = 'disconnected, retrying…';
+    setTimeout(connect, RECONNECT_MS);
+  };
+}
+
+function note(text, isError = false) {
+  const el = $('message');
+  el.textContent = text;
+  el.className = isError ? 'error' : '';
+}
+
+async function api(method, path, body) {
+  const r = await fetch(path, {
+    method,
+    headers: body ? { 'content-type': 'application/json' } : {},
+    body: body ? JSON.stringify(body) : undefined,
+  });
+  const json = await r.json().catch(() => ({}));
+  if (!r.ok) throw new Error(`${r.status}: ${json.error || r.statusText}`);
+  return json;
+}
+
+async function pollStatus() {
+  try {
+    const s = await api('GET', '/status');
+    $('run-state').textContent = s.state;
+    $('run-state').dataset.state = s.state;
+    $('run-cycle').textContent = s.cycle == null ? '–' : String(s.cycle);
+    if (s.current) $('run-name').dataset.current = s.current;
+    const r = s.last_result;
+    $('last-result').textContent = r
+      ? `${r.name}: ${r.verdict}, max error ${Number(r.summary.max_err_pct).toFixed(2)} %`
+      : '–';
+    $('bench').textContent = `bench ${s.bench_id} · ${s.transport}`;
+  } catch (e) {
+    $('run-state').textContent = 'unreachable';
+  }
+  setTimeout(pollStatus, STATUS_POLL_MS);
+}
+
+function scenarioFromForm() {
+  const num = (id) => Number($(id).value);
+  const sc = {
+    case: num('case'),
+    controller: $('controller').value,
+    rate_hz: num('rate_hz'),
+    delay_periods: num('delay_periods'),
+  };
+  if ($('duration_s').value !== '') sc.duration_s = num('duration_s');
+  if ($('name').value.trim() !== '') sc.name = $('name').value.trim();
+  return sc;
+}
+
+function wireControls() {
+  $('run-form').addEventListener('submit', async (ev) => {
+    ev.preventDefault();
+    try {
+      const r = await api('POST', '/runs', scenarioFromForm());
+      note(`started ${r.name} → ${r.mcap}`);
+    } catch (e) {
+      note(`start refused: ${e.message}`, true);
+    }
+  });
+  $('stop').addEventListener('click', async () => {
+    try {
+      const r = await api('POST', '/runs/stop');
+      note(`stopping ${r.stopping}`);
+    } catch (e) {
+      note(`stop refused: ${e.message}`, true);
+    }
+  });
+}
+
+makePlots();
+wireControls();
+connect();
+pollStatus();
