@@ -357,6 +357,194 @@ fn signals<const N: usize>(app: [i64; N]) -> [i64; MAX_SIGNALS] {
     raw
 }
 
+/// One message type with its DBC definition as compile-time constants. The codec's encode and
+/// decode are generic over it, so each message gets its own code with the spec's bit layout,
+/// ranges and CRC start folded in (the DBC tables stay the one source; no per-signal loop over
+/// a runtime table, no slice copies).
+trait Wire: Copy + Into<Message> {
+    /// The DBC definition.
+    const SPEC: &'static MessageSpec;
+    /// The kind.
+    const KIND: MessageKind;
+    /// CRC register after the data ID (see [`e2e::data_id_register`]).
+    const CRC_START: u8 = e2e::data_id_register(Self::SPEC.data_id);
+    /// Raw values in signal order (CRC and alive slots zero).
+    fn raw(&self) -> [i64; MAX_SIGNALS];
+    /// The message from range-checked raw values.
+    fn from_raw(raw: &[i64; MAX_SIGNALS]) -> Self;
+}
+
+impl Sync {
+    fn raw(&self) -> [i64; MAX_SIGNALS] {
+        signals([i64::from(self.cycle)])
+    }
+}
+
+macro_rules! wire {
+    ($ty:ident, $spec:expr, |$raw:ident| $build:expr) => {
+        impl Wire for $ty {
+            const SPEC: &'static MessageSpec = &$spec;
+            const KIND: MessageKind = MessageKind::$ty;
+            #[inline(always)]
+            fn raw(&self) -> [i64; MAX_SIGNALS] {
+                $ty::raw(self)
+            }
+            #[inline(always)]
+            fn from_raw($raw: &[i64; MAX_SIGNALS]) -> Self {
+                $build
+            }
+        }
+        impl From<$ty> for Message {
+            fn from(m: $ty) -> Self {
+                Message::$ty(m)
+            }
+        }
+    };
+}
+
+// The range check has run before `from_raw`: every value fits its field and every enum value
+// exists (the DBC ranges of the enum signals are exactly their value tables).
+wire!(Sync, spec::SYNC, |raw| Sync {
+    cycle: raw[2] as u32
+});
+wire!(ValveFeedback, spec::VALVE_FEEDBACK, |raw| ValveFeedback {
+    state: ValveState::from_raw(raw[2]).unwrap_or_default(),
+    cycle_low: raw[3] as u8,
+    position_raw: raw[4] as i32,
+});
+wire!(ValvePressures, spec::VALVE_PRESSURES, |raw| {
+    ValvePressures {
+        cycle_low: raw[2] as u8,
+        supply_raw: raw[3] as u16,
+        load_raw: raw[4] as i16,
+        oil_temperature_raw: raw[5] as u8,
+    }
+});
+wire!(PilotCommand, spec::PILOT_COMMAND, |raw| PilotCommand {
+    enable: raw[2] != 0,
+    cycle_low: raw[3] as u8,
+    pilot_raw: raw[4] as i32,
+});
+wire!(ValveStatus, spec::VALVE_STATUS, |raw| ValveStatus {
+    state: ValveState::from_raw(raw[2]).unwrap_or_default(),
+    fault: FaultCode::from_raw(raw[3]).unwrap_or_default(),
+    cycle_low: raw[4] as u8,
+});
+
+/// The payload word of `raw` (application signals only), range-checked in signal order.
+#[inline(always)]
+fn pack(spec: &'static MessageSpec, raw: &[i64; MAX_SIGNALS]) -> Result<u64, RangeError> {
+    // Index loops over the constant spec: LLVM unrolls them and folds each signal's shift,
+    // mask and range into immediates (an iterator chain with `skip` was not inlined).
+    let mut word = 0u64;
+    let mut i = 2;
+    while i < spec.signals.len() && i < MAX_SIGNALS {
+        let (signal, value) = (&spec.signals[i], raw[i]);
+        if value < signal.raw_min || value > signal.raw_max {
+            return Err(range_error(spec, signal, value));
+        }
+        word |= ((value as u64) & signal.mask()) << signal.start_bit;
+        i += 1;
+    }
+    Ok(word)
+}
+
+/// Every signal's raw value from the payload word (CRC and alive included).
+#[inline(always)]
+fn unpack(spec: &'static MessageSpec, word: u64) -> [i64; MAX_SIGNALS] {
+    let mut raw = [0i64; MAX_SIGNALS];
+    let mut i = 0;
+    while i < spec.signals.len() && i < MAX_SIGNALS {
+        raw[i] = spec.signals[i].extract_word(word);
+        i += 1;
+    }
+    raw
+}
+
+#[cold]
+#[inline(never)]
+fn range_error(spec: &MessageSpec, signal: &spec::SignalSpec, value: i64) -> RangeError {
+    RangeError {
+        message: spec.name,
+        signal: signal.name,
+        raw: value,
+        min: signal.raw_min,
+        max: signal.raw_max,
+    }
+}
+
+/// Encodes one message: pack, alive counter, CRC, one 8-byte store.
+#[inline(always)]
+fn encode_typed<T: Wire>(msg: &T, alive: u8) -> Result<CanFrame, EncodeError> {
+    let spec = T::SPEC;
+    let mut word = pack(spec, &msg.raw())?;
+    word |= u64::from(alive & 0x0F) << e2e::ALIVE_SHIFT;
+    word |= u64::from(e2e::crc8_word(T::CRC_START, word, spec.dlc));
+    Ok(CanFrame::from_classic_word(
+        CanId::Standard(spec.id),
+        spec.dlc,
+        word,
+    ))
+}
+
+/// Frame kind, DLC and CRC checks of a frame already known to carry message `T`'s identifier;
+/// returns the payload word.
+#[inline(always)]
+fn check_typed<T: Wire>(frame: &CanFrame) -> Result<u64, DecodeError> {
+    let spec = T::SPEC;
+    if frame.kind() != FrameKind::Data {
+        return Err(DecodeError::NotClassicData {
+            message: spec.name,
+            kind: frame.kind(),
+        });
+    }
+    if frame.len() != usize::from(spec.dlc) {
+        return Err(DecodeError::WrongDlc {
+            message: spec.name,
+            expected: spec.dlc,
+            got: frame.len() as u8,
+        });
+    }
+    let word = frame.classic_word();
+    let computed = e2e::crc8_word(T::CRC_START, word, spec.dlc);
+    if computed != word as u8 {
+        return Err(DecodeError::BadCrc {
+            message: spec.name,
+            computed,
+            got: word as u8,
+        });
+    }
+    Ok(word)
+}
+
+/// The signals of a checked payload word, range-checked, as the typed message.
+#[inline(always)]
+fn value_typed<T: Wire>(word: u64) -> Result<T, RangeError> {
+    let raw = unpack(T::SPEC, word);
+    check_ranges(T::SPEC, &raw)?;
+    Ok(T::from_raw(&raw))
+}
+
+/// The alive counter of a payload word.
+#[inline(always)]
+fn alive_of_word(word: u64) -> u8 {
+    (word >> e2e::ALIVE_SHIFT) as u8 & 0x0F
+}
+
+/// The message kind of a received frame's identifier (error frames have none).
+#[inline]
+fn kind_of(frame: &CanFrame) -> Result<MessageKind, DecodeError> {
+    let id = frame.id();
+    match frame.kind() {
+        FrameKind::Error => None,
+        _ => MessageKind::from_id(id),
+    }
+    .ok_or(DecodeError::UnknownId {
+        id: id.raw(),
+        extended: id.is_extended(),
+    })
+}
+
 /// Any message of the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Message {
@@ -415,7 +603,16 @@ impl MessageKind {
         let CanId::Standard(raw) = id else {
             return None;
         };
-        Self::ALL.into_iter().find(|k| k.spec().id == raw)
+        // A match compiles to a few compares; `tests::from_id_agrees_with_the_spec_table`
+        // checks it against the spec's identifiers.
+        match raw {
+            spec::SYNC_ID => Some(MessageKind::Sync),
+            spec::VALVE_FEEDBACK_ID => Some(MessageKind::ValveFeedback),
+            spec::VALVE_PRESSURES_ID => Some(MessageKind::ValvePressures),
+            spec::PILOT_COMMAND_ID => Some(MessageKind::PilotCommand),
+            spec::VALVE_STATUS_ID => Some(MessageKind::ValveStatus),
+            _ => None,
+        }
     }
 }
 
@@ -442,62 +639,16 @@ impl Message {
         }
     }
 
-    fn raw(&self) -> [i64; MAX_SIGNALS] {
-        match self {
-            Message::Sync(m) => signals([i64::from(m.cycle)]),
-            Message::ValveFeedback(m) => m.raw(),
-            Message::ValvePressures(m) => m.raw(),
-            Message::PilotCommand(m) => m.raw(),
-            Message::ValveStatus(m) => m.raw(),
-        }
-    }
-
-    /// Builds the message from range-checked raw values.
-    fn from_raw(kind: MessageKind, raw: &[i64; MAX_SIGNALS]) -> Self {
-        // The range check has run: every value fits its field and every enum value exists
-        // (the DBC ranges of the enum signals are exactly their value tables).
-        match kind {
-            MessageKind::Sync => Message::Sync(Sync {
-                cycle: raw[2] as u32,
-            }),
-            MessageKind::ValveFeedback => Message::ValveFeedback(ValveFeedback {
-                state: ValveState::from_raw(raw[2]).unwrap_or_default(),
-                cycle_low: raw[3] as u8,
-                position_raw: raw[4] as i32,
-            }),
-            MessageKind::ValvePressures => Message::ValvePressures(ValvePressures {
-                cycle_low: raw[2] as u8,
-                supply_raw: raw[3] as u16,
-                load_raw: raw[4] as i16,
-                oil_temperature_raw: raw[5] as u8,
-            }),
-            MessageKind::PilotCommand => Message::PilotCommand(PilotCommand {
-                enable: raw[2] != 0,
-                cycle_low: raw[3] as u8,
-                pilot_raw: raw[4] as i32,
-            }),
-            MessageKind::ValveStatus => Message::ValveStatus(ValveStatus {
-                state: ValveState::from_raw(raw[2]).unwrap_or_default(),
-                fault: FaultCode::from_raw(raw[3]).unwrap_or_default(),
-                cycle_low: raw[4] as u8,
-            }),
-        }
-    }
-
     /// Encodes with an explicit alive counter (for fault injection and tests; normal senders
     /// use [`Encoder`]).
     pub fn encode_with_alive(&self, alive: u8) -> Result<CanFrame, EncodeError> {
-        let spec = self.kind().spec();
-        let raw = self.raw();
-        check_ranges(spec, &raw)?;
-        let mut payload = [0u8; 8];
-        let payload = &mut payload[..usize::from(spec.dlc)];
-        for (signal, value) in spec.signals.iter().zip(raw).skip(2) {
-            signal.insert(payload, value);
+        match self {
+            Message::Sync(m) => encode_typed(m, alive),
+            Message::ValveFeedback(m) => encode_typed(m, alive),
+            Message::ValvePressures(m) => encode_typed(m, alive),
+            Message::PilotCommand(m) => encode_typed(m, alive),
+            Message::ValveStatus(m) => encode_typed(m, alive),
         }
-        e2e::protect(spec.data_id, alive, payload);
-        // The spec's identifiers are 11-bit and its DLCs <= 8, so this cannot fail.
-        CanFrame::new_data(CanId::Standard(spec.id), payload).map_err(|_| EncodeError::Frame)
     }
 }
 
@@ -524,17 +675,15 @@ fn physical_to_raw(spec: &MessageSpec, name: &'static str, value: f64) -> Result
     Ok(clamped)
 }
 
-fn check_ranges(spec: &MessageSpec, raw: &[i64; MAX_SIGNALS]) -> Result<(), RangeError> {
-    for (signal, &value) in spec.signals.iter().zip(raw).skip(2) {
+#[inline(always)]
+fn check_ranges(spec: &'static MessageSpec, raw: &[i64; MAX_SIGNALS]) -> Result<(), RangeError> {
+    let mut i = 2;
+    while i < spec.signals.len() && i < MAX_SIGNALS {
+        let (signal, value) = (&spec.signals[i], raw[i]);
         if value < signal.raw_min || value > signal.raw_max {
-            return Err(RangeError {
-                message: spec.name,
-                signal: signal.name,
-                raw: value,
-                min: signal.raw_min,
-                max: signal.raw_max,
-            });
+            return Err(range_error(spec, signal, value));
         }
+        i += 1;
     }
     Ok(())
 }
@@ -646,54 +795,17 @@ pub enum DecodeError {
 /// Decodes a frame without the alive-counter check: identifier, frame kind, DLC, CRC and
 /// ranges. Returns the message and its alive counter. Stateless; for tools and logs.
 pub fn decode_unchecked(frame: &CanFrame) -> Result<(Message, u8), DecodeError> {
-    let (kind, payload) = check_frame(frame)?;
-    let raw = extract(kind.spec(), payload);
-    check_ranges(kind.spec(), &raw)?;
-    Ok((Message::from_raw(kind, &raw), e2e::alive_of(payload)))
-}
-
-fn check_frame(frame: &CanFrame) -> Result<(MessageKind, &[u8]), DecodeError> {
-    let id = frame.id();
-    let kind = match frame.kind() {
-        FrameKind::Error => None,
-        _ => MessageKind::from_id(id),
+    fn typed<T: Wire>(frame: &CanFrame) -> Result<(Message, u8), DecodeError> {
+        let word = check_typed::<T>(frame)?;
+        Ok((value_typed::<T>(word)?.into(), alive_of_word(word)))
     }
-    .ok_or(DecodeError::UnknownId {
-        id: id.raw(),
-        extended: id.is_extended(),
-    })?;
-    let spec = kind.spec();
-    if frame.kind() != FrameKind::Data {
-        return Err(DecodeError::NotClassicData {
-            message: spec.name,
-            kind: frame.kind(),
-        });
+    match kind_of(frame)? {
+        MessageKind::Sync => typed::<Sync>(frame),
+        MessageKind::ValveFeedback => typed::<ValveFeedback>(frame),
+        MessageKind::ValvePressures => typed::<ValvePressures>(frame),
+        MessageKind::PilotCommand => typed::<PilotCommand>(frame),
+        MessageKind::ValveStatus => typed::<ValveStatus>(frame),
     }
-    let payload = frame.data();
-    if payload.len() != usize::from(spec.dlc) {
-        return Err(DecodeError::WrongDlc {
-            message: spec.name,
-            expected: spec.dlc,
-            got: payload.len() as u8,
-        });
-    }
-    let computed = e2e::crc8(spec.data_id, payload);
-    if computed != payload[0] {
-        return Err(DecodeError::BadCrc {
-            message: spec.name,
-            computed,
-            got: payload[0],
-        });
-    }
-    Ok((kind, payload))
-}
-
-fn extract(spec: &MessageSpec, payload: &[u8]) -> [i64; MAX_SIGNALS] {
-    let mut raw = [0i64; MAX_SIGNALS];
-    for (slot, signal) in raw.iter_mut().zip(spec.signals) {
-        *slot = signal.extract(payload);
-    }
-    raw
 }
 
 /// Sender side: one alive-counter generator per message.
@@ -710,12 +822,16 @@ impl Encoder {
 
     /// Encodes `msg` with the next alive counter of its kind. The counter advances only when
     /// encoding succeeds, so a refused value does not look like a lost frame to the receiver.
+    #[inline]
     pub fn encode(&mut self, msg: &Message) -> Result<CanFrame, EncodeError> {
         let slot = &mut self.alive[msg.kind() as usize];
         let mut probe = *slot;
-        let frame = msg.encode_with_alive(probe.next_value())?;
-        *slot = probe;
-        Ok(frame)
+        // Returned as is (not re-wrapped by `?`) so the frame is built in the caller's slot.
+        let result = msg.encode_with_alive(probe.next_value());
+        if result.is_ok() {
+            *slot = probe;
+        }
+        result
     }
 }
 
@@ -734,12 +850,23 @@ impl Decoder {
     /// Decodes and checks a frame; see [`DecodeError`] for the checks and their order
     /// (identifier, frame kind, DLC, CRC, alive counter, ranges).
     pub fn decode(&mut self, frame: &CanFrame) -> Result<Message, DecodeError> {
-        let (kind, payload) = check_frame(frame)?;
-        let spec = kind.spec();
-        let counter = self.checkers[kind as usize].check(e2e::alive_of(payload));
-        let raw = extract(spec, payload);
-        check_ranges(spec, &raw)?;
-        let value = Message::from_raw(kind, &raw);
+        match kind_of(frame)? {
+            MessageKind::Sync => self.decode_typed::<Sync>(frame),
+            MessageKind::ValveFeedback => self.decode_typed::<ValveFeedback>(frame),
+            MessageKind::ValvePressures => self.decode_typed::<ValvePressures>(frame),
+            MessageKind::PilotCommand => self.decode_typed::<PilotCommand>(frame),
+            MessageKind::ValveStatus => self.decode_typed::<ValveStatus>(frame),
+        }
+    }
+
+    #[inline(always)]
+    fn decode_typed<T: Wire>(&mut self, frame: &CanFrame) -> Result<Message, DecodeError> {
+        let spec = T::SPEC;
+        let word = check_typed::<T>(frame)?;
+        // The counter state advances before the range check, as a frame with a good CRC was
+        // sent by the peer whatever its content.
+        let counter = self.checkers[T::KIND as usize].check(alive_of_word(word));
+        let value: Message = value_typed::<T>(word)?.into();
         match counter {
             Ok(()) => Ok(value),
             Err(CounterError::Repeated { counter }) => Err(DecodeError::RepeatedCounter {
@@ -988,6 +1115,49 @@ mod tests {
             decode_unchecked(&moved),
             Err(DecodeError::BadCrc { .. })
         ));
+    }
+
+    #[test]
+    fn from_id_agrees_with_the_spec_table() {
+        for kind in MessageKind::ALL {
+            let id = CanId::Standard(kind.spec().id);
+            assert_eq!(MessageKind::from_id(id), Some(kind));
+            assert_eq!(
+                MessageKind::from_id(CanId::Extended(kind.spec().id.into())),
+                None
+            );
+        }
+        for raw in 0..=0x7FFu16 {
+            let by_table = MessageKind::ALL.into_iter().find(|k| k.spec().id == raw);
+            assert_eq!(MessageKind::from_id(CanId::Standard(raw)), by_table);
+        }
+    }
+
+    #[test]
+    fn fast_encoder_equals_the_slice_codec() {
+        // The word-at-a-time encoder against the signal-by-signal definition (`insert` on a
+        // byte slice, then `e2e::protect`), for every alive counter.
+        for msg in sample_messages() {
+            let spec = msg.kind().spec();
+            for alive in 0..e2e::ALIVE_MODULUS {
+                let frame = msg.encode_with_alive(alive).unwrap();
+                let mut payload = [0u8; 8];
+                let payload = &mut payload[..usize::from(spec.dlc)];
+                let raw = match msg {
+                    Message::Sync(m) => Wire::raw(&m),
+                    Message::ValveFeedback(m) => Wire::raw(&m),
+                    Message::ValvePressures(m) => Wire::raw(&m),
+                    Message::PilotCommand(m) => Wire::raw(&m),
+                    Message::ValveStatus(m) => Wire::raw(&m),
+                };
+                for (signal, value) in spec.signals.iter().zip(raw).skip(2) {
+                    signal.insert(payload, value);
+                }
+                e2e::protect(spec.data_id, alive, payload);
+                assert_eq!(frame.data(), &payload[..], "{} alive {alive}", spec.name);
+                assert_eq!(frame, CanFrame::new_data(frame.id(), payload).unwrap());
+            }
+        }
     }
 
     #[test]

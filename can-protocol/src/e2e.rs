@@ -12,6 +12,16 @@ use thiserror::Error;
 /// The CRC8 SAE J1850 algorithm (poly 0x1D, init 0xFF, xor-out 0xFF, check 0x4B).
 const CRC8: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_SAE_J1850);
 
+/// The crate's 256-entry lookup table of [`CRC8`] (built at compile time), for the codec's
+/// word-at-a-time CRC.
+const CRC8_TABLE: &[u8; 256] = &CRC8.table()[0];
+
+/// J1850 is not reflected and 8 bits wide: the register is the value before this xor-out.
+const CRC8_XOROUT: u8 = crc::CRC_8_SAE_J1850.xorout;
+
+/// Bit position of the alive counter (bits 8..11, the low nibble of byte 1).
+pub const ALIVE_SHIFT: u32 = 8;
+
 /// Alive counters wrap at 16. Profile 1 counts 0..=14 and reserves 15; this bus uses all 16
 /// values because nothing here needs an "invalid" marker.
 pub const ALIVE_MODULUS: u8 = 16;
@@ -24,6 +34,25 @@ pub fn crc8(data_id: u16, payload: &[u8]) -> u8 {
         digest.update(&payload[1..]);
     }
     digest.finalize()
+}
+
+/// The CRC register after the two data-ID bytes: a per-message constant, so that
+/// [`crc8_word`] only runs over the payload.
+pub const fn data_id_register(data_id: u16) -> u8 {
+    CRC8.checksum(&data_id.to_le_bytes()) ^ CRC8_XOROUT
+}
+
+/// [`crc8`] of a payload of `len` bytes given as one little-endian word (bytes 1..len; byte 0
+/// is the CRC), starting from `register` = [`data_id_register`] of the message.
+#[inline]
+pub fn crc8_word(register: u8, word: u64, len: u8) -> u8 {
+    let mut crc = register;
+    let mut rest = word >> 8;
+    for _ in 1..len {
+        crc = CRC8_TABLE[usize::from(crc ^ rest as u8)];
+        rest >>= 8;
+    }
+    crc ^ CRC8_XOROUT
 }
 
 /// Writes the alive counter into bits 8..11 and the CRC into byte 0 of `payload`.
@@ -162,6 +191,28 @@ mod tests {
         let mut expected_input = vec![0x01, 0x5B];
         expected_input.extend_from_slice(&payload[1..]);
         assert_eq!(crc8(0x5B01, &payload), reference_crc8(&expected_input));
+    }
+
+    #[test]
+    fn word_crc_equals_the_slice_crc() {
+        // Payloads from a fixed xorshift sequence, every length and data ID of the bus.
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for _ in 0..2000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let bytes = x.to_le_bytes();
+            for len in 0..=8u8 {
+                for data_id in [0x5B01u16, 0x5B02, 0x5B03, 0x5B04, 0x5B05, 0, 0xFFFF] {
+                    let slice = &bytes[..usize::from(len)];
+                    assert_eq!(
+                        crc8_word(data_id_register(data_id), x, len),
+                        crc8(data_id, slice),
+                        "len {len} data id {data_id:#x}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

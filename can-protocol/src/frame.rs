@@ -185,6 +185,36 @@ impl CanFrame {
         }
     }
 
+    /// A classic data frame of `len` (<= 8) bytes: the little-endian bytes of `word`. The
+    /// codec's fast path: a fixed 8-byte store instead of a runtime-length copy. Bits beyond
+    /// `len` bytes are cleared (the buffer past the payload is always zero: `Eq`/`Hash` see it).
+    #[inline]
+    pub(crate) fn from_classic_word(id: CanId, len: u8, word: u64) -> Self {
+        debug_assert!(usize::from(len) <= CLASSIC_MAX_LEN);
+        let word = if len >= 8 {
+            word
+        } else {
+            word & ((1u64 << (8 * u32::from(len))) - 1)
+        };
+        let mut data = [0u8; FD_MAX_LEN];
+        data[..8].copy_from_slice(&word.to_le_bytes());
+        Self {
+            id,
+            kind: FrameKind::Data,
+            len,
+            data,
+        }
+    }
+
+    /// The first 8 payload bytes as one little-endian word (zero past [`Self::len`]): lets the
+    /// codec extract every signal with shifts and masks.
+    #[inline]
+    pub(crate) fn classic_word(&self) -> u64 {
+        let mut bytes = [0u8; 8];
+        bytes.copy_from_slice(&self.data[..8]);
+        u64::from_le_bytes(bytes)
+    }
+
     /// The identifier (for an error frame: the error class).
     pub fn id(&self) -> CanId {
         self.id

@@ -82,7 +82,8 @@ impl SignalSpec {
         raw as f64 * self.factor + self.offset
     }
 
-    fn mask(&self) -> u64 {
+    #[inline(always)]
+    pub(crate) const fn mask(&self) -> u64 {
         if self.len >= 64 {
             u64::MAX
         } else {
@@ -92,7 +93,12 @@ impl SignalSpec {
 
     /// Extracts this signal's raw value from a payload of up to 8 bytes.
     pub fn extract(&self, payload: &[u8]) -> i64 {
-        let word = payload_word(payload);
+        self.extract_word(payload_word(payload))
+    }
+
+    /// Extracts this signal's raw value from a payload given as one little-endian word.
+    #[inline(always)]
+    pub(crate) const fn extract_word(&self, word: u64) -> i64 {
         let bits = (word >> self.start_bit) & self.mask();
         if self.signed && self.len < 64 && bits & (1 << (self.len - 1)) != 0 {
             (bits | !self.mask()) as i64
