@@ -48,6 +48,14 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
     );
     // the live samples of every run: the web dashboard and the Foxglove server subscribe
     let live = LiveHub::new(cfg.live.max_rate_hz);
+    let foxglove = match cfg.foxglove {
+        Some(addr) => {
+            let f = super::foxglove_live::FoxgloveLive::start(addr, &cfg.bench_id, &live).await?;
+            tracing::info!("Foxglove live view: {} (foxglove.sdk.v1)", f.url());
+            Some(f)
+        }
+        None => None,
+    };
     let app = api::router(ctl_tx.clone(), Arc::clone(&status));
     let (ready_tx, ready_rx) = oneshot::channel();
     let bridge = BridgeArgs {
@@ -82,6 +90,9 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
     let _ = tokio::time::timeout(Duration::from_secs(6), done_rx).await;
     let _ = tokio::time::timeout(Duration::from_secs(1), ended_rx).await;
     api_task.abort();
+    if let Some(f) = foxglove {
+        f.stop().await;
+    }
     Ok(())
 }
 
