@@ -13,7 +13,8 @@ use futures_util::{SinkExt, StreamExt};
 use serde_json::{json, Value};
 use spoolbench_daemon::bench::client::ApiClient;
 use spoolbench_daemon::bench::foxglove_live::{
-    TOPICS, TOPIC_CONTROL, TOPIC_EVENTS, TOPIC_LOG, TOPIC_TIMING,
+    SCHEMA_CONTROL, SCHEMA_EVENT, SCHEMA_TIMING, TOPICS, TOPIC_CONTROL, TOPIC_EVENTS, TOPIC_LOG,
+    TOPIC_TIMING,
 };
 use spoolbench_daemon::bench::launch::build_release_bins;
 use spoolbench_daemon::bench::orchestrate::{free_tcp_port, loopback_bench, BenchProcesses};
@@ -307,7 +308,14 @@ fn a_foxglove_client_follows_a_run_on_the_live_channels() {
             "{topic}"
         );
     }
-    assert_eq!(channels[TOPIC_LOG].schema_name, "foxglove.Log");
+    for (topic, schema) in [
+        (TOPIC_CONTROL, SCHEMA_CONTROL),
+        (TOPIC_TIMING, SCHEMA_TIMING),
+        (TOPIC_EVENTS, SCHEMA_EVENT),
+        (TOPIC_LOG, "foxglove.Log"),
+    ] {
+        assert_eq!(channels[topic].schema_name, schema, "{topic}");
+    }
     assert_eq!(channels[TOPIC_LOG].encoding, "protobuf");
     for f in [
         "cycle",

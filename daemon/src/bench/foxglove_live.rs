@@ -23,7 +23,9 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use foxglove::messages::{log::Level, Log, Timestamp};
-use foxglove::{Channel, Context, PartialMetadata, WebSocketServer, WebSocketServerHandle};
+use foxglove::{
+    Channel, Context, Encode, PartialMetadata, Schema, WebSocketServer, WebSocketServerHandle,
+};
 use schemars::JsonSchema;
 use serde::Serialize;
 use tokio::sync::broadcast::error::RecvError;
@@ -39,6 +41,10 @@ pub const TOPIC_TIMING: &str = "/live/timing";
 pub const TOPIC_EVENTS: &str = "/live/events";
 /// The same events (and live-view notices) as `foxglove.Log` messages.
 pub const TOPIC_LOG: &str = "/live/log";
+/// Schema names of the JSON channels (as the run log's ros2msg names, by package and type).
+pub const SCHEMA_CONTROL: &str = "spoolbench_live/Control";
+pub const SCHEMA_TIMING: &str = "spoolbench_live/Timing";
+pub const SCHEMA_EVENT: &str = "spoolbench_live/Event";
 /// Every topic the server advertises.
 pub const TOPICS: [&str; 4] = [TOPIC_CONTROL, TOPIC_TIMING, TOPIC_EVENTS, TOPIC_LOG];
 
@@ -261,6 +267,13 @@ impl LogClock {
     }
 }
 
+/// A channel of `T` with its generated JSON schema under a stable `name` (the SDK names it after
+/// the Rust type path, which would change with any refactoring of this module).
+fn json_channel<T: Encode>(ctx: &Arc<Context>, topic: &str, name: &str) -> Channel<T> {
+    let schema = T::get_schema().map(|s| Schema::new(name, s.encoding, s.data));
+    ctx.channel_builder(topic).schema(schema).build()
+}
+
 /// A finite bench time in whole ns (saturating far beyond any run's length).
 fn bench_ns(t_s: f64) -> i128 {
     (t_s * 1e9).round() as i128
@@ -280,9 +293,9 @@ struct Publisher {
 impl Publisher {
     fn new(ctx: &Arc<Context>, bench_id: &str) -> Self {
         Self {
-            control: ctx.channel_builder(TOPIC_CONTROL).build(),
-            timing: ctx.channel_builder(TOPIC_TIMING).build(),
-            events: ctx.channel_builder(TOPIC_EVENTS).build(),
+            control: json_channel(ctx, TOPIC_CONTROL, SCHEMA_CONTROL),
+            timing: json_channel(ctx, TOPIC_TIMING, SCHEMA_TIMING),
+            events: json_channel(ctx, TOPIC_EVENTS, SCHEMA_EVENT),
             log: ctx.channel_builder(TOPIC_LOG).build(),
             clock: LogClock::default(),
             source: format!("spoolbench {bench_id}"),
@@ -397,8 +410,8 @@ fn event_of(msg: &LiveMsg) -> LiveEvent {
         } => LiveEvent {
             code: "run_started".into(),
             text: format!(
-                "run {name} started: case {case}, {controller} at {rate_hz} Hz, every \
-                 {decimation}. cycle published"
+                "run {name} started: case {case}, {controller} at {rate_hz} Hz, one sample \
+                 published per {decimation} cycles"
             ),
             run: name.clone(),
             controller: controller.clone(),
@@ -510,7 +523,6 @@ mod tests {
 
     #[test]
     fn the_schemas_name_every_field_of_the_messages() {
-        use foxglove::Encode;
         for (schema, value) in [
             (
                 LiveControl::get_schema(),
