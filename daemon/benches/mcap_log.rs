@@ -16,7 +16,8 @@ use std::time::Instant;
 
 use spoolbench_daemon::mcap_log::{
     ClockAnchor, CycleRecord, Direction, FrameFlags, FrameRecord, HistogramKind, HistogramRecord,
-    LogCompression, LogOptions, RunInfo, RunLog, RunMetadata, RunSummary, TimingRecord, Verdict,
+    HopStamps, LogCompression, LogOptions, RunInfo, RunLog, RunMetadata, RunSummary, TimingRecord,
+    Verdict,
 };
 
 /// The paper's disturbance frequency (it writes 3.14 rad/s, not pi).
@@ -130,6 +131,7 @@ fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
                 exec_max_ns: 9_000,
                 overruns_total: 0,
                 missed_feedback_total: 0,
+                hops: HopStamps::default(),
             };
             while !log.log_timing(&tr) {
                 std::thread::yield_now();
@@ -149,6 +151,9 @@ fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
         missed_feedback: 0,
         cycles_expected: n,
         cycles_logged: n,
+        foreign_frames: 0,
+        sensor_stuck: 0,
+        alive_mismatches: 0,
     };
     let stats = log.finish(&summary).unwrap();
     let el = t0.elapsed().as_secs_f64();
@@ -298,6 +303,18 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
             exec_max_ns: 9_000,
             overruns_total: 0,
             missed_feedback_total: 0,
+            // as the daemon logs them: every stamp of a cycle with feedback
+            hops: HopStamps {
+                t_sched_ns: t,
+                t_wake_ns: t + 20_000,
+                t_sync_tx_ns: t + 25_000,
+                t_can_rx_ns: t + 60_000,
+                t_ipc_tx_ns: t + 62_000,
+                t_feedback_rx_ns: t + 64_000,
+                t_cmd_tx_ns: t + 65_000,
+                t_cmd_rx_ns: t + 67_000,
+                t_pilot_tx_ns: t + 69_000,
+            },
         });
         // The core publishes its histograms at 10 Hz (stats_every); ~60 occupied bins each.
         if k % (rate_hz as u64 / 10) == 0 {
@@ -336,6 +353,9 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
         missed_feedback: 0,
         cycles_expected: n,
         cycles_logged: n,
+        foreign_frames: 0,
+        sensor_stuck: 0,
+        alive_mismatches: 0,
     };
     let stats = log.finish(&summary).unwrap();
     let wall = wall0.elapsed().as_secs_f64();

@@ -40,7 +40,8 @@ with open(sys.argv[1], "rb") as f:
         elif channel.topic == "/events":
             rows.append([msg.level, msg.code, msg.text, msg.cycle])
         elif channel.topic == "/timing":
-            rows.append([msg.cycle, msg.wake_latency_ns, msg.overruns_total])
+            rows.append([msg.cycle, msg.wake_latency_ns, msg.overruns_total,
+                         msg.t_sched_ns, msg.t_can_rx_ns, msg.t_pilot_tx_ns])
         elif channel.topic == "/timing/histogram":
             rows.append([msg.kind, msg.total_count, list(msg.counts)])
 print(json.dumps(out))
@@ -122,7 +123,16 @@ fn python_mcap_ros2_decodes_every_message() {
         assert_eq!(row[2], e.text.as_str());
         assert_eq!(row[3], e.cycle);
     }
-    assert_eq!(topic("/timing").len(), run.timing.len());
+    let timing = topic("/timing");
+    assert_eq!(timing.len(), run.timing.len());
+    for (row, t) in timing.iter().zip(&run.timing) {
+        assert_eq!(row[0], t.cycle);
+        assert_eq!(row[1], t.wake_latency_ns);
+        assert_eq!(row[2], t.overruns_total);
+        assert_eq!(row[3], t.hops.t_sched_ns);
+        assert_eq!(row[4], t.hops.t_can_rx_ns);
+        assert_eq!(row[5], t.hops.t_pilot_tx_ns);
+    }
     let hist = topic("/timing/histogram");
     assert_eq!(hist.len(), run.histograms.len());
     for (row, h) in hist.iter().zip(&run.histograms) {

@@ -274,7 +274,8 @@ impl Bridge {
         let t = monotonic_ns();
         if let Some(run) = &mut self.run {
             run.live.bus.count(t, &frame);
-            if let Some(rec) = frame_record(t, Direction::Tx, &frame) {
+            let per_cycle = self.cfg.log.per_cycle;
+            if let Some(rec) = frame_record(t, Direction::Tx, &frame).filter(|_| per_cycle) {
                 run.handle.log_frame(&rec);
             }
         }
@@ -305,7 +306,7 @@ impl Bridge {
     async fn on_ipc(&mut self, m: FromIpc) {
         match m {
             FromIpc::CycleStart(cs, _t_rx) => self.on_cycle_start(cs).await,
-            FromIpc::Command(cmd, _t_rx) => self.on_command(&cmd).await,
+            FromIpc::Command(cmd, t_rx) => self.on_command(&cmd, t_rx).await,
             FromIpc::Stats(st) => self.on_stats(st).await,
             FromIpc::CoreConnected => tracing::info!("a core connected"),
             FromIpc::CoreDisconnected => tracing::info!("a core disconnected"),
@@ -377,7 +378,8 @@ impl Bridge {
         }
     }
 
-    async fn on_command(&mut self, cmd: &Command) {
+    /// `t_rx`: when the daemon took the command sample (CLOCK_MONOTONIC).
+    async fn on_command(&mut self, cmd: &Command, t_rx: u64) {
         if cmd.flags & command_flags::FINAL != 0 {
             self.send_safe_command("the core ended its run").await;
             if let Some(run) = &mut self.run {
@@ -413,7 +415,7 @@ impl Bridge {
         let pilot_v = if latched { 0.0 } else { pilot_v };
         let frame = PilotCommand::new(cmd.cycle as u32, enable, pilot_v)
             .expect("a clamped pilot voltage is representable");
-        self.send(Message::PilotCommand(frame)).await;
+        let t_pilot_tx = self.send(Message::PilotCommand(frame)).await;
         let Some(run) = &mut self.run else { return };
         if cmd.run_id != run.run_id {
             return;
@@ -424,9 +426,17 @@ impl Bridge {
         // of the metrics like the other cycles without feedback
         rec.stale |= cmd.t_feedback_rx_ns == 0 && cmd.pos_m.is_nan();
         rec.push_metrics(&mut run.metrics);
-        run.handle.log_cycle(&rec);
-        let timing = TimingRecord::from_command(cmd);
-        run.handle.log_timing(&timing);
+        let per_cycle = self.cfg.log.per_cycle;
+        if per_cycle {
+            run.handle.log_cycle(&rec);
+        }
+        let timing = TimingRecord {
+            hops: self.ipc.hop_stamps(cmd, t_rx, t_pilot_tx.unwrap_or(0)),
+            ..TimingRecord::from_command(cmd)
+        };
+        if per_cycle {
+            run.handle.log_timing(&timing);
+        }
         run.live.push(&rec, &timing);
         run.cycles_logged += 1;
         run.last_cycle = Some(cmd.cycle);
@@ -520,7 +530,8 @@ impl Bridge {
         let t_rx = rx_monotonic_ns(rx_time);
         if let Some(run) = &mut self.run {
             run.live.bus.count(t_rx, &frame);
-            if let Some(rec) = frame_record(t_rx, Direction::Rx, &frame) {
+            let per_cycle = self.cfg.log.per_cycle;
+            if let Some(rec) = frame_record(t_rx, Direction::Rx, &frame).filter(|_| per_cycle) {
                 run.handle.log_frame(&rec);
             }
         }

@@ -32,6 +32,8 @@ pub struct BenchConfig {
     /// The plant emulator `spoolbench run`/`demo` start; absent: a real valve is on the bus.
     pub emulator: Option<EmulatorSettings>,
     pub supervision: Supervision,
+    /// What the run log records.
+    pub log: LogSettings,
     /// The live view (web dashboard and its WebSocket on the API's address).
     pub live: LiveSettings,
 }
@@ -54,6 +56,22 @@ impl Default for LiveSettings {
             web: true,
             max_rate_hz: super::live::MAX_LIVE_RATE_HZ,
         }
+    }
+}
+
+/// What goes into a run's MCAP log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogSettings {
+    /// Log the per-cycle records (`/control`, `/timing`, `/can/frames`). false keeps only
+    /// the metadata, summary, events and the 10 Hz histograms: for measuring the loop
+    /// without the logger's load (issue 8: the core must never wait for the logger).
+    pub per_cycle: bool,
+}
+
+impl Default for LogSettings {
+    fn default() -> Self {
+        Self { per_cycle: true }
     }
 }
 
@@ -120,6 +138,7 @@ impl Default for BenchConfig {
             core: CoreSettings::default(),
             emulator: None,
             supervision: Supervision::default(),
+            log: LogSettings::default(),
             live: LiveSettings::default(),
             foxglove: None,
         }

@@ -68,8 +68,8 @@ pub use reader::{
 };
 pub use records::{
     monotonic_now_ns, ClockAnchor, CycleRecord, Direction, EventCode, EventLevel, EventRecord,
-    FrameFlags, FrameRecord, FrameTooLong, HistogramKind, HistogramRecord, HostInfo, RunInfo,
-    RunMetadata, RunSummary, SoftwareInfo, TimingRecord, Verdict, MAX_FRAME_DATA,
+    FrameFlags, FrameRecord, FrameTooLong, HistogramKind, HistogramRecord, HopStamps, HostInfo,
+    RunInfo, RunMetadata, RunSummary, SoftwareInfo, TimingRecord, Verdict, MAX_FRAME_DATA,
 };
 pub use schema::{
     cycle_time_unix_ns, Topic, MESSAGE_ENCODING, SCHEMA_CONTROL, SCHEMA_ENCODING, SCHEMA_EVENT,

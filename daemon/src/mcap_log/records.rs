@@ -110,6 +110,88 @@ pub struct TimingRecord {
     pub overruns_total: u64,
     /// Cycles without fresh feedback since the start of the run.
     pub missed_feedback_total: u64,
+    /// The cycle's stamps along the round trip (per-cycle records; none for a batch).
+    pub hops: HopStamps,
+}
+
+/// One cycle's CLOCK_MONOTONIC stamps along the round trip, in path order (issue 8); 0 = not
+/// available (no feedback in the cycle, a batch record, a log written before they existed).
+/// Consecutive differences are the hops: core wake-up, CycleStart -> Sync on the bus, bus +
+/// valve, daemon, iceoryx2 to the core, controller, iceoryx2 to the daemon, daemon + CAN send.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HopStamps {
+    /// t_k, the cycle's scheduled start (core).
+    pub t_sched_ns: u64,
+    /// The core thread woke up.
+    pub t_wake_ns: u64,
+    /// The daemon's send of Sync(k) returned.
+    pub t_sync_tx_ns: u64,
+    /// ValveFeedback(k) received by the daemon (the transport's receive stamp).
+    pub t_can_rx_ns: u64,
+    /// Just before the daemon published the Feedback sample.
+    pub t_ipc_tx_ns: u64,
+    /// The core took Feedback(k) from its subscriber.
+    pub t_feedback_rx_ns: u64,
+    /// Just before the core published Command(k).
+    pub t_cmd_tx_ns: u64,
+    /// The daemon took Command(k) from its subscriber.
+    pub t_cmd_rx_ns: u64,
+    /// The daemon's send of PilotCommand(k) returned.
+    pub t_pilot_tx_ns: u64,
+}
+
+impl HopStamps {
+    /// Names of the stamps in path order (as in the `/timing` schema).
+    pub const NAMES: [&'static str; 9] = [
+        "t_sched_ns",
+        "t_wake_ns",
+        "t_sync_tx_ns",
+        "t_can_rx_ns",
+        "t_ipc_tx_ns",
+        "t_feedback_rx_ns",
+        "t_cmd_tx_ns",
+        "t_cmd_rx_ns",
+        "t_pilot_tx_ns",
+    ];
+
+    /// The stamps in path order (see [`Self::NAMES`]).
+    pub fn path(&self) -> [u64; 9] {
+        [
+            self.t_sched_ns,
+            self.t_wake_ns,
+            self.t_sync_tx_ns,
+            self.t_can_rx_ns,
+            self.t_ipc_tx_ns,
+            self.t_feedback_rx_ns,
+            self.t_cmd_tx_ns,
+            self.t_cmd_rx_ns,
+            self.t_pilot_tx_ns,
+        ]
+    }
+
+    /// Every stamp present (a cycle with feedback, logged by a daemon that has them).
+    pub fn complete(&self) -> bool {
+        self.path().iter().all(|&t| t != 0)
+    }
+
+    /// The first pair of consecutive stamps (by index into [`Self::NAMES`]) where the later
+    /// one is earlier, if any; stamps that are 0 are skipped.
+    pub fn first_disorder(&self) -> Option<(usize, usize)> {
+        let p = self.path();
+        let mut prev: Option<usize> = None;
+        for (i, &t) in p.iter().enumerate() {
+            if t == 0 {
+                continue;
+            }
+            if let Some(j) = prev {
+                if t < p[j] {
+                    return Some((j, i));
+                }
+            }
+            prev = Some(i);
+        }
+        None
+    }
 }
 
 impl TimingRecord {
@@ -126,6 +208,14 @@ impl TimingRecord {
             exec_max_ns: cmd.exec_ns,
             overruns_total: cmd.overruns_total,
             missed_feedback_total: cmd.missed_feedback_total,
+            // the core's own stamps; the daemon adds its own (`with_daemon_stamps`)
+            hops: HopStamps {
+                t_sched_ns: cmd.t_sched_ns,
+                t_wake_ns: cmd.t_wake_ns,
+                t_feedback_rx_ns: cmd.t_feedback_rx_ns,
+                t_cmd_tx_ns: cmd.t_cmd_tx_ns,
+                ..HopStamps::default()
+            },
         }
     }
 }
@@ -666,4 +756,11 @@ pub struct RunSummary {
     pub missed_feedback: u64,
     pub cycles_expected: u64,
     pub cycles_logged: u64,
+    /// Frames on the bus that are not ours (unknown identifiers, another node's Sync or
+    /// PilotCommand), counted during the run.
+    pub foreign_frames: u64,
+    /// Trips of the stuck-sensor check (`[supervision] stuck_*`).
+    pub sensor_stuck: u64,
+    /// Valve frames whose alive counter disagrees with the cycle they answer (E2E check).
+    pub alive_mismatches: u64,
 }

@@ -4,7 +4,7 @@
 use super::cdr::{CdrError, CdrReader, CdrWriter};
 use super::records::{
     ClockAnchor, CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags,
-    FrameRecord, HistogramKind, HistogramRecord, TimingRecord,
+    FrameRecord, HistogramKind, HistogramRecord, HopStamps, TimingRecord,
 };
 
 /// Schema encoding of every channel.
@@ -63,6 +63,19 @@ uint64 exec_ns
 uint64 exec_max_ns
 uint64 overruns_total
 uint64 missed_feedback_total
+# This cycle's CLOCK_MONOTONIC stamps along the round trip, in path order; 0 = not available
+# (no feedback in the cycle, a batch). Core: scheduled start, wake-up; daemon: Sync sent,
+# ValveFeedback received, Feedback published; core: Feedback taken, Command published;
+# daemon: Command taken, PilotCommand sent.
+uint64 t_sched_ns
+uint64 t_wake_ns
+uint64 t_sync_tx_ns
+uint64 t_can_rx_ns
+uint64 t_ipc_tx_ns
+uint64 t_feedback_rx_ns
+uint64 t_cmd_tx_ns
+uint64 t_cmd_rx_ns
+uint64 t_pilot_tx_ns
 ";
 
 const HISTOGRAM_BODY: &str = "\
@@ -240,6 +253,9 @@ pub(crate) fn encode_timing(w: &mut CdrWriter, t_unix_ns: u64, r: &TimingRecord)
         .u64(r.exec_max_ns)
         .u64(r.overruns_total)
         .u64(r.missed_feedback_total);
+    for t in r.hops.path() {
+        w.u64(t);
+    }
 }
 
 pub(crate) fn decode_timing(data: &[u8]) -> Result<TimingRecord, CdrError> {
@@ -255,6 +271,33 @@ pub(crate) fn decode_timing(data: &[u8]) -> Result<TimingRecord, CdrError> {
         exec_max_ns: r.u64("exec_max_ns")?,
         overruns_total: r.u64("overruns_total")?,
         missed_feedback_total: r.u64("missed_feedback_total")?,
+        hops: decode_hops(&mut r)?,
+    })
+}
+
+/// The round-trip stamps of a `/timing` message; a message that ends before them (a log
+/// written before they were added) has none.
+fn decode_hops(r: &mut CdrReader<'_>) -> Result<HopStamps, CdrError> {
+    let mut p = [0u64; 9];
+    for (i, (slot, name)) in p.iter_mut().zip(HopStamps::NAMES).enumerate() {
+        match r.u64(name) {
+            Ok(v) => *slot = v,
+            Err(CdrError::Short { .. }) if i == 0 => return Ok(HopStamps::default()),
+            Err(e) => return Err(e),
+        }
+    }
+    let [t_sched_ns, t_wake_ns, t_sync_tx_ns, t_can_rx_ns, t_ipc_tx_ns, t_feedback_rx_ns, t_cmd_tx_ns, t_cmd_rx_ns, t_pilot_tx_ns] =
+        p;
+    Ok(HopStamps {
+        t_sched_ns,
+        t_wake_ns,
+        t_sync_tx_ns,
+        t_can_rx_ns,
+        t_ipc_tx_ns,
+        t_feedback_rx_ns,
+        t_cmd_tx_ns,
+        t_cmd_rx_ns,
+        t_pilot_tx_ns,
     })
 }
 

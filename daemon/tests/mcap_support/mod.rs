@@ -8,8 +8,8 @@ use spoolbench_core::metrics::{Metrics, MetricsAccumulator};
 use spoolbench_core::rt::stats::DurationHistogram;
 use spoolbench_daemon::mcap_log::{
     ClockAnchor, CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags,
-    FrameRecord, HistogramKind, HistogramRecord, RunInfo, RunLog, RunMetadata, RunSummary,
-    TimingRecord, Verdict,
+    FrameRecord, HistogramKind, HistogramRecord, HopStamps, RunInfo, RunLog, RunMetadata,
+    RunSummary, TimingRecord, Verdict,
 };
 
 /// Frequency of the paper's disturbance d2 = 18000 sin(3.14 t): the paper writes 3.14, not pi.
@@ -106,6 +106,9 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             missed_feedback: 0,
             cycles_expected: n,
             cycles_logged: n,
+            foreign_frames: 3,
+            sensor_stuck: 1,
+            alive_mismatches: 2,
         },
     };
     let mut wake_hist = DurationHistogram::new();
@@ -203,6 +206,18 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
                 exec_max_ns: 9_000 + k,
                 overruns_total: overruns,
                 missed_feedback_total: missed,
+                // stamps along the round trip, each after the one before
+                hops: HopStamps {
+                    t_sched_ns: t_mono,
+                    t_wake_ns: t_mono + 20_000,
+                    t_sync_tx_ns: t_mono + 30_000,
+                    t_can_rx_ns: t_mono + 90_000 + k,
+                    t_ipc_tx_ns: t_mono + 95_000,
+                    t_feedback_rx_ns: t_mono + 110_000,
+                    t_cmd_tx_ns: t_mono + 112_000,
+                    t_cmd_rx_ns: t_mono + 130_000,
+                    t_pilot_tx_ns: t_mono + 140_000 + k,
+                },
             });
         }
         if k % 500 == 499 {

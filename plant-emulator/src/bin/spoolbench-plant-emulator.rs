@@ -13,6 +13,9 @@ use serde::Serialize;
 use spoolbench_can::codec::{DecodeError, Decoder, Encoder, Message};
 use spoolbench_can::transport::CounterSnapshot;
 use spoolbench_can::{AnyTransport, CanFrame, CanTransport, Received};
+use spoolbench_plant::emulator::timing::{
+    monotonic_ns, RoundTripSummary, RoundTripTimer, DEFAULT_CAPACITY_CYCLES,
+};
 use spoolbench_plant::emulator::{CommandOutcome, Emulator, EmulatorConfig, EmulatorCounters};
 use spoolbench_plant::faults::{
     crash_now, FaultPlan, FaultStats, FaultyTransport, ValveFaultStats, ValveFaults,
@@ -55,6 +58,15 @@ struct Args {
     /// Log format on stderr.
     #[arg(long, value_enum, default_value = "human")]
     log_format: LogFormat,
+    /// Write every cycle's CLOCK_MONOTONIC stamps (Sync received, ValveFeedback sent,
+    /// PilotCommand received) to this CSV at exit (issue 8 round trip); the environment
+    /// variable lets a bench that starts the emulator for you ask for it.
+    #[arg(long, env = "SPOOLBENCH_EMULATOR_TIMESTAMPS")]
+    timestamps: Option<PathBuf>,
+    /// Cycles the --timestamps file keeps (later ones are counted, not kept); the buffer is
+    /// allocated at start so that the frame path never allocates.
+    #[arg(long, default_value_t = DEFAULT_CAPACITY_CYCLES)]
+    timing_capacity: usize,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -79,6 +91,7 @@ struct ExitStats<'a> {
     transport_foreign: u64,
     faults: FaultStats,
     valve_faults: ValveFaultStats,
+    round_trip: RoundTripSummary,
 }
 
 fn init_logging(format: LogFormat) {
@@ -159,6 +172,7 @@ struct Valve {
     encoder: Encoder,
     decoder: Decoder,
     last_valid_command: Instant,
+    timing: RoundTripTimer,
 }
 
 impl Valve {
@@ -177,7 +191,8 @@ impl Valve {
         }
     }
 
-    async fn on_frame(&mut self, frame: &CanFrame) {
+    /// `t_rx_ns`: CLOCK_MONOTONIC when the transport's receive returned the frame.
+    async fn on_frame(&mut self, frame: &CanFrame, t_rx_ns: u64) {
         let msg = match self.decoder.decode(frame) {
             Ok(m) => m,
             Err(DecodeError::SkippedCounter { lost, value, .. }) => {
@@ -197,6 +212,9 @@ impl Valve {
         match msg {
             Message::Sync(s) => match self.emu.on_sync(s.cycle) {
                 Ok(reply) => {
+                    if let Some(k) = self.emu.last_sync() {
+                        self.timing.on_sync(k, t_rx_ns);
+                    }
                     if let Some(c) = self.valve_faults.crash_due(u64::from(s.cycle)) {
                         tracing::error!("fault plan: crash ({:?}) at Sync({})", c.mode, s.cycle);
                         crash_now(c.mode);
@@ -204,12 +222,16 @@ impl Valve {
                     let mut feedback = reply.feedback;
                     self.valve_faults
                         .apply_feedback(u64::from(s.cycle), &mut feedback);
+                    // stamped before the send: a receiver of higher priority on the same CPU
+                    // (the daemon on loopback) runs before the send call returns
+                    self.timing.on_feedback_sent(monotonic_ns());
                     self.send(Message::ValveFeedback(feedback)).await;
                     self.send(Message::ValvePressures(reply.pressures)).await;
                 }
                 Err(e) => tracing::error!("plant refused cycle {}: {e}", s.cycle),
             },
             Message::PilotCommand(c) => {
+                self.timing.on_command(c.cycle_low, t_rx_ns);
                 let before = (self.emu.state(), self.emu.fault());
                 let outcome = self.emu.on_command(&c);
                 if matches!(outcome, CommandOutcome::OnTime | CommandOutcome::Disabled) {
@@ -236,7 +258,13 @@ impl Valve {
 async fn serve(
     args: &Args,
     cfg: EmulatorConfig,
-) -> anyhow::Result<(Emulator, CounterSnapshot, FaultStats, ValveFaultStats)> {
+) -> anyhow::Result<(
+    Emulator,
+    CounterSnapshot,
+    FaultStats,
+    ValveFaultStats,
+    RoundTripTimer,
+)> {
     let transport = AnyTransport::open(&args.transport)
         .await
         .with_context(|| format!("--transport {}", args.transport))?;
@@ -251,6 +279,7 @@ async fn serve(
         encoder: Encoder::new(),
         decoder: Decoder::new(),
         last_valid_command: Instant::now(),
+        timing: RoundTripTimer::new(args.timing_capacity, args.timestamps.is_some()),
     };
     tracing::info!(
         "plant emulator on {} at {} Hz, delay {} periods, watchdog {} cycles / {} ms",
@@ -276,7 +305,7 @@ async fn serve(
             _ = sigint.recv() => break,
             _ = sigterm.recv() => break,
             r = valve.transport.recv() => match r {
-                Ok(Received::Frame { frame, .. }) => valve.on_frame(&frame).await,
+                Ok(Received::Frame { frame, .. }) => valve.on_frame(&frame, monotonic_ns()).await,
                 Ok(Received::Event { event, .. }) => tracing::warn!("bus event {event:?}"),
                 Err(e) => {
                     valve.emu.counters_mut().transport_errors += 1;
@@ -305,6 +334,7 @@ async fn serve(
         counters.snapshot(),
         faults,
         valve.valve_faults.stats(),
+        valve.timing,
     ))
 }
 
@@ -335,7 +365,21 @@ fn main() -> ExitCode {
             .enable_all()
             .build()
             .context("tokio runtime")?;
-        let (emu, t, faults, valve_faults) = rt.block_on(serve(&args, cfg))?;
+        let (emu, t, faults, valve_faults, mut timing) = rt.block_on(serve(&args, cfg))?;
+        if let Some(path) = &args.timestamps {
+            let file = std::fs::File::create(path)
+                .with_context(|| format!("--timestamps {}", path.display()))?;
+            let mut out = std::io::BufWriter::new(file);
+            let (written, dropped) = timing
+                .write_csv(&mut out)
+                .and_then(|n| std::io::Write::flush(&mut out).map(|()| n))
+                .with_context(|| format!("--timestamps {}", path.display()))?;
+            if dropped > 0 {
+                tracing::warn!(
+                    "--timestamps: {dropped} cycles past --timing-capacity were not kept ({written} written)"
+                );
+            }
+        }
         let stats = ExitStats {
             transport: &args.transport,
             rate_hz: cfg.rate_hz,
@@ -350,6 +394,7 @@ fn main() -> ExitCode {
             transport_foreign: t.rx_foreign,
             faults,
             valve_faults,
+            round_trip: timing.summary(),
         };
         let json = serde_json::to_string_pretty(&stats)?;
         match &args.stats {

@@ -32,6 +32,7 @@
 //!   `Disabled`; `Fault` stays.
 
 pub mod config;
+pub mod timing;
 
 use serde::Serialize;
 use spoolbench_can::codec::{FaultCode, PilotCommand, ValveFeedback, ValvePressures, ValveState};
@@ -153,6 +154,11 @@ impl Emulator {
 
     pub fn fault(&self) -> FaultCode {
         self.fault
+    }
+
+    /// The full cycle number of the last Sync (None before the first).
+    pub fn last_sync(&self) -> Option<u64> {
+        self.last_sync
     }
 
     pub fn counters(&self) -> &EmulatorCounters {
