@@ -48,6 +48,16 @@ cargo clippy --workspace --all-targets -- -D warnings
 step "cargo test"
 cargo test --workspace
 
+step "live web dashboard: npm ci, reproducible build, headless Chromium against a running bench"
+# the committed dist/ (embedded in the daemon) must be what a fresh build from the lockfile makes
+web_dist_before="$(mktemp -d)"
+cp -r dashboards/web/dist "$web_dist_before/dist"
+(cd dashboards/web && npm ci --no-audit --no-fund && npm run build)
+diff -r "$web_dist_before/dist" dashboards/web/dist \
+    || { echo "dashboards/web/dist differs from a fresh build: rebuild and commit it" >&2; exit 1; }
+rm -rf "$web_dist_before"
+cargo test -p spoolbench-daemon --test live_browser -- --ignored --nocapture
+
 step "paper reproduction (offline, all cases and controllers, 10 kHz)"
 cargo run --release -q -p spoolbench-daemon --bin spoolbench -- sim --case all --controller all \
     --rate 10000 --format table

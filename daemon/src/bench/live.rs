@@ -281,7 +281,9 @@ impl LiveFeed {
         overruns_total: u64,
     ) {
         // the window's extremes (a NaN error, a cycle without a measurement, never wins)
-        if !(self.window_err_m.abs() >= rec.error_m.abs()) && !rec.error_m.is_nan() {
+        if !rec.error_m.is_nan()
+            && (self.window_err_m.is_nan() || rec.error_m.abs() > self.window_err_m.abs())
+        {
             self.window_err_m = rec.error_m;
         }
         self.window_wake_ns = self.window_wake_ns.max(wake_latency_ns);

@@ -10,6 +10,7 @@ pub mod foxglove_live;
 pub mod ipc_side;
 pub mod launch;
 pub mod live;
+pub mod live_web;
 pub mod orchestrate;
 pub mod scenario;
 pub mod server;

@@ -56,7 +56,12 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
         }
         None => None,
     };
-    let app = api::router(ctl_tx.clone(), Arc::clone(&status));
+    let mut app = api::router(ctl_tx.clone(), Arc::clone(&status));
+    if cfg.live.web {
+        // the page and its WebSocket share the API's listener (loopback only, one port)
+        app = app.merge(super::live_web::router(live.clone()));
+        tracing::info!("live dashboard: http://{}/", cfg.api);
+    }
     let (ready_tx, ready_rx) = oneshot::channel();
     let bridge = BridgeArgs {
         status,

@@ -43,18 +43,20 @@ async function until(what, check, timeoutMs = TIMEOUT_MS) {
 }
 
 const userDataDir = mkdtempSync(join(tmpdir(), 'spoolbench-chromium-'));
-const browser = await chromium.launch({
+// a fresh profile (playwright passes it as --user-data-dir); without the background-networking
+// flags Chromium keeps trying to reach Google's services on a closed network
+const browser = await chromium.launchPersistentContext(userDataDir, {
   executablePath,
   headless: true,
+  viewport: { width: 1400, height: 1100 },
   args: [
     '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
     '--disable-background-networking', '--disable-component-update', '--disable-sync',
-    `--user-data-dir=${userDataDir}`,
   ],
 });
 let failed = false;
 try {
-  const page = await browser.newPage({ viewport: { width: 1400, height: 1100 } });
+  const page = browser.pages()[0] ?? await browser.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(String(e)));
   page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
@@ -126,7 +128,7 @@ try {
   failed = true;
   console.error('[live-dashboard] FAILED:', e.message);
   try {
-    const pages = browser.contexts().flatMap((c) => c.pages());
+    const pages = browser.pages();
     if (pages[0]) await pages[0].screenshot({ path: screenshot.replace(/\.png$/, '-failed.png'), fullPage: true });
   } catch { /* the failure itself is what matters */ }
 } finally {

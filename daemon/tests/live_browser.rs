@@ -1,0 +1,85 @@
+//! The live dashboard in headless Chromium against a running loopback bench: this test starts
+//! the bench, then runs `dashboards/web/test/live-dashboard.test.mjs` (playwright-core), which
+//! loads the page, starts a run from the page's form, waits for the plots to fill and saves a
+//! screenshot in `target/artifacts/live-dashboard.png`. Afterwards the run started from the page
+//! must be the daemon's last result, with its MCAP.
+//!
+//! Needs `npm ci` in dashboards/web and Debian's chromium, so it is `#[ignore]`d in a plain
+//! `cargo test`; `scripts/test.sh` runs it (`cargo test -p spoolbench-daemon --test live_browser
+//! -- --ignored`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use spoolbench_daemon::bench::launch::build_release_bins;
+use spoolbench_daemon::bench::orchestrate::{loopback_bench, BenchProcesses};
+
+/// The page's default rate; the emulator runs at the bench's rate.
+const RATE_HZ: f64 = 1000.0;
+const DELAY_PERIODS: f64 = 1.0;
+const RUN_S: f64 = 3.0;
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("daemon/ is inside the workspace")
+        .to_owned()
+}
+
+#[test]
+#[ignore = "needs `npm ci` in dashboards/web and chromium; scripts/test.sh runs it"]
+fn the_live_dashboard_runs_a_scenario_in_headless_chromium() {
+    let root = workspace_root();
+    let web = root.join("dashboards/web");
+    assert!(
+        web.join("node_modules/playwright-core").exists(),
+        "run `npm ci` in {} first",
+        web.display()
+    );
+    let bins = build_release_bins(&root).expect("release binaries");
+    let dir = std::env::temp_dir().join(format!("spoolbench-live-browser-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = loopback_bench(&format!("livebr-{}", std::process::id()), &dir).unwrap();
+    let bench = BenchProcesses::start_from(&cfg, "livebr", RATE_HZ, DELAY_PERIODS, Some(&bins))
+        .expect("bench start");
+    let artifacts = root.join("target/artifacts");
+    std::fs::create_dir_all(&artifacts).unwrap();
+    let screenshot = artifacts.join("live-dashboard.png");
+    let _ = std::fs::remove_file(&screenshot);
+    let name = format!("browser-{}", std::process::id());
+    let out = Command::new("node")
+        .current_dir(&web)
+        .arg("test/live-dashboard.test.mjs")
+        .env("LIVE_URL", format!("http://{}", cfg.api))
+        .env("LIVE_RUN_NAME", &name)
+        .env("LIVE_RUN_S", RUN_S.to_string())
+        .env("LIVE_RATE_HZ", RATE_HZ.to_string())
+        .env("LIVE_SCREENSHOT", &screenshot)
+        .output()
+        .expect("cannot run node");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    println!("{stdout}");
+    eprintln!("{stderr}");
+    // the run the page started is the daemon's last result, with its log
+    let result = bench
+        .api
+        .wait_result(&name, Duration::from_secs(60))
+        .map_err(|e| format!("{e:#}"));
+    let daemon_log = std::fs::read_to_string(&bench.daemon_log).unwrap_or_default();
+    let _ = bench.stop();
+    assert!(
+        out.status.success(),
+        "the browser test failed ({}): {stderr}\ndaemon log:\n{daemon_log}",
+        out.status
+    );
+    let result = result.expect("the run started from the page");
+    assert_eq!(result.name, name);
+    assert!(result.mcap.exists(), "{}", result.mcap.display());
+    assert!(result.cycles_logged > 0);
+    let png = std::fs::read(&screenshot).expect("the screenshot");
+    assert!(png.starts_with(b"\x89PNG"), "not a PNG");
+    let _ = std::fs::remove_dir_all(&dir);
+}
