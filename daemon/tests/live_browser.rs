@@ -1,8 +1,9 @@
 //! The live dashboard in headless Chromium against a running loopback bench: this test starts
 //! the bench, then runs `dashboards/web/test/live-dashboard.test.mjs` (playwright-core), which
-//! loads the page, starts a run from the page's form, waits for the plots to fill and saves a
-//! screenshot in `target/artifacts/live-dashboard.png`. Afterwards the run started from the page
-//! must be the daemon's last result, with its MCAP.
+//! loads the page, starts a run from the page's form, waits for the plots to fill, saves a
+//! screenshot in `target/artifacts/live-dashboard.png`, then starts a long run and stops it
+//! from the page. Afterwards both runs must have their MCAP, and the stopped run must be the
+//! daemon's last result, ended as stopped.
 //!
 //! Needs `npm ci` in dashboards/web and Debian's chromium, so it is `#[ignore]`d in a plain
 //! `cargo test`; `scripts/test.sh` runs it (`cargo test -p spoolbench-daemon --test live_browser
@@ -63,10 +64,11 @@ fn the_live_dashboard_runs_a_scenario_in_headless_chromium() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     println!("{stdout}");
     eprintln!("{stderr}");
-    // the run the page started is the daemon's last result, with its log
+    // the run the page stopped is the daemon's last result
+    let stopped = format!("{name}-stop");
     let result = bench
         .api
-        .wait_result(&name, Duration::from_secs(60))
+        .wait_result(&stopped, Duration::from_secs(60))
         .map_err(|e| format!("{e:#}"));
     let daemon_log = std::fs::read_to_string(&bench.daemon_log).unwrap_or_default();
     let _ = bench.stop();
@@ -75,10 +77,15 @@ fn the_live_dashboard_runs_a_scenario_in_headless_chromium() {
         "the browser test failed ({}): {stderr}\ndaemon log:\n{daemon_log}",
         out.status
     );
-    let result = result.expect("the run started from the page");
-    assert_eq!(result.name, name);
+    let result = result.expect("the run stopped from the page");
+    assert!(
+        result.end_reason.starts_with("stopped"),
+        "{}",
+        result.end_reason
+    );
     assert!(result.mcap.exists(), "{}", result.mcap.display());
-    assert!(result.cycles_logged > 0);
+    let first = dir.join(format!("{name}.mcap"));
+    assert!(first.exists(), "{}", first.display());
     let png = std::fs::read(&screenshot).expect("the screenshot");
     assert!(png.starts_with(b"\x89PNG"), "not a PNG");
     let _ = std::fs::remove_dir_all(&dir);

@@ -2,7 +2,8 @@
 // daemon/tests/live_browser.rs, which passes LIVE_URL, LIVE_RUN_NAME, LIVE_SCREENSHOT):
 // the page loads with its six plots, a run started from the page's own form goes through the
 // control API (it appears in GET /status), the plots receive data and their sample count grows,
-// and a screenshot is saved. Exit status 0 = pass; the reason of a failure is printed.
+// a screenshot is saved, and a second, long run is started and then stopped from the page.
+// Exit status 0 = pass; the reason of a failure is printed.
 import { chromium } from 'playwright-core';
 import { mkdtempSync, mkdirSync, rmSync } from 'node:fs';
 import { tmpdir } from 'node:os';
@@ -123,6 +124,26 @@ try {
   mkdirSync(dirname(screenshot), { recursive: true });
   await page.screenshot({ path: screenshot, fullPage: true });
   log(`screenshot: ${screenshot}`);
+
+  // 6. a long run started and stopped from the page's controls ends as "stopped"
+  const stopName = `${runName}-stop`;
+  await page.fill('#duration_s', '600');
+  await page.fill('#name', stopName);
+  await page.click('#start');
+  await until(`run ${stopName} in GET /status`, async () => (await status()).current === stopName);
+  await until('samples of the long run', async () => {
+    const live = await page.evaluate(() => ({ run: window.spoolbenchLive.run?.name, n: window.spoolbenchLive.samples }));
+    return live.run === stopName && live.n > 0;
+  });
+  await page.click('#stop');
+  await page.waitForFunction(() => document.getElementById('message').textContent.startsWith('stopping'), null, { timeout: TIMEOUT_MS })
+    .catch(async () => { throw new Error(`stop: ${await page.textContent('#message')}`); });
+  const stopped = await until(`the end of ${stopName}`, async () => {
+    const s = await status();
+    return s.state === 'idle' && s.last_result?.name === stopName && s.last_result;
+  });
+  log(`stopped from the page: ${stopped.name} (${stopped.end_reason}, ${stopped.cycles_logged} cycles)`);
+  if (!stopped.end_reason.startsWith('stopped')) throw new Error(`end reason ${stopped.end_reason}`);
   if (errors.length) throw new Error(`page errors: ${errors.join('; ')}`);
 } catch (e) {
   failed = true;
