@@ -7,6 +7,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use futures_util::{SinkExt, StreamExt};
@@ -18,7 +19,7 @@ use spoolbench_daemon::bench::foxglove_live::{
 };
 use spoolbench_daemon::bench::launch::build_release_bins;
 use spoolbench_daemon::bench::orchestrate::{free_tcp_port, loopback_bench, BenchProcesses};
-use spoolbench_daemon::bench::{RunResult, Scenario};
+use spoolbench_daemon::bench::{BenchConfig, RunResult, Scenario};
 use spoolbench_daemon::mcap_log::read_run;
 use tokio::net::TcpStream;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
@@ -178,27 +179,61 @@ struct Received {
     logs: usize,
 }
 
+/// One bench at a time: two would share the two CPUs and disturb each other's timing.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// A loopback bench with the Foxglove server on a free port, and the run the tests follow.
+struct LiveBench {
+    bench: BenchProcesses,
+    cfg: BenchConfig,
+    fox: SocketAddr,
+    dir: PathBuf,
+    sc: Scenario,
+}
+
+impl LiveBench {
+    fn start(tag: &str) -> Self {
+        let bins = build_release_bins(&workspace_root()).expect("release binaries");
+        let id = format!("fox{tag}-{}", std::process::id());
+        let dir = std::env::temp_dir().join(format!("spoolbench-{id}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut cfg = loopback_bench(&id, &dir).unwrap();
+        let fox = SocketAddr::from(([127, 0, 0, 1], free_tcp_port().unwrap()));
+        cfg.foxglove = Some(fox);
+        cfg.live.max_rate_hz = LIVE_MAX_RATE_HZ;
+        let bench = BenchProcesses::start_from(&cfg, tag, RATE_HZ, DELAY_PERIODS, Some(&bins))
+            .expect("bench start");
+        let sc = Scenario {
+            case: 3,
+            controller: "C1-pred".into(),
+            rate_hz: RATE_HZ,
+            delay_periods: DELAY_PERIODS,
+            duration_s: Some(RUN_S),
+            name: Some(id),
+        };
+        Self {
+            bench,
+            cfg,
+            fox,
+            dir,
+            sc,
+        }
+    }
+
+    /// Stops the bench and removes its files.
+    fn finish(self) {
+        let _ = self.bench.stop();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
 #[test]
 fn a_foxglove_client_follows_a_run_on_the_live_channels() {
-    let bins = build_release_bins(&workspace_root()).expect("release binaries");
-    let dir = std::env::temp_dir().join(format!("spoolbench-foxglove-live-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let mut cfg = loopback_bench(&format!("fox-{}", std::process::id()), &dir).unwrap();
-    let fox = SocketAddr::from(([127, 0, 0, 1], free_tcp_port().unwrap()));
-    cfg.foxglove = Some(fox);
-    cfg.live.max_rate_hz = LIVE_MAX_RATE_HZ;
-    let bench = BenchProcesses::start_from(&cfg, "fox", RATE_HZ, DELAY_PERIODS, Some(&bins))
-        .expect("bench start");
-    let name = format!("fox-{}", std::process::id());
-    let sc = Scenario {
-        case: 3,
-        controller: "C1-pred".into(),
-        rate_hz: RATE_HZ,
-        delay_periods: DELAY_PERIODS,
-        duration_s: Some(RUN_S),
-        name: Some(name.clone()),
-    };
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let live = LiveBench::start("ws");
+    let (cfg, fox, sc) = (live.cfg.clone(), live.fox, live.sc.clone());
+    let name = sc.name.clone().unwrap();
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -297,7 +332,6 @@ fn a_foxglove_client_follows_a_run_on_the_live_channels() {
         let _ = ws.close(None).await;
         (channels, rx, result)
     });
-    let _ = bench.stop();
 
     // the advertised channels: JSON with JSON schemas, Log as the well-known protobuf type
     for topic in [TOPIC_CONTROL, TOPIC_TIMING, TOPIC_EVENTS] {
@@ -522,5 +556,145 @@ fn a_foxglove_client_follows_a_run_on_the_live_channels() {
         log.cycles.len(),
         result.end_reason
     );
-    let _ = std::fs::remove_dir_all(&dir);
+    live.finish();
+}
+
+/// The independent check: Foxglove's own protocol client (`@foxglove/ws-protocol`, what the
+/// Foxglove app was built on) in node, with `ws` offering `foxglove.sdk.v1`. It prints `ready`
+/// once it has subscribed to every live topic, then one JSON line when the run has ended.
+const NODE_CLIENT: &str = r#"
+const { FoxgloveClient } = require("@foxglove/ws-protocol");
+const WebSocket = require("ws");
+const [url, run] = process.argv.slice(2);
+const client = new FoxgloveClient({ ws: new WebSocket(url, ["foxglove.sdk.v1"]) });
+const subs = new Map();
+const missing = new Set(["/live/control", "/live/timing", "/live/events", "/live/log"]);
+const out = { server: null, channels: {}, control: 0, timing: 0, increasing: true,
+              last_cycle: -1, started: null, ended: null };
+client.on("serverInfo", (info) => { out.server = info.name; });
+client.on("advertise", (channels) => {
+  for (const c of channels) {
+    out.channels[c.topic] = { encoding: c.encoding, schemaName: c.schemaName };
+    subs.set(client.subscribe(c.id), c);
+    missing.delete(c.topic);
+  }
+  if (missing.size === 0) console.log("ready");
+});
+const text = new TextDecoder();
+client.on("message", ({ subscriptionId, data }) => {
+  const c = subs.get(subscriptionId);
+  if (!c || c.encoding !== "json") return;
+  const m = JSON.parse(text.decode(data));
+  if (c.topic === "/live/control") {
+    out.control++;
+    if (m.cycle <= out.last_cycle) out.increasing = false;
+    out.last_cycle = m.cycle;
+  } else if (c.topic === "/live/timing") {
+    out.timing++;
+  } else if (c.topic === "/live/events" && m.run === run) {
+    if (m.code === "run_started") out.started = m;
+    if (m.code === "run_ended") {
+      out.ended = m;
+      console.log(JSON.stringify(out));
+      client.close();
+      process.exit(0);
+    }
+  }
+});
+client.on("error", (e) => { console.error("error:", (e && e.message) || e); process.exit(2); });
+"#;
+
+/// Kills the node client if the test fails before it exits.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+#[ignore = "needs node and npm: installs @foxglove/ws-protocol 0.8.0 and ws 8.23.2 into target/"]
+fn the_official_ws_protocol_client_follows_a_run() {
+    use std::io::BufRead;
+    use std::process::{Command, Stdio};
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let root = workspace_root();
+    let client_dir = spoolbench_daemon::bench::launch::release_dir(&root)
+        .parent()
+        .unwrap()
+        .join("foxglove-ws-protocol-client");
+    std::fs::create_dir_all(&client_dir).unwrap();
+    let npm = Command::new("npm")
+        .args(["install", "--no-audit", "--no-fund", "--prefix"])
+        .arg(&client_dir)
+        .args(["@foxglove/ws-protocol@0.8.0", "ws@8.23.2"])
+        .status()
+        .expect("npm");
+    assert!(npm.success(), "npm install: {npm}");
+    let script = client_dir.join("client.js");
+    std::fs::write(&script, NODE_CLIENT).unwrap();
+
+    let live = LiveBench::start("npm");
+    let name = live.sc.name.clone().unwrap();
+    let mut node = KillOnDrop(
+        Command::new("node")
+            .arg(&script)
+            .arg(format!("ws://{}", live.fox))
+            .arg(&name)
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("node"),
+    );
+    let stdout = node.0.stdout.take().unwrap();
+    let (tx, lines) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout)
+            .lines()
+            .map_while(Result::ok)
+        {
+            if tx.send(line).is_err() {
+                return;
+            }
+        }
+    });
+    let ready = lines
+        .recv_timeout(TIMEOUT)
+        .expect("the node client did not subscribe");
+    assert_eq!(ready, "ready");
+    let result = ApiClient::new(live.cfg.api)
+        .run(&live.sc, TIMEOUT)
+        .expect("the run");
+    let report = lines
+        .recv_timeout(TIMEOUT)
+        .expect("the node client did not see the run end");
+    let status = node.0.wait().unwrap();
+    assert!(status.success(), "node client: {status}");
+    let v: Value = serde_json::from_str(&report).unwrap();
+    assert!(
+        v["server"].as_str().unwrap().contains(&live.cfg.bench_id),
+        "{v}"
+    );
+    for topic in [TOPIC_CONTROL, TOPIC_TIMING, TOPIC_EVENTS] {
+        assert_eq!(v["channels"][topic]["encoding"], "json", "{v}");
+    }
+    assert_eq!(
+        v["channels"][TOPIC_LOG]["schemaName"], "foxglove.Log",
+        "{v}"
+    );
+    assert_eq!(
+        v["ended"]["reason"].as_str(),
+        Some(result.end_reason.as_str())
+    );
+    let control = v["control"].as_u64().unwrap();
+    assert!(control >= 2, "{v}");
+    assert_eq!(v["timing"].as_u64(), Some(control), "{v}");
+    assert_eq!(v["increasing"], true, "{v}");
+    // the last sample is a cycle of the run
+    let log = read_run(&result.mcap).expect("the run's MCAP");
+    let last = v["last_cycle"].as_u64().unwrap();
+    assert!(log.cycles.iter().any(|r| r.cycle == last), "cycle {last}");
+    eprintln!("@foxglove/ws-protocol client: {control} control samples, last cycle {last}");
+    live.finish();
 }

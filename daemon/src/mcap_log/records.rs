@@ -208,7 +208,7 @@ impl TimingRecord {
             exec_max_ns: cmd.exec_ns,
             overruns_total: cmd.overruns_total,
             missed_feedback_total: cmd.missed_feedback_total,
-            // the core's own stamps; the daemon adds its own (`with_daemon_stamps`)
+            // the core's own stamps; the daemon adds its own (`IpcSide::hop_stamps`)
             hops: HopStamps {
                 t_sched_ns: cmd.t_sched_ns,
                 t_wake_ns: cmd.t_wake_ns,
@@ -756,11 +756,4 @@ pub struct RunSummary {
     pub missed_feedback: u64,
     pub cycles_expected: u64,
     pub cycles_logged: u64,
-    /// Frames on the bus that are not ours (unknown identifiers, another node's Sync or
-    /// PilotCommand), counted during the run.
-    pub foreign_frames: u64,
-    /// Trips of the stuck-sensor check (`[supervision] stuck_*`).
-    pub sensor_stuck: u64,
-    /// Valve frames whose alive counter disagrees with the cycle they answer (E2E check).
-    pub alive_mismatches: u64,
 }
