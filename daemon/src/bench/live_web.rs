@@ -107,3 +107,98 @@ async fn stream(mut socket: WebSocket, hub: LiveHub) {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcap_log::CycleRecord;
+    use futures_util::StreamExt;
+    use tokio_tungstenite::tungstenite::Message as WsMessage;
+
+    fn cycle(k: u64) -> CycleRecord {
+        CycleRecord {
+            cycle: k,
+            t_s: k as f64 * 1e-3,
+            ref_position_m: 0.0,
+            ref_velocity_m_s: 0.0,
+            position_m: 0.0,
+            error_m: 0.0,
+            x2_hat_m_s: f64::NAN,
+            x3_hat_m_s2: f64::NAN,
+            x4_hat_m_s3: f64::NAN,
+            true_disturbance_m_s3: f64::NAN,
+            pilot_command_v: 0.0,
+            enabled: true,
+            stale: false,
+        }
+    }
+
+    /// The next JSON message.
+    async fn next<S>(ws: &mut S) -> serde_json::Value
+    where
+        S: futures_util::Stream<Item = Result<WsMessage, tokio_tungstenite::tungstenite::Error>>
+            + Unpin,
+    {
+        loop {
+            if let WsMessage::Text(t) = ws.next().await.expect("open").expect("frame") {
+                return serde_json::from_str(t.as_str()).unwrap();
+            }
+        }
+    }
+
+    /// On a single-threaded runtime the viewer's task cannot run while the test pushes a run's
+    /// cycles synchronously, so its receiver overflows exactly as a slow browser's would.
+    #[test]
+    fn a_viewer_sees_the_run_in_progress_first_and_is_told_what_it_lost() {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            let hub = LiveHub::new(1000.0);
+            let mut feed = hub.run_started("r1", "C1", 3, 1000.0);
+            let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+            let addr = listener.local_addr().unwrap();
+            let app = router(hub.clone());
+            tokio::spawn(async move { axum::serve(listener, app).await });
+            let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/live/ws"))
+                .await
+                .unwrap();
+            // joined mid-run: the run comes first
+            let first = next(&mut ws).await;
+            assert_eq!(first["type"], "run_started");
+            assert_eq!(first["name"], "r1");
+            assert_eq!(first["decimation"], 1);
+            // 10 s of a 1 kHz run (400 batches) while the viewer cannot read
+            for k in 0..10_000 {
+                feed.push_cycle(&cycle(k), 0, 0, 0);
+            }
+            feed.end("completed");
+            let lagged = next(&mut ws).await;
+            assert_eq!(lagged["type"], "lagged", "{lagged}");
+            let lost = lagged["batches"].as_u64().unwrap();
+            assert!(lost > 0);
+            assert_eq!(hub.lagged_batches(), lost);
+            // the newest batches follow, in order, then the end of the run
+            let mut last_cycle = None;
+            loop {
+                let m = next(&mut ws).await;
+                match m["type"].as_str() {
+                    Some("samples") => {
+                        for s in m["samples"].as_array().unwrap() {
+                            let c = s["cycle"].as_u64().unwrap();
+                            assert!(last_cycle.is_none_or(|l| c > l));
+                            last_cycle = Some(c);
+                        }
+                    }
+                    Some("run_ended") => {
+                        assert_eq!(m["reason"], "completed");
+                        break;
+                    }
+                    other => panic!("unexpected {other:?}: {m}"),
+                }
+            }
+            assert_eq!(last_cycle, Some(9_999));
+        });
+    }
+}
