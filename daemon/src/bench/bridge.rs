@@ -273,7 +273,10 @@ impl Bridge {
         let result = self.transport.send(&frame).await;
         let t = monotonic_ns();
         if let Some(run) = &mut self.run {
-            run.live.bus.count(t, &frame);
+            // a frame the transport refused never reached the bus
+            if result.is_ok() {
+                run.live.bus.count(t, &frame);
+            }
             let per_cycle = self.cfg.log.per_cycle;
             if let Some(rec) = frame_record(t, Direction::Tx, &frame).filter(|_| per_cycle) {
                 run.handle.log_frame(&rec);
