@@ -154,7 +154,7 @@ pub struct ParamsError {
 }
 
 /// sign() of Eq. 3 with sign(0) = 0 (`f64::signum` gives 1 for +0).
-fn sign(x: f64) -> f64 {
+pub(crate) fn sign(x: f64) -> f64 {
     if x > 0.0 {
         1.0
     } else if x < 0.0 {

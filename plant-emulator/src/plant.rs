@@ -18,8 +18,8 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 use spoolbench_can::scale::{quantise_pilot, quantise_position};
 
-use crate::disturbance::Disturbance;
-use crate::params::{ParamsError, ValveParams};
+use crate::disturbance::{Disturbance, M3_PER_MM3};
+use crate::params::{sign, ParamsError, ValveParams};
 
 /// Default largest RK4 step, s. The hydraulic mode is ~7300 rad/s, so omega h = 0.037; halving
 /// the step changes a 1 s trajectory that excites the mode by 1.5e-9 (position) and 6e-8
@@ -306,12 +306,28 @@ impl ValvePlant {
             self.state.velocity_m_s,
             self.state.load_pressure_pa,
         ];
+        // Everything constant over the segment is evaluated once, and each disturbance once
+        // per distinct time (3 a step: t, t + h/2, t + h) without a libm `sin` (see
+        // `SegmentSine`): the sines were ~55 % of a step's instructions.
+        let rhs = SegmentRhs::new(&self.cfg.params, u_v);
+        let d = &self.cfg.disturbance;
+        let force = SegmentSine::new(d.force_amplitude_n, d.force_freq_rad_s, t0_s, len_s);
+        let flow = SegmentSine::new(
+            d.flow_amplitude_mm3_s * M3_PER_MM3,
+            d.flow_freq_rad_s,
+            t0_s,
+            len_s,
+        );
         for i in 0..n {
             let t = t0_s + i as f64 * h;
-            let k1 = self.derivative(t, &x, u_v);
-            let k2 = self.derivative(t + 0.5 * h, &axpy(&x, 0.5 * h, &k1), u_v);
-            let k3 = self.derivative(t + 0.5 * h, &axpy(&x, 0.5 * h, &k2), u_v);
-            let k4 = self.derivative(t + h, &axpy(&x, h, &k3), u_v);
+            let (t_mid, t_end) = (t + 0.5 * h, t + h);
+            let (f0, q0) = (force.at(t), flow.at(t));
+            let (f_mid, q_mid) = (force.at(t_mid), flow.at(t_mid));
+            let (f_end, q_end) = (force.at(t_end), flow.at(t_end));
+            let k1 = rhs.eval(&x, f0, q0);
+            let k2 = rhs.eval(&axpy(&x, 0.5 * h, &k1), f_mid, q_mid);
+            let k3 = rhs.eval(&axpy(&x, 0.5 * h, &k2), f_mid, q_mid);
+            let k4 = rhs.eval(&axpy(&x, h, &k3), f_end, q_end);
             for j in 0..3 {
                 x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
             }
@@ -333,6 +349,125 @@ impl ValvePlant {
         let dpl = p.hydraulic_capacitance_inv()
             * (p.load_flow_m3_s(pl, u_v) - p.area_m2 * v + d.flow_m3_s(t_s));
         [v, acc, dpl]
+    }
+}
+
+/// Eq. 1-3 for one integration segment: the parameters and the pilot voltage (constant over
+/// the segment) combined once, the disturbances passed in. [`ValvePlant::derivative`] is the
+/// definition; this is the same algebra regrouped so that the step's dependency chain through
+/// the root is short (the RK4 step is bound by the latency of that chain, not by its
+/// instruction count): 1/m and 4 beta_e k_t u / V_t precomputed, the root's term added last.
+/// Equal to the definition to rounding (test `segment_rhs_matches_the_derivative`).
+struct SegmentRhs {
+    area_m2: f64,
+    spring_n_m: f64,
+    damping_n_s_m: f64,
+    /// 1 / m.
+    inv_mass: f64,
+    /// 4 beta_e / V_t.
+    capacitance_inv: f64,
+    /// 4 beta_e / V_t k_t u: P_L' per sqrt(Pa) of metering drop.
+    pressure_gain: f64,
+    /// P_s - P_r.
+    supply_drop_pa: f64,
+    /// sign(u).
+    sign_u: f64,
+}
+
+impl SegmentRhs {
+    fn new(p: &ValveParams, pilot_v: f64) -> Self {
+        Self {
+            area_m2: p.area_m2,
+            spring_n_m: p.spring_n_m,
+            damping_n_s_m: p.damping_n_s_m,
+            inv_mass: 1.0 / p.mass_kg,
+            capacitance_inv: p.hydraulic_capacitance_inv(),
+            pressure_gain: p.hydraulic_capacitance_inv() * p.flow_gain * pilot_v,
+            supply_drop_pa: p.supply_pa - p.return_pa,
+            sign_u: sign(pilot_v),
+        }
+    }
+
+    /// [y', v', P_L'] for state [y, v, P_L], force d1 (N) and flow d2 (m^3/s).
+    #[inline(always)]
+    fn eval(&self, x: &[f64; 3], force_n: f64, flow_m3_s: f64) -> [f64; 3] {
+        let [y, v, pl] = *x;
+        // Eq. 1 and Eq. 2-3 (`ValveParams::load_flow_m3_s`, `metering_drop_pa`).
+        let acc = (self.area_m2 * pl + (force_n - self.spring_n_m * y - self.damping_n_s_m * v))
+            * self.inv_mass;
+        let drop_pa = (self.supply_drop_pa - self.sign_u * pl).max(0.0);
+        let dpl = self.pressure_gain * drop_pa.sqrt()
+            + self.capacitance_inv * (flow_m3_s - self.area_m2 * v);
+        [v, acc, dpl]
+    }
+}
+
+/// a sin(w t) for t in one integration segment [t0, t0 + len]: sin and cos of w t0 once, then
+/// sin(w t0 + b) = sin(w t0) cos b + cos(w t0) sin b with b = w (t - t0) from Taylor
+/// polynomials, exact to the last bits for |b| <= 1/64 (the truncation is < 1e-21 of b; the
+/// paper's d2 at 1 kHz has |b| <= 3.2e-3). Each time is evaluated independently (no recurrence,
+/// nothing accumulates). Longer or faster segments call libm's `sin` at each time.
+struct SegmentSine {
+    amplitude: f64,
+    freq_rad_s: f64,
+    t0_s: f64,
+    sin0: f64,
+    cos0: f64,
+    mode: SineMode,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum SineMode {
+    Zero,
+    Polynomial,
+    Libm,
+}
+
+impl SegmentSine {
+    /// Largest |w (t - t0)| the polynomials are used for, rad.
+    const MAX_POLY_ANGLE_RAD: f64 = 1.0 / 64.0;
+
+    fn new(amplitude: f64, freq_rad_s: f64, t0_s: f64, len_s: f64) -> Self {
+        let mode = if amplitude == 0.0 || freq_rad_s == 0.0 {
+            SineMode::Zero
+        } else if (freq_rad_s * len_s).abs() <= Self::MAX_POLY_ANGLE_RAD {
+            SineMode::Polynomial
+        } else {
+            SineMode::Libm
+        };
+        let (sin0, cos0) = if mode == SineMode::Polynomial {
+            (freq_rad_s * t0_s).sin_cos()
+        } else {
+            (0.0, 1.0)
+        };
+        Self {
+            amplitude,
+            freq_rad_s,
+            t0_s,
+            sin0,
+            cos0,
+            mode,
+        }
+    }
+
+    #[inline(always)]
+    fn at(&self, t_s: f64) -> f64 {
+        match self.mode {
+            SineMode::Zero => 0.0,
+            SineMode::Libm => self.amplitude * (self.freq_rad_s * t_s).sin(),
+            SineMode::Polynomial => {
+                let b = self.freq_rad_s * (t_s - self.t0_s);
+                let b2 = b * b;
+                // Horner forms of b - b^3/3! + b^5/5! - b^7/7! and 1 - b^2/2! + ... + b^8/8!;
+                // multiplications by the reciprocals (a division is 4x the throughput cost).
+                const S: [f64; 3] = [1.0 / 6.0, 1.0 / 20.0, 1.0 / 42.0];
+                const C: [f64; 4] = [0.5, 1.0 / 12.0, 1.0 / 30.0, 1.0 / 56.0];
+                let sin_b = b * (1.0 - b2 * S[0] * (1.0 - b2 * S[1] * (1.0 - b2 * S[2])));
+                let cos_b =
+                    1.0 - b2 * C[0] * (1.0 - b2 * C[1] * (1.0 - b2 * C[2] * (1.0 - b2 * C[3])));
+                self.amplitude * (self.sin0 * cos_b + self.cos0 * sin_b)
+            }
+        }
     }
 }
 
@@ -378,6 +513,82 @@ mod tests {
     }
 
     type Signal = dyn Fn(&PlantState) -> f64;
+
+    #[test]
+    fn segment_rhs_matches_the_derivative() {
+        // Random states (including P_L beyond supply: a clamped root), pilots of both signs and
+        // zero, the paper's disturbances plus a force; against the definition, to rounding.
+        let cfg = PlantConfig {
+            disturbance: Disturbance {
+                force_amplitude_n: 40.0,
+                force_freq_rad_s: 20.0,
+                ..Disturbance::PAPER
+            },
+            ..PlantConfig::default()
+        };
+        let plant = ValvePlant::new(cfg).unwrap();
+        let d = &cfg.disturbance;
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for _ in 0..10_000 {
+            let x = [
+                rng.random_range(-0.01..0.01),
+                rng.random_range(-0.5..0.5),
+                rng.random_range(-8e6..8e6),
+            ];
+            let u = [0.0, rng.random_range(-10.0..10.0)][rng.random_range(0..2usize)];
+            let t = rng.random_range(0.0..50.0);
+            let exact = plant.derivative(t, &x, u);
+            let fast = SegmentRhs::new(&cfg.params, u).eval(&x, d.force_n(t), d.flow_m3_s(t));
+            // Each component to 1e-12 of the size of its largest term.
+            let scale = [
+                x[1].abs(),
+                (cfg.params.area_m2 * x[2]).abs() / cfg.params.mass_kg + 1.0,
+                cfg.params.hydraulic_capacitance_inv() * 1e-3,
+            ];
+            for j in 0..3 {
+                assert!(
+                    (exact[j] - fast[j]).abs() <= 1e-12 * scale[j],
+                    "component {j}: {} vs {} at x {x:?} u {u}",
+                    exact[j],
+                    fast[j]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn segment_sine_matches_libm() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for (w, len) in [
+            (Disturbance::PAPER.flow_freq_rad_s, 1e-4),
+            (Disturbance::PAPER.flow_freq_rad_s, 1e-3),
+            (100.0, 1e-4),
+            (500.0, 1e-3),
+            (-2.0, 5e-4),
+        ] {
+            for _ in 0..2000 {
+                let t0 = rng.random_range(0.0..60.0);
+                let sine = SegmentSine::new(2.5, w, t0, len);
+                let expect_poly = (w * len).abs() <= SegmentSine::MAX_POLY_ANGLE_RAD;
+                assert_eq!(
+                    sine.mode == SineMode::Polynomial,
+                    expect_poly,
+                    "w {w} len {len}"
+                );
+                let t = t0 + rng.random_range(0.0..=1.0) * len;
+                let exact = 2.5 * (w * t).sin();
+                // The rounding of w t itself (~1e-14 rad at w t ~ 190) bounds the agreement.
+                let tol = 2.5 * (4.0 * f64::EPSILON * (w * t).abs() + 4.0 * f64::EPSILON);
+                assert!(
+                    (sine.at(t) - exact).abs() <= tol,
+                    "w {w} t0 {t0} t {t}: {} vs {exact}",
+                    sine.at(t)
+                );
+            }
+        }
+        assert_eq!(SegmentSine::new(0.0, 3.0, 1.0, 1e-4).at(1.00005), 0.0);
+        assert_eq!(SegmentSine::new(3.0, 0.0, 1.0, 1e-4).at(1.00005), 0.0);
+    }
 
     #[test]
     fn halving_the_step_changes_a_1_s_trajectory_by_less_than_1e_6() {
