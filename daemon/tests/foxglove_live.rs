@@ -134,6 +134,37 @@ fn parse_ad(ch: &Value) -> (String, ChannelAd) {
     )
 }
 
+/// The server's first messages: `serverInfo`, then `advertise` until every live topic is known.
+async fn handshake(ws: &mut Ws, deadline: Instant) -> (Value, BTreeMap<String, ChannelAd>) {
+    let Message::Text(first) = next(ws, deadline).await else {
+        panic!("a binary message before serverInfo")
+    };
+    let info: Value = serde_json::from_str(first.as_str()).unwrap();
+    assert_eq!(info["op"], "serverInfo", "{info}");
+    let mut channels: BTreeMap<String, ChannelAd> = BTreeMap::new();
+    while !TOPICS.iter().all(|t| channels.contains_key(*t)) {
+        if let Message::Text(t) = next(ws, deadline).await {
+            let v: Value = serde_json::from_str(t.as_str()).unwrap();
+            if v["op"] == "advertise" {
+                channels.extend(v["channels"].as_array().unwrap().iter().map(parse_ad));
+            }
+        }
+    }
+    (info, channels)
+}
+
+/// The next `messageData` of subscription `sub`, as JSON, with its log time.
+async fn next_data(ws: &mut Ws, sub: u32, deadline: Instant) -> (u64, Value) {
+    loop {
+        if let Message::Binary(frame) = next(ws, deadline).await {
+            let (s, t, payload) = message_data(&frame).unwrap();
+            if s == sub {
+                return (t, serde_json::from_slice(payload).expect("JSON payload"));
+            }
+        }
+    }
+}
+
 /// Every `topic.field` a Foxglove layout names (plot paths, state transitions, raw messages).
 fn layout_references(layout: &Value) -> Vec<(String, Option<String>)> {
     let mut out = Vec::new();
@@ -251,23 +282,9 @@ fn a_foxglove_client_follows_a_run_on_the_live_channels() {
         let (mut ws, agreed) = connect(&url, SUBPROTOCOL).await.expect("connect");
         assert_eq!(agreed, SUBPROTOCOL);
 
-        // serverInfo first, then the channels
-        let Message::Text(first) = next(&mut ws, deadline).await else {
-            panic!("a binary message before serverInfo")
-        };
-        let info: Value = serde_json::from_str(first.as_str()).unwrap();
-        assert_eq!(info["op"], "serverInfo", "{info}");
+        let (info, channels) = handshake(&mut ws, deadline).await;
         let server_name = info["name"].as_str().unwrap_or("");
         assert!(server_name.contains(&cfg.bench_id), "{info}");
-        let mut channels: BTreeMap<String, ChannelAd> = BTreeMap::new();
-        while !TOPICS.iter().all(|t| channels.contains_key(*t)) {
-            if let Message::Text(t) = next(&mut ws, deadline).await {
-                let v: Value = serde_json::from_str(t.as_str()).unwrap();
-                if v["op"] == "advertise" {
-                    channels.extend(v["channels"].as_array().unwrap().iter().map(parse_ad));
-                }
-            }
-        }
         let subs: Vec<Value> = TOPICS
             .iter()
             .zip(1u64..)
@@ -697,4 +714,55 @@ fn the_official_ws_protocol_client_follows_a_run() {
     assert!(log.cycles.iter().any(|r| r.cycle == last), "cycle {last}");
     eprintln!("@foxglove/ws-protocol client: {control} control samples, last cycle {last}");
     live.finish();
+}
+
+/// No bench, the hub alone: a client that subscribes to the events while a run is in progress
+/// is told which run it is looking at, then sees it end.
+#[test]
+fn a_client_joining_during_a_run_is_told_the_run() {
+    use spoolbench_daemon::bench::foxglove_live::FoxgloveLive;
+    use spoolbench_daemon::bench::live::LiveHub;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let deadline = Instant::now() + TIMEOUT;
+        let hub = LiveHub::new(LIVE_MAX_RATE_HZ);
+        let fox = FoxgloveLive::start(SocketAddr::from(([127, 0, 0, 1], 0)), "hubonly", &hub)
+            .await
+            .expect("server");
+        assert_ne!(fox.local_addr().port(), 0);
+        let feed = hub.run_started("late-run", "C2", 1, 500.0);
+        let (mut ws, agreed) = connect(&fox.url(), SUBPROTOCOL).await.expect("connect");
+        assert_eq!(agreed, SUBPROTOCOL);
+        let (info, channels) = handshake(&mut ws, deadline).await;
+        assert!(info["name"].as_str().unwrap().contains("hubonly"), "{info}");
+        let sub = 7;
+        ws.send(Message::Text(
+            json!({"op": "subscribe", "subscriptions": [
+                {"id": sub, "channelId": channels[TOPIC_EVENTS].id}
+            ]})
+            .to_string()
+            .into(),
+        ))
+        .await
+        .unwrap();
+        let (t_started, started) = next_data(&mut ws, sub, deadline).await;
+        assert_eq!(started["code"], "run_started", "{started}");
+        assert_eq!(started["run"], "late-run");
+        assert_eq!(started["controller"], "C2");
+        assert_eq!(started["case"], 1);
+        assert_eq!(started["rate_hz"].as_f64(), Some(500.0));
+        assert_eq!(
+            started["decimation"].as_u64(),
+            Some(u64::from(hub.decimation(500.0)))
+        );
+        feed.end("stopped");
+        let (t_ended, ended) = next_data(&mut ws, sub, deadline).await;
+        assert_eq!(ended["code"], "run_ended", "{ended}");
+        assert_eq!(ended["reason"], "stopped");
+        assert!(t_ended >= t_started);
+        fox.stop().await;
+    });
 }

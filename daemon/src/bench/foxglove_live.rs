@@ -12,7 +12,9 @@
 //! stack a batch on one instant; instead each run is anchored when its first batch arrives
 //! (`anchor = now - t_s` of the batch's last sample) and every sample is logged at
 //! `anchor + t_s`, so the spacing on the plot is the bench's own. Events are logged at their
-//! receive time. Log times never go backwards (each is at least the previous one).
+//! receive time. Log times never go backwards (each is at least the previous one). A client
+//! that subscribes to the events during a run gets that run's `run_started` at once (to it
+//! alone), so that it knows what it is looking at.
 //!
 //! The server speaks the `foxglove.sdk.v1` / `foxglove.sdk.v1.1` subprotocols of the SDK (the
 //! former is the old `foxglove.websocket.v1` under a new name); a client that offers only
@@ -23,6 +25,7 @@ use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use foxglove::messages::{log::Level, Log, Timestamp};
+use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{
     Channel, Context, Encode, PartialMetadata, Schema, WebSocketServer, WebSocketServerHandle,
 };
@@ -162,6 +165,10 @@ impl FoxgloveLive {
         let rx = hub.subscribe();
         let ctx = Context::new();
         let publisher = Publisher::new(&ctx, bench_id);
+        let late = Arc::new(LateJoiner {
+            hub: hub.clone(),
+            events: Arc::clone(&publisher.events),
+        });
         let host = match addr {
             SocketAddr::V4(a) => a.ip().to_string(),
             SocketAddr::V6(a) => format!("[{}]", a.ip()),
@@ -171,6 +178,7 @@ impl FoxgloveLive {
             .name(format!("spoolbench {bench_id}"))
             .bind(host, addr.port())
             .message_backlog_size(CLIENT_BACKLOG_MESSAGES)
+            .listener(late)
             .start()
             .await
             .map_err(|source| FoxgloveLiveError::Start { addr, source })?;
@@ -267,6 +275,28 @@ impl LogClock {
     }
 }
 
+/// Tells a client that subscribes to [`TOPIC_EVENTS`] during a run which run it is looking at
+/// (the run's `run_started`, sent to that client only, at its subscription time).
+struct LateJoiner {
+    hub: LiveHub,
+    events: Arc<Channel<LiveEvent>>,
+}
+
+impl ServerListener for LateJoiner {
+    fn on_subscribe(&self, client: Client, channel: ChannelView) {
+        if channel.topic() != TOPIC_EVENTS {
+            return;
+        }
+        if let Some(run) = self.hub.current_run() {
+            self.events.log_with_meta_to_sink(
+                &event_of(&run),
+                PartialMetadata::with_log_time(wall_clock_ns()),
+                client.sink_id(),
+            );
+        }
+    }
+}
+
 /// A channel of `T` with its generated JSON schema under a stable `name` (the SDK names it after
 /// the Rust type path, which would change with any refactoring of this module).
 fn json_channel<T: Encode>(ctx: &Arc<Context>, topic: &str, name: &str) -> Channel<T> {
@@ -283,7 +313,8 @@ fn bench_ns(t_s: f64) -> i128 {
 struct Publisher {
     control: Channel<LiveControl>,
     timing: Channel<LiveTiming>,
-    events: Channel<LiveEvent>,
+    /// Shared with the [`LateJoiner`].
+    events: Arc<Channel<LiveEvent>>,
     log: Channel<Log>,
     clock: LogClock,
     /// `Log.name`: which bench said it.
@@ -295,7 +326,7 @@ impl Publisher {
         Self {
             control: json_channel(ctx, TOPIC_CONTROL, SCHEMA_CONTROL),
             timing: json_channel(ctx, TOPIC_TIMING, SCHEMA_TIMING),
-            events: json_channel(ctx, TOPIC_EVENTS, SCHEMA_EVENT),
+            events: Arc::new(json_channel(ctx, TOPIC_EVENTS, SCHEMA_EVENT)),
             log: ctx.channel_builder(TOPIC_LOG).build(),
             clock: LogClock::default(),
             source: format!("spoolbench {bench_id}"),
