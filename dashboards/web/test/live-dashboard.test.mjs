@@ -80,7 +80,10 @@ try {
   await page.fill('#duration_s', duration);
   await page.fill('#name', runName);
   await page.click('#start');
-  await page.waitForFunction(() => document.getElementById('message').textContent.startsWith('started'), null, { timeout: TIMEOUT_MS })
+  await page.waitForFunction((n) => {
+    const text = document.getElementById('message').textContent;
+    return text.startsWith(`started ${n}`) || text.startsWith(`run ${n} ended`);
+  }, runName, { timeout: TIMEOUT_MS })
     .catch(async () => { throw new Error(`start: ${await page.textContent('#message')}`); });
   log(await page.textContent('#message'));
 
@@ -130,13 +133,19 @@ try {
   await page.fill('#duration_s', '600');
   await page.fill('#name', stopName);
   await page.click('#start');
+  await page.waitForFunction((n) => document.getElementById('message').textContent.startsWith(`started ${n}`), stopName, { timeout: TIMEOUT_MS })
+    .catch(async () => { throw new Error(`start: ${await page.textContent('#message')}`); });
   await until(`run ${stopName} in GET /status`, async () => (await status()).current === stopName);
   await until('samples of the long run', async () => {
     const live = await page.evaluate(() => ({ run: window.spoolbenchLive.run?.name, n: window.spoolbenchLive.samples }));
     return live.run === stopName && live.n > 0;
   });
   await page.click('#stop');
-  await page.waitForFunction(() => document.getElementById('message').textContent.startsWith('stopping'), null, { timeout: TIMEOUT_MS })
+  // the API's answer ("stopping ...") or, on a fast host, already the end of the run
+  await page.waitForFunction((n) => {
+    const text = document.getElementById('message').textContent;
+    return text.startsWith(`stopping ${n}`) || text.startsWith(`run ${n} ended`);
+  }, stopName, { timeout: TIMEOUT_MS })
     .catch(async () => { throw new Error(`stop: ${await page.textContent('#message')}`); });
   const stopped = await until(`the end of ${stopName}`, async () => {
     const s = await status();
