@@ -115,6 +115,8 @@ function makePlots() {
 
 // what the page received, for people and for the browser test
 const live = {
+  /** Whether the live socket is open. */
+  connected: false,
   run: null, samples: 0, batches: 0, lagged: 0, lastCycle: null,
   /** Points currently held by the plots. */
   plotLength: () => (plots.length ? plots[0].u.data[0].length : 0),
@@ -181,7 +183,10 @@ function onMessage(m) {
 
 function connect() {
   const ws = new WebSocket(`${location.protocol === 'https:' ? 'wss' : 'ws'}://${location.host}/live/ws`);
-  ws.onopen = () => { $('bench').textContent = `connected to ${location.host}`; };
+  ws.onopen = () => {
+    live.connected = true;
+    $('bench').textContent = `connected to ${location.host}`;
+  };
   ws.onmessage = (ev) => {
     try {
       onMessage(JSON.parse(ev.data));
@@ -190,6 +195,7 @@ function connect() {
     }
   };
   ws.onclose = () => {
+    live.connected = false;
     $('bench').textContent = 'disconnected, retrying…';
     setTimeout(connect, RECONNECT_MS);
   };

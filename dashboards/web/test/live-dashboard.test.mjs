@@ -69,7 +69,7 @@ try {
   const plots = await page.locator('#plots .uplot').count();
   if (plots !== 6) throw new Error(`${plots} plots on the page, expected 6`);
   await page.waitForFunction(() => document.getElementById('run-state').dataset.state === 'idle', null, { timeout: TIMEOUT_MS });
-  await until('the live socket', () => page.evaluate(() => document.getElementById('bench').textContent.startsWith('connected') || document.getElementById('bench').textContent.startsWith('bench')));
+  await page.waitForFunction(() => window.spoolbenchLive.connected, null, { timeout: TIMEOUT_MS });
   log(`page loaded: ${plots} plots`);
 
   // 2. start a run from the page's own controls
