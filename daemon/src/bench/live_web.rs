@@ -10,6 +10,7 @@ use axum::routing::get;
 use axum::Router;
 use tokio::sync::broadcast::error::RecvError;
 
+use super::config::LiveSettings;
 use super::live::{LiveHub, LiveMsg};
 
 /// The built page (`npm run build` in dashboards/web; the test script checks that the
@@ -27,6 +28,16 @@ pub fn router(hub: LiveHub) -> Router {
         .route("/live/app.css", get(app_css))
         .route("/live/ws", get(ws))
         .with_state(hub)
+}
+
+/// `app` with the page's routes merged in, unless the config turns the page off
+/// (`[live] web = false`).
+pub fn with_dashboard(app: Router, settings: &LiveSettings, hub: &LiveHub) -> Router {
+    if settings.web {
+        app.merge(router(hub.clone()))
+    } else {
+        app
+    }
 }
 
 fn asset(content_type: &'static str, body: &'static str) -> Response {
@@ -131,6 +142,50 @@ mod tests {
             enabled: true,
             stale: false,
         }
+    }
+
+    #[test]
+    fn the_config_turns_the_page_off() {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let hub = LiveHub::new(1000.0);
+        let get = |settings: LiveSettings, path: &'static str| {
+            let app = with_dashboard(Router::new(), &settings, &hub);
+            rt.block_on(async move {
+                let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+                let addr = listener.local_addr().unwrap();
+                tokio::spawn(async move { axum::serve(listener, app).await });
+                tokio::task::spawn_blocking(move || {
+                    let agent: ureq::Agent = ureq::Agent::config_builder()
+                        .http_status_as_error(false)
+                        .build()
+                        .into();
+                    agent
+                        .get(format!("http://{addr}{path}"))
+                        .call()
+                        .unwrap()
+                        .status()
+                        .as_u16()
+                })
+                .await
+                .unwrap()
+            })
+        };
+        let on = LiveSettings::default();
+        assert!(on.web);
+        let off = LiveSettings {
+            web: false,
+            ..LiveSettings::default()
+        };
+        for path in ["/", "/live", "/live/app.js", "/live/app.css"] {
+            assert_eq!(get(on.clone(), path), 200, "{path}");
+            assert_eq!(get(off.clone(), path), 404, "{path}");
+        }
+        // a plain GET of the socket is refused as not an upgrade, not missing
+        assert_ne!(get(on, "/live/ws"), 404);
+        assert_eq!(get(off, "/live/ws"), 404);
     }
 
     /// The next JSON message.

@@ -56,10 +56,10 @@ pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> 
         }
         None => None,
     };
-    let mut app = api::router(ctl_tx.clone(), Arc::clone(&status));
+    // the page and its WebSocket share the API's listener (loopback only, one port)
+    let app = api::router(ctl_tx.clone(), Arc::clone(&status));
+    let app = super::live_web::with_dashboard(app, &cfg.live, &live);
     if cfg.live.web {
-        // the page and its WebSocket share the API's listener (loopback only, one port)
-        app = app.merge(super::live_web::router(live.clone()));
         tracing::info!("live dashboard: http://{}/", cfg.api);
     }
     let (ready_tx, ready_rx) = oneshot::channel();
