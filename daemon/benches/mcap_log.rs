@@ -5,7 +5,8 @@
 //! `-- paced [SECONDS]`: instead, a real-time run at 10 kHz with every channel (4 frames, the
 //! cycle and timing records per cycle, 3 histograms at 10 Hz) with the daemon's default
 //! options (fsync on), records never retried: dropped records, bytes per cycle, and the CPU time
-//! of the writer thread (getrusage: process minus the producing thread), issue 8.
+//! of the writer thread (getrusage: process minus the producing thread), issue 8. Add `none`,
+//! `lz4` or `zstd` to run that compression only.
 //!
 //! `-- rtt RUN.mcap`: the round trip seen by the daemon in a run log (`spoolbench run`):
 //! ValveFeedback(k) received -> PilotCommand(k) sent (daemon -> iceoryx2 -> core -> iceoryx2 ->
@@ -455,12 +456,19 @@ fn main() {
         .find_map(|a| a.parse::<f64>().ok())
         .unwrap_or(10.0);
     if std::env::args().any(|a| a == "paced") {
+        // `none`, `lz4` or `zstd` on the command line: that compression only (for profiling).
+        let only: Vec<String> = std::env::args()
+            .map(|a| a.to_ascii_lowercase())
+            .filter(|a| ["none", "lz4", "zstd"].contains(&a.as_str()))
+            .collect();
         for comp in [
             LogCompression::None,
             LogCompression::Lz4,
             LogCompression::Zstd,
         ] {
-            paced(10_000.0, seconds, comp);
+            if only.is_empty() || only.contains(&format!("{comp:?}").to_ascii_lowercase()) {
+                paced(10_000.0, seconds, comp);
+            }
         }
         return;
     }

@@ -6,7 +6,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::mpsc::{self, RecvTimeoutError, SyncSender, TryRecvError, TrySendError};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -31,6 +31,12 @@ pub enum LogCompression {
     Lz4,
     Zstd,
 }
+
+/// zstd level of the chunks. Level 1 (zstd's `fast` strategy) instead of the default 3
+/// (`dfast`): 8 % fewer writer instructions at 10 kHz, and the log is no larger (315 against
+/// 319 bytes a cycle in the paced bench: these small, repetitive records gain nothing from the
+/// second hash table). Issue 8, BENCHMARKS.md section 4. Ignored by lz4.
+const ZSTD_LEVEL: u32 = 1;
 
 /// Tuning of the writer; [`Default`] suits 1-10 kHz runs.
 #[derive(Debug, Clone)]
@@ -228,6 +234,7 @@ impl RunLog {
                 mcap::LIBRARY_IDENTIFIER
             ))
             .compression(compression)
+            .compression_level(ZSTD_LEVEL)
             .compression_threads(0)
             .chunk_size(Some(options.chunk_size_bytes))
             .disable_seeking(true)
@@ -237,7 +244,7 @@ impl RunLog {
         for record in metadata::start_records(meta) {
             writer.write_metadata(&record).map_err(write_err)?;
         }
-        let mut channels = BTreeMap::new();
+        let mut channels = [0u16; TOPICS];
         for topic in Topic::ALL {
             let schema_id = writer
                 .add_schema(
@@ -249,7 +256,7 @@ impl RunLog {
             let channel_id = writer
                 .add_channel(schema_id, topic.topic(), MESSAGE_ENCODING, &BTreeMap::new())
                 .map_err(write_err)?;
-            channels.insert(topic, channel_id);
+            channels[topic as usize] = channel_id;
         }
         writer.flush().map_err(write_err)?;
 
@@ -258,7 +265,7 @@ impl RunLog {
             path: path.to_owned(),
             writer,
             channels,
-            sequences: BTreeMap::new(),
+            sequences: [0; TOPICS],
             anchor: meta.clock,
             period_ns: meta.run.period_ns(),
             cdr: CdrWriter::default(),
@@ -333,11 +340,29 @@ impl RunLog {
     }
 }
 
+/// Number of topics: per-topic tables are arrays indexed by `topic as usize` (a map lookup
+/// per record was ~5 % of the writer's instructions).
+const TOPICS: usize = Topic::ALL.len();
+
+/// Records written between two looks at the clock for the flush deadline while the queue is
+/// not empty (reading the clock per record was ~5 % of the writer's instructions). At 10 kHz
+/// and ~7 records a cycle this is under 2 ms, against a 500 ms flush interval.
+const RECORDS_PER_CLOCK_CHECK: u32 = 128;
+
+/// Pause after the queue has been drained, before waiting on it again. Without it the writer
+/// blocked on the queue after every record or two at 10 kHz: a futex wake-up and context switch
+/// per record in both threads (most of the writer's system time). With it the writer wakes
+/// ~500 times a second and takes ~140 records a time; the queue (65536 records by default)
+/// holds 0.9 s of a 10 kHz run, so 2 ms costs no drops, and a flush is at most 2 ms later.
+const BATCH_PAUSE: Duration = Duration::from_millis(2);
+
 struct Worker {
     path: PathBuf,
     writer: McapWriter,
-    channels: BTreeMap<Topic, u16>,
-    sequences: BTreeMap<Topic, u32>,
+    /// MCAP channel id per topic.
+    channels: [u16; TOPICS],
+    /// Next sequence number per topic.
+    sequences: [u32; TOPICS],
     anchor: ClockAnchor,
     period_ns: u64,
     cdr: CdrWriter,
@@ -356,13 +381,30 @@ impl Worker {
     ) -> Result<LogStats, LogError> {
         let mut last_flush = Instant::now();
         let mut dirty = false;
-        let summary = loop {
+        let summary = 'run: loop {
             let wait = flush_interval.saturating_sub(last_flush.elapsed());
             match rx.recv_timeout(wait) {
                 Ok(Item::Finish(summary)) => break Some(summary),
                 Ok(item) => {
                     self.write_item(&item);
                     dirty = true;
+                    // Then whatever else is queued, up to a batch, before the clock is read.
+                    let mut drained = false;
+                    for _ in 1..RECORDS_PER_CLOCK_CHECK {
+                        match rx.try_recv() {
+                            Ok(Item::Finish(summary)) => break 'run Some(summary),
+                            Ok(item) => self.write_item(&item),
+                            Err(TryRecvError::Empty) => {
+                                drained = true;
+                                break;
+                            }
+                            Err(TryRecvError::Disconnected) => break 'run None,
+                        }
+                    }
+                    if drained {
+                        let to_flush = flush_interval.saturating_sub(last_flush.elapsed());
+                        std::thread::sleep(BATCH_PAUSE.min(to_flush));
+                    }
                 }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break None,
@@ -405,11 +447,11 @@ impl Worker {
             (None, Ok(s)) => s,
         };
         let stats = mcap_summary.stats.unwrap_or_default();
-        let messages = self
-            .channels
+        let messages = Topic::ALL
             .iter()
-            .map(|(&topic, id)| {
-                let n = stats.channel_message_counts.get(id).copied().unwrap_or(0);
+            .map(|&topic| {
+                let id = self.channels[topic as usize];
+                let n = stats.channel_message_counts.get(&id).copied().unwrap_or(0);
                 (topic, n)
             })
             .collect();
@@ -465,9 +507,9 @@ impl Worker {
             }
             Item::Finish(_) => return,
         };
-        let sequence = self.sequences.entry(topic).or_insert(0);
+        let sequence = &mut self.sequences[topic as usize];
         let header = MessageHeader {
-            channel_id: self.channels[&topic],
+            channel_id: self.channels[topic as usize],
             sequence: *sequence,
             log_time: t_unix_ns,
             publish_time: t_unix_ns,
