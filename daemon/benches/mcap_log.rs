@@ -152,6 +152,9 @@ fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
         missed_feedback: 0,
         cycles_expected: n,
         cycles_logged: n,
+        foreign_frames: 0,
+        sensor_stuck: 0,
+        alive_mismatches: 0,
     };
     let stats = log.finish(&summary).unwrap();
     let el = t0.elapsed().as_secs_f64();
@@ -351,6 +354,9 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
         missed_feedback: 0,
         cycles_expected: n,
         cycles_logged: n,
+        foreign_frames: 0,
+        sensor_stuck: 0,
+        alive_mismatches: 0,
     };
     let stats = log.finish(&summary).unwrap();
     let wall = wall0.elapsed().as_secs_f64();

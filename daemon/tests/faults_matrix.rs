@@ -4,28 +4,32 @@
 //! (/control cycles, events, summary counts) and the emulator's exit counters. Every test also
 //! checks that no process panicked.
 //!
-//! Hold limit N = `[core] max_misses` = 10. "Window" is cycles 1000.. of the run.
+//! Hold limit N = `[core] max_misses` = 10. "Window" is cycles 1000.. of the run. The bench
+//! runs the default supervision: the safe state latches until an explicit re-arm, the
+//! stuck-sensor check is on (see docs/faults.md).
 //!
 //! | Fault (emulator TOML)                    | Expected reaction of core and daemon                                                  | MCAP evidence asserted                                     |
 //! |------------------------------------------|----------------------------------------------------------------------------------------|------------------------------------------------------------|
-//! | `silence` 400 cycles (bus-off as seen)   | hold the last command <= N cycles, then safe (disabled, 0 V); daemon reports the valve lost after 200 ms and back; resynchronise when frames return | stale+enabled stretch <= N; first disabled cycle in [1000, 1000+N]; enabled again after the window; `safe_state`, `valve_lost`, `valve_back` events; `missed_feedback` >= 400 |
-//! | `loss` 2 % of feedback                   | each lost frame: one held cycle; loss counted from the alive counter                   | `lost_frames` = frames the emulator dropped; `missed_feedback` >= that; hold <= N |
-//! | `loss` bursts of 20 feedback frames      | each burst: hold <= N, then safe, then recovery                                        | disabled stretches >= 1; `lost_frames` = dropped; hold <= N |
-//! | `delay` 5 ms for 300 cycles              | every feedback late: counted late, held, then safe; recovery after                     | `late_frames` >= frames delayed (emulator count); hold <= N; enabled again after the window |
+//! | `silence` 400 cycles (bus-off as seen)   | hold <= N, then safe (disabled, 0 V), latched; daemon reports the valve lost after 200 ms and back; the core resynchronises | stale+enabled stretch <= N; safe by 1000+N; nothing enabled after (log and bus); `latched`, `valve_lost`, `valve_back` events; `missed_feedback` >= Syncs in the window; fresh feedback after |
+//! | `loss` 2 % of feedback, 500..2500        | each lost frame: one held cycle; counted from the cycle field                          | `lost_frames` = frames the emulator dropped (exact); no alive mismatch; `missed_feedback` >= that |
+//! | `loss` bursts of 20 feedback frames      | first burst: hold <= N, safe, latched; feedback still used                              | `lost_frames` = dropped (exact, 20 > 16); latched; the core left its safe state |
+//! | `delay` 5 ms for 300 cycles              | every feedback late: counted late, held, safe, latched; resynchronised after           | `late_frames` >= delayed - 10; hold <= N; latched; fresh feedback after the window |
 //! | `delay` jitter 0..2 ms                   | late frames counted, held <= N                                                         | `late_frames` > 0; hold <= N |
-//! | `corrupt_crc` 5 % of feedback            | rejected (never used), cycle held                                                      | `rejected_frames` = corrupted; `rejected_frame` events; `lost_frames` = corrupted too (the next frame's counter shows the gap: a rejected frame is also counted lost) |
+//! | `corrupt_crc` 5 % of feedback            | rejected (never used), cycle held                                                      | `rejected_frames` = corrupted; `lost_frames` = 0 (it came); `rejected_frame` events |
 //! | `repeat_alive` 5 % of feedback           | rejected (stale data), cycle held                                                      | `rejected_frames` = repeated; `lost_frames` = 0 |
-//! | `skip_alive` 5 % by 3                    | value used; the gap counted as lost frames                                             | `lost_frames` = 3 x skips; `rejected_frames` = 0 |
-//! | `stuck_lvdt` from cycle 1000             | a bench engineer expects a plausibility fault (position frozen while the command saturates); **the bench has none** | position exactly frozen in the log from 1000 (reported gap) |
+//! | `skip_alive` 5 % by 3                    | value used; no frame missing: an E2E mismatch                                          | `lost_frames` = 0; `alive_mismatches` = skips; `rejected_frames` = 0 |
+//! | `stuck_lvdt` from cycle 1000             | `sensor_stuck` (position bit-identical under demand), safe state latched               | frozen in the log; `sensor_stuck` = 1, its event after 1000; nothing enabled after it |
+//! | none, case 4 (valve at rest)             | nothing                                                                                | `sensor_stuck` = 0; reference 0, \|pilot\| below the check's threshold |
 //! | `noise` 20 um                            | run completes; noisy feedback used as is                                               | consecutive positions differ; no frame rejected |
-//! | `crash` (SIGKILL at cycle 1500), restart | valve lost, hold <= N then safe to the end of the run; MCAP complete; a restarted emulator serves the next run | emulator killed by SIGKILL; `valve_lost`; summary present; run 2 enabled and tracking |
+//! | `foreign` 2 % after feedback             | another node's frames counted and ignored                                              | `foreign_frames` = frames the emulator sent |
+//! | `silence` 100, `latch_safe_state = false`| the old automatic recovery                                                             | enabled again after the window |
+//! | `silence` 100, re-arm via `POST /runs/rearm` | refused while not latched; accepted after; valve enabled again                     | `rearm` event; disabled from the safe state to it; enabled after it up to any next safe state |
+//! | `crash` (SIGKILL at cycle 1500), restart | valve lost, hold <= N then safe to the end of the run; MCAP complete; a restarted emulator serves the next run | emulator killed by SIGKILL; `valve_lost`; summary present; run 2 completed, no `valve_lost`, enabled up to any safe state |
 //!
-//! Re-enable: after the safe state the core re-enables by itself on the first fresh feedback
-//! (`RECOVERED`), and the valve's re-enable rule (leave `Fault` only through `Disabled`) is
-//! satisfied by the core's own safe (disabled) commands. A bench engineer expects the safe
-//! state to latch until an explicit command: `[supervision] latch_safe_state = true` makes the
-//! daemon do so (disabled commands for the rest of the run; the next run enables), tested by
-//! `latched_safe_state_holds_until_the_next_run` (see docs/faults.md).
+//! Every run also asserts `sensor_stuck` = 0 and `foreign_frames` = 0 unless its fault is the
+//! stuck sensor or foreign frames. A loaded host may stall past N cycles: with the latch that
+//! disables the rest of a run, so assertions about "enabled" are bounded by the core's own
+//! safe-state events, and counts are compared with the emulator's.
 
 mod faults_support;
 
@@ -55,12 +59,24 @@ fn run_with_bench(
     toml: &str,
     adjust: impl FnOnce(&mut spoolbench_daemon::bench::BenchConfig),
 ) -> Outcome {
+    run_case(tag, toml, adjust, 3)
+}
+
+/// As [`run_with_bench`], for test case `case`.
+fn run_case(
+    tag: &str,
+    toml: &str,
+    adjust: impl FnOnce(&mut spoolbench_daemon::bench::BenchConfig),
+    case: u8,
+) -> Outcome {
     let _g = serial();
     let mut bench = Bench::new(tag);
     adjust(&mut bench.cfg);
     let mut emu = bench.emulator(tag, toml);
     let daemon = bench.daemon(tag);
-    let (r, log) = run(&daemon, &scenario(tag, RUN_S));
+    let mut sc = scenario(tag, RUN_S);
+    sc.case = case;
+    let (r, log) = run(&daemon, &sc);
     let daemon_log = daemon.daemon_log.clone();
     drop(daemon);
     let (status, stats) = emu.stop();
@@ -78,15 +94,31 @@ fn run_with_bench(
         r.end_reason
     );
     assert_hold_limit(&log);
+    let s = log.summary.as_ref().unwrap();
     eprintln!(
-        "{tag}: summary lost {} late {} rejected {} missed {} overruns {}; faults {}",
-        log.summary.as_ref().unwrap().lost_frames,
-        log.summary.as_ref().unwrap().late_frames,
-        log.summary.as_ref().unwrap().rejected_frames,
-        log.summary.as_ref().unwrap().missed_feedback,
-        log.summary.as_ref().unwrap().overruns,
+        "{tag}: summary lost {} late {} rejected {} missed {} overruns {} stuck {} alive \
+         mismatches {} foreign {}; faults {}",
+        s.lost_frames,
+        s.late_frames,
+        s.rejected_frames,
+        s.missed_feedback,
+        s.overruns,
+        s.sensor_stuck,
+        s.alive_mismatches,
+        s.foreign_frames,
         stats["faults"]
     );
+    // the stuck-sensor check has no false positive under any other fault
+    if !toml.contains("stuck_lvdt") {
+        assert_eq!(
+            s.sensor_stuck, 0,
+            "{tag}: sensor_stuck without a stuck sensor"
+        );
+        assert_eq!(event_count(&log, "sensor_stuck"), 0);
+    }
+    if !toml.contains("foreign") {
+        assert_eq!(s.foreign_frames, 0, "{tag}");
+    }
     // the evidence is in memory now; keep /tmp small unless asked to keep it for a look
     if std::env::var_os("SPOOLBENCH_FAULTS_KEEP").is_none() {
         let _ = std::fs::remove_dir_all(&bench.dir);
@@ -127,6 +159,63 @@ fn enabled_fraction_from(log: &RunFile, from: u64) -> f64 {
     f
 }
 
+/// Fraction of the cycles from `from` on that had fresh feedback: the bench resynchronised
+/// (feedback used again, frames counted) whether or not the valve is enabled.
+fn fresh_fraction_from(log: &RunFile, from: u64) -> f64 {
+    let after: Vec<_> = log.cycles.iter().filter(|c| c.cycle >= from).collect();
+    assert!(!after.is_empty(), "no cycle logged from {from}");
+    after.iter().filter(|c| !c.stale).count() as f64 / after.len() as f64
+}
+
+/// The default reaction after the safe state (`latch_safe_state = true`): from the first
+/// disabled cycle at or after `from`, nothing enabled reaches the valve, neither in /control
+/// (what was sent) nor in the PilotCommand frames on the bus; the `safe_state` event says it
+/// latched. Returns the first safe cycle.
+fn assert_latched_from(log: &RunFile, from: u64) -> u64 {
+    let first = first_disabled_from(log, from).expect("a safe command");
+    let enabled: Vec<u64> = log
+        .cycles
+        .iter()
+        .filter(|c| c.cycle >= first && c.enabled)
+        .map(|c| c.cycle)
+        .collect();
+    assert!(
+        enabled.is_empty(),
+        "latched at {first}, yet {} cycles enabled (first {:?})",
+        enabled.len(),
+        enabled.first()
+    );
+    // on the bus: every PilotCommand sent after the latch (its event is logged before the
+    // frame of its cycle is sent) is disabled
+    let latched = log
+        .events
+        .iter()
+        .find(|e| {
+            e.text.contains("latched") && matches!(e.code.as_str(), "safe_state" | "sensor_stuck")
+        })
+        .expect("no event says the safe state latched");
+    let on_after = pilot_commands_sent_timed(log)
+        .iter()
+        .filter(|(t, c)| *t > latched.t_monotonic_ns && c.enable)
+        .count();
+    assert_eq!(
+        on_after, 0,
+        "the daemon re-enabled the valve without an explicit command"
+    );
+    first
+}
+
+/// The core resynchronised while latched: it left its safe state by itself (an event).
+fn assert_core_left_safe_state(log: &RunFile) {
+    assert!(
+        log.events
+            .iter()
+            .any(|e| e.code.as_str() == "safe_state" && e.text.contains("left the safe state")),
+        "the core never left its safe state: {:?}",
+        log.events.iter().map(|e| &e.text).collect::<Vec<_>>()
+    );
+}
+
 #[test]
 fn silence_holds_then_goes_safe_then_resynchronises() {
     let o = run_with(
@@ -158,10 +247,14 @@ fn silence_holds_then_goes_safe_then_resynchronises() {
         o.log.events.iter().any(|e| e.code.as_str() == "valve_back"),
         "{codes:?}"
     );
-    let f = enabled_fraction_from(&o.log, WINDOW_FROM + 400 + 50);
+    // latched by default: the valve stays disabled, the feedback is used again
+    assert_latched_from(&o.log, WINDOW_FROM);
+    assert_core_left_safe_state(&o.log);
+    // the feedback is used again (the fraction is the loaded host's: misses come on top)
+    let f = fresh_fraction_from(&o.log, WINDOW_FROM + 400 + 50);
     assert!(
-        f > 0.95,
-        "after the silence only {f} of the cycles are enabled"
+        f > 0.5,
+        "after the silence only {f} of the cycles had fresh feedback"
     );
     // feedback and pressures of every Sync in the window, at least
     assert!(stat(&o.stats, &["faults", "silenced"]) >= 2 * syncs_in_window);
@@ -171,17 +264,14 @@ fn silence_holds_then_goes_safe_then_resynchronises() {
 fn random_loss_is_counted_and_held() {
     let o = run_with(
         "loss",
-        "[faults]\nseed = 42\n[faults.loss]\ntarget = \"feedback\"\nrate = 0.02\nfrom_cycle = 500\n",
+        "[faults]\nseed = 42\n[faults.loss]\ntarget = \"feedback\"\nrate = 0.02\nfrom_cycle = 500\ncycles = 2000\n",
     );
     let s = o.log.summary.as_ref().unwrap();
     let dropped = stat(&o.stats, &["faults", "lost_random"]);
     assert!(dropped > 20, "only {dropped} frames dropped");
-    // the last frame of the run may be lost with nothing after it to show the gap
-    assert!(
-        s.lost_frames <= dropped && s.lost_frames + 1 >= dropped,
-        "lost_frames {} for {dropped} dropped",
-        s.lost_frames
-    );
+    // exact: every loss is followed by frames that show the gap (the window ends at 2500)
+    assert_eq!(s.lost_frames, dropped);
+    assert_eq!(s.alive_mismatches, 0);
     assert!(s.missed_feedback >= dropped);
 }
 
@@ -189,28 +279,27 @@ fn random_loss_is_counted_and_held() {
 fn loss_bursts_go_safe_and_recover() {
     let o = run_with(
         "bursts",
-        "[faults]\nseed = 7\n[faults.loss]\ntarget = \"feedback\"\nburst_rate = 0.002\nburst_frames = 12\nfrom_cycle = 500\n",
+        "[faults]\nseed = 7\n[faults.loss]\ntarget = \"feedback\"\nburst_rate = 0.002\nburst_frames = 20\nfrom_cycle = 500\ncycles = 2000\n",
     );
     let s = o.log.summary.as_ref().unwrap();
     let dropped = stat(&o.stats, &["faults", "lost_burst"]);
     let bursts = stat(&o.stats, &["faults", "bursts"]);
     assert!(bursts >= 1, "no burst in the run");
-    // 12 < 16: the 4-bit alive counter shows the whole burst (longer ones alias mod 16)
-    assert!(
-        s.lost_frames <= dropped && s.lost_frames + 12 >= dropped,
+    // 20 > 16: the 4-bit alive counter alone would show 4 per burst; the cycle field counts
+    // them all (the window ends at 2500, so every burst has frames after it)
+    assert_eq!(
+        s.lost_frames, dropped,
         "lost_frames {} for {dropped} dropped in {bursts} bursts",
         s.lost_frames
     );
-    let safe = runs_of(&o.log, |c| !c.enabled && c.cycle >= 500);
-    assert!(!safe.is_empty(), "no safe stretch for {bursts} bursts");
-    // every safe stretch but one at the very end ends: the bench resynchronises
-    let last_cycle = o.log.cycles.last().unwrap().cycle;
-    for &(start, len) in &safe {
-        assert!(
-            start + len >= last_cycle - 30 || len < 200,
-            "safe from {start} for {len} cycles"
-        );
-    }
+    assert!(dropped >= 20 * bursts);
+    assert_eq!(s.alive_mismatches, 0);
+    // the first burst longer than N puts the valve in the safe state, latched to the end;
+    // the feedback between the bursts is used (the bench resynchronises)
+    assert_latched_from(&o.log, 500);
+    assert_core_left_safe_state(&o.log);
+    let f = fresh_fraction_from(&o.log, 500);
+    assert!(f > 0.5, "only {f} of the cycles had fresh feedback");
 }
 
 #[test]
@@ -237,10 +326,12 @@ fn long_delay_counts_late_frames_goes_safe_and_recovers() {
     );
     let held = cycles_until_safe(&o.log, WINDOW_FROM).expect("a safe command");
     assert!(held <= MAX_MISSES as usize, "safe after {held} held cycles");
-    let f = enabled_fraction_from(&o.log, WINDOW_FROM + 300 + 50);
+    assert_latched_from(&o.log, WINDOW_FROM);
+    assert_core_left_safe_state(&o.log);
+    let f = fresh_fraction_from(&o.log, WINDOW_FROM + 300 + 50);
     assert!(
-        f > 0.95,
-        "after the delay only {f} of the cycles are enabled"
+        f > 0.5,
+        "after the delay only {f} of the cycles had fresh feedback"
     );
     assert!(event_count(&o.log, "late_frame") >= 1);
 }
@@ -271,7 +362,9 @@ fn corrupted_crc_is_rejected() {
     let corrupted = stat(&o.stats, &["faults", "crc_corrupted"]);
     assert!(corrupted > 50, "only {corrupted} corrupted");
     assert_eq!(s.rejected_frames, corrupted);
-    assert!(s.lost_frames <= corrupted && s.lost_frames + 1 >= corrupted);
+    // a rejected frame came: it is not lost, and the alive gap it leaves is expected
+    assert_eq!(s.lost_frames, 0);
+    assert_eq!(s.alive_mismatches, 0);
     assert!(s.missed_feedback >= corrupted);
     assert!(event_count(&o.log, "rejected_frame") >= 1);
 }
@@ -287,6 +380,7 @@ fn repeated_alive_counter_is_rejected() {
     assert!(repeated > 50, "only {repeated} repeated");
     assert_eq!(s.rejected_frames, repeated);
     assert_eq!(s.lost_frames, 0);
+    assert_eq!(s.alive_mismatches, 0);
     assert!(s.missed_feedback >= repeated);
 }
 
@@ -299,13 +393,23 @@ fn skipped_alive_counter_counts_lost_frames() {
     let s = o.log.summary.as_ref().unwrap();
     let skips = stat(&o.stats, &["faults", "alive_skipped"]);
     assert!(skips > 50, "only {skips} skips");
-    assert_eq!(s.lost_frames, 3 * skips);
+    // no frame is missing (the cycle field is contiguous): each jump is an E2E mismatch,
+    // the frame is used
+    assert_eq!(s.lost_frames, 0);
+    assert_eq!(s.alive_mismatches, skips);
     assert_eq!(s.rejected_frames, 0);
+    assert!(event_count(&o.log, "alive_mismatch") >= 1);
 }
 
 #[test]
-fn stuck_lvdt_is_frozen_in_the_log() {
-    let o = run_with("stuck", "[faults.stuck_lvdt]\nfrom_cycle = 1000\n");
+fn stuck_lvdt_is_detected_and_latched() {
+    // latch_safe_state = false: a stall of the loaded host then recovers by itself instead of
+    // disabling the valve before the check can see the frozen sensor under demand; the stuck
+    // check latches whatever that option says
+    let o = run_with_bench("stuck", "[faults.stuck_lvdt]\nfrom_cycle = 1000\n", |cfg| {
+        cfg.supervision.latch_safe_state = false
+    });
+    let s = o.log.summary.as_ref().unwrap();
     let frozen: Vec<f64> = o
         .log
         .cycles
@@ -325,6 +429,82 @@ fn stuck_lvdt_is_frozen_in_the_log() {
     // every Sync from cycle 1000 on (the core may skip a few cycle numbers)
     let stuck = stat(&o.stats, &["valve_faults", "lvdt_stuck"]);
     assert!(stuck >= frozen.len() as u64 && stuck <= 2000, "{stuck}");
+    // the plausibility check: one trip, after the freeze, and the safe state latched from it
+    assert_eq!(s.sensor_stuck, 1);
+    let trips: Vec<_> = o
+        .log
+        .events
+        .iter()
+        .filter(|e| e.code.as_str() == "sensor_stuck")
+        .collect();
+    assert_eq!(trips.len(), 1, "{trips:?}");
+    let trip = trips[0].cycle;
+    assert!(
+        trip > WINDOW_FROM,
+        "tripped at {trip}, before the sensor froze"
+    );
+    let first_safe = assert_latched_from(&o.log, trip);
+    assert!(
+        first_safe <= trip + 1,
+        "safe at {first_safe}, tripped at {trip}"
+    );
+    eprintln!("stuck: tripped at cycle {trip}");
+}
+
+/// A valve at rest is not a stuck sensor: case 4 holds the reference at 0 for its first
+/// 10 s, the valve regulates against the disturbance with a command near 0 V (below
+/// `stuck_min_pilot_v`), so positions that repeat to the bit are never a fault. (The emulated
+/// spool is never bit-constant for long here; the long bit-identical rest is unit-tested in
+/// `bench::supervision`.)
+#[test]
+fn a_valve_at_rest_is_not_flagged_stuck() {
+    let o = run_case("rest", "", |_| {}, 4);
+    let s = o.log.summary.as_ref().unwrap();
+    assert_eq!(s.sensor_stuck, 0);
+    assert_eq!(event_count(&o.log, "sensor_stuck"), 0);
+    // the premise: reference constant, command near zero while the valve is driven (after a
+    // stall of the host past N the safe state latches: the valve is disabled, and the core's
+    // command, not sent, is no demand)
+    let fresh: Vec<_> = o
+        .log
+        .cycles
+        .iter()
+        .filter(|c| !c.stale && c.enabled && c.position_m.is_finite())
+        .collect();
+    assert!(!fresh.is_empty(), "no driven cycle");
+    assert!(fresh.iter().all(|c| c.ref_position_m == 0.0));
+    let max_u = fresh
+        .iter()
+        .map(|c| c.pilot_command_v.abs())
+        .fold(0.0, f64::max);
+    let min_v = spoolbench_daemon::bench::BenchConfig::default()
+        .supervision
+        .stuck_min_pilot_v;
+    assert!(max_u < min_v, "|pilot| up to {max_u} V at rest");
+    let repeats = fresh
+        .windows(2)
+        .filter(|w| w[0].position_m == w[1].position_m)
+        .count();
+    eprintln!(
+        "rest: {repeats} of {} fresh positions repeat the previous, |pilot| <= {max_u} V",
+        fresh.len()
+    );
+}
+
+/// Frames of another node (an identifier not in the DBC) are counted per run in the MCAP
+/// summary, exactly as many as the emulator sent, and change nothing else.
+#[test]
+fn foreign_frames_are_counted_in_the_summary() {
+    let o = run_with(
+        "foreign",
+        "[faults]\nseed = 17\n[faults.foreign]\ntarget = \"feedback\"\nrate = 0.02\nid = 0x123\nfrom_cycle = 500\ncycles = 2000\n",
+    );
+    let s = o.log.summary.as_ref().unwrap();
+    let sent = stat(&o.stats, &["faults", "foreign_sent"]);
+    assert!(sent > 10, "only {sent} foreign frames");
+    assert_eq!(s.foreign_frames, sent);
+    assert_eq!(s.rejected_frames, 0);
+    assert_eq!(s.lost_frames, 0);
 }
 
 #[test]
@@ -392,39 +572,175 @@ fn emulator_crash_then_restart() {
     assert_clean_exit("restarted emulator", status2);
     assert_no_panic(&[&daemon_log, &emu.log, &emu2.log]);
     let s2 = log2.summary.as_ref().expect("summary");
+    assert_eq!(r2.end_reason, "completed");
+    // the restarted emulator answers: feedback is used, the valve is never reported lost,
+    // and the valve is enabled from the start up to the first safe state the core commands
+    // (none unless the loaded host stalls past N cycles: then it latches, by default)
     assert!(
-        enabled_fraction_from(&log2, 100) > 0.95,
-        "run after the restart: {} missed, {}",
-        s2.missed_feedback,
-        r2.end_reason
+        !log2.events.iter().any(|e| e.code.as_str() == "valve_lost"),
+        "{:?}",
+        log2.events
     );
+    let f = fresh_fraction_from(&log2, 0);
+    assert!(
+        f > 0.5,
+        "run after the restart: only {f} fresh, {} missed",
+        s2.missed_feedback
+    );
+    let end = first_core_safe_state(&log2, 0).unwrap_or(u64::MAX);
+    let off = log2
+        .cycles
+        .iter()
+        .filter(|c| c.cycle < end && !c.enabled && !c.stale)
+        .count();
+    assert_eq!(off, 0, "disabled cycles before any safe state (at {end})");
 }
 
-/// With `[supervision] latch_safe_state`, the expectation of a bench engineer: once in the
-/// safe state the valve stays disabled for the rest of the run, even though the core
-/// re-enables by itself when feedback returns; the next run (an explicit command) enables.
-#[test]
-fn latched_safe_state_holds_until_the_next_run() {
-    let o = run_with_bench(
-        "latch",
-        "[faults.silence]\nfrom_cycle = 1000\ncycles = 100\n",
-        |cfg| cfg.supervision.latch_safe_state = true,
-    );
-    let sent = pilot_commands_sent(&o.log);
-    let first_safe = sent
+/// The cycle of the first "the core commands the safe state" event at or after `from`.
+fn first_core_safe_state(log: &RunFile, from: u64) -> Option<u64> {
+    log.events
         .iter()
-        .position(|c| !c.enable)
-        .expect("a disabled command on the bus");
-    let enabled_after = sent[first_safe..].iter().filter(|c| c.enable).count();
-    assert_eq!(
-        enabled_after, 0,
-        "the daemon re-enabled the valve without an explicit command"
+        .filter(|e| e.cycle >= from && e.code.as_str() == "safe_state")
+        .find(|e| e.text.contains("the core commands the safe state"))
+        .map(|e| e.cycle)
+}
+
+/// `latch_safe_state = false` (the old automatic recovery): the core re-enables the valve by
+/// itself on the first fresh feedback after the safe state.
+#[test]
+fn unlatched_bench_recovers_by_itself() {
+    let o = run_with_bench(
+        "unlatched",
+        "[faults.silence]\nfrom_cycle = 1000\ncycles = 100\n",
+        |cfg| cfg.supervision.latch_safe_state = false,
     );
-    // the core itself did re-enable (RECOVERED): the latch is the daemon's
-    assert!(enabled_fraction_from(&o.log, WINDOW_FROM + 200) > 0.9);
-    assert!(o
-        .log
+    let held = cycles_until_safe(&o.log, WINDOW_FROM).expect("a safe command");
+    assert!(held < MAX_MISSES as usize, "safe after {held} held cycles");
+    assert_core_left_safe_state(&o.log);
+    let f = enabled_fraction_from(&o.log, WINDOW_FROM + 100 + 50);
+    assert!(
+        f > 0.95,
+        "after the silence only {f} of the cycles are enabled"
+    );
+    assert!(!o.log.events.iter().any(|e| e.text.contains("latched")));
+}
+
+/// The explicit command: a latched safe state is cleared by `POST /runs/rearm` during the run
+/// (refused while nothing is latched or the core is still safe), logged as a `rearm` event,
+/// and the valve is enabled again from then on.
+#[test]
+fn rearm_through_the_api_enables_the_valve_again() {
+    let _g = serial();
+    let tag = "rearm";
+    let bench = Bench::new(tag);
+    assert!(
+        bench.cfg.supervision.latch_safe_state,
+        "latching is the default"
+    );
+    let mut emu = bench.emulator(tag, "[faults.silence]\nfrom_cycle = 1000\ncycles = 100\n");
+    let daemon = bench.daemon(tag);
+    let sc = scenario(tag, RUN_S);
+    let name = daemon.api.start(&sc).expect("run started");
+    // poll: refused (409) before the fault (nothing latched) and while the core is safe
+    let mut refusals = Vec::new();
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        match daemon.api.rearm() {
+            Ok(n) => {
+                assert_eq!(n, name);
+                break;
+            }
+            Err(e) => {
+                let e = e.to_string();
+                assert!(e.contains("409"), "{e}");
+                assert!(
+                    !e.contains("no run in progress"),
+                    "the run ended before it could be re-armed: {refusals:?}"
+                );
+                refusals.push(e);
+            }
+        }
+        assert!(std::time::Instant::now() < deadline, "never re-armed");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        refusals.iter().any(|e| e.contains("not latched")),
+        "a re-arm before any fault must be refused: {refusals:?}"
+    );
+    let r = daemon
+        .api
+        .wait_result(&name, Duration::from_secs(60))
+        .expect("the run finishes");
+    let log = spoolbench_daemon::mcap_log::read_run(&r.mcap).expect("log readable");
+    // the CLI sends the same request: refused now that the run is over (exit 1, says why)
+    let api = bench.cfg.api.to_string();
+    let ctl = |action: &str| {
+        std::process::Command::new(bins().dir.join("spoolbench"))
+            .args(["ctl", "--api", &api, action])
+            .output()
+            .expect("spoolbench ctl runs")
+    };
+    let out = ctl("rearm");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("no run in progress"), "{stderr}");
+    let out = ctl("status");
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("\"state\": \"idle\""));
+    let daemon_log = daemon.daemon_log.clone();
+    drop(daemon);
+    let (status, _) = emu.stop();
+    assert_clean_exit("emulator", status);
+    assert_no_panic(&[&daemon_log, &emu.log]);
+    assert!(log.completeness.is_complete(), "{:?}", log.completeness);
+    assert_hold_limit(&log);
+    let rearm = log
         .events
         .iter()
-        .any(|e| e.code.as_str() == "safe_state" && e.text.contains("latched")));
+        .find(|e| e.code.as_str() == "rearm")
+        .expect("a rearm event");
+    // the silence latched the safe state (a stall of the loaded host may have done so
+    // earlier: the latch is the same); the re-arm came after it
+    let latched_at = log
+        .events
+        .iter()
+        .find(|e| e.code.as_str() == "safe_state" && e.text.contains("latched"))
+        .expect("a latched safe state")
+        .cycle;
+    assert!(
+        rearm.cycle > latched_at,
+        "re-armed at {} before the latch at {latched_at}",
+        rearm.cycle
+    );
+    let first_safe = first_disabled_from(&log, latched_at).expect("a safe command");
+    // latched from the safe state to the re-arm: nothing enabled sent
+    let enabled_while_latched = log
+        .cycles
+        .iter()
+        .filter(|c| (first_safe..rearm.cycle).contains(&c.cycle) && c.enabled)
+        .count();
+    assert_eq!(enabled_while_latched, 0);
+    // after it the valve follows the core again (the first command after the re-arm may
+    // still be the latched one: it was computed before the request), up to the next safe
+    // state, if the loaded host stalls past N cycles once more (then it latches again)
+    let until = first_core_safe_state(&log, rearm.cycle).unwrap_or(u64::MAX);
+    let after: Vec<_> = log
+        .cycles
+        .iter()
+        .filter(|c| c.cycle >= rearm.cycle + 2 && c.cycle < until)
+        .collect();
+    assert!(!after.is_empty(), "no cycle between the re-arm and {until}");
+    let off = after.iter().filter(|c| !c.enabled).count();
+    assert_eq!(
+        off,
+        0,
+        "{off} of {} cycles disabled after the re-arm (before {until})",
+        after.len()
+    );
+    assert!(
+        pilot_commands_sent_timed(&log)
+            .iter()
+            .any(|(t, c)| *t > rearm.t_monotonic_ns && c.enable),
+        "no enabled PilotCommand on the bus after the re-arm"
+    );
 }

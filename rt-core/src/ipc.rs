@@ -111,6 +111,13 @@ pub mod command_flags {
     pub const CONTROLLER_FAULT: u32 = 1 << 4;
 }
 
+/// Bits of [`Feedback::flags`] the core acts on (the daemon may set others; they pass through).
+pub mod feedback_flags {
+    /// Reset the controller before this cycle's step: the daemon re-armed a latched safe
+    /// state, and the controller ran against a disabled valve meanwhile.
+    pub const RESET_CONTROLLER: u32 = 1 << 0;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Payloads
 // ---------------------------------------------------------------------------------------------
@@ -145,7 +152,7 @@ pub struct Feedback {
     pub oil_temp_c: f64,
     /// Valve state-machine state as on the bus (see spoolbench-can).
     pub valve_state: u32,
-    /// Daemon-defined flags (late frame, decode problem, ...); passed through, not interpreted.
+    /// [`feedback_flags`] bits; other bits are daemon-defined and passed through.
     pub flags: u32,
     /// Daemon sent Sync(k) on the bus.
     pub t_sync_tx_ns: u64,

@@ -9,7 +9,8 @@ use std::time::{Duration, Instant};
 
 use spoolbench_core::controller::{Controller, Estimates, RefSample};
 use spoolbench_core::ipc::{
-    command_flags, Command, CoreLiveness, CorePorts, CoreStats, CycleStart, DaemonPorts, Feedback,
+    command_flags, feedback_flags, Command, CoreLiveness, CorePorts, CoreStats, CycleStart,
+    DaemonPorts, Feedback,
 };
 use spoolbench_core::rt::{self, LoopConfig, RunReport, StopReason};
 
@@ -92,6 +93,8 @@ enum Answer {
     Silent,
     /// Reply with the previous cycle's feedback instead (a late valve).
     Previous,
+    /// Fresh, flagged `feedback_flags::RESET_CONTROLLER` (the daemon re-armed a latch).
+    FreshReset,
 }
 
 #[derive(Default)]
@@ -119,8 +122,14 @@ fn spawn_daemon(
             ports.wait(Duration::from_millis(100)).expect("daemon wait");
             while let Some(cs) = ports.recv_cycle_start().expect("recv cycle") {
                 log.cycle_starts.push(cs);
-                let reply_for = match answer(cs.cycle) {
-                    Answer::Fresh => Some(cs.cycle),
+                let a = answer(cs.cycle);
+                let flags = if a == Answer::FreshReset {
+                    feedback_flags::RESET_CONTROLLER
+                } else {
+                    0
+                };
+                let reply_for = match a {
+                    Answer::Fresh | Answer::FreshReset => Some(cs.cycle),
                     Answer::Silent => None,
                     Answer::Previous => cs.cycle.checked_sub(1),
                 };
@@ -129,6 +138,7 @@ fn spawn_daemon(
                         .send_feedback(Feedback {
                             cycle: c,
                             position_m: valve_position(c),
+                            flags,
                             ..Feedback::default()
                         })
                         .expect("send feedback");
@@ -506,6 +516,42 @@ fn a_non_finite_command_is_replaced_by_the_safe_one() {
         .collect();
     assert_eq!(faults.len(), 1);
     assert!(log.commands.iter().all(|c| c.pilot_v.is_finite()));
+}
+
+#[test]
+fn a_reset_request_in_the_feedback_resets_the_controller() {
+    let mut c = Proportional::new();
+    let (_, log) = with_daemon("reset", 100, 5, &mut c, |k| {
+        if k == 50 {
+            Answer::FreshReset
+        } else {
+            Answer::Fresh
+        }
+    });
+    // the usual rules after the request (RECOVERED without a safe state is its point)
+    let after = log
+        .commands
+        .iter()
+        .position(|c| c.cycle > 50)
+        .expect("cycles after 50");
+    check_rules_from(&log.commands[after..], 5, false);
+    let recovered: Vec<u64> = log
+        .commands
+        .iter()
+        .filter(|c| c.flags & command_flags::RECOVERED != 0)
+        .map(|c| c.cycle)
+        .collect();
+    // each reset is one RECOVERED command (a loaded host may add recoveries from the safe
+    // state); cycle 50's, if its feedback was in time, is one of them
+    assert_eq!(c.resets, recovered.len() as u64, "{recovered:?}");
+    let c50 = log
+        .commands
+        .iter()
+        .find(|c| c.cycle == 50)
+        .expect("cycle 50");
+    if is_fresh(c50) {
+        assert!(recovered.contains(&50), "{recovered:?}");
+    }
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! The local control API (HTTP/JSON on a loopback address): `POST /runs` starts a scenario,
-//! `POST /runs/stop` stops the run in progress, `GET /status` reads the state and last result.
+//! `POST /runs/stop` stops the run in progress, `POST /runs/rearm` clears a latched safe state
+//! of the run in progress (the explicit re-enable), `GET /status` reads the state and last result.
 //! Run names are checked so that no request can write outside the log directory.
 
 use std::sync::{Arc, Mutex};
@@ -33,6 +34,7 @@ pub fn router(ctl: mpsc::UnboundedSender<Ctl>, status: Arc<Mutex<Status>>) -> Ro
         .route("/status", get(get_status))
         .route("/runs", post(start_run))
         .route("/runs/stop", post(stop_run))
+        .route("/runs/rearm", post(rearm_run))
         .with_state(ApiState { ctl, status })
 }
 
@@ -104,9 +106,30 @@ async fn stop_run(State(s): State<ApiState>) -> Reply {
     }
 }
 
+/// 202 with the run's name; 409 when there is no run, nothing latched, or the core is still
+/// in its safe state.
+async fn rearm_run(State(s): State<ApiState>) -> Reply {
+    let (tx, rx) = oneshot::channel();
+    if s.ctl.send(Ctl::Rearm(tx)).is_err() {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the bridge has stopped".into(),
+        );
+    }
+    match rx.await {
+        Ok(Ok(name)) => (StatusCode::ACCEPTED, Json(json!({ "rearmed": name }))),
+        Ok(Err(e)) => error(StatusCode::CONFLICT, e.to_string()),
+        Err(_) => error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the bridge has stopped".into(),
+        ),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::bench::bridge::RearmError;
     use crate::bench::client::ApiClient;
     use crate::bench::scenario::Scenario;
 
@@ -157,6 +180,9 @@ mod tests {
                     Ctl::Stop(reply) => {
                         let _ = reply.send(None);
                     }
+                    Ctl::Rearm(reply) => {
+                        let _ = reply.send(Err(RearmError::NoRun));
+                    }
                     _ => {}
                 }
             }
@@ -182,6 +208,8 @@ mod tests {
             assert_eq!(c.start(&sc).unwrap(), "ok-run");
             let e = c.stop().unwrap_err().to_string();
             assert!(e.contains("409"), "{e}");
+            let e = c.rearm().unwrap_err().to_string();
+            assert!(e.contains("409") && e.contains("no run"), "{e}");
             // an unknown field is refused by the schema (deny_unknown_fields)
             let agent: ureq::Agent = ureq::Agent::config_builder()
                 .http_status_as_error(false)

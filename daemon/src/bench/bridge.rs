@@ -9,12 +9,14 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use spoolbench_can::codec::{
-    DecodeError, Decoder, Encoder, FaultCode, Message, PilotCommand, Sync, ValvePressures,
-    ValveState,
+    DecodeError, Decoder, Encoder, FaultCode, Message, MessageKind, PilotCommand, Sync,
+    ValvePressures, ValveState,
 };
 use spoolbench_can::transport::realtime_ns;
 use spoolbench_can::{unwrap_cycle, AnyTransport, CanFrame, CanTransport, Received};
-use spoolbench_core::ipc::{command_flags, Command, CoreLiveness, CoreStats, CycleStart, Feedback};
+use spoolbench_core::ipc::{
+    command_flags, feedback_flags, Command, CoreLiveness, CoreStats, CycleStart, Feedback,
+};
 use spoolbench_core::metrics::{MetricsAccumulator, DEFAULT_TRANSIENT_S};
 use spoolbench_core::rt::monotonic_ns;
 use spoolbench_core::sim::RunSummary as SimRow;
@@ -25,6 +27,7 @@ use super::ipc_side::{FromIpc, IpcSide};
 use super::launch;
 use super::live::{LiveFeed, LiveHub};
 use super::scenario::{RunResult, Status, ValidScenario};
+use super::supervision::{FrameGaps, Rejected, StuckDetector, SyncLedger};
 use crate::mcap_log::{
     ClockAnchor, CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags,
     FrameRecord, HistogramRecord, LogHandle, RunInfo, RunLog, RunMetadata, RunSummary,
@@ -51,12 +54,25 @@ pub enum Ctl {
         oneshot::Sender<Result<(String, PathBuf), StartError>>,
     ),
     Stop(oneshot::Sender<Option<String>>),
+    /// The explicit command that clears a latched safe state of the run in progress.
+    Rearm(oneshot::Sender<Result<String, RearmError>>),
     CoreExited {
         name: String,
         how: String,
         stdout: String,
     },
     Shutdown(oneshot::Sender<()>),
+}
+
+/// Why a latched safe state could not be cleared.
+#[derive(Debug, thiserror::Error)]
+pub enum RearmError {
+    #[error("no run in progress")]
+    NoRun,
+    #[error("run {0}: the safe state is not latched (nothing to re-arm)")]
+    NotLatched(String),
+    #[error("run {0}: the core still commands its safe state (no valid feedback): re-arm once the valve answers again")]
+    StillSafe(String),
 }
 
 /// Why a run could not start.
@@ -91,17 +107,28 @@ struct ActiveRun {
     rejected: u64,
     lost: u64,
     foreign: u64,
+    /// Trips of the stuck-sensor check, and the check itself.
+    sensor_stuck: u64,
+    stuck: StuckDetector,
+    /// Lost-frame accounting of ValveFeedback and ValvePressures (one per Sync each).
+    feedback_gaps: FrameGaps,
+    pressure_gaps: FrameGaps,
+    alive_mismatches: u64,
     safe_commands: u64,
     missed_feedback: u64,
     overruns: u64,
     in_safe: bool,
-    /// `latch_safe_state`: the safe state was entered, the valve stays disabled.
+    /// `latch_safe_state`: the safe state was entered, the valve stays disabled until re-armed.
     safe_latched: bool,
+    /// Re-armed: the next feedback forwarded asks the core to reset its controller (it ran
+    /// against a disabled valve while latched).
+    reset_on_next_feedback: bool,
     stale: bool,
     valve_lost: bool,
     core_lost: bool,
     last_valve_rx: Instant,
-    repeated_events: [u64; 2],
+    /// Events logged so far of: late frames, rejected frames, alive mismatches.
+    repeated_events: [u64; 3],
     /// Decimated samples and the measured bus load for the live view.
     live: LiveFeed,
 }
@@ -142,6 +169,8 @@ pub struct Bridge {
     run: Option<ActiveRun>,
     last_sync: Option<u64>,
     sync_tx_ns: Box<[u64; 256]>,
+    /// The Syncs sent, numbered: valve frames' cycle fields map to them (lost-frame counts).
+    syncs: SyncLedger,
     forwarded: Box<[u64; 256]>,
     pressures: Option<ValvePressures>,
     valve: Option<(ValveState, FaultCode)>,
@@ -166,6 +195,13 @@ fn rx_monotonic_ns(rx_realtime_ns: u64) -> u64 {
     let mono = monotonic_ns();
     let age = realtime_ns().saturating_sub(rx_realtime_ns);
     mono.saturating_sub(age)
+}
+
+/// Whether the core commands its safe state: SAFE_STATE without STALE. A STALE command
+/// carrying SAFE_STATE is the core's initial command (the safe one) held through a miss at
+/// the start of a run, not the safe state of a lost loop.
+fn entered_safe_state(cmd: &Command) -> bool {
+    cmd.flags & command_flags::SAFE_STATE != 0 && cmd.flags & command_flags::STALE == 0
 }
 
 /// The full cycle number of an 8-bit `Cycle` field, near the last Sync.
@@ -198,6 +234,7 @@ impl Bridge {
             run: None,
             last_sync: None,
             sync_tx_ns: Box::new([0; 256]),
+            syncs: SyncLedger::default(),
             forwarded: Box::new([u64::MAX; 256]),
             pressures: None,
             valve: None,
@@ -367,6 +404,9 @@ impl Bridge {
         let t = self.send(Message::Sync(Sync { cycle: k as u32 })).await;
         self.last_sync = Some(k);
         self.sync_tx_ns[(k % 256) as usize] = t.unwrap_or_else(monotonic_ns);
+        if t.is_some() {
+            self.syncs.sent(k);
+        }
         if let Some(run) = &mut self.run {
             if cs.run_id == run.run_id && !run.first_cycle_seen {
                 run.first_cycle_seen = true;
@@ -400,14 +440,39 @@ impl Bridge {
         };
         let latch = self.cfg.supervision.latch_safe_state;
         let latched = match &mut self.run {
-            Some(run) if latch && cmd.run_id == run.run_id => {
-                if cmd.flags & command_flags::SAFE_STATE != 0 && !run.safe_latched {
+            Some(run) if cmd.run_id == run.run_id => {
+                // the demand the valve is given: none while disabled or latched (a disabled
+                // spool resting at a stop is no stuck sensor)
+                let driving = cmd.enable && finite && !run.safe_latched;
+                let demand_v = if driving { pilot_v } else { 0.0 };
+                if let Some(trip) = run.stuck.observe(cmd.pos_m, demand_v) {
+                    // latched whatever latch_safe_state says: the core cannot see this fault
+                    // and would never go safe by itself
+                    run.sensor_stuck += 1;
+                    run.safe_latched = true;
+                    run.event(
+                        cmd.cycle,
+                        EventLevel::Error,
+                        EventCode::Other("sensor_stuck".into()),
+                        format!(
+                            "position frozen at {:.7} m for {} cycles, {} of them with |pilot| >= \
+                             {} V: stuck sensor; safe state latched until re-armed",
+                            trip.position_m,
+                            trip.frozen_cycles,
+                            trip.demand_cycles,
+                            self.cfg.supervision.stuck_min_pilot_v
+                        ),
+                    );
+                }
+                if latch && entered_safe_state(cmd) && !run.safe_latched {
                     run.safe_latched = true;
                     run.event(
                         cmd.cycle,
                         EventLevel::Error,
                         EventCode::SafeState,
-                        "safe state latched: the valve stays disabled until the next run".into(),
+                        "safe state latched: the valve stays disabled until re-armed \
+                         (POST /runs/rearm, spoolbench ctl rearm) or the next run"
+                            .into(),
                     );
                 }
                 run.safe_latched
@@ -424,6 +489,8 @@ impl Bridge {
             return;
         }
         let mut rec = CycleRecord::from_command(cmd, run.period_s);
+        // what went to the valve: a latched safe state disables the core's command
+        rec.enabled = enable;
         // the core's safe command after too many misses has no measurement either (NaN
         // position, no feedback time) but is not flagged STALE: mark it so that it stays out
         // of the metrics like the other cycles without feedback
@@ -445,7 +512,7 @@ impl Bridge {
         run.last_cycle = Some(cmd.cycle);
         run.missed_feedback = cmd.missed_feedback_total;
         run.overruns = cmd.overruns_total;
-        let safe = cmd.flags & command_flags::SAFE_STATE != 0;
+        let safe = entered_safe_state(cmd);
         if safe {
             run.safe_commands += 1;
         }
@@ -538,14 +605,11 @@ impl Bridge {
                 run.handle.log_frame(&rec);
             }
         }
-        let msg = match self.decoder.decode(&frame) {
-            Ok(m) => m,
-            Err(DecodeError::SkippedCounter { lost, value, .. }) => {
-                if let Some(run) = &mut self.run {
-                    run.lost += u64::from(lost);
-                }
-                value
-            }
+        // lost frames of ValveFeedback and ValvePressures are counted from the cycle they
+        // answer (count_gap); their alive counter's gap is the E2E cross-check
+        let (msg, alive_lost) = match self.decoder.decode(&frame) {
+            Ok(m) => (m, 0),
+            Err(DecodeError::SkippedCounter { lost, value, .. }) => (value, lost),
             Err(DecodeError::UnknownId { .. }) => {
                 self.foreign_total += 1;
                 if let Some(run) = &mut self.run {
@@ -556,6 +620,18 @@ impl Bridge {
             Err(e) => {
                 if let Some(run) = &mut self.run {
                     run.rejected += 1;
+                    // whether the alive checker saw the counter (it checks before ranges)
+                    let how = match e {
+                        DecodeError::RepeatedCounter { .. } | DecodeError::OutOfRange(_) => {
+                            Rejected::CounterSeen
+                        }
+                        _ => Rejected::CounterUnseen,
+                    };
+                    match MessageKind::from_id(frame.id()) {
+                        Some(MessageKind::ValveFeedback) => run.feedback_gaps.rejected(how),
+                        Some(MessageKind::ValvePressures) => run.pressure_gaps.rejected(how),
+                        _ => {}
+                    }
                     if run.repeated_events[1] < MAX_REPEATED_EVENTS {
                         run.repeated_events[1] += 1;
                         run.event(
@@ -573,15 +649,23 @@ impl Bridge {
             Message::ValveFeedback(fb) => {
                 // the core is waiting: forward first, bookkeeping (and logging) after
                 self.forward_feedback(&fb, t_rx);
+                self.count_gap(MessageKind::ValveFeedback, fb.cycle_low, alive_lost);
                 self.note_valve(fb.state, None);
             }
             Message::ValvePressures(p) => {
                 self.pressures = Some(p);
+                self.count_gap(MessageKind::ValvePressures, p.cycle_low, alive_lost);
                 if let Some(run) = &mut self.run {
                     run.last_valve_rx = Instant::now();
                 }
             }
-            Message::ValveStatus(s) => self.note_valve(s.state, Some(s.fault)),
+            Message::ValveStatus(s) => {
+                // not periodic per Sync: its losses come from the alive counter alone
+                if let Some(run) = &mut self.run {
+                    run.lost += u64::from(alive_lost);
+                }
+                self.note_valve(s.state, Some(s.fault))
+            }
             // the bench's own messages from another node: not ours to act on
             Message::Sync(_) | Message::PilotCommand(_) => {
                 self.foreign_total += 1;
@@ -592,12 +676,55 @@ impl Bridge {
         }
     }
 
+    /// Lost frames of a per-Sync valve message, exactly, from the Sync its cycle field
+    /// answers (any burst length); `alive_lost` (the alive counter's gap) must agree, or the
+    /// frame is an E2E inconsistency (`alive_mismatch`).
+    fn count_gap(&mut self, kind: MessageKind, cycle_low: u8, alive_lost: u8) {
+        let (Some(last), Some(run)) = (self.last_sync, self.run.as_mut()) else {
+            return;
+        };
+        let cycle = full_cycle(last, cycle_low);
+        let Some(seq) = self.syncs.seq_of(cycle) else {
+            return;
+        };
+        let gaps = if kind == MessageKind::ValvePressures {
+            &mut run.pressure_gaps
+        } else {
+            &mut run.feedback_gaps
+        };
+        let gap = gaps.accepted(seq, alive_lost);
+        run.lost += gap.lost;
+        if gap.alive_mismatch {
+            run.alive_mismatches += 1;
+            if run.repeated_events[2] < MAX_REPEATED_EVENTS {
+                run.repeated_events[2] += 1;
+                run.event(
+                    cycle,
+                    EventLevel::Warning,
+                    EventCode::Other("alive_mismatch".into()),
+                    format!(
+                        "{:?}({cycle}): alive counter shows {alive_lost} lost, the cycle {} \
+                         (frame used)",
+                        kind, gap.lost
+                    ),
+                );
+            }
+        }
+    }
+
     fn forward_feedback(&mut self, fb: &spoolbench_can::ValveFeedback, t_rx: u64) {
         let Some(last) = self.last_sync else { return };
         let cycle = full_cycle(last, fb.cycle_low);
         let slot = (cycle % 256) as usize;
         if cycle == last && self.forwarded[slot] != cycle {
             self.forwarded[slot] = cycle;
+            let reset_flag = match &mut self.run {
+                Some(run) if run.reset_on_next_feedback => {
+                    run.reset_on_next_feedback = false;
+                    feedback_flags::RESET_CONTROLLER
+                }
+                _ => 0,
+            };
             let p = self.pressures;
             let sent = self.ipc.send_feedback(Feedback {
                 cycle,
@@ -606,7 +733,7 @@ impl Bridge {
                 supply_pa: p.map_or(f64::NAN, |p| p.supply_pa()),
                 oil_temp_c: p.map_or(f64::NAN, |p| p.oil_temperature_c()),
                 valve_state: fb.state as u32,
-                flags: 0,
+                flags: reset_flag,
                 t_sync_tx_ns: self.sync_tx_ns[slot],
                 t_can_rx_ns: t_rx,
                 t_ipc_tx_ns: 0,
@@ -765,6 +892,9 @@ impl Bridge {
                 });
                 let _ = reply.send(name);
             }
+            Ctl::Rearm(reply) => {
+                let _ = reply.send(self.rearm());
+            }
             Ctl::CoreExited { name, how, stdout } => {
                 let current = self.run.as_ref().is_some_and(|r| r.sc.name == name);
                 if current {
@@ -794,6 +924,31 @@ impl Bridge {
             }
             Ctl::Shutdown(_) => {}
         }
+    }
+
+    /// The explicit re-enable: clears the latched safe state of the run in progress. Refused
+    /// while the core itself still commands the safe state (the cause is not gone).
+    fn rearm(&mut self) -> Result<String, RearmError> {
+        let run = self.run.as_mut().ok_or(RearmError::NoRun)?;
+        if !run.safe_latched {
+            return Err(RearmError::NotLatched(run.sc.name.clone()));
+        }
+        if run.in_safe {
+            return Err(RearmError::StillSafe(run.sc.name.clone()));
+        }
+        run.safe_latched = false;
+        run.reset_on_next_feedback = true;
+        // a sensor still frozen trips the check again after its window
+        run.stuck.reset();
+        run.event(
+            run.cycle_now(),
+            EventLevel::Warning,
+            EventCode::Other("rearm".into()),
+            "safe state re-armed by an explicit command: the valve follows the core again \
+             (controller reset on the next feedback)"
+                .into(),
+        );
+        Ok(run.sc.name.clone())
     }
 
     fn start_run(&mut self, sc: ValidScenario) -> Result<(String, PathBuf), StartError> {
@@ -874,6 +1029,9 @@ impl Bridge {
                     missed_feedback: 0,
                     cycles_expected: sc.cycles(),
                     cycles_logged: 0,
+                    foreign_frames: 0,
+                    sensor_stuck: 0,
+                    alive_mismatches: 0,
                 };
                 std::thread::spawn(move || log.finish(&summary));
                 return Err(e);
@@ -907,6 +1065,7 @@ impl Bridge {
         let live =
             self.live
                 .run_started(&sc.name, sc.controller.name(), sc.case.number(), sc.rate_hz);
+        let stuck_params = self.cfg.supervision.stuck_params(sc.rate_hz);
         self.run = Some(ActiveRun {
             period_s: 1.0 / sc.rate_hz,
             sc,
@@ -928,16 +1087,22 @@ impl Bridge {
             rejected: 0,
             lost: 0,
             foreign: 0,
+            sensor_stuck: 0,
+            stuck: StuckDetector::new(stuck_params),
+            feedback_gaps: FrameGaps::default(),
+            pressure_gaps: FrameGaps::default(),
+            alive_mismatches: 0,
             safe_commands: 0,
             missed_feedback: 0,
             overruns: 0,
             in_safe: false,
             safe_latched: false,
+            reset_on_next_feedback: false,
             stale: false,
             valve_lost: false,
             core_lost: false,
             last_valve_rx: Instant::now(),
-            repeated_events: [0; 2],
+            repeated_events: [0; 3],
             live,
         });
         Ok(result)
@@ -997,6 +1162,9 @@ impl Bridge {
             missed_feedback: run.missed_feedback,
             cycles_expected,
             cycles_logged: run.cycles_logged,
+            foreign_frames: run.foreign,
+            sensor_stuck: run.sensor_stuck,
+            alive_mismatches: run.alive_mismatches,
         };
         let dropped = run.handle.dropped();
         let log = run.log;

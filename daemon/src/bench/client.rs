@@ -83,6 +83,16 @@ impl ApiClient {
         self.post("/runs/stop", None).map(|_| ())
     }
 
+    /// Clears the latched safe state of the run in progress (the explicit re-enable); returns
+    /// the run's name. An error (409) says why not: no run, nothing latched, core still safe.
+    pub fn rearm(&self) -> anyhow::Result<String> {
+        let v = self.post("/runs/rearm", None)?;
+        v.get("rearmed")
+            .and_then(Value::as_str)
+            .map(str::to_owned)
+            .context("POST /runs/rearm: no run name in the answer")
+    }
+
     /// Waits until run `name` has ended and returns its result.
     pub fn wait_result(&self, name: &str, timeout: Duration) -> anyhow::Result<RunResult> {
         let deadline = Instant::now() + timeout;

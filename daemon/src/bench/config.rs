@@ -121,9 +121,29 @@ pub struct Supervision {
     pub valve_silence_ms: u64,
     /// The core must send its first cycle within this time of being started, ms.
     pub start_timeout_ms: u64,
-    /// Once the core commands the safe state, keep the valve disabled for the rest of the run
-    /// (the core re-enables by itself when feedback returns); the next run enables again.
+    /// Once the core commands the safe state, keep the valve disabled (0 V) until an explicit
+    /// re-arm (`POST /runs/rearm`, `spoolbench ctl rearm`) or the next run, although the core
+    /// resynchronises and re-enables by itself when feedback returns. Default true: a valve
+    /// that lost its loop must not restart moving without an operator's decision; false is the
+    /// old automatic recovery (for benches where a host stall is not a valve fault).
     pub latch_safe_state: bool,
+    /// Stuck-sensor check: the position (bit-identical on the bus) unchanged over this much
+    /// run time of commands at least `stuck_min_pilot_v` means a frozen LVDT (or a jammed
+    /// spool): `sensor_stuck` event, safe state latched. 0: off. ms.
+    pub stuck_after_ms: f64,
+    /// The command magnitude that must move a working spool by more than one LSB (0.1 um)
+    /// per cycle, V; below it a constant position is a valve at rest, never a fault.
+    pub stuck_min_pilot_v: f64,
+}
+
+impl Supervision {
+    /// The stuck-sensor check's parameters at `rate_hz` (its window in cycles, rounded up).
+    pub fn stuck_params(&self, rate_hz: f64) -> super::supervision::StuckParams {
+        super::supervision::StuckParams {
+            demand_cycles: (self.stuck_after_ms * 1e-3 * rate_hz).ceil() as u32,
+            min_pilot_v: self.stuck_min_pilot_v,
+        }
+    }
 }
 
 impl Default for BenchConfig {
@@ -176,7 +196,13 @@ impl Default for Supervision {
             core_silence_ms: 250,
             valve_silence_ms: 200,
             start_timeout_ms: 10_000,
-            latch_safe_state: false,
+            latch_safe_state: true,
+            // docs/faults.md (stuck sensor): fault-free case-3/4 runs of the bench command at
+            // most 0.21 V, and about 0.2 V moves the spool ~10 mm/s (~100 LSB per 1 ms cycle);
+            // 0.5 V is 2.5 times the largest normal command, and 50 ms of it without a single
+            // LSB of motion is no working spool (a frozen LVDT drives the command to 10 V)
+            stuck_after_ms: 50.0,
+            stuck_min_pilot_v: 0.5,
         }
     }
 }
@@ -327,6 +353,21 @@ impl BenchConfig {
                 return Err(bad(field, "must be >= 1".into()));
             }
         }
+        if !(s.stuck_after_ms.is_finite() && (0.0..=60_000.0).contains(&s.stuck_after_ms)) {
+            return Err(bad(
+                "supervision.stuck_after_ms",
+                format!("{} is not within 0..=60000 (0: off)", s.stuck_after_ms),
+            ));
+        }
+        if !(s.stuck_min_pilot_v > 0.0 && s.stuck_min_pilot_v <= 10.0) {
+            return Err(bad(
+                "supervision.stuck_min_pilot_v",
+                format!(
+                    "{} is not within (0, 10] V (the bus pilot range)",
+                    s.stuck_min_pilot_v
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -393,6 +434,40 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("bench_id"), "{e}");
+    }
+
+    #[test]
+    fn stuck_check_parameters_are_validated_and_resolved_to_cycles() {
+        for (text, field) in [
+            (
+                "[supervision]\nstuck_after_ms = -1.0",
+                "supervision.stuck_after_ms",
+            ),
+            (
+                "[supervision]\nstuck_after_ms = nan",
+                "supervision.stuck_after_ms",
+            ),
+            (
+                "[supervision]\nstuck_min_pilot_v = 0.0",
+                "supervision.stuck_min_pilot_v",
+            ),
+            (
+                "[supervision]\nstuck_min_pilot_v = 11.0",
+                "supervision.stuck_min_pilot_v",
+            ),
+        ] {
+            let e = BenchConfig::parse(text, Path::new("b.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(field), "{text}: {e}");
+        }
+        let s = Supervision::default();
+        assert!(s.latch_safe_state, "latching is the default");
+        assert_eq!(s.stuck_params(1000.0).demand_cycles, 50);
+        assert_eq!(s.stuck_params(10_000.0).demand_cycles, 500);
+        let off =
+            BenchConfig::parse("[supervision]\nstuck_after_ms = 0", Path::new("b.toml")).unwrap();
+        assert_eq!(off.supervision.stuck_params(1000.0).demand_cycles, 0);
     }
 
     #[test]

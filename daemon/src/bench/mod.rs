@@ -14,6 +14,7 @@ pub mod live_web;
 pub mod orchestrate;
 pub mod scenario;
 pub mod server;
+pub mod supervision;
 
 pub use config::BenchConfig;
 pub use scenario::{RunResult, Scenario, Status};

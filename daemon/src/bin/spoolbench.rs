@@ -28,6 +28,8 @@ enum Command {
     Run(cli::run::Args),
     /// The one command: emulator + daemon + core, case 3 with every controller, bench beside offline.
     Demo(cli::demo::Args),
+    /// Talk to a running daemon: status, stop, rearm (re-enable after a latched safe state).
+    Ctl(cli::ctl::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -39,6 +41,7 @@ fn main() -> std::process::ExitCode {
         Command::Test(args) => cli::test::run(args),
         Command::Run(args) => cli::run::run(args),
         Command::Demo(args) => cli::demo::run(args),
+        Command::Ctl(args) => cli::ctl::run(args),
     };
     match result {
         Ok(code) => code,

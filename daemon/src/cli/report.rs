@@ -186,6 +186,9 @@ pub fn full_json(file: &RunFile) -> serde_json::Value {
             "missed_feedback": s.missed_feedback,
             "cycles_expected": s.cycles_expected,
             "cycles_logged": s.cycles_logged,
+            "foreign_frames": s.foreign_frames,
+            "sensor_stuck": s.sensor_stuck,
+            "alive_mismatches": s.alive_mismatches,
         })
     });
     let differing = file.compare_with_summary().map(|c| c.differing);
@@ -323,13 +326,17 @@ pub fn text_report(file: &RunFile, warnings: &[String]) -> String {
         Some(sum) => {
             let _ = writeln!(
                 s,
-                "summary:   verdict {}, ended: {}; frames lost {}, late {}, rejected {}; \
-                 overruns {}; missed feedback {}; cycles expected {}, logged {}",
+                "summary:   verdict {}, ended: {}; frames lost {}, late {}, rejected {}, \
+                 foreign {}, alive mismatches {}; sensor stuck {}; overruns {}; missed \
+                 feedback {}; cycles expected {}, logged {}",
                 sum.verdict.as_str(),
                 sum.end_reason,
                 sum.lost_frames,
                 sum.late_frames,
                 sum.rejected_frames,
+                sum.foreign_frames,
+                sum.alive_mismatches,
+                sum.sensor_stuck,
                 sum.overruns,
                 sum.missed_feedback,
                 sum.cycles_expected,

@@ -169,6 +169,9 @@ pub(crate) fn summary_record(s: &RunSummary, facts: WriterFacts) -> Metadata {
             ("missed_feedback", s.missed_feedback.to_string()),
             ("cycles_expected", s.cycles_expected.to_string()),
             ("cycles_logged", s.cycles_logged.to_string()),
+            ("foreign_frames", s.foreign_frames.to_string()),
+            ("sensor_stuck", s.sensor_stuck.to_string()),
+            ("alive_mismatches", s.alive_mismatches.to_string()),
             (KEY_RECORDS_WRITTEN, facts.records_written.to_string()),
             (KEY_RECORDS_DROPPED, facts.records_dropped.to_string()),
         ]),
@@ -206,6 +209,14 @@ impl Fields<'_> {
         let raw = self.text(key)?;
         raw.parse()
             .map_err(|e| self.err(key, format!("cannot parse {raw:?}: {e}")))
+    }
+
+    fn parse_or_zero(&self, key: &str) -> Result<u64, LogError> {
+        if self.map.contains_key(key) {
+            self.parse(key)
+        } else {
+            Ok(0)
+        }
     }
 
     fn opt_f64(&self, key: &str) -> Result<Option<f64>, LogError> {
@@ -304,6 +315,10 @@ pub(crate) fn parse_summary(
         missed_feedback: f.parse("missed_feedback")?,
         cycles_expected: f.parse("cycles_expected")?,
         cycles_logged: f.parse("cycles_logged")?,
+        // absent in logs written before these counts existed: 0
+        foreign_frames: f.parse_or_zero("foreign_frames")?,
+        sensor_stuck: f.parse_or_zero("sensor_stuck")?,
+        alive_mismatches: f.parse_or_zero("alive_mismatches")?,
     };
     let facts = WriterFacts {
         records_written: f.parse(KEY_RECORDS_WRITTEN)?,

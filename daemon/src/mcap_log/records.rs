@@ -756,4 +756,11 @@ pub struct RunSummary {
     pub missed_feedback: u64,
     pub cycles_expected: u64,
     pub cycles_logged: u64,
+    /// Frames on the bus that are not ours (unknown identifiers, another node's Sync or
+    /// PilotCommand), counted during the run.
+    pub foreign_frames: u64,
+    /// Trips of the stuck-sensor check (`[supervision] stuck_*`).
+    pub sensor_stuck: u64,
+    /// Valve frames whose alive counter disagrees with the cycle they answer (E2E check).
+    pub alive_mismatches: u64,
 }

@@ -165,7 +165,7 @@ impl Plan {
 
 /// Every metric a criterion may name, with what it is. A runner reports `None` for one it
 /// does not measure (the offline simulation has no bus and no real-time loop).
-pub const METRICS: [(&str, &str); 16] = [
+pub const METRICS: [(&str, &str); 19] = [
     (
         "max_err_pct",
         "largest |y - x1d| after the transient, % of max |x1d|",
@@ -186,9 +186,21 @@ pub const METRICS: [(&str, &str); 16] = [
     ("samples", "cycles that entered the metrics"),
     ("overruns", "core cycles that missed their deadline"),
     ("missed_feedback", "core cycles without fresh feedback"),
-    ("lost_frames", "frames lost (skipped alive counters)"),
+    (
+        "lost_frames",
+        "valve frames that never came (gaps in the cycles they answer)",
+    ),
     ("late_frames", "frames that arrived after their deadline"),
     ("rejected_frames", "frames failing the E2E/format checks"),
+    (
+        "foreign_frames",
+        "frames on the bus that are not the bench's",
+    ),
+    ("sensor_stuck", "trips of the stuck-sensor check"),
+    (
+        "alive_mismatches",
+        "valve frames whose alive counter disagrees with their cycle",
+    ),
     ("cycles_missing", "cycles expected but not logged"),
     (
         "log_records_dropped",

@@ -118,6 +118,9 @@ pub fn metrics_from_run(file: &RunFile) -> StepMetrics {
     out.insert("lost_frames", count(s.map(|s| s.lost_frames)));
     out.insert("late_frames", count(s.map(|s| s.late_frames)));
     out.insert("rejected_frames", count(s.map(|s| s.rejected_frames)));
+    out.insert("foreign_frames", count(s.map(|s| s.foreign_frames)));
+    out.insert("sensor_stuck", count(s.map(|s| s.sensor_stuck)));
+    out.insert("alive_mismatches", count(s.map(|s| s.alive_mismatches)));
     out.insert(
         "cycles_missing",
         count(s.map(|s| s.cycles_expected.saturating_sub(file.cycles.len() as u64))),

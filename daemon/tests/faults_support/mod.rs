@@ -282,6 +282,15 @@ pub fn event_count(log: &RunFile, code: &str) -> u64 {
 
 /// The PilotCommands the daemon sent, from the raw frames of the log.
 pub fn pilot_commands_sent(log: &RunFile) -> Vec<spoolbench_can::PilotCommand> {
+    pilot_commands_sent_timed(log)
+        .into_iter()
+        .map(|(_, c)| c)
+        .collect()
+}
+
+/// The PilotCommands the daemon sent with their send times (CLOCK_MONOTONIC ns, the clock of
+/// the log's events).
+pub fn pilot_commands_sent_timed(log: &RunFile) -> Vec<(u64, spoolbench_can::PilotCommand)> {
     use spoolbench_can::{decode_unchecked, CanFrame, CanId, Message};
     log.frames
         .iter()
@@ -290,7 +299,7 @@ pub fn pilot_commands_sent(log: &RunFile) -> Vec<spoolbench_can::PilotCommand> {
         .filter_map(|f| {
             let frame = CanFrame::new_data(CanId::Standard(f.id as u16), f.data()).ok()?;
             match decode_unchecked(&frame) {
-                Ok((Message::PilotCommand(c), _)) => Some(c),
+                Ok((Message::PilotCommand(c), _)) => Some((f.t_monotonic_ns, c)),
                 _ => None,
             }
         })

@@ -106,6 +106,9 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             missed_feedback: 0,
             cycles_expected: n,
             cycles_logged: n,
+            foreign_frames: 3,
+            sensor_stuck: 1,
+            alive_mismatches: 2,
         },
     };
     let mut wake_hist = DurationHistogram::new();

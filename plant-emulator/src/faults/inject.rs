@@ -32,6 +32,8 @@ pub struct FaultStats {
     pub alive_repeated: u64,
     /// Alive-counter jumps.
     pub alive_skipped: u64,
+    /// Foreign frames (another node's identifier) sent.
+    pub foreign_sent: u64,
 }
 
 /// The fate of one frame.
@@ -122,6 +124,24 @@ impl FaultInjector {
         } else {
             self.rng.random_bool(p)
         }
+    }
+
+    /// The foreign frame to send after `frame` (which was not dropped), if the plan says so.
+    pub fn foreign_after(&mut self, frame: &CanFrame) -> Option<CanFrame> {
+        let f = self.plan.foreign?;
+        let kind = match frame.kind() {
+            FrameKind::Data => MessageKind::from_id(frame.id()),
+            _ => None,
+        };
+        if !(f.target.hits(kind) && f.window().contains(self.cycle) && self.chance(f.rate)) {
+            return None;
+        }
+        // validated: a standard identifier the DBC does not use
+        let id = spoolbench_can::CanId::standard(f.id).ok()?;
+        let low = self.cycle as u8;
+        let frame = CanFrame::new_data(id, &[0xF0, low, 0x55, 0xAA]).ok()?;
+        self.stats.foreign_sent += 1;
+        Some(frame)
     }
 
     /// The fate of `frame`, sent at `now`.

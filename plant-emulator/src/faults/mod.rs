@@ -13,8 +13,8 @@ pub mod valve;
 
 pub use inject::{FaultInjector, FaultStats, Verdict};
 pub use plan::{
-    CrashFault, CrashMode, DelayFault, FaultPlan, FaultPlanError, LossFault, NoiseFault, RateFault,
-    SilenceFault, SkipAliveFault, StuckLvdtFault, Target, Window,
+    CrashFault, CrashMode, DelayFault, FaultPlan, FaultPlanError, ForeignFault, LossFault,
+    NoiseFault, RateFault, SilenceFault, SkipAliveFault, StuckLvdtFault, Target, Window,
 };
 pub use transport::FaultyTransport;
 pub use valve::{crash_now, ValveFaultStats, ValveFaults};

@@ -35,6 +35,8 @@ pub struct FaultPlan {
     pub noise: Option<NoiseFault>,
     /// The emulator process dies.
     pub crash: Option<CrashFault>,
+    /// Another node on the bus: extra frames with an identifier that is not the bench's.
+    pub foreign: Option<ForeignFault>,
 }
 
 /// Which of the emulator's frames a transport fault hits.
@@ -196,6 +198,32 @@ pub struct NoiseFault {
     pub std_m: f64,
 }
 
+/// After each hit frame, with probability `rate`, a frame of identifier `id` (standard, not
+/// one of the DBC's) follows it: traffic of another node the bench must count and ignore.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ForeignFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+    pub target: Target,
+    /// Probability per frame, [0, 1] (default 1).
+    pub rate: f64,
+    /// 11-bit identifier, not one of spoolbench.dbc's.
+    pub id: u16,
+}
+
+impl Default for ForeignFault {
+    fn default() -> Self {
+        Self {
+            from_cycle: 0,
+            cycles: None,
+            target: Target::All,
+            rate: 1.0,
+            id: 0x123,
+        }
+    }
+}
+
 /// The emulator dies on receiving the first Sync of cycle >= `at_cycle`, before answering it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -329,6 +357,20 @@ impl FaultPlan {
         if let Some(s) = &self.stuck_lvdt {
             nonempty("faults.stuck_lvdt.cycles", s.cycles)?;
         }
+        if let Some(f) = &self.foreign {
+            nonempty("faults.foreign.cycles", f.cycles)?;
+            probability("faults.foreign.rate", f.rate)?;
+            let ours = spoolbench_can::CanId::standard(f.id)
+                .map(|id| MessageKind::from_id(id).is_some())
+                .unwrap_or(true);
+            if ours {
+                return bad(
+                    "faults.foreign.id",
+                    f64::from(f.id),
+                    "an 11-bit identifier (<= 0x7FF) that is not one of spoolbench.dbc's",
+                );
+            }
+        }
         if let Some(n) = &self.noise {
             nonempty("faults.noise.cycles", n.cycles)?;
             if !(n.std_m.is_finite() && n.std_m >= 0.0 && n.std_m <= 0.025) {
@@ -360,5 +402,6 @@ windowed!(
     SkipAliveFault,
     SilenceFault,
     StuckLvdtFault,
-    NoiseFault
+    NoiseFault,
+    ForeignFault
 );

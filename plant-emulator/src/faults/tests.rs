@@ -73,6 +73,8 @@ fn unknown_fields_and_bad_values_are_named() {
         ("[silence]\ncycles = 0", "faults.silence.cycles"),
         ("[noise]\nstd_m = -1e-6", "faults.noise.std_m"),
         ("[delay]\ndelay_us = 5000000", "faults.delay.delay_us"),
+        ("[foreign]\nid = 0x181", "faults.foreign.id"),
+        ("[foreign]\nid = 0x800", "faults.foreign.id"),
     ] {
         let err = FaultPlan::parse(text, Path::new("f.toml"))
             .unwrap_err()
@@ -268,6 +270,32 @@ fn corrupted_crc_is_rejected_by_the_bench_decoder() {
         }
     }
     assert_eq!(stats.crc_corrupted, 1);
+}
+
+#[test]
+fn foreign_frames_follow_hit_frames_in_their_window_and_decode_as_unknown() {
+    let plan = FaultPlan::parse(
+        "[foreign]\nid = 0x123\ntarget = \"feedback\"\nfrom_cycle = 2\ncycles = 3\n",
+        Path::new("f.toml"),
+    )
+    .unwrap();
+    let mut inj = FaultInjector::new(plan);
+    let mut enc = Encoder::new();
+    let mut dec = Decoder::new();
+    let mut foreign = vec![];
+    for k in 0..8 {
+        inj.set_cycle(k);
+        let f = enc.encode(&Message::ValveFeedback(feedback(k, 1))).unwrap();
+        if let Some(other) = inj.foreign_after(&f) {
+            assert!(matches!(
+                dec.decode(&other),
+                Err(DecodeError::UnknownId { id: 0x123, .. })
+            ));
+            foreign.push(k);
+        }
+    }
+    assert_eq!(foreign, vec![2, 3, 4]);
+    assert_eq!(inj.stats().foreign_sent, 3);
 }
 
 #[test]

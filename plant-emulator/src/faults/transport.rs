@@ -68,7 +68,13 @@ impl<T: CanTransport + Send> CanTransport for FaultyTransport<T> {
         let now = Instant::now();
         self.release_due(now).await?;
         match self.injector.on_send(frame, now) {
-            Verdict::Send(f) => self.inner.send(&f).await,
+            Verdict::Send(f) => {
+                self.inner.send(&f).await?;
+                match self.injector.foreign_after(&f) {
+                    Some(other) => self.inner.send(&other).await,
+                    None => Ok(()),
+                }
+            }
             Verdict::Delay { frame, at } => {
                 self.delayed.push_back((at, frame));
                 self.release_due(now).await

@@ -8,7 +8,8 @@
 //!   publishes the previous command again, flagged `STALE`. After `max_consecutive_misses`
 //!   misses in a row it publishes the safe command (0 V, disabled, `SAFE_STATE`) until feedback
 //!   returns; the first good cycle after that resets the controller (its observer state is
-//!   stale) and is flagged `RECOVERED`.
+//!   stale) and is flagged `RECOVERED`; so is a feedback the daemon flags
+//!   `feedback_flags::RESET_CONTROLLER` (it re-armed a latched safe state).
 //! - A non-finite controller output is never sent: that cycle publishes the safe command
 //!   flagged `CONTROLLER_FAULT` and resets the controller.
 //! - Overruns: see `rt::timer` (skip to the next future grid point, count, never catch up).
@@ -19,7 +20,9 @@ use core::sync::atomic::{AtomicBool, Ordering};
 use core::time::Duration;
 
 use crate::controller::{Controller, RefSample};
-use crate::ipc::{command_flags, Command, CorePorts, CoreStats, CycleStart, Feedback};
+use crate::ipc::{
+    command_flags, feedback_flags, Command, CorePorts, CoreStats, CycleStart, Feedback,
+};
 use crate::rt::stats::LoopStats;
 use crate::rt::timer::{monotonic_ns, PeriodicTimer};
 
@@ -247,7 +250,7 @@ pub fn run<C: Controller, R: Reference>(
             Wait::Got(f, t_rx) => {
                 consecutive = 0;
                 let mut flags = 0;
-                if in_safe {
+                if in_safe || f.flags & feedback_flags::RESET_CONTROLLER != 0 {
                     controller.reset();
                     in_safe = false;
                     flags |= command_flags::RECOVERED;
