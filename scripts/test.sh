@@ -1,19 +1,22 @@
 #!/usr/bin/env bash
 # The project's test command: installs what the tests need on a fresh Debian machine (apt, pip),
-# then format and lint checks, the whole workspace test suite, the paper reproduction run, and the
-# VM stage with a real vcan0 (skip it with --no-vm).
+# then format and lint checks, the whole workspace test suite, the paper reproduction run, bounded
+# fuzzing of every cargo-fuzz target (skip it with --no-fuzz), and the VM stage with a real vcan0
+# (skip it with --no-vm).
 #
-# Usage: scripts/test.sh [--no-vm] [--no-install]
+# Usage: scripts/test.sh [--no-vm] [--no-install] [--no-fuzz]
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 vm=1
 install=1
+fuzz=1
 for arg in "$@"; do
     case "$arg" in
         --no-vm) vm=0 ;;
         --no-install) install=0 ;;
-        *) echo "scripts/test.sh: unknown argument '$arg' (use --no-vm, --no-install)" >&2; exit 2 ;;
+        --no-fuzz) fuzz=0 ;;
+        *) echo "scripts/test.sh: unknown argument '$arg' (use --no-vm, --no-install, --no-fuzz)" >&2; exit 2 ;;
     esac
 done
 
@@ -72,6 +75,11 @@ cargo run --release -q -p spoolbench-daemon --bin spoolbench -- test tests/plans
     --junit target/junit-paper.xml || rc=$?
 # exit 1 = some of the paper's bounds are not met (expected); 2 or 3 = the plan could not run
 [ "$rc" -le 1 ] || { echo "tests/plans/paper.toml did not run (exit $rc)" >&2; exit 1; }
+
+if [ "$fuzz" -eq 1 ]; then
+    step "fuzzing: every cargo-fuzz target for 20 s from its committed seeds (skip: --no-fuzz)"
+    can-protocol/fuzz/ci.sh
+fi
 
 if [ "$vm" -eq 1 ]; then
     step "VM stage: real vcan0 in qemu"
