@@ -184,11 +184,30 @@ fn sigkill_of_the_daemon_leaves_a_readable_incomplete_log_and_a_restartable_benc
     );
     assert!(log2.completeness.is_complete());
     assert!(!r2.end_reason.starts_with("error"), "{}", r2.end_reason);
-    let enabled = log2.cycles.iter().filter(|c| c.enabled).count();
+    // the new daemon runs the bench: feedback is used and the valve enabled from the start
+    // up to the first safe state the core commands (none unless the loaded host stalls past
+    // the hold limit: then it latches to the end, the default)
+    let fresh = log2.cycles.iter().filter(|c| !c.stale).count();
     assert!(
-        enabled as f64 > 0.9 * log2.cycles.len() as f64,
-        "the run after the restart commanded {enabled} of {} cycles enabled",
+        fresh as f64 > 0.5 * log2.cycles.len() as f64,
+        "the run after the restart had fresh feedback in {fresh} of {} cycles",
         log2.cycles.len()
+    );
+    let end = log2
+        .events
+        .iter()
+        .filter(|e| e.code.as_str() == "safe_state")
+        .find(|e| e.text.contains("the core commands the safe state"))
+        .map_or(u64::MAX, |e| e.cycle);
+    let off = log2
+        .cycles
+        .iter()
+        .filter(|c| c.cycle < end && !c.enabled && !c.stale)
+        .count();
+    assert_eq!(off, 0, "disabled cycles before any safe state (at {end})");
+    assert!(
+        log2.cycles.iter().any(|c| c.enabled),
+        "the run after the restart never enabled the valve"
     );
     eprintln!(
         "after SIGKILL: commands refused by the valve {}, its final state {}",

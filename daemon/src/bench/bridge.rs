@@ -878,6 +878,9 @@ impl Bridge {
         match c {
             Ctl::Start(sc, reply) => {
                 let r = self.start_run(*sc);
+                if r.is_ok() {
+                    self.acknowledge_valve_fault().await;
+                }
                 self.publish_status();
                 let _ = reply.send(r);
             }
@@ -923,6 +926,27 @@ impl Bridge {
                 }
             }
             Ctl::Shutdown(_) => {}
+        }
+    }
+
+    /// A new run is an explicit command to enable: before the core's first command, one
+    /// disabled 0 V PilotCommand, which a valve always obeys and which acknowledges a fault it
+    /// latched (it leaves `Fault` only through `Disabled`), e.g. its watchdog after a daemon
+    /// that died. Without it the core would command a valve that refuses every command.
+    async fn acknowledge_valve_fault(&mut self) {
+        let cycle = self.last_sync.unwrap_or(0);
+        let cmd = PilotCommand::new(cycle as u32, false, 0.0).expect("0 V is representable");
+        self.send(Message::PilotCommand(cmd)).await;
+        if let Some(run) = &self.run {
+            let valve = self
+                .valve
+                .map_or("unknown".to_owned(), |v| v.0.name().to_owned());
+            run.event(
+                0,
+                EventLevel::Info,
+                EventCode::StateChange,
+                format!("run start: disabled 0 V command first (valve {valve}; acknowledges a valve fault)"),
+            );
         }
     }
 
