@@ -30,7 +30,8 @@ pub enum Action {
     /// Stop the run in progress (it ends cleanly, log finished).
     Stop,
     /// Re-enable the valve after a latched safe state, in the run in progress (logged as a
-    /// `rearm` event). Refused (exit 1) when nothing is latched or the core is still safe.
+    /// `rearm` event). Refused (exit 1) with no run, nothing latched or the core still safe;
+    /// exit 2 when no daemon answers.
     Rearm,
 }
 
@@ -52,10 +53,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         Action::Rearm => match c.rearm() {
             Ok(name) => eprintln!("run {name}: safe state re-armed, the valve follows the core"),
-            Err(e) => {
-                eprintln!("spoolbench ctl rearm: {e:#}");
+            // refused by the daemon (409, with its reason): exit 1; no daemon: an error (2)
+            Err(e) if e.to_string().contains("409") => {
+                eprintln!("spoolbench ctl rearm: refused: {e:#}");
                 return Ok(ExitCode::from(1));
             }
+            Err(e) => return Err(e.context(format!("daemon at {addr}"))),
         },
     }
     Ok(ExitCode::SUCCESS)
