@@ -118,7 +118,10 @@ fn case3_over_udp_matches_the_offline_simulation() {
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let bins = release_bins();
     let dir = scratch_dir("bitexact");
-    let cfg = loopback_bench(&format!("e2e-bit-{}", std::process::id()), &dir).unwrap();
+    let mut cfg = loopback_bench(&format!("e2e-bit-{}", std::process::id()), &dir).unwrap();
+    // this test measures agreement with the offline run, not the fault reaction (the fault
+    // matrix does): a host stall past the hold limit must cost a recovery, not the whole run
+    cfg.supervision.latch_safe_state = false;
     let duration_s = 5.0;
     let bench = BenchProcesses::start_from(&cfg, "bitexact", RATE_HZ, DELAY_PERIODS, Some(bins))
         .unwrap_or_else(|e| panic!("bench did not start: {e:#}"));
