@@ -40,7 +40,11 @@ fn every_cycle_with_feedback_has_its_hop_stamps_in_path_order() {
         .iter()
         .filter(|t| t.cycles_in_batch == 1)
         .collect();
-    assert_eq!(per_cycle.len() as u64, r.cycles_logged);
+    // a loaded host may make the writer drop records (counted): compare what both channels hold
+    if r.log_records_dropped == 0 {
+        assert_eq!(per_cycle.len() as u64, r.cycles_logged);
+    }
+    let controlled: HashSet<u64> = log.cycles.iter().map(|c| c.cycle).collect();
 
     // the daemon's frame log, by (message, cycle): the stamps are the same readings
     let mut frame_t: HashMap<(&str, u8, Direction), Vec<u64>> = HashMap::new();
@@ -90,23 +94,27 @@ fn every_cycle_with_feedback_has_its_hop_stamps_in_path_order() {
             "cycle {}",
             t.cycle
         );
-        assert_eq!(
-            h.complete(),
-            fed.contains(&t.cycle),
+        assert!(
+            !controlled.contains(&t.cycle) || h.complete() == fed.contains(&t.cycle),
             "cycle {}: stamps {h:?}, feedback {}",
             t.cycle,
             fed.contains(&t.cycle)
         );
         if h.complete() {
-            complete += 1;
-            assert!(logged_at("sync", t.cycle, Direction::Tx, h.t_sync_tx_ns));
-            assert!(logged_at("feedback", t.cycle, Direction::Rx, h.t_can_rx_ns));
-            assert!(logged_at(
-                "command",
-                t.cycle,
-                Direction::Tx,
-                h.t_pilot_tx_ns
-            ));
+            if controlled.contains(&t.cycle) {
+                complete += 1;
+            }
+            // the same readings as the logged frames' times (unless the writer dropped some)
+            if r.log_records_dropped == 0 {
+                assert!(logged_at("sync", t.cycle, Direction::Tx, h.t_sync_tx_ns));
+                assert!(logged_at("feedback", t.cycle, Direction::Rx, h.t_can_rx_ns));
+                assert!(logged_at(
+                    "command",
+                    t.cycle,
+                    Direction::Tx,
+                    h.t_pilot_tx_ns
+                ));
+            }
         } else {
             // without feedback: no feedback-side stamp, but the core's and the command's
             assert_eq!(
@@ -122,7 +130,8 @@ fn every_cycle_with_feedback_has_its_hop_stamps_in_path_order() {
             );
         }
     }
-    assert_eq!(complete, fed.len());
+    let timed: HashSet<u64> = per_cycle.iter().map(|t| t.cycle).collect();
+    assert_eq!(complete, fed.intersection(&timed).count());
 
     // the emulator: every feedback it sent either got its command before the next Sync or is
     // counted as not having one; it answered every Sync
@@ -160,5 +169,9 @@ fn every_cycle_with_feedback_has_its_hop_stamps_in_path_order() {
         }
     }
     assert_eq!(rows, stat(&stats, &["syncs"]));
-    assert_eq!(joined, complete);
+    // every cycle with all stamps is in the emulator's file (it answered that Sync)
+    assert_eq!(
+        joined,
+        per_cycle.iter().filter(|t| t.hops.complete()).count()
+    );
 }
