@@ -2,6 +2,7 @@
 //! real-time path); checked with a counting global allocator in this test binary only.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use spoolbench_plant::{PlantConfig, SensorNoise, ValveParams, ValvePlant};
@@ -12,7 +13,9 @@ static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        if armed() {
+            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        }
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -22,6 +25,26 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
+
+// Only the test's own thread is counted: libtest's main thread allocates concurrently (its
+// bookkeeping after spawning the test thread), which made a global count flaky under load.
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn armed() -> bool {
+    // try_with: the allocator also runs during thread teardown, after the key is gone
+    ARMED.try_with(Cell::get).unwrap_or(false)
+}
+
+/// Allocations this thread makes while running `f`.
+fn allocations_in<R>(f: impl FnOnce() -> R) -> (u64, R) {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    ARMED.with(|a| a.set(true));
+    let r = f();
+    ARMED.with(|a| a.set(false));
+    (ALLOCATIONS.load(Ordering::SeqCst) - before, r)
+}
 
 #[test]
 fn a_thousand_cycles_allocate_nothing() {
@@ -34,15 +57,16 @@ fn a_thousand_cycles_allocate_nothing() {
     })
     .unwrap();
     let nominal = ValveParams::TABLE_2;
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    let mut acc = 0.0;
-    for k in 0..1000u32 {
-        let t = f64::from(k) * 1e-4;
-        let u = 0.5 * (t * 30.0).sin();
-        plant.advance_cycle(t, 1e-4, 0.3e-4, u, u).unwrap();
-        acc += plant.measured_position_m() + plant.lumped_disturbance_m_s3(t, &nominal, 1e3);
-    }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let (allocated, acc) = allocations_in(|| {
+        let mut acc = 0.0;
+        for k in 0..1000u32 {
+            let t = f64::from(k) * 1e-4;
+            let u = 0.5 * (t * 30.0).sin();
+            plant.advance_cycle(t, 1e-4, 0.3e-4, u, u).unwrap();
+            acc += plant.measured_position_m() + plant.lumped_disturbance_m_s3(t, &nominal, 1e3);
+        }
+        acc
+    });
     assert!(acc.is_finite());
-    assert_eq!(after - before, 0, "advance_cycle allocated");
+    assert_eq!(allocated, 0, "advance_cycle allocated");
 }

@@ -2,6 +2,7 @@
 //! trace is preallocated); checked with a counting global allocator in this test binary only.
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use spoolbench_core::controllers::ControllerKind;
@@ -14,7 +15,9 @@ static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        if armed() {
+            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        }
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
@@ -24,6 +27,26 @@ unsafe impl GlobalAlloc for Counting {
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
+
+// Only the test's own thread is counted: libtest's main thread allocates concurrently (its
+// bookkeeping after spawning the test thread), which made a global count flaky under load.
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn armed() -> bool {
+    // try_with: the allocator also runs during thread teardown, after the key is gone
+    ARMED.try_with(Cell::get).unwrap_or(false)
+}
+
+/// Allocations this thread makes while running `f`.
+fn allocations_in<R>(f: impl FnOnce() -> R) -> (u64, R) {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    ARMED.with(|a| a.set(true));
+    let r = f();
+    ARMED.with(|a| a.set(false));
+    (ALLOCATIONS.load(Ordering::SeqCst) - before, r)
+}
 
 #[test]
 fn cycles_allocate_nothing_for_any_controller() {
@@ -36,11 +59,9 @@ fn cycles_allocate_nothing_for_any_controller() {
             ..SimConfig::paper(Case::Two)
         };
         let mut sim = Simulation::new(&cfg, cfg.build_controller().unwrap(), 1).unwrap();
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
-        let ran = sim.run_cycles(u64::MAX);
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let (allocated, ran) = allocations_in(|| sim.run_cycles(u64::MAX));
         assert_eq!(ran, 100);
-        assert_eq!(after - before, 0, "{controller} allocated in the loop");
+        assert_eq!(allocated, 0, "{controller} allocated in the loop");
         assert_eq!(sim.finish().trace.len(), 100);
     }
 }
