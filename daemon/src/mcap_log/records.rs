@@ -566,20 +566,7 @@ impl ClockAnchor {
 }
 
 /// CLOCK_MONOTONIC now, ns: the clock the core's `clock_nanosleep` deadlines use.
-pub fn monotonic_now_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    if rc != 0 {
-        return 0;
-    }
-    (ts.tv_sec as u64)
-        .saturating_mul(1_000_000_000)
-        .saturating_add(ts.tv_nsec as u64)
-}
+pub use spoolbench_can::clock::monotonic_ns as monotonic_now_ns;
 
 /// The scenario a run executes.
 #[derive(Debug, Clone, PartialEq)]

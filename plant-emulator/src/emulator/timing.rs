@@ -5,16 +5,7 @@
 use serde::Serialize;
 use spoolbench_can::unwrap_cycle;
 
-/// CLOCK_MONOTONIC, ns: the clock every bench process stamps with (one clock per host).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec into the valid, exclusively borrowed `ts`.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+pub use spoolbench_can::clock::monotonic_ns;
 
 /// Default number of cycles the per-cycle file keeps: 35 min at 1 kHz, 3.5 min at 10 kHz
 /// (32 bytes a cycle, touched only as it fills).

@@ -6,18 +6,7 @@
 //! point in between is skipped and counted, and the cycle counter jumps to the grid index so that
 //! the receivers see the gap. One overrun is counted per late cycle, however many points it skips.
 
-/// Nanoseconds on CLOCK_MONOTONIC. On Linux x86-64/aarch64 `clock_gettime` is served by the vDSO,
-/// so this is not a system call.
-#[inline]
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+pub use spoolbench_can::clock::monotonic_ns;
 
 /// Sleeps until an absolute CLOCK_MONOTONIC time, restarting after signals (EINTR) unless `stop`
 /// says the loop is ending (a SIGTERM must not cost a whole extra period).
