@@ -1,6 +1,6 @@
 //! `spoolbench test PLAN.toml` on small offline plans: one verdict of each kind with the numbers
 //! the simulation computes, JUnit XML with the matching counts, the exit codes; and the shipped
-//! plans (`tests/plans/*.toml`) load, name only known metrics and valid steps.
+//! plans (`tests/plans/*.toml`) load, name only known metrics and valid steps and fault plans.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -170,7 +170,7 @@ fn exit_zero_when_all_pass_and_one_on_a_failure() {
 #[test]
 fn the_shipped_plans_are_valid() {
     let plans = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/plans");
-    for name in ["paper.toml", "acceptance.toml"] {
+    for name in ["paper.toml", "acceptance.toml", "faults.toml"] {
         let path = plans.join(name);
         let plan = Plan::load(&path).unwrap_or_else(|e| panic!("{e:#}"));
         for step in &plan.steps {
@@ -190,6 +190,19 @@ fn the_shipped_plans_are_valid() {
             }
             if plan.bench_of(step) == BenchKind::Offline {
                 OfflineRunner::config(step).unwrap_or_else(|e| panic!("{name} {}: {e}", step.name));
+            }
+            // a bench step's fault plan passes the emulator's own validation
+            if let Some(f) = &step.faults {
+                assert_eq!(
+                    plan.bench_of(step),
+                    BenchKind::Bench,
+                    "{name} {}",
+                    step.name
+                );
+                let fp = f
+                    .load(&plan.base_dir)
+                    .unwrap_or_else(|e| panic!("{name} {}: {e}", step.name));
+                assert!(!fp.is_empty(), "{name} {}: an empty fault plan", step.name);
             }
         }
     }

@@ -5,12 +5,19 @@
 //! address the run goes there; otherwise the daemon (and the emulator, if the file has an
 //! `[emulator]` section) are started for the run and stopped after it. Without `--bench`, a
 //! private UDP-on-loopback bench with an emulator is started under `--log-dir`.
+//!
+//! `--faults FILE` (the emulator's `[faults]` schema) and `--mismatch field=factor,...` (true
+//! plant = the emulator config's parameters, Table 2 by default, x factor) go to the emulator
+//! the run starts, as an emulator config written next to the run's logs; both are validated
+//! before anything starts.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
+use spoolbench_plant::emulator::EmulatorConfig;
+use spoolbench_plant::faults::FaultPlan;
 
 use crate::bench::client::ApiClient;
 use crate::bench::orchestrate::{check_bus_load, loopback_bench, BenchProcesses};
@@ -46,6 +53,63 @@ pub struct Args {
     /// Run even if the planned bus load exceeds 50 % of a real bus.
     #[arg(long)]
     pub force: bool,
+    /// Fault plan for the emulator the run starts (TOML, the fields of the emulator's
+    /// `[faults]`; see docs/faults.md), replacing its config's `[faults]`.
+    #[arg(long)]
+    pub faults: Option<PathBuf>,
+    /// Plant mismatch of the emulator the run starts: `field=factor,...` over `ValveParams`
+    /// fields (true plant = its config's parameters, Table 2 by default, x factor).
+    #[arg(long)]
+    pub mismatch: Option<String>,
+}
+
+/// Reads and validates a `--faults` file with the emulator's own loader; errors name the file.
+fn load_faults(path: &Path) -> anyhow::Result<FaultPlan> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--faults: cannot read fault plan {}", path.display()))?;
+    FaultPlan::parse(&text, path).map_err(|e| match e {
+        // the parse error names the file already; a range error names only the field
+        e @ spoolbench_plant::faults::FaultPlanError::Parse { .. } => {
+            anyhow::anyhow!("--faults: {e}")
+        }
+        e => anyhow::anyhow!("--faults: fault plan {}: {e}", path.display()),
+    })
+}
+
+/// Gives the bench's emulator `faults` and/or `mismatch`: its config (or the defaults) with
+/// them applied, validated, and written to `<log_dir>/<tag>-emulator.toml`.
+fn configure_emulator(
+    cfg: &mut BenchConfig,
+    tag: &str,
+    faults: Option<FaultPlan>,
+    mismatch: Option<&std::collections::BTreeMap<String, f64>>,
+) -> anyhow::Result<()> {
+    let log_dir = cfg.log_dir.clone();
+    let Some(emu) = cfg.emulator.as_mut() else {
+        bail!(
+            "--faults/--mismatch need a bench that starts the plant emulator (an [emulator] \
+             section, or no --bench)"
+        );
+    };
+    let mut ec = match &emu.config {
+        Some(p) => EmulatorConfig::load(p)?,
+        None => EmulatorConfig::default(),
+    };
+    if let Some(f) = faults {
+        ec.faults = f;
+    }
+    if let Some(m) = mismatch {
+        ec.plant.params = crate::testplan::apply_mismatch(ec.plant.params, m)
+            .map_err(|e| anyhow::anyhow!("--mismatch: {e}"))?;
+    }
+    let path = log_dir.join(format!("{tag}-emulator.toml"));
+    ec.validate(&path)?;
+    std::fs::create_dir_all(&log_dir)
+        .with_context(|| format!("cannot create {}", log_dir.display()))?;
+    std::fs::write(&path, toml::to_string_pretty(&ec)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    emu.config = Some(std::path::absolute(&path)?);
+    Ok(())
 }
 
 /// Runs one scenario on `cfg`, starting the bench's processes unless its daemon is already up.
@@ -54,8 +118,26 @@ pub fn run_on_bench(
     tag: &str,
     scenario: &Scenario,
 ) -> anyhow::Result<(RunResult, Option<serde_json::Value>)> {
+    run_on_bench_with(cfg, tag, scenario, false)
+}
+
+/// As [`run_on_bench`]; `own_emulator`: refuse a daemon that is already running (its emulator
+/// would not have the run's faults or mismatch).
+fn run_on_bench_with(
+    cfg: &BenchConfig,
+    tag: &str,
+    scenario: &Scenario,
+    own_emulator: bool,
+) -> anyhow::Result<(RunResult, Option<serde_json::Value>)> {
     let existing = ApiClient::new(cfg.api);
     if existing.status().is_ok() {
+        if own_emulator {
+            bail!(
+                "a daemon already runs at http://{}: --faults/--mismatch need a bench this run \
+                 starts (its emulator gets them)",
+                cfg.api
+            );
+        }
         eprintln!("using the daemon already running at http://{}", cfg.api);
         let r = existing.run(scenario, Duration::from_secs(60))?;
         return Ok((r, None));
@@ -70,10 +152,28 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let now_s = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
-    let cfg = match &args.bench {
+    // bad faults or mismatch fail here, before any process starts
+    let faults = args.faults.as_deref().map(load_faults).transpose()?;
+    let mismatch = args
+        .mismatch
+        .as_deref()
+        .map(crate::testplan::parse_mismatch)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("--mismatch: {e}"))?;
+    let mut cfg = match &args.bench {
         Some(p) => BenchConfig::load(p)?.0,
         None => loopback_bench(&format!("run-{}", std::process::id()), &args.log_dir)?,
     };
+    let tag = format!("run-{now_s}");
+    let own_emulator = faults.is_some() || mismatch.is_some();
+    if own_emulator {
+        configure_emulator(
+            &mut cfg,
+            &format!("{tag}-{}", std::process::id()),
+            faults,
+            mismatch.as_ref(),
+        )?;
+    }
     check_bus_load(&cfg.transport, args.rate, args.force)?;
     let scenario = Scenario {
         case: args.case,
@@ -86,7 +186,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // fail early, before any process starts, on a bad scenario
     scenario.validate(now_s)?;
     let (result, emu) =
-        run_on_bench(&cfg, &format!("run-{now_s}"), &scenario).context("spoolbench run")?;
+        run_on_bench_with(&cfg, &tag, &scenario, own_emulator).context("spoolbench run")?;
     println!("{}", serde_json::to_string_pretty(&[&result.summary])?);
     eprintln!(
         "run {}: {} (verdict {}), {} of {} cycles logged, {} late feedback, {} missed, {} overruns; log: {}",

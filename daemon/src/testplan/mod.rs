@@ -1,6 +1,6 @@
 //! Test plans: a TOML file of steps (scenario, controller, rate, delay, duration, plant
-//! mismatch, pass criteria) run on the bench or the offline simulation, each given a verdict
-//! (pass, fail, inconclusive, error, as CANoe's test modules do) with the numbers behind it.
+//! mismatch, faults, pass criteria) run on the bench or the offline simulation, each given a
+//! verdict (pass, fail, inconclusive, error, as CANoe's test modules do) with the numbers behind it.
 //!
 //! ```toml
 //! [plan]
@@ -16,6 +16,16 @@
 //! duration_s = 10.0            # optional: the case's own length
 //! mismatch = { mass_kg = 1.1 } # optional: true plant = nominal x factor, per ValveParams field
 //! criteria = ["max_err_pct < 1", "stable == true", "overruns == 0"]
+//!
+//! [[step]]
+//! name = "silence"
+//! bench = "bench"              # faults need the bench: the simulation has no bus
+//! case = 3
+//! controller = "C1-pred"
+//! rate_hz = 1000.0
+//! faults = { silence = { from_cycle = 1000, cycles = 400 } } # the emulator's `[faults]` schema,
+//! # or `faults = "silence.toml"`: a fault-plan file, relative to the plan's directory
+//! criteria = ["safe_state_entries >= 1"]
 //! ```
 //!
 //! Verdicts: **error** when the step cannot be judged (bad step, the run failed, a criterion that
@@ -31,12 +41,15 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
+use spoolbench_plant::faults::FaultPlan;
 
 use crate::mcap_log::Verdict;
 
 pub use criterion::{Comparator, Criterion, CriterionError};
 pub use junit::junit_xml;
-pub use runners::{default_log_dir, metrics_from_run, BenchRunner, OfflineRunner};
+pub use runners::{
+    apply_mismatch, default_log_dir, metrics_from_run, parse_mismatch, BenchRunner, OfflineRunner,
+};
 
 /// Where a step runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -94,16 +107,64 @@ pub struct Step {
     /// True plant = nominal (Table 2) with these `ValveParams` fields multiplied by the factor.
     #[serde(default)]
     pub mismatch: BTreeMap<String, f64>,
-    /// Fault injections by name (issue 5); no runner supports them yet: a step with faults is
-    /// an error rather than a silently fault-free run.
+    /// The emulator's fault plan for the run (bench steps only; see [`StepFaults`]).
     #[serde(default)]
-    pub faults: Vec<String>,
+    pub faults: Option<StepFaults>,
     /// Pass criteria, `metric comparator number` each (see [`Criterion::parse`]).
     #[serde(default)]
     pub criteria: Vec<String>,
     /// Free text shown with the verdict (e.g. the paper's figure the criterion comes from).
     #[serde(default)]
     pub note: String,
+}
+
+/// The faults of a step: the emulator's `[faults]` table inline (`faults = { silence = {..} }`
+/// or `[step.faults]`), or the path of a fault-plan TOML file relative to the plan's directory.
+/// Either is read and validated by [`FaultPlan`] itself (one schema, the emulator's).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(try_from = "toml::Value")]
+pub enum StepFaults {
+    File(PathBuf),
+    Table(toml::Table),
+}
+
+impl TryFrom<toml::Value> for StepFaults {
+    type Error = String;
+
+    fn try_from(v: toml::Value) -> Result<Self, String> {
+        match v {
+            toml::Value::String(p) => Ok(StepFaults::File(PathBuf::from(p))),
+            toml::Value::Table(t) => Ok(StepFaults::Table(t)),
+            other => Err(format!(
+                "`faults` must be a fault-plan table (the emulator's [faults] schema) or the \
+                 path of a fault-plan TOML file, not a {}",
+                other.type_str()
+            )),
+        }
+    }
+}
+
+impl StepFaults {
+    /// The fault plan, read and validated by the emulator's own loader; a file is relative to
+    /// `base_dir` (the plan's directory). The error names the file or `faults` and the field.
+    pub fn load(&self, base_dir: &Path) -> Result<FaultPlan, String> {
+        match self {
+            StepFaults::File(p) => {
+                let path = base_dir.join(p);
+                let text = std::fs::read_to_string(&path)
+                    .map_err(|e| format!("cannot read fault plan {}: {e}", path.display()))?;
+                FaultPlan::parse(&text, &path)
+                    .map_err(|e| format!("fault plan {}: {e}", path.display()))
+            }
+            StepFaults::Table(t) => {
+                let plan: FaultPlan = toml::Value::Table(t.clone())
+                    .try_into()
+                    .map_err(|e: toml::de::Error| format!("faults: {}", e.message()))?;
+                plan.validate().map_err(|e| format!("faults: {e}"))?;
+                Ok(plan)
+            }
+        }
+    }
 }
 
 /// A whole plan file.
@@ -113,6 +174,9 @@ pub struct Plan {
     pub plan: PlanHeader,
     #[serde(rename = "step", default)]
     pub steps: Vec<Step>,
+    /// The plan file's directory: fault-plan files of the steps are relative to it.
+    #[serde(skip)]
+    pub base_dir: PathBuf,
 }
 
 /// A plan that cannot be read; names the file.
@@ -144,7 +208,8 @@ impl Plan {
             path: origin.to_owned(),
             message,
         };
-        let plan: Plan = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        let mut plan: Plan = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        plan.base_dir = origin.parent().map(Path::to_owned).unwrap_or_default();
         if plan.steps.is_empty() {
             return Err(err("it has no [[step]]".to_owned()));
         }
@@ -165,7 +230,7 @@ impl Plan {
 
 /// Every metric a criterion may name, with what it is. A runner reports `None` for one it
 /// does not measure (the offline simulation has no bus and no real-time loop).
-pub const METRICS: [(&str, &str); 19] = [
+pub const METRICS: [(&str, &str); 21] = [
     (
         "max_err_pct",
         "largest |y - x1d| after the transient, % of max |x1d|",
@@ -211,6 +276,14 @@ pub const METRICS: [(&str, &str); 19] = [
     (
         "complete",
         "1 when the run log is complete (footer, summary), else 0",
+    ),
+    (
+        "safe_state_entries",
+        "times the core entered its safe state (hold limit exceeded), from the run's events",
+    ),
+    (
+        "safe_latched",
+        "1 when the run ended with the safe state latched (not re-armed), else 0",
     ),
 ];
 
@@ -343,16 +416,14 @@ pub fn run_plan(
     for step in &plan.steps {
         let kind = plan.bench_of(step);
         let started = std::time::Instant::now();
-        let result = if !step.faults.is_empty() {
-            Err(format!(
-                "faults {:?} requested, but no runner injects faults yet",
-                step.faults
-            ))
-        } else {
-            match kind {
-                BenchKind::Offline => offline.run(plan, step),
-                BenchKind::Bench => bench.run(plan, step),
-            }
+        let result = match kind {
+            BenchKind::Offline if step.faults.is_some() => Err(format!(
+                "step {:?}: faults need the bench (bench = \"bench\"): the offline simulation \
+                 has no bus and no fault model",
+                step.name
+            )),
+            BenchKind::Offline => offline.run(plan, step),
+            BenchKind::Bench => bench.run(plan, step),
         };
         let report = match result {
             Err(e) => StepReport {
@@ -399,7 +470,7 @@ mod tests {
             duration_s: None,
             bench: None,
             mismatch: BTreeMap::new(),
-            faults: Vec::new(),
+            faults: None,
             criteria: criteria.iter().map(|s| s.to_string()).collect(),
             note: String::new(),
         }
@@ -439,6 +510,38 @@ mod tests {
         );
         assert_eq!(v(&["max_err_pct <"]).0, Verdict::Error);
         assert_eq!(v(&[]).0, Verdict::Inconclusive);
+    }
+
+    #[test]
+    fn step_faults_are_the_emulators_fault_plan_inline_or_from_a_file() {
+        let head = "[plan]\nname = \"p\"\nbench = \"bench\"\n[[step]]\nname = \"a\"\ncase = 3\ncontroller = \"C1\"\nrate_hz = 1000.0\n";
+        let inline = format!("{head}faults = {{ silence = {{ from_cycle = 7, cycles = 3 }} }}\n");
+        let sub = format!(
+            "{head}[step.faults]\nseed = 2\n[step.faults.silence]\nfrom_cycle = 7\ncycles = 3\n"
+        );
+        let want = FaultPlan {
+            silence: Some(spoolbench_plant::faults::SilenceFault {
+                from_cycle: 7,
+                cycles: Some(3),
+                ..Default::default()
+            }),
+            ..FaultPlan::default()
+        };
+        for (text, seed) in [(inline, 0), (sub, 2)] {
+            let plan = Plan::parse(&text, Path::new("dir/p.toml")).unwrap();
+            let f = plan.steps[0].faults.as_ref().unwrap();
+            assert_eq!(f.load(&plan.base_dir).unwrap(), FaultPlan { seed, ..want });
+        }
+        let file = format!("{head}faults = \"f/silence.toml\"\n");
+        let plan = Plan::parse(&file, Path::new("dir/p.toml")).unwrap();
+        assert_eq!(
+            plan.steps[0].faults,
+            Some(StepFaults::File(PathBuf::from("f/silence.toml")))
+        );
+        let e = plan.steps[0].faults.as_ref().unwrap().load(&plan.base_dir);
+        assert!(e.unwrap_err().contains("dir/f/silence.toml"));
+        let e = Plan::parse(&format!("{head}faults = 3\n"), Path::new("p.toml")).unwrap_err();
+        assert!(e.to_string().contains("fault-plan table"), "{e}");
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The two places a step runs: the offline simulation in-process, and the HIL bench through the
 //! `spoolbench run` command (its run log read back, so the verdict rests on the MCAP alone).
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::str::FromStr;
@@ -25,13 +26,17 @@ fn control_metrics(m: &Metrics) -> StepMetrics {
     out
 }
 
-/// The true plant of a step: Table 2 with the mismatch factors applied, field by field.
-fn true_params(step: &Step) -> Result<ValveParams, String> {
-    let mut json = serde_json::to_value(ValveParams::TABLE_2).map_err(|e| e.to_string())?;
+/// `base` with the mismatch factors applied, `ValveParams` field by field (true plant =
+/// base x factor): the offline steps' true plant and `spoolbench run --mismatch` both use it.
+pub fn apply_mismatch(
+    base: ValveParams,
+    mismatch: &BTreeMap<String, f64>,
+) -> Result<ValveParams, String> {
+    let mut json = serde_json::to_value(base).map_err(|e| e.to_string())?;
     let fields = json
         .as_object_mut()
         .ok_or("ValveParams is not a JSON object")?;
-    for (name, factor) in &step.mismatch {
+    for (name, factor) in mismatch {
         let known: Vec<String> = fields.keys().cloned().collect();
         let value = fields.get_mut(name).ok_or_else(|| {
             format!("mismatch: `{name}` is not a ValveParams field (fields: {known:?})")
@@ -49,6 +54,37 @@ fn true_params(step: &Step) -> Result<ValveParams, String> {
     serde_json::from_value(json).map_err(|e| format!("mismatch: {e}"))
 }
 
+/// Parses `field=factor,field=factor` (the `--mismatch` of `spoolbench run`); the fields are
+/// checked by [`apply_mismatch`].
+pub fn parse_mismatch(text: &str) -> Result<BTreeMap<String, f64>, String> {
+    let mut out = BTreeMap::new();
+    for item in text.split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        let (name, factor) = item
+            .split_once('=')
+            .ok_or_else(|| format!("mismatch: {item:?} is not `field=factor`"))?;
+        let factor: f64 = factor.trim().parse().map_err(|_| {
+            format!(
+                "mismatch: factor {:?} of `{}` is not a number",
+                factor.trim(),
+                name.trim()
+            )
+        })?;
+        if out.insert(name.trim().to_owned(), factor).is_some() {
+            return Err(format!("mismatch: `{}` given twice", name.trim()));
+        }
+    }
+    Ok(out)
+}
+
+/// The mismatch as `spoolbench run --mismatch` takes it.
+fn mismatch_arg(mismatch: &BTreeMap<String, f64>) -> String {
+    mismatch
+        .iter()
+        .map(|(k, v)| format!("{k}={v:?}"))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
 /// Runs steps on `spoolbench_core::sim` (the same simulation as `spoolbench sim`).
 #[derive(Debug, Default)]
 pub struct OfflineRunner;
@@ -64,7 +100,7 @@ impl OfflineRunner {
             rate_hz: step.rate_hz,
             delay_periods: step.delay_periods,
             duration_s: step.duration_s,
-            true_params: true_params(step)?,
+            true_params: apply_mismatch(ValveParams::TABLE_2, &step.mismatch)?,
             ..SimConfig::paper(case)
         };
         cfg.validate().map_err(|e| e.to_string())?;
@@ -136,7 +172,28 @@ pub fn metrics_from_run(file: &RunFile) -> StepMetrics {
         us(file.timing.iter().map(|t| t.exec_max_ns).max()),
     );
     out.insert("complete", Some(f64::from(u8::from(file.is_complete()))));
+    let (entries, latched) = safe_state_of(file);
+    out.insert("safe_state_entries", Some(entries as f64));
+    out.insert("safe_latched", Some(f64::from(u8::from(latched))));
     out
+}
+
+/// From the run's events (the daemon's texts in `bench::bridge`): how often the core entered
+/// its safe state (its hold limit exceeded; not the daemon's safe command, which every run
+/// ends with, nor the "latched" note, nor "left the safe state"), and whether the run ended
+/// with the safe state latched (a latch, or a stuck-sensor trip, not followed by a `rearm`).
+fn safe_state_of(file: &RunFile) -> (u64, bool) {
+    let (mut entries, mut latched) = (0, false);
+    for e in &file.events {
+        match e.code.as_str() {
+            "safe_state" if e.text.starts_with("safe state latched") => latched = true,
+            "safe_state" if e.text.starts_with("the core commands the safe state") => entries += 1,
+            "sensor_stuck" => latched = true,
+            "rearm" => latched = false,
+            _ => {}
+        }
+    }
+    (entries, latched)
 }
 
 /// Runs steps on the HIL bench by calling `spoolbench run` (a private loopback bench under
@@ -182,15 +239,30 @@ impl BenchRunner {
 }
 
 impl StepRunner for BenchRunner {
-    fn run(&mut self, _plan: &Plan, step: &Step) -> Result<StepRun, String> {
-        if !step.mismatch.is_empty() {
-            return Err(
-                "plant mismatch is only supported offline (the emulator's parameters \
-                        come from the bench configuration)"
-                    .to_owned(),
-            );
-        }
+    fn run(&mut self, plan: &Plan, step: &Step) -> Result<StepRun, String> {
         let name = self.run_name(step);
+        // the fault plan is checked here, before anything starts, and handed to the run as a
+        // file of its own (the emulator's `--faults` schema)
+        let faults_file = match &step.faults {
+            None => None,
+            Some(f) => {
+                let fault_plan = f
+                    .load(&plan.base_dir)
+                    .map_err(|e| format!("step {:?}: {e}", step.name))?;
+                std::fs::create_dir_all(&self.log_dir)
+                    .map_err(|e| format!("cannot create {}: {e}", self.log_dir.display()))?;
+                let path = self.log_dir.join(format!("{name}-faults.toml"));
+                let text = toml::to_string(&fault_plan).map_err(|e| e.to_string())?;
+                std::fs::write(&path, text)
+                    .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+                Some(path)
+            }
+        };
+        if !step.mismatch.is_empty() {
+            // checked here too so that a bad field is the step's error, not the run's
+            apply_mismatch(ValveParams::TABLE_2, &step.mismatch)
+                .map_err(|e| format!("step {:?}: {e}", step.name))?;
+        }
         let mut cmd = Command::new(&self.exe);
         cmd.arg("run")
             .args(["--case", &step.case.to_string()])
@@ -205,6 +277,12 @@ impl StepRunner for BenchRunner {
         }
         if let Some(b) = &self.bench_config {
             cmd.arg("--bench").arg(b);
+        }
+        if let Some(f) = &faults_file {
+            cmd.arg("--faults").arg(f);
+        }
+        if !step.mismatch.is_empty() {
+            cmd.args(["--mismatch", &mismatch_arg(&step.mismatch)]);
         }
         let out = cmd
             .output()
