@@ -85,6 +85,11 @@ fn bench_steps_are_judged_on_the_run_log() {
     );
     let mcap = r.run.as_ref().unwrap().mcap.clone().unwrap();
     assert_eq!(mcap, dir.join("logs").join("t-case3.mcap"));
+    // a rerun of the plan into the same directory keeps the first log and names its own
+    let again = run_plan(&plan, &mut OfflineRunner, &mut bench.clone(), |_| {});
+    let second = again[0].run.as_ref().unwrap().mcap.clone().unwrap();
+    assert_eq!(second, dir.join("logs").join("t-case3-2.mcap"));
+    assert!(mcap.exists() && second.exists());
 
     // The step's HTML report lists the plan's criteria with the report's own verdicts.
     let file = read_run(&mcap).unwrap();

@@ -228,6 +228,26 @@ impl BenchRunner {
         name
     }
 
+    /// The run name of a step, with `-2`, `-3`, ... appended when a log of that name is in
+    /// `log_dir` already (the plan ran before there): a rerun keeps the old logs and does not
+    /// fail on the daemon's refusal to overwrite one.
+    fn free_run_name(&self, step: &Step) -> String {
+        let base = self.run_name(step);
+        let taken = |n: &str| self.log_dir.join(format!("{n}.mcap")).exists();
+        if !taken(&base) {
+            return base;
+        }
+        (2u32..u32::MAX)
+            .map(|i| {
+                let suffix = format!("-{i}");
+                let mut stem = base.clone();
+                stem.truncate(64 - suffix.len());
+                stem + &suffix
+            })
+            .find(|n| !taken(n))
+            .unwrap_or(base)
+    }
+
     /// The run log `spoolbench run` names on stderr (`... log: PATH`), else `log_dir/NAME.mcap`.
     fn mcap_path(&self, stderr: &str, name: &str) -> PathBuf {
         stderr
@@ -240,7 +260,7 @@ impl BenchRunner {
 
 impl StepRunner for BenchRunner {
     fn run(&mut self, plan: &Plan, step: &Step) -> Result<StepRun, String> {
-        let name = self.run_name(step);
+        let name = self.free_run_name(step);
         // the fault plan is checked here, before anything starts, and handed to the run as a
         // file of its own (the emulator's `--faults` schema)
         let faults_file = match &step.faults {
