@@ -51,7 +51,7 @@ cargo clippy --workspace --all-targets -- -D warnings
 step "cargo test"
 cargo test --workspace
 
-step "live web dashboard: npm ci, reproducible build, headless Chromium against a running bench"
+step "live views: web dashboard (npm ci, reproducible build, headless Chromium against a running bench), Foxglove client"
 # the committed dist/ (embedded in the daemon) must be what a fresh build from the lockfile makes
 web_dist_before="$(mktemp -d)"
 cp -r dashboards/web/dist "$web_dist_before/dist"
@@ -60,6 +60,8 @@ diff -r "$web_dist_before/dist" dashboards/web/dist \
     || { echo "dashboards/web/dist differs from a fresh build: rebuild and commit it" >&2; exit 1; }
 rm -rf "$web_dist_before"
 cargo test -p spoolbench-daemon --test live_browser -- --ignored --nocapture
+# the Foxglove live view, checked with Foxglove's own client library (@foxglove/ws-protocol, npm)
+cargo test -p spoolbench-daemon --test foxglove_live -- --ignored --nocapture
 
 step "paper reproduction (offline, all cases and controllers, 10 kHz)"
 cargo run --release -q -p spoolbench-daemon --bin spoolbench -- sim --case all --controller all \
