@@ -307,8 +307,11 @@ impl Bridge {
                 return None;
             }
         };
-        let result = self.transport.send(&frame).await;
+        // a frame's tx time is when it is handed to the transport: a stamp after the call can
+        // come after the answer to the frame (the peer may run while this thread is preempted),
+        // and the emulator stamps its sends the same way
         let t = monotonic_ns();
+        let result = self.transport.send(&frame).await;
         if let Some(run) = &mut self.run {
             // a frame the transport refused never reached the bus
             if result.is_ok() {

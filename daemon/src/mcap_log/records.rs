@@ -124,7 +124,7 @@ pub struct HopStamps {
     pub t_sched_ns: u64,
     /// The core thread woke up.
     pub t_wake_ns: u64,
-    /// The daemon's send of Sync(k) returned.
+    /// The daemon handed Sync(k) to its transport (just before the send call).
     pub t_sync_tx_ns: u64,
     /// ValveFeedback(k) received by the daemon (the transport's receive stamp).
     pub t_can_rx_ns: u64,
@@ -136,7 +136,7 @@ pub struct HopStamps {
     pub t_cmd_tx_ns: u64,
     /// The daemon took Command(k) from its subscriber.
     pub t_cmd_rx_ns: u64,
-    /// The daemon's send of PilotCommand(k) returned.
+    /// The daemon handed PilotCommand(k) to its transport (just before the send call).
     pub t_pilot_tx_ns: u64,
 }
 
