@@ -134,7 +134,7 @@ def read_mcap(path: Path) -> McapRun:
         for m in reader.iter_metadata():
             metadata[m.name] = dict(m.metadata)
     # The writer numbers each channel's messages in the order the daemon logged them: that is
-    # the daemon's processing order (log_time of a tx frame is taken after send() returned).
+    # the daemon's processing order (log_time of a tx frame is taken just before send()).
     frames.sort(key=lambda t: t[0])
     control.sort(key=lambda c: c.cycle)
     return McapRun([(d, fr) for _, d, fr, _ in frames], [t for *_, t in frames], control, metadata)
@@ -248,7 +248,8 @@ def check_frames(c: Checks, dump: list[Frame], run: McapRun) -> list[int] | None
 def check_times(c: Checks, dump_times_us: list[int], run: McapRun, positions: list[int], strict: bool) -> None:
     """A received frame's MCAP stamp is the kernel's receive time that candump also logs (the
     same skb timestamp on vcan), mapped through the run's clock anchor; a sent frame's is taken
-    after send() returned, so it can only be later than the capture's."""
+    when the daemon hands it to the transport (just before send()), so the capture can only be
+    later."""
     rx = [(run.stamps_ns[j] // 1000) - dump_times_us[p] for j, ((d, _), p) in enumerate(zip(run.frames, positions)) if d == 0]
     tx = [(run.stamps_ns[j] // 1000) - dump_times_us[p] for j, ((d, _), p) in enumerate(zip(run.frames, positions)) if d == 1]
     if rx:
@@ -258,7 +259,7 @@ def check_times(c: Checks, dump_times_us: list[int], run: McapRun, positions: li
                  f"largest difference {worst} us (limit 100 us; both are the same skb timestamp)", strict)
     if tx:
         c.facts["tx_stamp_minus_capture_us"] = {"min": min(tx), "median": sorted(tx)[len(tx) // 2], "max": max(tx)}
-        c.ok(min(tx) >= -100, f"the MCAP's send stamps are not before the frames reached the bus: {len(tx)} frames, "
+        c.ok(max(tx) <= 100, f"the MCAP's send stamps are not after the frames reached the bus: {len(tx)} frames, "
              f"stamp - capture time min {min(tx)} us, median {sorted(tx)[len(tx) // 2]} us, max {max(tx)} us")
 
 
