@@ -412,21 +412,25 @@ def check_metrics(c: Checks, spoolbench: str, mcap: Path, run: McapRun, result: 
     sim = sim[0]
     late = int(rec.get("late_frames", -1))
     missed = int(rec.get("missed_feedback", -1))
+    # a cycle the core skipped after an overrun has no Sync: the emulator then integrates two
+    # periods under one command, which the simulation (every cycle run) never does
+    overruns = int(rec.get("overruns", -1))
     c.facts["late_frames"] = late
     c.facts["missed_feedback"] = missed
+    c.facts["overruns"] = overruns
     c.facts["metrics_run"] = {k: row.get(k) for k in METRIC_FIELDS}
     c.facts["metrics_sim"] = {k: sim.get(k) for k in METRIC_FIELDS}
     differing = [k for k in METRIC_FIELDS if not same_float(row.get(k), sim.get(k))]
     both = ", ".join(f"{k} run {row.get(k)!r} sim {sim.get(k)!r}" for k in METRIC_FIELDS)
-    if late == 0 and missed == 0:
+    if late == 0 and missed == 0 and overruns == 0:
         c.facts["metrics_parity"] = "exact" if not differing else "differs"
-        c.ok(not differing, f"no late or missed feedback: run metrics equal the offline simulation's bit for bit ({both})"
+        c.ok(not differing, f"no late or missed feedback, no skipped cycle: run metrics equal the offline simulation's bit for bit ({both})"
              + (f"; differ in {differing}" if differing else ""))
         return
     c.facts["metrics_parity"] = "loose"
-    c.note(f"{late} late ValveFeedback frames and {missed} cycles without feedback (the emulated "
-           f"guest missed the feedback deadline): metrics compared loosely: {both}")
-    c.timing(False, "bit-for-bit metrics need every feedback in time", exact_required)
+    c.note(f"{late} late ValveFeedback frames, {missed} cycles without feedback and {overruns} overruns "
+           f"(the emulated guest missed a deadline): metrics compared loosely: {both}")
+    c.timing(False, "bit-for-bit metrics need every cycle run and every feedback in time", exact_required)
     # Loose: stale cycles reuse the previous position and skipped cycles hold the command, so
     # the errors grow; how much depends only on the host's load.
     c.timing(row["stable"] == sim["stable"], f"stability agrees with the simulation (run {row['stable']}, sim {sim['stable']})",
