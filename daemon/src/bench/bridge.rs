@@ -459,7 +459,8 @@ impl Bridge {
                         EventCode::Other("sensor_stuck".into()),
                         format!(
                             "position frozen at {:.7} m for {} cycles, {} of them with |pilot| >= \
-                             {} V: stuck sensor; safe state latched until re-armed",
+                             {} V: stuck sensor, or the spool held at its stop (a loop gone \
+                             unstable); safe state latched until re-armed",
                             trip.position_m,
                             trip.frozen_cycles,
                             trip.demand_cycles,
