@@ -20,6 +20,7 @@ use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
 use spoolbench_can::budget::frame_bits;
 use spoolbench_can::spec;
+use spoolbench_daemon::bench::launch::rss_kib;
 use spoolbench_daemon::bench::orchestrate::{loopback_bench, BenchProcesses};
 use spoolbench_daemon::bench::Scenario;
 use spoolbench_daemon::mcap_log::{read_run, HistogramKind, HistogramRecord, HopStamps, RunFile};
@@ -300,15 +301,6 @@ fn analyse(
         t(pc_bits),
         t(fb_bits) + t(pc_bits)
     );
-}
-
-/// VmRSS of `pid`, KiB.
-fn rss_kib(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next()?.parse().ok())
 }
 
 /// User + system CPU time of `pid` (all threads), s.

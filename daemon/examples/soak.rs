@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
+use spoolbench_daemon::bench::launch::{children, rss_kib};
 use spoolbench_daemon::bench::orchestrate::{loopback_bench, BenchProcesses};
 use spoolbench_daemon::bench::Scenario;
 use spoolbench_daemon::mcap_log::read_run;
@@ -39,30 +40,6 @@ struct Args {
     /// Also read the whole MCAP back and count its cycles (slow for long runs).
     #[arg(long)]
     verify: bool,
-}
-
-/// VmRSS of `pid`, KiB.
-fn rss_kib(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next()?.parse().ok())
-}
-
-/// Child pids of `pid` (the daemon's core).
-fn children(pid: u32) -> Vec<u32> {
-    let mut out = vec![];
-    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
-        for t in tasks.flatten() {
-            let text = std::fs::read_to_string(t.path().join("children")).unwrap_or_default();
-            out.extend(
-                text.split_whitespace()
-                    .filter_map(|s| s.parse::<u32>().ok()),
-            );
-        }
-    }
-    out
 }
 
 #[derive(Debug, Clone, Copy, Default)]

@@ -12,7 +12,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use faults_support::*;
-use spoolbench_daemon::bench::launch::signal_pid;
+use spoolbench_daemon::bench::launch::{children, signal_pid};
 use spoolbench_daemon::mcap_log::read_run;
 
 /// Starts a run of `duration_s` and returns the MCAP path it will write.
@@ -54,21 +54,6 @@ fn wait_pid_gone(pid: u32, timeout: Duration) -> bool {
         std::thread::sleep(Duration::from_millis(20));
     }
     false
-}
-
-/// Children of `pid` (the daemon's core).
-fn children(pid: u32) -> Vec<u32> {
-    let mut out = vec![];
-    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
-        for t in tasks.flatten() {
-            let text = std::fs::read_to_string(t.path().join("children")).unwrap_or_default();
-            out.extend(
-                text.split_whitespace()
-                    .filter_map(|s| s.parse::<u32>().ok()),
-            );
-        }
-    }
-    out
 }
 
 fn stop_signal_finishes_the_log(sig: libc::c_int, tag: &str) {

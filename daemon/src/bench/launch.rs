@@ -83,6 +83,31 @@ pub fn signal_pid(pid: u32, sig: libc::c_int) {
     }
 }
 
+/// VmRSS of process `pid`, KiB (None when it is gone or /proc says nothing).
+pub fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+}
+
+/// Child pids of process `pid`, from every thread's `/proc/PID/task/TID/children` (the
+/// daemon's core is a child of one of its threads).
+pub fn children(pid: u32) -> Vec<u32> {
+    let mut out = vec![];
+    if let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) {
+        for t in tasks.flatten() {
+            let text = std::fs::read_to_string(t.path().join("children")).unwrap_or_default();
+            out.extend(
+                text.split_whitespace()
+                    .filter_map(|s| s.parse::<u32>().ok()),
+            );
+        }
+    }
+    out
+}
+
 /// Puts the calling thread under SCHED_FIFO at `priority` (1-99), with SCHED_RESET_ON_FORK so
 /// that threads and processes it creates (log writer, the core) start as SCHED_OTHER.
 pub fn set_thread_fifo(priority: i32) -> Result<(), String> {
