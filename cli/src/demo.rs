@@ -35,7 +35,7 @@ pub struct Args {
     /// Seconds per controller.
     #[arg(long, default_value_t = 5.0)]
     pub duration: f64,
-    /// Where the run logs go [default: runs/demo-<unix time>].
+    /// Where the run logs go [default: runs/demo-<unix time>, a directory of its own].
     #[arg(long)]
     pub log_dir: Option<PathBuf>,
     /// Use UDP on loopback even if vcan0 exists.
