@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The project's test command: installs what the tests need on a fresh Debian machine (apt, pip),
-# then format and lint checks, the whole workspace test suite, the paper reproduction run, bounded
+# then format and lint checks, the whole workspace test suite, the documentation's commands, the
+# paper reproduction run, bounded
 # fuzzing of every cargo-fuzz target (skip it with --no-fuzz), and the VM stage with a real vcan0
 # (skip it with --no-vm).
 #
@@ -62,6 +63,10 @@ rm -rf "$web_dist_before"
 cargo test -p daemon --test live_browser -- --ignored --nocapture
 # the Foxglove live view, checked with Foxglove's own client library (@foxglove/ws-protocol, npm)
 cargo test -p daemon --test foxglove_live -- --ignored --nocapture
+
+step "documentation: every sh block of every Markdown file runs as written (tests/tests/doc_commands.rs)"
+# the marked ones (slow, vcan, can0, root, bench, needs=PROG) are skipped with the reason printed
+cargo test -p tests --test doc_commands -- --ignored --nocapture
 
 step "paper reproduction (offline, all cases and controllers, 10 kHz)"
 cargo run --release -q -p cli --bin spoolbench -- sim --case all --controller all \
