@@ -1,6 +1,7 @@
 //! A run whose daemon dies: `spoolbench run` says that the daemon exited, with its exit status
 //! and its log, and the cut MCAP it leaves reads as the README says: `spoolbench report` (exit
-//! 0, INCOMPLETE, the flushed cycles) and python mcap's `StreamReader`, while python mcap's
+//! 0, INCOMPLETE, the flushed cycles) and python mcap's `StreamReader`
+//! (`scripts/read_cut_mcap.py`), while python mcap's
 //! default seeking reader (`make_reader`) fails on it.
 //!
 //! The processes are the release build (done by the test); python3 with `mcap` (`pip install
@@ -29,23 +30,6 @@ fn daemon_of(pid: u32) -> Option<u32> {
             .is_ok_and(|n| "spoolbench-daemon".starts_with(n.trim()))
     })
 }
-
-const STREAM_PY: &str = r#"
-import sys
-from mcap.stream_reader import StreamReader
-from mcap.records import Message, Channel
-topics, counts = {}, {}
-try:
-    for r in StreamReader(open(sys.argv[1], "rb")).records:
-        if isinstance(r, Channel):
-            topics[r.id] = r.topic
-        elif isinstance(r, Message):
-            t = topics.get(r.channel_id, "?")
-            counts[t] = counts.get(t, 0) + 1
-except Exception as e:
-    print("stream ended:", type(e).__name__, e, file=sys.stderr)
-print(counts.get("/control", 0))
-"#;
 
 const SEEKING_PY: &str = r#"
 import sys
@@ -136,10 +120,19 @@ fn a_killed_daemon_is_reported_and_its_cut_log_reads() {
     };
     match py("import mcap.stream_reader") {
         Ok(o) if o.status.success() => {
-            let o = py(STREAM_PY).unwrap();
-            let n: usize = String::from_utf8_lossy(&o.stdout)
-                .trim()
-                .parse()
+            // the README's reader of a cut log
+            let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/read_cut_mcap.py");
+            let o = Command::new("python3")
+                .arg(script)
+                .arg(&mcap)
+                .output()
+                .unwrap();
+            let out = String::from_utf8_lossy(&o.stdout);
+            assert!(o.status.success() && out.contains("INCOMPLETE"), "{out}");
+            let n: usize = out
+                .lines()
+                .find_map(|l| l.strip_prefix("/control "))
+                .and_then(|n| n.parse().ok())
                 .unwrap_or(0);
             assert!(
                 n > 100 && n as u64 <= file.cycles.len() as u64 + 1,
