@@ -1,5 +1,6 @@
 //! spoolbench's CAN contract: the frames of `spoolbench.dbc`, their E2E protection, the transports
-//! (SocketCAN, CAN over UDP), candump log files and the bus-load budget.
+//! (SocketCAN, CAN over UDP), candump log files, the device profiles' quantisation and the
+//! bus-load budget of each profile.
 
 pub mod budget;
 pub mod candump;
@@ -7,6 +8,7 @@ pub mod codec;
 pub mod e2e;
 pub mod frame;
 pub mod fuzzing;
+pub mod profile;
 pub mod scale;
 pub mod spec;
 

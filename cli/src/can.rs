@@ -2,8 +2,9 @@
 //! that prints a transport's traffic as candump log lines with the decoded messages (`dump`).
 
 use anyhow::Context as _;
-use can_protocol::budget::{self, BusBudget, LoadVerdict, TrafficPlan};
+use can_protocol::budget::{self, BusBudget, LoadVerdict, ProfileFrames, TrafficPlan};
 use can_protocol::candump::{Interface, Precision, Record};
+use can_protocol::profile::Profile;
 use can_protocol::transport::{AnyTransport, CanTransport, Received, TransportConfig};
 use can_protocol::{decode_unchecked, spec};
 use std::io::Write as _;
@@ -28,7 +29,7 @@ enum Command {
 
 #[derive(clap::Args, Debug)]
 struct BudgetArgs {
-    /// Control rate, Hz (one Sync, ValveFeedback, PilotCommand per cycle).
+    /// Control rate, Hz (one cycle of the profile's frame set).
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
     /// Bus bitrate, bit/s.
@@ -47,6 +48,20 @@ struct BudgetArgs {
     /// Accept a load above 50 % on a real bus.
     #[arg(long)]
     force: bool,
+    /// The device profile whose frame set is budgeted: spoolbench (our frames), cia408 (SYNC,
+    /// RPDO control word + set-point, TPDO status word + actual value, heartbeats) or cia401
+    /// (SYNC, analog output RPDO, analog input TPDO, heartbeats).
+    #[arg(long, default_value = "spoolbench")]
+    profile: Profile,
+    /// Valves (axes) on the bus: CiA 408 one node each, CiA 401 one module's channels.
+    #[arg(long, default_value_t = 1)]
+    axes: u8,
+    /// CANopen: the SYNC carries its 1-byte counter (0x1019 > 0).
+    #[arg(long)]
+    sync_counter: bool,
+    /// CANopen: the master sends no heartbeat of its own.
+    #[arg(long)]
+    no_master_heartbeat: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -80,7 +95,13 @@ fn run_budget(a: BudgetArgs) -> anyhow::Result<ExitCode> {
         heartbeat_hz: a.heartbeat_hz,
         pressures_every: a.pressures_every,
     };
-    let b = BusBudget::of(plan)?;
+    let frames = ProfileFrames {
+        axes: a.axes,
+        sync_counter: a.sync_counter,
+        master_heartbeat: !a.no_master_heartbeat,
+        ..ProfileFrames::of(a.profile)
+    };
+    let b = BusBudget::for_profile(&frames, plan)?;
     print!("{}", render_budget(&b));
     let Some(url) = a.transport else {
         return Ok(ExitCode::SUCCESS);
@@ -124,21 +145,25 @@ pub fn render_budget(b: &BusBudget) -> String {
     let p = &b.plan;
     let _ = writeln!(
         s,
-        "CAN bus budget: control rate {} Hz, bitrate {} bit/s, classic CAN 11-bit ids, worst-case bit stuffing",
-        p.rate_hz, p.bitrate
+        "CAN bus budget, profile {} ({} {}): control rate {} Hz, bitrate {} bit/s, classic CAN 11-bit ids, worst-case bit stuffing",
+        b.frames.profile,
+        b.frames.axes,
+        if b.frames.axes == 1 { "axis" } else { "axes" },
+        p.rate_hz,
+        p.bitrate
     );
     let _ = writeln!(
         s,
-        "{:<6} {:<15} {:>3} {:>5} {:>10} {:>10} {:>8}",
+        "{:<6} {:<20} {:>3} {:>5} {:>10} {:>10} {:>8}",
         "id", "name", "dlc", "bits", "frames/s", "bit/s", "share"
     );
     for l in &b.lines {
         let _ = writeln!(
             s,
-            "0x{:03X}  {:<15} {:>3} {:>5} {:>10.1} {:>10.0} {:>7.2} %",
-            l.message.id,
-            l.message.name,
-            l.message.dlc,
+            "0x{:03X}  {:<20} {:>3} {:>5} {:>10.1} {:>10.0} {:>7.2} %",
+            l.id,
+            l.name,
+            l.dlc,
             l.bits,
             l.frames_per_s,
             l.bits_per_s,
@@ -147,7 +172,7 @@ pub fn render_budget(b: &BusBudget) -> String {
     }
     let _ = writeln!(
         s,
-        "{:<6} {:<15} {:>3} {:>5} {:>10.1} {:>10.0} {:>7.2} %",
+        "{:<6} {:<20} {:>3} {:>5} {:>10.1} {:>10.0} {:>7.2} %",
         "total",
         "",
         "",
@@ -158,9 +183,10 @@ pub fn render_budget(b: &BusBudget) -> String {
     );
     let _ = writeln!(
         s,
-        "max control rate within {:.0} % load: {:.0} Hz",
+        "max control rate within {:.0} % load: {:.0} Hz ({:.0} bits per cycle)",
         budget::MAX_PLANNED_LOAD * 100.0,
-        b.max_rate_hz(budget::MAX_PLANNED_LOAD).floor()
+        b.max_rate_hz(budget::MAX_PLANNED_LOAD).floor(),
+        b.bits_per_cycle()
     );
     s
 }
@@ -232,5 +258,20 @@ mod tests {
             text.contains(&format!("{:.0} Hz", b.max_rate_hz(0.5).floor())),
             "{text}"
         );
+        for profile in [Profile::Cia408, Profile::Cia401] {
+            let b =
+                BusBudget::for_profile(&ProfileFrames::of(profile), TrafficPlan::at_rate(1000.0))
+                    .unwrap();
+            let text = render_budget(&b);
+            assert!(text.contains(&format!("profile {profile}")), "{text}");
+            for l in &b.lines {
+                assert!(text.contains(&l.name), "{text}");
+                assert!(text.contains(&format!("0x{:03X}", l.id)), "{text}");
+            }
+            assert!(
+                text.contains(&format!("{:.0} Hz", b.max_rate_hz(0.5).floor())),
+                "{text}"
+            );
+        }
     }
 }
