@@ -9,6 +9,7 @@ use std::sync::Mutex;
 
 use analysis::RunSummary;
 use anyhow::{bail, Context};
+use can_protocol::profile::{DeviceProfile, Profile};
 use controllers::ControllerKind;
 use indicatif::{ProgressBar, ProgressStyle};
 use reference::Case;
@@ -34,6 +35,12 @@ pub struct Args {
     /// Actuation delay(s), in control periods within [0, 1] [default: the config's, 0].
     #[arg(long, value_delimiter = ',')]
     pub delay: Vec<f64>,
+    /// Device profile(s) whose quantisation the loop sees: spoolbench (our frames: 0.1 um,
+    /// 10 uV), cia408 (INT16 set-point and actual value, 16384 = 100 %), cia401 (16-bit analog
+    /// input and output), or all; scaling from the --config file's `[device]` tables
+    /// [default: the config's, spoolbench].
+    #[arg(long, value_delimiter = ',')]
+    pub profile: Vec<String>,
     /// Simulated time per run, s [default: per case, 10 s for cases 1-3 and 50 s for case 4].
     #[arg(long)]
     pub duration: Option<f64>,
@@ -61,6 +68,9 @@ pub enum Format {
     /// A Markdown table, one row per (rate, delay, case) and one column per controller
     /// (docs/reproduction.md is made of these).
     Markdown,
+    /// A Markdown table, one row per (profile, rate, delay, case) and one column per
+    /// controller, cells `max % / rms %` (the README's table of what each profile costs).
+    MarkdownRms,
 }
 
 /// One run of the grid (the controller is `cfg.controller`).
@@ -98,12 +108,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut out = stdout.lock();
     match args.format {
         Format::Json => {
-            let rows: Vec<&RunSummary> = results.iter().map(|r| &r.summary).collect();
-            serde_json::to_writer_pretty(&mut out, &rows)?;
+            serde_json::to_writer_pretty(&mut out, &json_rows(&results)?)?;
             writeln!(out)?;
         }
         Format::Table => print_table(&mut out, &results)?,
         Format::Markdown => print_markdown(&mut out, &results)?,
+        Format::MarkdownRms => print_markdown_rms(&mut out, &results)?,
     }
     if let Some(dir) = &args.plots {
         let written = plots::write_all(dir, &results)?;
@@ -116,8 +126,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     for r in &results {
         if let Some(why) = &r.outcome.diverged {
             eprintln!(
-                "spoolbench sim: case {} {} at {} Hz, delay {}: diverged: {why}",
-                r.job.cfg.case, r.job.cfg.controller, r.job.cfg.rate_hz, r.job.cfg.delay_periods
+                "spoolbench sim: {} case {} {} at {} Hz, delay {}: diverged: {why}",
+                r.job.cfg.device.profile,
+                r.job.cfg.case,
+                r.job.cfg.controller,
+                r.job.cfg.rate_hz,
+                r.job.cfg.delay_periods
             );
         }
     }
@@ -156,23 +170,36 @@ pub fn grid(args: &Args, base: &SimConfig, from_file: bool) -> anyhow::Result<Ve
     } else {
         args.delay.clone()
     };
+    let profiles = if args.profile.is_empty() {
+        vec![base.device.profile]
+    } else {
+        parse_all(&args.profile, "--profile", &Profile::ALL)?
+    };
     let mut jobs = Vec::new();
-    for &rate_hz in &rates {
-        for &delay_periods in &delays {
-            for &case in &cases {
-                for &controller in &controllers {
-                    let cfg = SimConfig {
-                        case,
-                        controller,
-                        rate_hz,
-                        delay_periods,
-                        duration_s: args.duration.or(base.duration_s),
-                        ..base.clone()
-                    };
-                    cfg.validate().with_context(|| {
-                        format!("case {case} {controller} at {rate_hz} Hz, delay {delay_periods}")
-                    })?;
-                    jobs.push(Job { cfg });
+    for &profile in &profiles {
+        for &rate_hz in &rates {
+            for &delay_periods in &delays {
+                for &case in &cases {
+                    for &controller in &controllers {
+                        let cfg = SimConfig {
+                            case,
+                            controller,
+                            rate_hz,
+                            delay_periods,
+                            duration_s: args.duration.or(base.duration_s),
+                            device: DeviceProfile {
+                                profile,
+                                ..base.device
+                            },
+                            ..base.clone()
+                        };
+                        cfg.validate().with_context(|| {
+                            format!(
+                                "{profile} case {case} {controller} at {rate_hz} Hz, delay {delay_periods}"
+                            )
+                        })?;
+                        jobs.push(Job { cfg });
+                    }
                 }
             }
         }
@@ -280,6 +307,102 @@ fn run_job(job: &Job, trace: bool, bar: &ProgressBar) -> anyhow::Result<JobResul
     })
 }
 
+/// The JSON rows: `RunSummary` objects, with a `profile` key on rows of a profile other than
+/// spoolbench (so the spoolbench rows stay what they always were).
+fn json_rows(results: &[JobResult]) -> anyhow::Result<Vec<serde_json::Value>> {
+    results
+        .iter()
+        .map(|r| {
+            let mut v = serde_json::to_value(&r.summary)?;
+            let profile = r.job.cfg.device.profile;
+            if let (Profile::Cia408 | Profile::Cia401, Some(obj)) = (profile, v.as_object_mut()) {
+                obj.insert("profile".to_owned(), profile.name().into());
+            }
+            Ok(v)
+        })
+        .collect()
+}
+
+/// Rows (profile, rate, delay, case) x one column per controller, cells `max % / rms %` or
+/// `**UNSTABLE**`; a line per profile with its resolutions under the table.
+fn print_markdown_rms(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<()> {
+    let mut controllers: Vec<&str> = Vec::new();
+    let mut rows: Vec<(Profile, u64, u64, u8)> = Vec::new();
+    for r in results {
+        if !controllers.contains(&r.summary.controller.as_str()) {
+            controllers.push(&r.summary.controller);
+        }
+        let key = (
+            r.job.cfg.device.profile,
+            r.summary.rate_hz.to_bits(),
+            r.summary.delay_periods.to_bits(),
+            r.summary.case,
+        );
+        if !rows.contains(&key) {
+            rows.push(key);
+        }
+    }
+    write!(out, "| profile | rate (Hz) | delay (periods) | case |")?;
+    for c in &controllers {
+        write!(out, " {c} |")?;
+    }
+    writeln!(out)?;
+    write!(out, "|---|---:|---:|---:|")?;
+    for _ in &controllers {
+        write!(out, "---|")?;
+    }
+    writeln!(out)?;
+    for (profile, rate_bits, delay_bits, case) in &rows {
+        write!(
+            out,
+            "| {profile} | {} | {} | {case} |",
+            f64::from_bits(*rate_bits),
+            f64::from_bits(*delay_bits)
+        )?;
+        for c in &controllers {
+            let cell = results.iter().find(|r| {
+                r.job.cfg.device.profile == *profile
+                    && r.summary.rate_hz.to_bits() == *rate_bits
+                    && r.summary.delay_periods.to_bits() == *delay_bits
+                    && r.summary.case == *case
+                    && r.summary.controller == *c
+            });
+            let text = match cell {
+                None => String::new(),
+                Some(r) if !r.summary.stable => "**UNSTABLE**".to_owned(),
+                Some(r) => format!(
+                    "{} / {}",
+                    pct(Some(r.summary.max_err_pct)),
+                    pct(Some(r.summary.rms_err_pct))
+                ),
+            };
+            write!(out, " {text} |")?;
+        }
+        writeln!(out)?;
+    }
+    writeln!(
+        out,
+        "\nCells: max tracking error % / rms tracking error % (**UNSTABLE**: diverged or max|e| >= max|x1d|)."
+    )?;
+    let mut seen: Vec<Profile> = Vec::new();
+    for r in results {
+        let d = &r.job.cfg.device;
+        if seen.contains(&d.profile) {
+            continue;
+        }
+        seen.push(d.profile);
+        writeln!(
+            out,
+            "{}: pilot step {:.4} mV (range +-{:.3} V), position step {:.4} um.",
+            d.profile,
+            d.pilot_step_v() * 1e3,
+            d.pilot_limit_v(),
+            d.position_step_m() * 1e6
+        )?;
+    }
+    Ok(())
+}
+
 fn pct(x: Option<f64>) -> String {
     match x {
         Some(v) if v.is_finite() => format!("{v:.2}"),
@@ -288,9 +411,20 @@ fn pct(x: Option<f64>) -> String {
 }
 
 fn print_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<()> {
+    // a profile column only where a profile other than ours was run (the usual table unchanged)
+    let show_profile = results
+        .iter()
+        .any(|r| r.job.cfg.device.profile != Profile::Spoolbench);
+    let profile_of = |r: &JobResult| {
+        if show_profile {
+            format!(" {:>10}", r.job.cfg.device.profile.name())
+        } else {
+            String::new()
+        }
+    };
     writeln!(
         out,
-        "{:>4} {:>4} {:>7} {:>5} | {:>9} {:>9} {:>8} {:>12} | {:>9} {:>9} {:>10}",
+        "{:>4} {:>4} {:>7} {:>5} | {:>9} {:>9} {:>8} {:>12} | {:>9} {:>9} {:>10}{}",
         "case",
         "ctrl",
         "rate",
@@ -301,7 +435,12 @@ fn print_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<(
         "max_err_um",
         "paper_max",
         "paper_dist",
-        "stable"
+        "stable",
+        if show_profile {
+            format!(" {:>10}", "profile")
+        } else {
+            String::new()
+        }
     )?;
     for r in results {
         let s = &r.summary;
@@ -313,7 +452,7 @@ fn print_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<(
         };
         writeln!(
             out,
-            "{:>4} {:>4} {:>7} {:>5} | {:>9} {:>9} {:>8} {:>12} | {:>9} {:>9} {:>10}",
+            "{:>4} {:>4} {:>7} {:>5} | {:>9} {:>9} {:>8} {:>12} | {:>9} {:>9} {:>10}{}",
             s.case,
             s.controller,
             s.rate_hz,
@@ -325,6 +464,7 @@ fn print_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<(
             paper_max,
             pct(paper.and_then(|p| p.dist_est_err_pct)),
             if s.stable { "yes" } else { "NO" },
+            profile_of(r),
         )?;
     }
     let transient_s = results.first().map_or(0.0, |r| r.job.cfg.transient_s);

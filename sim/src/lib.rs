@@ -2,9 +2,12 @@
 //! with the bench's timing model and its bus quantisation, scored by the run metrics.
 //!
 //! Cycle k (t_k = k T from the integer k):
-//! 1. y_k = the plant's LVDT reading at t_k (noise, then bus quantisation);
+//! 1. y_k = the plant's LVDT reading at t_k (noise, then the device profile's quantisation:
+//!    [`DeviceProfile::quantise_position`], 0.1 um for our frames, the INT16 actual value of a
+//!    CiA 408 valve, the 16-bit analog input of a CiA 401 module);
 //! 2. r_k = the reference at t_k; u_k = controller.step(y_k, r_k), saturated and quantised by
-//!    the controller's actuator ([`bus_actuator`]: the PilotCommand signal's range and step);
+//!    the controller's actuator ([`profile_actuator`]: the profile's pilot range and step, the
+//!    PilotCommand signal's for our frames);
 //! 3. the metrics take (t_k, r_k, y_k) and, for a controller with an observer, its estimate of
 //!    the lumped disturbance D against the true D(t_k) (Eq. 8 with the *nominal* parameters on
 //!    the true state, the pilot acting just before t_k, and P_Ld of Eq. 6 from r_k);
@@ -16,7 +19,8 @@
 pub mod paper;
 
 use analysis::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
-use can_protocol::scale::{quantise_position, PILOT_LSB_V};
+use can_protocol::profile::DeviceProfile;
+use can_protocol::scale::PILOT_LSB_V;
 use can_protocol::PilotCommand;
 use controllers::{Actuator, AnyController, Controller, ControllerKind};
 use reference::{BadCornerWidth, Case, Reference, DEFAULT_CORNER_WIDTH_S};
@@ -34,6 +38,17 @@ pub fn bus_actuator() -> Actuator {
         limit_v: PilotCommand::PILOT_MAX_V,
         resolution_v: PILOT_LSB_V,
     }
+}
+
+/// The pilot command path of a device profile, what the simulated controller drives (the range
+/// and step of [`DeviceProfile::pilot`], the numbers the plant emulator converts with); for the
+/// spoolbench profile the same as [`bus_actuator`].
+pub fn profile_actuator(device: &DeviceProfile) -> Result<Actuator, SimError> {
+    device
+        .validate()
+        .map_err(|e| SimError::Device(e.to_string()))?;
+    Actuator::new(device.pilot_limit_v(), device.pilot_step_v())
+        .map_err(|e| SimError::Device(e.to_string()))
 }
 
 /// Distance from the reference beyond which a run is declared diverged and stopped, m (the
@@ -71,6 +86,9 @@ pub struct SimConfig {
     /// Spool position at t = 0 (at rest in static equilibrium), m; the reference starts at 0.
     pub initial_offset_m: f64,
     pub sensor_noise: SensorNoise,
+    /// The device profile whose quantisation the loop sees (`[device]`: spoolbench by default;
+    /// `profile = "cia408"` with `[device.cia408]`, `"cia401"` with `[device.cia401]`).
+    pub device: DeviceProfile,
 }
 
 impl Default for SimConfig {
@@ -89,6 +107,7 @@ impl Default for SimConfig {
             disturbance: Disturbance::PAPER,
             initial_offset_m: 0.0,
             sensor_noise: SensorNoise::default(),
+            device: DeviceProfile::default(),
         }
     }
 }
@@ -120,13 +139,13 @@ impl SimConfig {
     }
 
     /// The configured controller, designed for the nominal params, rate and delay, driving the
-    /// bus's command path ([`bus_actuator`]).
+    /// device profile's command path ([`profile_actuator`]).
     pub fn build_controller(&self) -> Result<AnyController, SimError> {
         let run = self.timing()?;
         controllers::build(
             self.controller,
             &self.nominal_params,
-            &bus_actuator(),
+            &profile_actuator(&self.device)?,
             &run,
             self.delay_periods,
         )
@@ -156,6 +175,7 @@ impl SimConfig {
         self.nominal_params
             .validate()
             .map_err(|e| SimError::NominalParams(e.to_string()))?;
+        profile_actuator(&self.device)?;
         Ok(())
     }
 }
@@ -179,6 +199,8 @@ pub enum SimError {
     NominalParams(String),
     #[error("sim config: cannot build the controller: {0}")]
     Controller(String),
+    #[error("sim config, device profile: {0}")]
+    Device(String),
 }
 
 /// One cycle as recorded for plots.
@@ -216,6 +238,7 @@ pub struct Simulation<C: Controller> {
     plant: ValvePlant,
     reference: Reference,
     nominal: ValveParams,
+    device: DeviceProfile,
     metrics: MetricsAccumulator,
     timing: RunTiming,
     delay_s: f64,
@@ -253,6 +276,7 @@ impl<C: Controller> Simulation<C> {
             plant,
             reference,
             nominal: cfg.nominal_params,
+            device: cfg.device,
             metrics: MetricsAccumulator::new(cfg.transient_s),
             timing,
             delay_s: (cfg.delay_periods * period_s).min(period_s),
@@ -314,8 +338,8 @@ impl<C: Controller> Simulation<C> {
 
     fn cycle(&mut self) {
         let t_k = self.timing.t_s(self.k);
-        // the LVDT's reading as the bus carries it (0.1 um), as the emulator sends it
-        let y_k = quantise_position(self.plant.lvdt_position_m());
+        // the LVDT's reading as the device carries it, as the emulator sends it
+        let y_k = self.device.quantise_position(self.plant.lvdt_position_m());
         let r_k = self.reference.sample(t_k);
         let u_k = self.controller.step(y_k, &r_k);
         let est = self.controller.estimates().dist_m_s3;

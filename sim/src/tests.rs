@@ -271,3 +271,59 @@ fn the_bus_actuator_is_a_valid_one_and_the_valves_range() {
     assert_eq!(a.limit_v, ValveParams::TABLE_2.pilot_limit_v);
     assert_eq!(a.apply(a.limit_v), a.limit_v);
 }
+
+#[test]
+fn the_spoolbench_profile_is_the_bus_actuator() {
+    assert_eq!(
+        profile_actuator(&DeviceProfile::spoolbench()),
+        Ok(bus_actuator())
+    );
+}
+
+#[test]
+fn each_profile_quantises_what_the_loop_sees_and_sends() {
+    use can_protocol::profile::Profile;
+    for profile in [Profile::Cia408, Profile::Cia401] {
+        let device = DeviceProfile::of(profile);
+        let cfg = SimConfig {
+            case: Case::Three,
+            controller: ControllerKind::C3,
+            rate_hz: 1000.0,
+            delay_periods: 1.0,
+            duration_s: Some(0.5),
+            device,
+            ..SimConfig::default()
+        };
+        let out = run(&cfg, 1).unwrap();
+        assert!(out.diverged.is_none(), "{profile}: {:?}", out.diverged);
+        let (pos, pilot) = (device.position(), device.pilot());
+        let mut moved = 0;
+        for s in &out.trace {
+            // every position seen and every command sent is a raw value of the device
+            let raw = pos.to_raw(s.position_m);
+            assert_eq!(
+                pos.to_physical(raw).to_bits(),
+                s.position_m.to_bits(),
+                "{profile}"
+            );
+            let u = pilot.to_raw(s.pilot_v);
+            assert_eq!(
+                pilot.to_physical(u).to_bits(),
+                s.pilot_v.to_bits(),
+                "{profile}"
+            );
+            moved += usize::from(raw != 0);
+        }
+        assert!(moved > out.trace.len() / 2, "{profile}: the spool moved");
+        // a coarser grid than the spoolbench profile's: some positions differ from 0.1 um's
+        let fine = run(
+            &SimConfig {
+                device: DeviceProfile::spoolbench(),
+                ..cfg.clone()
+            },
+            1,
+        )
+        .unwrap();
+        assert_ne!(fine.metrics, out.metrics, "{profile}");
+    }
+}
