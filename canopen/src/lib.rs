@@ -21,6 +21,7 @@ pub mod nmt;
 pub mod od;
 pub mod pdo;
 pub mod sdo;
+pub mod shipped;
 pub mod store;
 pub mod sync;
 pub mod types;
