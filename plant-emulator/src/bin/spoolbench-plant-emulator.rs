@@ -1,7 +1,8 @@
-//! `spoolbench-plant-emulator`: the valve on the bus. Answers every Sync(k) with
-//! ValveFeedback(k) and ValvePressures(k) from the emulated plant, obeys PilotCommands under the
-//! state machine and watchdog of `plant_emulator::emulator`, sends ValveStatus heartbeats, and
-//! prints its counters as JSON at exit (SIGINT/SIGTERM).
+//! `spoolbench-plant-emulator`: the valve on the bus. In the spoolbench profile it answers every
+//! Sync(k) with ValveFeedback(k) and ValvePressures(k) from the emulated plant, obeys
+//! PilotCommands under the state machine and watchdog of `plant_emulator::emulator` and sends
+//! ValveStatus heartbeats; in the cia408 / cia401 profiles it is a CANopen device
+//! (`plant_emulator::canopen_valve`). It prints its counters as JSON at exit (SIGINT/SIGTERM).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,9 +10,11 @@ use std::time::Duration;
 
 use anyhow::Context;
 use can_protocol::codec::{DecodeError, Decoder, Encoder, Message};
+use can_protocol::profile::Profile;
 use can_protocol::transport::CounterSnapshot;
 use can_protocol::{AnyTransport, CanFrame, CanTransport, Received};
 use clap::Parser;
+use plant_emulator::canopen_valve::{CanopenCounters, CanopenFaultStats, CanopenValve, ValveEvent};
 use plant_emulator::emulator::timing::{
     monotonic_ns, RoundTripSummary, RoundTripTimer, DEFAULT_CAPACITY_CYCLES,
 };
@@ -42,6 +45,16 @@ struct Args {
     /// Override the config's actuation delay, periods.
     #[arg(long)]
     delay: Option<f64>,
+    /// Device profile, replacing the config's `[device] profile`: spoolbench (our frames),
+    /// cia408 (a CANopen CiA 408 valve) or cia401 (a CANopen CiA 401 I/O module).
+    #[arg(long)]
+    profile: Option<Profile>,
+    /// CANopen node id, replacing `[device] node_id`.
+    #[arg(long)]
+    node_id: Option<u8>,
+    /// EDS file, replacing `[device] eds` (default: the profile's shipped EDS).
+    #[arg(long)]
+    eds: Option<PathBuf>,
     /// Fault plan (TOML, the fields of `[faults]`), replacing the config's `[faults]`.
     #[arg(long)]
     faults: Option<PathBuf>,
@@ -120,6 +133,15 @@ fn load_config(args: &Args) -> anyhow::Result<EmulatorConfig> {
     }
     if let Some(d) = args.delay {
         cfg.delay_periods = d;
+    }
+    if let Some(p) = args.profile {
+        cfg.device.profile = p;
+    }
+    if let Some(n) = args.node_id {
+        cfg.device.node_id = n;
+    }
+    if let Some(e) = &args.eds {
+        cfg.device.eds = Some(e.clone());
     }
     if let Some(path) = &args.faults {
         let text = std::fs::read_to_string(path)
@@ -239,7 +261,7 @@ async fn serve(
         tracing::warn!("fault plan active: {:?}", cfg.faults);
     }
     let mut valve = Valve {
-        emu: Emulator::new(cfg)?,
+        emu: Emulator::new(cfg.clone())?,
         transport: FaultyTransport::new(transport, cfg.faults),
         valve_faults: ValveFaults::new(cfg.faults),
         encoder: Encoder::new(),
@@ -304,6 +326,183 @@ async fn serve(
     ))
 }
 
+#[derive(Serialize)]
+struct CanopenExitStats<'a> {
+    transport: &'a str,
+    profile: Profile,
+    node_id: u8,
+    final_nmt_state: &'static str,
+    final_valve_state: &'static str,
+    #[serde(flatten)]
+    counters: CanopenCounters,
+    canopen_faults: CanopenFaultStats,
+    frames_not_canopen: u64,
+    transport_errors: u64,
+    transport_sent: u64,
+    transport_received: u64,
+    transport_sequence_gaps: u64,
+    transport_decode_failures: u64,
+    transport_foreign: u64,
+    faults: FaultStats,
+}
+
+fn nmt_name(s: canopen::NmtState) -> &'static str {
+    match s {
+        canopen::NmtState::Initialising => "initialising",
+        canopen::NmtState::PreOperational => "pre-operational",
+        canopen::NmtState::Operational => "operational",
+        canopen::NmtState::Stopped => "stopped",
+    }
+}
+
+fn log_event(e: &ValveEvent) {
+    match e {
+        ValveEvent::PeriodRefused { period_us } => tracing::error!(
+            "NMT start refused: communication cycle period 0x1006 = {period_us} us is 0 or \
+             outside the bench's range of rates (10 us .. 1 s); EMCY 0x6300 sent, back to \
+             pre-operational: the master must write 0x1006 before starting the node"
+        ),
+        ValveEvent::ModeRefused {
+            device_mode,
+            control_mode,
+        } => tracing::error!(
+            "ACTIVE refused: 0x6042 device mode = {device_mode}, 0x6043 control mode = \
+             {control_mode}; this valve runs set-point via bus (1) in spool open loop (1) only \
+             (the bench closes the loop): fault, EMCY 0x6300"
+        ),
+        ValveEvent::RunStarted { period_us } => tracing::info!(
+            "operational: a run starts, period {period_us} us from 0x1006 ({} Hz), delta = T",
+            1e6 / f64::from(*period_us)
+        ),
+        ValveEvent::RpdoTimeout(n) => {
+            tracing::warn!(
+                "RPDO{} event timer ran out: fault reaction, pilot 0 (EMCY 0x8250)",
+                n + 1
+            )
+        }
+        ValveEvent::HeartbeatLost(node) => {
+            tracing::warn!("heartbeat of node {node} lost: fault reaction, pilot 0 (EMCY 0x8130)")
+        }
+        ValveEvent::FaultInjected { fault, cycle } => {
+            tracing::warn!("fault plan: {fault} at cycle {cycle}")
+        }
+        ValveEvent::PlantRefused(why) => tracing::error!("plant refused a cycle: {why}"),
+        ValveEvent::Nmt(s) => tracing::info!("NMT state {}", nmt_name(*s)),
+        ValveEvent::ValveState { from, to } => tracing::info!("valve {from} -> {to}"),
+        other => tracing::info!("{other:?}"),
+    }
+}
+
+fn to_can(f: &canopen::Frame) -> Option<CanFrame> {
+    let id = can_protocol::CanId::standard(f.cob_id()).ok()?;
+    CanFrame::new_data(id, f.data()).ok()
+}
+
+fn from_can(f: &CanFrame) -> Option<canopen::Frame> {
+    match (f.kind(), f.id()) {
+        (can_protocol::FrameKind::Data, can_protocol::CanId::Standard(id)) => {
+            canopen::Frame::new(id, f.data()).ok()
+        }
+        _ => None,
+    }
+}
+
+/// The CANopen device on a transport: frames in, the device's timers, frames out.
+async fn canopen_main(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<()> {
+    let mut valve = CanopenValve::new(&cfg).context("building the CANopen device")?;
+    let transport = AnyTransport::open(&args.transport)
+        .await
+        .with_context(|| format!("--transport {}", args.transport))?;
+    let counters = transport.counters();
+    let mut transport = FaultyTransport::new(transport, cfg.faults);
+    if !cfg.faults.is_empty() {
+        tracing::warn!("fault plan active: {:?}", cfg.faults);
+    }
+    tracing::info!(
+        "plant emulator on {}: CANopen {} node {} ({}), {}",
+        args.transport,
+        cfg.device.profile,
+        valve.node(),
+        valve.store().od().source,
+        if cfg.faults.no_boot.is_some() {
+            "never booting (fault plan)"
+        } else {
+            "boot-up now"
+        }
+    );
+    let start = Instant::now();
+    let now_ns = move || start.elapsed().as_nanos() as u64;
+    let (mut not_canopen, mut transport_errors) = (0u64, 0u64);
+    let mut sigint = signal(SignalKind::interrupt())?;
+    let mut sigterm = signal(SignalKind::terminate())?;
+    valve.power_on(now_ns());
+    loop {
+        while let Some(e) = valve.poll_event() {
+            log_event(&e);
+        }
+        transport.set_cycle(valve.cycle().unwrap_or(0));
+        while let Some(f) = valve.poll_transmit() {
+            let Some(frame) = to_can(&f) else { continue };
+            if let Err(e) = transport.send(&frame).await {
+                // before the master's first datagram a learnt-peer UDP transport has nobody
+                // to send to (the boot-up); that is normal
+                tracing::debug!("send {f:?}: {e}");
+            }
+        }
+        let deadline = valve
+            .poll_timeout()
+            .map(|t| start + Duration::from_nanos(t));
+        tokio::select! {
+            biased;
+            _ = sigint.recv() => break,
+            _ = sigterm.recv() => break,
+            r = transport.recv() => match r {
+                Ok(Received::Frame { frame, .. }) => match from_can(&frame) {
+                    Some(f) => valve.handle_frame(now_ns(), &f),
+                    None => not_canopen += 1,
+                },
+                Ok(Received::Event { event, .. }) => tracing::warn!("bus event {event:?}"),
+                Err(e) => {
+                    transport_errors += 1;
+                    tracing::warn!("receive: {e}");
+                    tokio::time::sleep(Duration::from_millis(10)).await;
+                }
+            },
+            _ = async {
+                match deadline {
+                    Some(d) => tokio::time::sleep_until(d).await,
+                    None => std::future::pending().await,
+                }
+            } => valve.handle_timeout(now_ns()),
+        }
+    }
+    let t = counters.snapshot();
+    let stats = CanopenExitStats {
+        transport: &args.transport,
+        profile: cfg.device.profile,
+        node_id: cfg.device.node_id,
+        final_nmt_state: nmt_name(valve.nmt_state()),
+        final_valve_state: valve.valve_state().name(),
+        counters: *valve.counters(),
+        canopen_faults: *valve.fault_stats(),
+        frames_not_canopen: not_canopen,
+        transport_errors,
+        transport_sent: t.sent,
+        transport_received: t.received,
+        transport_sequence_gaps: t.rx_sequence_gaps,
+        transport_decode_failures: t.decode_failures,
+        transport_foreign: t.rx_foreign,
+        faults: transport.stats(),
+    };
+    let json = serde_json::to_string_pretty(&stats)?;
+    match &args.stats {
+        Some(path) => std::fs::write(path, json + "\n")
+            .with_context(|| format!("--stats {}", path.display()))?,
+        None => println!("{json}"),
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let args = Args::parse();
     init_logging(args.log_format);
@@ -322,7 +521,10 @@ fn main() -> ExitCode {
             .enable_all()
             .build()
             .context("tokio runtime")?;
-        let (emu, t, faults, valve_faults, mut timing) = rt.block_on(serve(&args, cfg))?;
+        if cfg.device.profile.is_canopen() {
+            return rt.block_on(canopen_main(&args, cfg));
+        }
+        let (emu, t, faults, valve_faults, mut timing) = rt.block_on(serve(&args, cfg.clone()))?;
         if t.rx_foreign > 0 {
             tracing::warn!(
                 "{} UDP datagrams from an address other than the bench's were dropped (another \

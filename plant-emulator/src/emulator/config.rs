@@ -1,5 +1,6 @@
 //! The emulator's TOML configuration: the true plant, the bench timing (rate, delay), the
-//! command watchdog and the heartbeat; every field has a default so an empty file is valid.
+//! command watchdog and the heartbeat, and the device profile it speaks (`[device]`); every
+//! field has a default so an empty file is valid.
 
 use std::path::{Path, PathBuf};
 
@@ -8,14 +9,63 @@ use serde::{Deserialize, Serialize};
 use ::timing::{RunTiming, TimingError};
 
 use crate::faults::{FaultPlan, FaultPlanError};
+use can_protocol::profile::{Cia401Scaling, Cia408Scaling, DeviceProfile, Profile};
 use valve_model::{PlantConfig, PlantError, ValvePlant};
+
+/// `[device]`: the profile the emulator speaks on the bus. `spoolbench` (the default) is our
+/// own frames with the timing of `rate_hz` / `delay_periods`; `cia408` and `cia401` are CANopen
+/// devices: their object dictionary from the EDS, their period from 0x1006 as the master
+/// writes it, the set-point applied at the SYNC after its RPDO (delta = T: `rate_hz` and
+/// `delay_periods` do not apply).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeviceSection {
+    /// `spoolbench`, `cia408` or `cia401`.
+    pub profile: Profile,
+    /// CANopen node id, 1..=127.
+    pub node_id: u8,
+    /// The EDS file (CiA 306) the dictionary is loaded from; relative to the configuration
+    /// file's directory. Absent: the shipped `canopen/eds/cia408_valve.eds` or
+    /// `canopen/eds/cia401_io.eds` (compiled in).
+    pub eds: Option<PathBuf>,
+    /// CiA 408: what 100 % means (`set_point_100pct_v`, `actual_value_100pct_m`).
+    pub cia408: Cia408Scaling,
+    /// CiA 401: the LVDT's input and the pilot's output channel and their calibrations.
+    pub cia401: Cia401Scaling,
+}
+
+/// The node id the emulator answers as when `[device] node_id` is not given.
+pub const DEFAULT_NODE_ID: u8 = 32;
+
+impl Default for DeviceSection {
+    fn default() -> Self {
+        Self {
+            profile: Profile::Spoolbench,
+            node_id: DEFAULT_NODE_ID,
+            eds: None,
+            cia408: Cia408Scaling::default(),
+            cia401: Cia401Scaling::default(),
+        }
+    }
+}
+
+impl DeviceSection {
+    /// The profile with its scaling (the quantisation the offline simulation shares).
+    pub fn scaling(&self) -> DeviceProfile {
+        DeviceProfile {
+            profile: self.profile,
+            cia408: self.cia408,
+            cia401: self.cia401,
+        }
+    }
+}
 
 /// Everything the emulator process needs besides its transport, loadable from `plant.toml`.
 ///
 /// Defaults: the offline simulation's defaults (Table 2, the paper's disturbance, no sensor
 /// noise, the spool at 0) at 1 kHz with one period of delay, so that a bench run with the
 /// defaults reproduces `spoolbench sim --rate 1000 --delay 1`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EmulatorConfig {
     /// Control rate of the bench, Hz: emulated time is `cycle / rate_hz`.
@@ -36,6 +86,8 @@ pub struct EmulatorConfig {
     pub plant: PlantConfig,
     /// Faults to inject (`[faults]`, see `crate::faults`); none by default.
     pub faults: FaultPlan,
+    /// The device profile (`[device]`): spoolbench by default.
+    pub device: DeviceSection,
 }
 
 impl Default for EmulatorConfig {
@@ -51,6 +103,7 @@ impl Default for EmulatorConfig {
             oil_temperature_c: 45.0,
             plant: PlantConfig::default(),
             faults: FaultPlan::default(),
+            device: DeviceSection::default(),
         }
     }
 }
@@ -86,6 +139,13 @@ pub enum ConfigError {
         #[source]
         source: FaultPlanError,
     },
+    #[error("emulator config {path}: `{field}` does not apply to the {profile} profile: {why}")]
+    Profile {
+        path: PathBuf,
+        field: &'static str,
+        profile: Profile,
+        why: &'static str,
+    },
     #[error("emulator config {path}: plant: {source}")]
     Plant {
         path: PathBuf,
@@ -95,13 +155,20 @@ pub enum ConfigError {
 }
 
 impl EmulatorConfig {
-    /// Reads and validates `path`.
+    /// Reads and validates `path`; a relative `[device] eds` is taken relative to the file's
+    /// directory.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
             path: path.to_owned(),
             source,
         })?;
-        Self::parse(&text, path)
+        let mut cfg = Self::parse(&text, path)?;
+        if let (Some(eds), Some(dir)) = (&cfg.device.eds, path.parent()) {
+            if eds.is_relative() {
+                cfg.device.eds = Some(dir.join(eds));
+            }
+        }
+        Ok(cfg)
     }
 
     /// Parses and validates TOML text; `origin` names it in errors.
@@ -148,12 +215,48 @@ impl EmulatorConfig {
                 "within [-40, 150] (the bus range)",
             ));
         }
+        if !(1..=127).contains(&self.device.node_id) {
+            return Err(bad(
+                "device.node_id",
+                f64::from(self.device.node_id),
+                "a CANopen node id within 1..=127",
+            ));
+        }
+        self.device
+            .scaling()
+            .validate()
+            .map_err(|e| bad(e.field, e.value, e.need))?;
         self.faults
             .validate()
             .map_err(|source| ConfigError::Faults {
                 path: origin.to_owned(),
                 source,
             })?;
+        let misplaced = if self.device.profile.is_canopen() {
+            self.faults.spoolbench_only()
+        } else {
+            self.faults.canopen_only()
+        };
+        if let Some(field) = misplaced.first() {
+            return Err(ConfigError::Profile {
+                path: origin.to_owned(),
+                field,
+                profile: self.device.profile,
+                why: if self.device.profile.is_canopen() {
+                    "it acts on our own frames (E2E counters, ValveFeedback) only"
+                } else {
+                    "it acts on a CANopen device only (device.profile = \"cia408\" or \"cia401\")"
+                },
+            });
+        }
+        if self.faults.status_fault.is_some() && self.device.profile != Profile::Cia408 {
+            return Err(ConfigError::Profile {
+                path: origin.to_owned(),
+                field: "faults.status_fault",
+                profile: self.device.profile,
+                why: "only a CiA 408 valve has a status word (device.profile = \"cia408\")",
+            });
+        }
         ValvePlant::new(self.plant).map_err(|source| ConfigError::Plant {
             path: origin.to_owned(),
             source,

@@ -26,7 +26,7 @@ fn cfg(delay_periods: f64) -> EmulatorConfig {
 fn on_time_commands_reproduce_the_offline_timing_model_bit_for_bit() {
     for delay in [1.0, 0.5, 0.0] {
         let cfg = cfg(delay);
-        let mut emu = Emulator::new(cfg).unwrap();
+        let mut emu = Emulator::new(cfg.clone()).unwrap();
         let mut plant = ValvePlant::new(cfg.plant).unwrap();
         let (period_s, delay_s) = (
             1.0 / cfg.rate_hz,
@@ -57,7 +57,7 @@ fn on_time_commands_reproduce_the_offline_timing_model_bit_for_bit() {
 #[test]
 fn a_late_command_is_counted_and_the_previous_one_stays_in_force() {
     let cfg = cfg(1.0);
-    let mut emu = Emulator::new(cfg).unwrap();
+    let mut emu = Emulator::new(cfg.clone()).unwrap();
     let mut plant = ValvePlant::new(cfg.plant).unwrap();
     let period_s = 1.0 / cfg.rate_hz;
     emu.on_sync(0).unwrap();
@@ -86,7 +86,7 @@ fn a_late_command_is_counted_and_the_previous_one_stays_in_force() {
 #[test]
 fn skipped_syncs_are_integrated_with_the_command_in_force() {
     let cfg = cfg(1.0);
-    let mut emu = Emulator::new(cfg).unwrap();
+    let mut emu = Emulator::new(cfg.clone()).unwrap();
     let mut plant = ValvePlant::new(cfg.plant).unwrap();
     let period_s = 1.0 / cfg.rate_hz;
     emu.on_sync(0).unwrap();
@@ -111,7 +111,7 @@ fn skipped_syncs_are_integrated_with_the_command_in_force() {
 fn watchdog_faults_and_only_an_explicit_disable_re_enables() {
     let mut cfg = cfg(1.0);
     cfg.watchdog_cycles = 3;
-    let mut emu = Emulator::new(cfg).unwrap();
+    let mut emu = Emulator::new(cfg.clone()).unwrap();
     emu.on_sync(0).unwrap();
     emu.on_command(&cmd(0, true, 1.0));
     // Sync(1) closes cycle 0 (commanded); Syncs 2, 3, 4 close three cycles without one
@@ -155,7 +155,7 @@ fn wall_clock_watchdog_trips_only_when_enabled() {
 #[test]
 fn a_sync_back_at_zero_restarts_the_plant() {
     let cfg = cfg(1.0);
-    let mut emu = Emulator::new(cfg).unwrap();
+    let mut emu = Emulator::new(cfg.clone()).unwrap();
     let y0 = emu.on_sync(0).unwrap().feedback.position_m();
     for k in 0..50u64 {
         emu.on_command(&cmd(k, true, 5.0));
@@ -186,7 +186,7 @@ fn future_and_duplicate_commands_are_refused() {
 fn skipped_syncs_do_not_trip_the_cycle_watchdog() {
     let mut cfg = cfg(1.0);
     cfg.watchdog_cycles = 3;
-    let mut emu = Emulator::new(cfg).unwrap();
+    let mut emu = Emulator::new(cfg.clone()).unwrap();
     emu.on_sync(0).unwrap();
     emu.on_command(&cmd(0, true, 1.0));
     emu.on_sync(1).unwrap();

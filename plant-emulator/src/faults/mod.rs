@@ -1,5 +1,7 @@
 //! Fault injection for the plant emulator: a [`FaultPlan`] (TOML) and its injectors, the
-//! transport wrapper [`FaultyTransport`], the valve-side [`ValveFaults`] and the crash.
+//! transport wrapper [`FaultyTransport`], the valve-side [`ValveFaults`] and the crash; the
+//! CANopen profiles' own faults (no boot, SDO abort, reset, heartbeat, EMCY, status word, TPDO)
+//! are carried out by `crate::canopen_valve`.
 //!
 //! Hooking it into the emulator process: wrap its transport in
 //! `FaultyTransport::new(transport, plan)`, pass each `ValveFeedback` through
@@ -13,8 +15,9 @@ pub mod valve;
 
 pub use inject::{FaultInjector, FaultStats, Verdict};
 pub use plan::{
-    CrashFault, CrashMode, DelayFault, FaultPlan, FaultPlanError, ForeignFault, LossFault,
-    NoiseFault, RateFault, SilenceFault, SkipAliveFault, StuckLvdtFault, Target, Window,
+    AtCycleFault, CrashFault, CrashMode, CycleWindowFault, DelayFault, EmcyFault, FaultPlan,
+    FaultPlanError, ForeignFault, LossFault, NoBootFault, NoiseFault, RateFault, SdoAbortFault,
+    SdoAccess, SilenceFault, SkipAliveFault, StuckLvdtFault, Target, Window,
 };
 pub use transport::FaultyTransport;
 pub use valve::{crash_now, ValveFaultStats, ValveFaults};

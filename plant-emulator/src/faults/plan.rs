@@ -37,6 +37,100 @@ pub struct FaultPlan {
     pub crash: Option<CrashFault>,
     /// Another node on the bus: extra frames with an identifier that is not the bench's.
     pub foreign: Option<ForeignFault>,
+    /// CANopen profiles: the node never boots (no boot-up, no heartbeat, no SDO answer).
+    pub no_boot: Option<NoBootFault>,
+    /// CANopen profiles: SDO requests to one object are answered with an abort.
+    pub sdo_abort: Option<SdoAbortFault>,
+    /// CANopen profiles: the device resets itself (reset node, a new boot-up) at a cycle.
+    pub device_reset: Option<AtCycleFault>,
+    /// CANopen profiles: the heartbeat stops (boot-ups are still sent).
+    pub heartbeat_stop: Option<CycleWindowFault>,
+    /// CANopen profiles: an EMCY is sent at a cycle.
+    pub emcy: Option<EmcyFault>,
+    /// CiA 408: the valve's status word goes to FAULT at a cycle (an internal fault: fault
+    /// reaction, FAULT_DISABLED, EMCY 0x5000).
+    pub status_fault: Option<AtCycleFault>,
+    /// CANopen profiles: the TPDOs stop for a window (SYNC, heartbeat and SDO go on).
+    pub tpdo_stop: Option<CycleWindowFault>,
+}
+
+/// The node stays in Initialising: it never sends its boot-up and ignores every frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NoBootFault {}
+
+/// Which SDO transfers an [`SdoAbortFault`] hits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SdoAccess {
+    /// Uploads (the master reads).
+    Read,
+    /// Downloads (the master writes).
+    Write,
+    /// Both.
+    #[default]
+    Any,
+}
+
+/// Every SDO request of `access` to `index`/`sub` is answered with abort `code` (at most
+/// `times` times; absent: always) instead of being served.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SdoAbortFault {
+    pub index: u16,
+    pub sub: u8,
+    pub access: SdoAccess,
+    /// CiA 301 abort code (default 0x08000000, general error).
+    pub code: u32,
+    pub times: Option<u32>,
+}
+
+impl Default for SdoAbortFault {
+    fn default() -> Self {
+        Self {
+            index: 0x1006,
+            sub: 0,
+            access: SdoAccess::Any,
+            code: 0x0800_0000,
+            times: None,
+        }
+    }
+}
+
+/// A fault that happens once, at the first SYNC of cycle >= `at_cycle` in Operational.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AtCycleFault {
+    pub at_cycle: u64,
+}
+
+/// A fault active for cycles `from_cycle .. from_cycle + cycles` (absent: to the end).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CycleWindowFault {
+    pub from_cycle: u64,
+    pub cycles: Option<u64>,
+}
+
+/// An EMCY (`code`, error register `register`) sent once at `at_cycle`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmcyFault {
+    pub at_cycle: u64,
+    /// Error code (default 0x1000, generic error).
+    pub code: u16,
+    /// Error register 0x1001 (default 0x01, generic).
+    pub register: u8,
+}
+
+impl Default for EmcyFault {
+    fn default() -> Self {
+        Self {
+            at_cycle: 0,
+            code: 0x1000,
+            register: 0x01,
+        }
+    }
 }
 
 /// Which of the emulator's frames a transport fault hits.
@@ -371,6 +465,22 @@ impl FaultPlan {
                 );
             }
         }
+        if let Some(h) = &self.heartbeat_stop {
+            nonempty("faults.heartbeat_stop.cycles", h.cycles)?;
+        }
+        if let Some(t) = &self.tpdo_stop {
+            nonempty("faults.tpdo_stop.cycles", t.cycles)?;
+        }
+        if let Some(a) = &self.sdo_abort {
+            if a.code == 0 {
+                return bad(
+                    "faults.sdo_abort.code",
+                    0.0,
+                    "a non-zero CiA 301 abort code",
+                );
+            }
+            nonempty("faults.sdo_abort.times", a.times.map(u64::from))?;
+        }
         if let Some(n) = &self.noise {
             nonempty("faults.noise.cycles", n.cycles)?;
             if !(n.std_m.is_finite() && n.std_m >= 0.0 && n.std_m <= 0.025) {
@@ -403,5 +513,42 @@ windowed!(
     SilenceFault,
     StuckLvdtFault,
     NoiseFault,
-    ForeignFault
+    ForeignFault,
+    CycleWindowFault
 );
+
+impl FaultPlan {
+    /// The faults that exist only for the CANopen profiles, by their TOML names.
+    pub fn canopen_only(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        let mut add = |present: bool, name| {
+            if present {
+                v.push(name);
+            }
+        };
+        add(self.no_boot.is_some(), "faults.no_boot");
+        add(self.sdo_abort.is_some(), "faults.sdo_abort");
+        add(self.device_reset.is_some(), "faults.device_reset");
+        add(self.heartbeat_stop.is_some(), "faults.heartbeat_stop");
+        add(self.emcy.is_some(), "faults.emcy");
+        add(self.status_fault.is_some(), "faults.status_fault");
+        add(self.tpdo_stop.is_some(), "faults.tpdo_stop");
+        v
+    }
+
+    /// The faults of our own frames that a CANopen device cannot have (E2E counters, the
+    /// feedback frame's position), by their TOML names.
+    pub fn spoolbench_only(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        let mut add = |present: bool, name| {
+            if present {
+                v.push(name);
+            }
+        };
+        add(self.repeat_alive.is_some(), "faults.repeat_alive");
+        add(self.skip_alive.is_some(), "faults.skip_alive");
+        add(self.stuck_lvdt.is_some(), "faults.stuck_lvdt");
+        add(self.noise.is_some(), "faults.noise");
+        v
+    }
+}

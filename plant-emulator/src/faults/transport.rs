@@ -46,6 +46,12 @@ impl<T: CanTransport> FaultyTransport<T> {
         self.injector.stats()
     }
 
+    /// Sets the cycle the fault windows are judged against (the CANopen profiles count SYNCs
+    /// themselves: a SYNC carries no cycle number).
+    pub fn set_cycle(&mut self, cycle: u64) {
+        self.injector.set_cycle(cycle);
+    }
+
     /// Frames waiting for their release time.
     pub fn pending(&self) -> usize {
         self.delayed.len()

@@ -1,0 +1,946 @@
+//! The valve as a CANopen device, without I/O: a CiA 408 proportional valve or a CiA 401 I/O
+//! module in front of it, built from `canopen::Device` (object dictionary from the EDS, SDO
+//! server, NMT with boot-up and heartbeat, SYNC, PDOs, EMCY) around the same physics and timing
+//! model as the spoolbench profile.
+//!
+//! # Timing (the offline simulation's with delta = T, bit for bit)
+//!
+//! The period T is 0x1006 as the master wrote it, checked when the node enters Operational
+//! (0 or outside the bench's range of rates: EMCY 0x6300, back to Pre-operational). The first
+//! SYNC in Operational is cycle 0; each later SYNC is the next cycle, or, when the master sends
+//! the SYNC counter (0x1019 > 0), the cycle its counter says (a jump of the counter = SYNCs that
+//! never came, integrated with the command in force). At SYNC(k) the device applies the RPDOs
+//! received since SYNC(k-1) (CiA 301: synchronous RPDOs act at the next SYNC), integrates the
+//! plant over [t_{k-1}, t_k) with the command that was in force, makes the RPDO's command the
+//! one in force from t_k, and samples the position into its TPDOs. So the command computed
+//! from the sample of t_k acts from t_{k+1} = t_k + T: the bench's delta = T, from the protocol.
+//!
+//! # CiA 408
+//!
+//! The device state machine (`cia408::ValveDevice`) follows the control word 0x6040 (by SDO or
+//! RPDO) and reports in 0x6041. The set-point 0x6300 sub 1 is the pilot drive when ACTIVE
+//! (0x6042 device mode 1, set-point via bus; 0x6043 control mode 1, spool open loop: the bench
+//! closes the position loop); the hold set-point 0x6314 sub 1 in HOLD and FAULT_HOLD; pilot 0
+//! otherwise. ACTIVE with another device or control mode is a fault (EMCY 0x6300: the emulator
+//! has no spool controller of its own). Faults: the RPDO event timer running out (the command
+//! watchdog, EMCY 0x8250 from `Device`), the master's heartbeat lost (0x1016, EMCY 0x8130), an
+//! injected internal fault: fault reaction, then FAULT_DISABLED with pilot 0; a rising R with the
+//! cause gone returns to DISABLED.
+//!
+//! # CiA 401
+//!
+//! The pilot is analog output 0x6411 sub `output_channel` through its calibration; the LVDT is
+//! analog input 0x6401 sub `input_channel`. RPDO timeout or the master's heartbeat lost: the
+//! output goes to 0 V until the RPDOs (heartbeat) come back.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+
+use can_protocol::profile::{DeviceProfile, Profile, CIA408_REFERENCE_RAW};
+use canopen::cia408::{self, FaultReaction, ValveDevice, ValveState};
+use canopen::emcy::ErrorRegister;
+use canopen::pdo::Direction;
+use canopen::{
+    DataType, Device, DeviceEvent, DeviceSettings, Frame, NmtCommand, NmtState, NodeId,
+    ObjectDictionary, ResetKind, Service, Value, WriteSource,
+};
+use serde::Serialize;
+use timing::RunTiming;
+use valve_model::ValvePlant;
+
+use crate::emulator::EmulatorConfig;
+use crate::faults::{FaultPlan, SdoAccess};
+
+/// EMCY codes the emulated device raises itself, beyond `canopen::device::emcy_code`.
+pub mod emcy_code {
+    /// 0x6300 "data set": a parameter the device cannot run with (0x1006, 0x6042, 0x6043).
+    pub const PARAMETER: u16 = 0x6300;
+    /// 0x5000 "device hardware": the injected internal fault.
+    pub const INTERNAL: u16 = 0x5000;
+}
+
+/// Why the device cannot be built.
+#[derive(Debug, thiserror::Error)]
+pub enum CanopenError {
+    #[error("[device] profile {0} is not a CANopen profile")]
+    NotCanopen(Profile),
+    #[error("[device] node_id {0} is not within 1..=127")]
+    Node(u8),
+    #[error("[device] eds: {0}")]
+    Eds(#[from] canopen::EdsError),
+    #[error("[device] eds {file}: {what} is needed by the {profile} profile: {why}")]
+    Object {
+        file: String,
+        what: String,
+        profile: Profile,
+        why: String,
+    },
+    #[error("[device] {0}")]
+    Scaling(#[from] can_protocol::profile::ProfileError),
+    #[error("plant: {0}")]
+    Plant(#[from] valve_model::PlantError),
+}
+
+/// What the emulator process counts (printed at exit).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct CanopenCounters {
+    /// Frames handed to the device.
+    pub frames_received: u64,
+    /// SYNCs the device took (in Pre-operational and Operational).
+    pub syncs: u64,
+    /// SYNCs outside a run (not Operational, or the period refused): nothing integrated.
+    pub syncs_outside_run: u64,
+    /// Runs started (Operational with a usable 0x1006).
+    pub runs: u64,
+    /// Entries into Operational refused for 0x1006.
+    pub period_refusals: u64,
+    /// Cycles integrated (SYNC gaps included).
+    pub cycles_integrated: u64,
+    /// Cycles whose SYNC never came (by the SYNC counter).
+    pub syncs_skipped: u64,
+    /// SYNCs repeating the previous counter value (taken as the next cycle).
+    pub sync_counter_repeats: u64,
+    /// SYNCs at which an RPDO was applied.
+    pub rpdo_cycles: u64,
+    /// SYNCs of a run with no RPDO since the previous one (after the first RPDO of the run).
+    pub cycles_without_rpdo: u64,
+    /// RPDO event-timer deadlines missed (the command watchdog).
+    pub rpdo_timeouts: u64,
+    /// RPDOs shorter than their mapping (refused).
+    pub rpdo_length_errors: u64,
+    /// The master's heartbeat lost.
+    pub heartbeat_losses: u64,
+    /// No SYNC for 1.5 periods.
+    pub sync_timeouts: u64,
+    /// CiA 408: ACTIVE refused for 0x6042 / 0x6043.
+    pub mode_refusals: u64,
+    /// Resets carried out (NMT or injected).
+    pub resets: u64,
+    /// Positions outside the raw range (sent saturated).
+    pub position_saturated: u64,
+    /// TPDOs sent.
+    pub tpdos_sent: u64,
+    /// Heartbeats sent (boot-ups not counted).
+    pub heartbeats_sent: u64,
+    /// Boot-up messages sent.
+    pub boot_ups_sent: u64,
+    /// EMCY frames sent.
+    pub emcys_sent: u64,
+    /// Cycles the plant refused to integrate (non-finite state): the run stops.
+    pub plant_errors: u64,
+}
+
+/// What the injected CANopen faults did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct CanopenFaultStats {
+    /// Frames ignored by the node that never boots.
+    pub ignored_unbooted: u64,
+    /// SDO requests answered with the injected abort.
+    pub sdo_aborts: u64,
+    /// Injected resets.
+    pub device_resets: u64,
+    /// Heartbeats not sent.
+    pub heartbeats_suppressed: u64,
+    /// Injected EMCYs.
+    pub emcys_injected: u64,
+    /// Injected internal faults (CiA 408 status word to FAULT).
+    pub status_faults: u64,
+    /// TPDOs not sent.
+    pub tpdos_suppressed: u64,
+}
+
+/// What happened, for the process's log and the tests.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ValveEvent {
+    /// The NMT state changed.
+    Nmt(NmtState),
+    /// A reset was carried out.
+    Reset(ResetKind),
+    /// Operational with this period: a run starts (the plant at its initial state).
+    RunStarted { period_us: u32 },
+    /// Operational refused: 0x1006 is 0 or outside the bench's range of rates.
+    PeriodRefused { period_us: u32 },
+    /// CiA 408 state change.
+    ValveState { from: ValveState, to: ValveState },
+    /// CiA 408: ACTIVE asked with a device or control mode the emulator cannot run.
+    ModeRefused { device_mode: i64, control_mode: i64 },
+    /// RPDO `n` missed its event-timer deadline: fault reaction.
+    RpdoTimeout(u16),
+    /// RPDO `n` is back.
+    RpdoResumed(u16),
+    /// The master's heartbeat stopped: fault reaction.
+    HeartbeatLost(NodeId),
+    /// It came back.
+    HeartbeatResumed(NodeId),
+    /// No SYNC for 1.5 periods.
+    SyncTimeout,
+    /// An injected fault acted (its TOML name and the cycle).
+    FaultInjected { fault: &'static str, cycle: u64 },
+    /// The plant refused a cycle; the run stopped.
+    PlantRefused(String),
+}
+
+/// Fault causes of the CiA 408 state machine (the fault stays present while any is).
+mod cause {
+    pub const RPDO: u8 = 1;
+    pub const HEARTBEAT: u8 = 2;
+    pub const MODE: u8 = 4;
+    pub const INJECTED: u8 = 8;
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Run {
+    /// Not Operational, or 0x1006 refused.
+    Idle,
+    Running {
+        timing: RunTiming,
+        /// Cycle of the last SYNC of the run.
+        k: Option<u64>,
+        last_counter: Option<u8>,
+        overflow: u8,
+    },
+}
+
+/// The profile's process objects.
+#[derive(Debug, Clone, Copy)]
+enum Objects {
+    Cia408 { hold: bool, modes: bool },
+    Cia401 { input: u8, output: u8 },
+}
+
+/// The CANopen device with the valve behind it. Inputs: [`Self::power_on`],
+/// [`Self::handle_frame`], [`Self::handle_timeout`]; outputs: [`Self::poll_transmit`],
+/// [`Self::poll_event`], [`Self::poll_timeout`].
+#[derive(Debug)]
+pub struct CanopenValve {
+    scaling: DeviceProfile,
+    node: NodeId,
+    dev: Device,
+    plant: ValvePlant,
+    objects: Objects,
+    valve: ValveDevice,
+    causes: u8,
+    reaction_pending: bool,
+    output_fault: bool,
+    run: Run,
+    u_in_force_v: f64,
+    rpdo_since_sync: bool,
+    rpdo_seen_in_run: bool,
+    faults: FaultPlan,
+    sdo_aborts_left: Option<u32>,
+    reset_done: bool,
+    emcy_done: bool,
+    status_done: bool,
+    counters: CanopenCounters,
+    fault_stats: CanopenFaultStats,
+    tx: VecDeque<Frame>,
+    events: VecDeque<ValveEvent>,
+}
+
+fn need_var(
+    od: &ObjectDictionary,
+    profile: Profile,
+    index: u16,
+    sub: u8,
+    types: &[DataType],
+) -> Result<(), CanopenError> {
+    let err = |why: String| CanopenError::Object {
+        file: od.source.clone(),
+        what: od.describe(index, sub),
+        profile,
+        why,
+    };
+    let v = od
+        .variable(index, sub)
+        .ok_or_else(|| err("it is missing".to_owned()))?;
+    if !types.contains(&v.data_type) {
+        let want: Vec<&str> = types.iter().map(|t| t.name()).collect();
+        return Err(err(format!(
+            "it is {}, the emulator needs {}",
+            v.data_type.name(),
+            want.join(" or ")
+        )));
+    }
+    Ok(())
+}
+
+/// The dictionary `[device]` names: the EDS file, or the shipped one of the profile.
+pub fn load_dictionary(
+    profile: Profile,
+    eds: Option<&PathBuf>,
+) -> Result<ObjectDictionary, CanopenError> {
+    Ok(match (eds, profile) {
+        (Some(path), _) => canopen::eds::load(path)?,
+        (None, Profile::Cia401) => canopen::shipped::CIA401_IO.load()?,
+        (None, _) => canopen::shipped::CIA408_VALVE.load()?,
+    })
+}
+
+impl CanopenValve {
+    /// The device `cfg` describes (`[device]`, `[plant]`, `[faults]`), powered off.
+    pub fn new(cfg: &EmulatorConfig) -> Result<Self, CanopenError> {
+        let profile = cfg.device.profile;
+        if !profile.is_canopen() {
+            return Err(CanopenError::NotCanopen(profile));
+        }
+        let scaling = cfg.device.scaling();
+        scaling.validate()?;
+        let node =
+            NodeId::new(cfg.device.node_id).map_err(|_| CanopenError::Node(cfg.device.node_id))?;
+        let od = load_dictionary(profile, cfg.device.eds.as_ref())?;
+        let u32_types = [DataType::Unsigned32];
+        need_var(&od, profile, 0x1006, 0, &u32_types)?;
+        let int16 = [DataType::Integer16];
+        let objects = match profile {
+            Profile::Cia408 => {
+                let u16t = [DataType::Unsigned16];
+                need_var(&od, profile, 0x6040, 0, &u16t)?;
+                need_var(&od, profile, 0x6041, 0, &u16t)?;
+                need_var(&od, profile, 0x6300, 1, &int16)?;
+                need_var(&od, profile, 0x6301, 1, &int16)?;
+                if let Some(v) = od.variable(0x6311, 1) {
+                    let reference = v.default_value(node).as_i64();
+                    if reference != Some(i64::from(CIA408_REFERENCE_RAW)) {
+                        return Err(CanopenError::Object {
+                            file: od.source.clone(),
+                            what: od.describe(0x6311, 1),
+                            profile,
+                            why: format!(
+                                "its default {reference:?} is not {CIA408_REFERENCE_RAW}: the \
+                                 profile's scaling takes 16384 = 100 %"
+                            ),
+                        });
+                    }
+                }
+                let i8t = [DataType::Integer8];
+                let modes = od.variable(0x6042, 0).is_some() || od.variable(0x6043, 0).is_some();
+                if modes {
+                    need_var(&od, profile, 0x6042, 0, &i8t)?;
+                    need_var(&od, profile, 0x6043, 0, &i8t)?;
+                }
+                let hold = od.variable(0x6314, 1).is_some();
+                if hold {
+                    need_var(&od, profile, 0x6314, 1, &int16)?;
+                }
+                Objects::Cia408 { hold, modes }
+            }
+            _ => {
+                let (input, output) = (scaling.cia401.input_channel, scaling.cia401.output_channel);
+                need_var(&od, profile, cia401_input(), input, &int16)?;
+                need_var(&od, profile, cia401_output(), output, &int16)?;
+                Objects::Cia401 { input, output }
+            }
+        };
+        let dev = Device::new(
+            od,
+            node,
+            DeviceSettings {
+                auto_tpdo_on_sync: false,
+                ..DeviceSettings::default()
+            },
+        );
+        Ok(Self {
+            scaling,
+            node,
+            dev,
+            plant: ValvePlant::new(cfg.plant)?,
+            objects,
+            valve: ValveDevice::new(FaultReaction::Disable),
+            causes: 0,
+            reaction_pending: false,
+            output_fault: false,
+            run: Run::Idle,
+            u_in_force_v: 0.0,
+            rpdo_since_sync: false,
+            rpdo_seen_in_run: false,
+            faults: cfg.faults,
+            sdo_aborts_left: cfg.faults.sdo_abort.and_then(|a| a.times),
+            reset_done: false,
+            emcy_done: false,
+            status_done: false,
+            counters: CanopenCounters::default(),
+            fault_stats: CanopenFaultStats::default(),
+            tx: VecDeque::new(),
+            events: VecDeque::new(),
+        })
+    }
+
+    /// The node id.
+    pub fn node(&self) -> NodeId {
+        self.node
+    }
+
+    /// The profile and its scaling.
+    pub fn scaling(&self) -> &DeviceProfile {
+        &self.scaling
+    }
+
+    /// The NMT state.
+    pub fn nmt_state(&self) -> NmtState {
+        self.dev.nmt_state()
+    }
+
+    /// The CiA 408 state (also kept, unused, for a CiA 401 module).
+    pub fn valve_state(&self) -> ValveState {
+        self.valve.state()
+    }
+
+    /// The device's object store (tests; the process's exit log).
+    pub fn store(&self) -> &canopen::ObjectStore {
+        self.dev.store()
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &ValvePlant {
+        &self.plant
+    }
+
+    /// The cycle of the last SYNC of the current run.
+    pub fn cycle(&self) -> Option<u64> {
+        match self.run {
+            Run::Running { k, .. } => k,
+            Run::Idle => None,
+        }
+    }
+
+    /// The pilot voltage in force now (from the last SYNC on), V.
+    pub fn pilot_in_force_v(&self) -> f64 {
+        self.u_in_force_v
+    }
+
+    /// The counters.
+    pub fn counters(&self) -> &CanopenCounters {
+        &self.counters
+    }
+
+    /// What the injected faults did.
+    pub fn fault_stats(&self) -> &CanopenFaultStats {
+        &self.fault_stats
+    }
+
+    /// Ends initialisation: boot-up, Pre-operational (not with the `no_boot` fault).
+    pub fn power_on(&mut self, now_ns: u64) {
+        if self.faults.no_boot.is_some() {
+            return;
+        }
+        self.dev.power_on(now_ns);
+        self.valve = ValveDevice::new(FaultReaction::Disable);
+        self.valve.ready();
+        self.write_status();
+        self.drain(now_ns);
+    }
+
+    /// Takes a received frame.
+    pub fn handle_frame(&mut self, now_ns: u64, frame: &Frame) {
+        self.counters.frames_received += 1;
+        if self.faults.no_boot.is_some() {
+            self.fault_stats.ignored_unbooted += 1;
+            return;
+        }
+        if self.inject_sdo_abort(frame) {
+            return;
+        }
+        self.dev.handle_frame(now_ns, frame);
+        self.drain(now_ns);
+    }
+
+    /// Advances the clock (heartbeat, RPDO deadlines, SDO and SYNC timeouts).
+    pub fn handle_timeout(&mut self, now_ns: u64) {
+        if self.faults.no_boot.is_some() {
+            return;
+        }
+        self.dev.handle_timeout(now_ns);
+        self.drain(now_ns);
+    }
+
+    /// The next frame to send.
+    #[must_use]
+    pub fn poll_transmit(&mut self) -> Option<Frame> {
+        self.tx.pop_front()
+    }
+
+    /// The next event.
+    #[must_use]
+    pub fn poll_event(&mut self) -> Option<ValveEvent> {
+        self.events.pop_front()
+    }
+
+    /// When [`Self::handle_timeout`] must next be called.
+    #[must_use]
+    pub fn poll_timeout(&self) -> Option<u64> {
+        if self.faults.no_boot.is_some() {
+            return None;
+        }
+        self.dev.poll_timeout()
+    }
+
+    /// An SDO request the plan says to refuse: answered here with the abort, not served.
+    fn inject_sdo_abort(&mut self, frame: &Frame) -> bool {
+        let Some(a) = self.faults.sdo_abort else {
+            return false;
+        };
+        let d = frame.data();
+        if frame.cob_id() != self.node.cob(canopen::cob::SDO_RX)
+            || d.len() != 8
+            || !self.dev.nmt_state().allows(Service::Sdo)
+            || self.sdo_aborts_left == Some(0)
+        {
+            return false;
+        }
+        let access = match d[0] >> 5 {
+            1 => SdoAccess::Write,
+            2 => SdoAccess::Read,
+            _ => return false,
+        };
+        let (index, sub) = (u16::from_le_bytes([d[1], d[2]]), d[3]);
+        if (index, sub) != (a.index, a.sub) || !(a.access == SdoAccess::Any || a.access == access) {
+            return false;
+        }
+        if let Some(n) = &mut self.sdo_aborts_left {
+            *n -= 1;
+        }
+        let c = a.code.to_le_bytes();
+        let reply = [0x80, d[1], d[2], d[3], c[0], c[1], c[2], c[3]];
+        if let Ok(f) = Frame::new(self.node.cob(canopen::cob::SDO_TX), &reply) {
+            self.tx.push_back(f);
+            self.fault_stats.sdo_aborts += 1;
+            self.events.push_back(ValveEvent::FaultInjected {
+                fault: "faults.sdo_abort",
+                cycle: self.cycle().unwrap_or(0),
+            });
+        }
+        true
+    }
+
+    /// Reacts to everything the device produced, until it is quiet.
+    fn drain(&mut self, now_ns: u64) {
+        loop {
+            let mut moved = false;
+            while let Some(e) = self.dev.poll_event() {
+                moved = true;
+                self.on_device_event(now_ns, e);
+            }
+            while let Some(f) = self.dev.poll_transmit() {
+                moved = true;
+                self.outgoing(f);
+            }
+            if !moved {
+                return;
+            }
+        }
+    }
+
+    /// A frame the device sends, through the injected output faults.
+    fn outgoing(&mut self, f: Frame) {
+        let id = f.cob_id();
+        let cycle = self.cycle().unwrap_or(0);
+        let window = |w: Option<crate::faults::CycleWindowFault>| {
+            w.is_some_and(|w| w.window().contains(cycle))
+        };
+        if id == self.node.cob(canopen::cob::HEARTBEAT) {
+            if f.data() == [0] {
+                self.counters.boot_ups_sent += 1;
+            } else if window(self.faults.heartbeat_stop) {
+                self.fault_stats.heartbeats_suppressed += 1;
+                return;
+            } else {
+                self.counters.heartbeats_sent += 1;
+            }
+        } else if self.is_tpdo(id) {
+            if window(self.faults.tpdo_stop) {
+                self.fault_stats.tpdos_suppressed += 1;
+                return;
+            }
+            self.counters.tpdos_sent += 1;
+        } else if id == self.emcy_cob() {
+            self.counters.emcys_sent += 1;
+        }
+        self.tx.push_back(f);
+    }
+
+    fn is_tpdo(&self, id: u16) -> bool {
+        (0..4).any(|n| {
+            self.dev
+                .store()
+                .pdo_comm(Direction::Tpdo, n)
+                .is_some_and(|c| c.valid() && c.can_id() == id)
+        })
+    }
+
+    fn emcy_cob(&self) -> u16 {
+        let s = self.dev.store();
+        if s.od().object(0x1014).is_some() {
+            (s.get_u64(0x1014, 0) & 0x7FF) as u16
+        } else {
+            self.node.cob(canopen::cob::EMCY)
+        }
+    }
+
+    fn on_device_event(&mut self, now_ns: u64, e: DeviceEvent) {
+        match e {
+            DeviceEvent::Written { index, sub, by } => self.on_written(now_ns, index, sub, by),
+            DeviceEvent::Sync { counter } => self.on_sync(now_ns, counter),
+            DeviceEvent::SyncTimeout => {
+                self.counters.sync_timeouts += 1;
+                self.events.push_back(ValveEvent::SyncTimeout);
+            }
+            DeviceEvent::Nmt(s) => {
+                self.events.push_back(ValveEvent::Nmt(s));
+                if s == NmtState::Operational {
+                    self.start_run(now_ns);
+                } else {
+                    self.run = Run::Idle;
+                }
+            }
+            DeviceEvent::Reset(kind) => {
+                self.counters.resets += 1;
+                self.events.push_back(ValveEvent::Reset(kind));
+                self.run = Run::Idle;
+                if kind == ResetKind::Node {
+                    // the application restarts too: NOT_READY -> INIT, outputs 0, no fault
+                    let before = self.valve.state();
+                    self.valve = ValveDevice::new(FaultReaction::Disable);
+                    self.valve.ready();
+                    self.causes = 0;
+                    self.reaction_pending = false;
+                    self.output_fault = false;
+                    self.u_in_force_v = 0.0;
+                    self.note_state(before);
+                }
+                self.write_status();
+            }
+            DeviceEvent::RpdoTimeout(n) => {
+                self.counters.rpdo_timeouts += 1;
+                self.events.push_back(ValveEvent::RpdoTimeout(n));
+                self.fault_on(cause::RPDO);
+            }
+            DeviceEvent::RpdoResumed(n) => {
+                self.events.push_back(ValveEvent::RpdoResumed(n));
+                self.fault_off(cause::RPDO);
+            }
+            DeviceEvent::RpdoLength(_) => self.counters.rpdo_length_errors += 1,
+            DeviceEvent::HeartbeatLost(node) => {
+                self.counters.heartbeat_losses += 1;
+                self.events.push_back(ValveEvent::HeartbeatLost(node));
+                self.fault_on(cause::HEARTBEAT);
+            }
+            DeviceEvent::HeartbeatResumed(node) => {
+                self.events.push_back(ValveEvent::HeartbeatResumed(node));
+                self.fault_off(cause::HEARTBEAT);
+            }
+        }
+    }
+
+    fn on_written(&mut self, now_ns: u64, index: u16, _sub: u8, by: WriteSource) {
+        if matches!(by, WriteSource::Rpdo(_)) {
+            self.rpdo_since_sync = true;
+        }
+        if !matches!(self.objects, Objects::Cia408 { .. }) {
+            return;
+        }
+        match index {
+            0x6040 => {
+                let before = self.valve.state();
+                let word = self.dev.store().get_u64(0x6040, 0) as u16;
+                self.valve.on_control_word(word);
+                self.note_state(before);
+                self.check_modes(now_ns);
+                self.write_status();
+            }
+            0x6042 | 0x6043 => self.check_modes(now_ns),
+            0x604F => {
+                self.valve
+                    .set_local(self.dev.store().get_i64(0x604F, 0) != 0);
+                self.write_status();
+            }
+            _ => {}
+        }
+    }
+
+    /// CiA 408: ACTIVE needs the set-point via the bus (0x6042 = 1) in spool open loop
+    /// (0x6043 = 1); anything else is a fault (this emulator has no spool controller).
+    fn check_modes(&mut self, now_ns: u64) {
+        let Objects::Cia408 { modes: true, .. } = self.objects else {
+            return;
+        };
+        let s = self.dev.store();
+        let (device_mode, control_mode) = (s.get_i64(0x6042, 0), s.get_i64(0x6043, 0));
+        let ok = device_mode == i64::from(cia408::DEVICE_MODE_BUS_SET_POINT)
+            && control_mode == cia408::ControlMode::SpoolOpenLoop as i64;
+        if ok {
+            self.fault_off(cause::MODE);
+        } else if self.valve.state() == ValveState::Active && self.causes & cause::MODE == 0 {
+            self.counters.mode_refusals += 1;
+            self.events.push_back(ValveEvent::ModeRefused {
+                device_mode,
+                control_mode,
+            });
+            self.dev.raise_emcy(
+                now_ns,
+                emcy_code::PARAMETER,
+                ErrorRegister::GENERIC | ErrorRegister::DEVICE_PROFILE,
+                [0x43, 0x60, control_mode as u8, device_mode as u8, 0],
+            );
+            self.fault_on(cause::MODE);
+        }
+    }
+
+    fn fault_on(&mut self, c: u8) {
+        self.causes |= c;
+        match self.objects {
+            Objects::Cia408 { .. } => {
+                let before = self.valve.state();
+                self.valve.raise_fault();
+                if self.valve.state() == ValveState::FaultReaction {
+                    self.reaction_pending = true;
+                }
+                self.note_state(before);
+                self.write_status();
+            }
+            Objects::Cia401 { .. } => self.output_fault = true,
+        }
+    }
+
+    fn fault_off(&mut self, c: u8) {
+        self.causes &= !c;
+        if self.causes != 0 {
+            return;
+        }
+        match self.objects {
+            Objects::Cia408 { .. } => self.valve.clear_fault(),
+            Objects::Cia401 { .. } => self.output_fault = false,
+        }
+    }
+
+    fn note_state(&mut self, before: ValveState) {
+        let to = self.valve.state();
+        if to != before && matches!(self.objects, Objects::Cia408 { .. }) {
+            self.events
+                .push_back(ValveEvent::ValveState { from: before, to });
+        }
+    }
+
+    fn write_status(&mut self) {
+        if let Objects::Cia408 { .. } = self.objects {
+            let word = self.valve.status_word();
+            let _ = self
+                .dev
+                .store_mut()
+                .set(0x6041, 0, Value::Uint(u64::from(word)));
+        }
+    }
+
+    fn start_run(&mut self, now_ns: u64) {
+        let s = self.dev.store();
+        let period_us = s.get_u64(0x1006, 0) as u32;
+        let overflow = if s.od().object(0x1019).is_some() {
+            s.get_u64(0x1019, 0) as u8
+        } else {
+            0
+        };
+        let timing = (period_us > 0)
+            .then(|| RunTiming::for_field("0x1006", 1e6 / f64::from(period_us)).ok())
+            .flatten();
+        let Some(timing) = timing else {
+            self.counters.period_refusals += 1;
+            self.events
+                .push_back(ValveEvent::PeriodRefused { period_us });
+            let p = period_us.to_le_bytes();
+            self.dev.raise_emcy(
+                now_ns,
+                emcy_code::PARAMETER,
+                ErrorRegister::GENERIC,
+                [0x06, 0x10, p[0], p[1], p[2]],
+            );
+            // the device does not run without a period: back to Pre-operational, as a node
+            // that detects an error may (CiA 301 error behaviour)
+            let back = NmtCommand::EnterPreOperational.frame(Some(self.node));
+            self.dev.handle_frame(now_ns, &back);
+            return;
+        };
+        self.plant.reset();
+        self.u_in_force_v = 0.0;
+        self.rpdo_since_sync = false;
+        self.rpdo_seen_in_run = false;
+        self.run = Run::Running {
+            timing,
+            k: None,
+            last_counter: None,
+            overflow,
+        };
+        self.counters.runs += 1;
+        self.events.push_back(ValveEvent::RunStarted { period_us });
+    }
+
+    fn on_sync(&mut self, now_ns: u64, counter: Option<u8>) {
+        self.counters.syncs += 1;
+        let Run::Running {
+            timing,
+            k: prev,
+            last_counter,
+            overflow,
+        } = self.run
+        else {
+            self.counters.syncs_outside_run += 1;
+            self.rpdo_since_sync = false;
+            return;
+        };
+        let steps = match (counter, last_counter) {
+            (Some(c), Some(l)) if overflow > 1 => {
+                let d = (i32::from(c) - i32::from(l)).rem_euclid(i32::from(overflow)) as u64;
+                if d == 0 {
+                    self.counters.sync_counter_repeats += 1;
+                    1
+                } else {
+                    d
+                }
+            }
+            _ => 1,
+        };
+        let k = prev.map_or(0, |p| p + steps);
+        if let Some(p) = prev {
+            let period_s = timing.period_s();
+            for c in p..k {
+                // delta = T: the command in force acts over the whole cycle
+                if let Err(e) = self.plant.advance_cycle(
+                    timing.t_s(c),
+                    period_s,
+                    period_s,
+                    self.u_in_force_v,
+                    self.u_in_force_v,
+                ) {
+                    self.counters.plant_errors += 1;
+                    self.events
+                        .push_back(ValveEvent::PlantRefused(e.to_string()));
+                    self.run = Run::Idle;
+                    return;
+                }
+                self.counters.cycles_integrated += 1;
+                if c != p {
+                    self.counters.syncs_skipped += 1;
+                }
+            }
+        }
+        self.run = Run::Running {
+            timing,
+            k: Some(k),
+            last_counter: counter,
+            overflow,
+        };
+        if self.rpdo_since_sync {
+            self.counters.rpdo_cycles += 1;
+            self.rpdo_seen_in_run = true;
+        } else if self.rpdo_seen_in_run {
+            self.counters.cycles_without_rpdo += 1;
+        }
+        self.rpdo_since_sync = false;
+        if self.reaction_pending {
+            let before = self.valve.state();
+            self.valve.fault_reaction_done();
+            self.reaction_pending = false;
+            // the injected fault is latched by the state machine: the master resets it with R
+            self.fault_off(cause::INJECTED);
+            self.note_state(before);
+            self.write_status();
+        }
+        if self.inject_at(now_ns, k) {
+            return;
+        }
+        self.u_in_force_v = self.command_v();
+        self.sample();
+        self.dev.send_sync_tpdos();
+    }
+
+    /// The plan's one-shot faults due at cycle `k`; true if the device reset (nothing more
+    /// happens at this SYNC).
+    fn inject_at(&mut self, now_ns: u64, k: u64) -> bool {
+        if let Some(f) = self
+            .faults
+            .emcy
+            .filter(|f| !self.emcy_done && k >= f.at_cycle)
+        {
+            self.emcy_done = true;
+            self.fault_stats.emcys_injected += 1;
+            self.events.push_back(ValveEvent::FaultInjected {
+                fault: "faults.emcy",
+                cycle: k,
+            });
+            self.dev.raise_emcy(now_ns, f.code, f.register, [0; 5]);
+        }
+        if let Some(f) = self.faults.status_fault {
+            if !self.status_done && k >= f.at_cycle {
+                self.status_done = true;
+                self.fault_stats.status_faults += 1;
+                self.events.push_back(ValveEvent::FaultInjected {
+                    fault: "faults.status_fault",
+                    cycle: k,
+                });
+                self.dev.raise_emcy(
+                    now_ns,
+                    emcy_code::INTERNAL,
+                    ErrorRegister::GENERIC | ErrorRegister::MANUFACTURER,
+                    [0; 5],
+                );
+                self.fault_on(cause::INJECTED);
+            }
+        }
+        if let Some(f) = self.faults.device_reset {
+            if !self.reset_done && k >= f.at_cycle {
+                self.reset_done = true;
+                self.fault_stats.device_resets += 1;
+                self.events.push_back(ValveEvent::FaultInjected {
+                    fault: "faults.device_reset",
+                    cycle: k,
+                });
+                // as if its electronics restarted: reset node, a new boot-up
+                let reset = NmtCommand::ResetNode.frame(Some(self.node));
+                self.dev.handle_frame(now_ns, &reset);
+                return true;
+            }
+        }
+        false
+    }
+
+    /// The pilot voltage in force from this SYNC on.
+    fn command_v(&self) -> f64 {
+        let s = self.dev.store();
+        let raw = match self.objects {
+            Objects::Cia408 { hold, .. } => {
+                let bus = s.get_i64(0x6300, 1) as i16;
+                let hold = if hold { s.get_i64(0x6314, 1) as i16 } else { 0 };
+                self.valve.effective_set_point(bus, hold)
+            }
+            Objects::Cia401 { output, .. } => {
+                (!self.output_fault).then(|| s.get_i64(cia401_output(), output) as i16)
+            }
+        };
+        raw.map_or(0.0, |r| self.scaling.pilot().to_physical(i32::from(r)))
+    }
+
+    /// The position at this SYNC into the actual value / analog input, quantised as the
+    /// profile says.
+    fn sample(&mut self) {
+        let pos = self.scaling.position();
+        let y = self.plant.lvdt_position_m();
+        let raw = pos.to_raw(y);
+        if raw == pos.raw_min || raw == pos.raw_max {
+            self.counters.position_saturated += 1;
+        }
+        let (index, sub) = match self.objects {
+            Objects::Cia408 { .. } => cia408::objects::ACTUAL_VALUE,
+            Objects::Cia401 { input, .. } => (cia401_input(), input),
+        };
+        let _ = self
+            .dev
+            .store_mut()
+            .set_raw(index, sub, &(raw as i16).to_le_bytes());
+    }
+}
+
+fn cia401_input() -> u16 {
+    canopen::cia401::ANALOG_INPUT_16
+}
+
+fn cia401_output() -> u16 {
+    canopen::cia401::ANALOG_OUTPUT_16
+}
