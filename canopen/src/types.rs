@@ -103,7 +103,8 @@ impl DataType {
         }
     }
 
-    fn signed(self) -> bool {
+    /// A signed integer type (INTEGER8..INTEGER64).
+    pub fn signed(self) -> bool {
         use DataType::*;
         matches!(
             self,

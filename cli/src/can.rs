@@ -1,5 +1,8 @@
-//! `spoolbench can`: bus tools: the bus-load budget (`budget`), the DBC (`dbc`), and a monitor
-//! that prints a transport's traffic as candump log lines with the decoded messages (`dump`).
+//! `spoolbench can`: bus tools: the bus-load budget of each profile (`budget`), the DBC
+//! (`dbc`), a monitor that prints a transport's traffic as candump log lines with the decoded
+//! messages (`dump`), and the CANopen tools (`scan`, `sdo`: `canopen_tools`).
+
+pub mod canopen_tools;
 
 use anyhow::Context as _;
 use can_protocol::budget::{self, BusBudget, LoadVerdict, ProfileFrames, TrafficPlan};
@@ -25,6 +28,12 @@ enum Command {
     Dbc,
     /// Print frames received on a transport as candump log lines, with the decoded message.
     Dump(DumpArgs),
+    /// List the CANopen nodes that answer: NMT state (heartbeat / boot-up), device type 0x1000,
+    /// identity 0x1018, device name 0x1008. Exit status 1 when none answers.
+    Scan(canopen_tools::ScanArgs),
+    /// One SDO read or write: `sdo TRANSPORT NODE read|write INDEX[:SUB] [VALUE] [--type T]`;
+    /// abort codes by name; exit status 1 on an abort or a timeout.
+    Sdo(canopen_tools::SdoArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -85,6 +94,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Dump(a) => run_dump(a),
+        Command::Scan(a) => canopen_tools::run_scan(a),
+        Command::Sdo(a) => canopen_tools::run_sdo(a),
     }
 }
 

@@ -3,11 +3,13 @@
 //! `listener`) and the live views of a running bench.
 //!
 //! Also here, for every process that starts a bench (the CLI, the tests, the benchmarks): the
-//! bench configuration, the daemon's half of the iceoryx2 ports, the client of the API, and the
-//! orchestration of emulator + daemon + core (`orchestrate`, `launch`).
+//! bench configuration, the daemon's half of the iceoryx2 ports, the client of the API, the
+//! orchestration of emulator + daemon + core (`orchestrate`, `launch`), and the CANopen
+//! master's async shell (`canopen_link`).
 
 pub mod api;
 pub mod bridge;
+pub mod canopen_link;
 pub mod client;
 pub mod config;
 pub mod daemon_ports;

@@ -17,7 +17,7 @@ struct Cli {
 enum Command {
     /// Offline closed-loop simulation of the paper's four cases, faster than real time.
     Sim(cli::sim::Args),
-    /// CAN bus tools (bus-load budget, ...).
+    /// CAN bus tools: bus-load budget per profile, DBC, dump, CANopen scan and SDO.
     Can(cli::can::Args),
     /// Report on a run log: metrics recomputed from the MCAP alone, frame statistics, summary.
     Report(cli::report::Args),
