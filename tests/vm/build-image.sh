@@ -141,6 +141,7 @@ if [ ! -e "$image/.done" ]; then
     install -m 0755 "$VM_HARNESS_DIR/guest/init.sh" "$root/init"
     install -m 0755 "$VM_HARNESS_DIR/guest/vm-vcan.sh" "$root/usr/bin/vm-vcan"
     install -m 0755 "$VM_HARNESS_DIR/guest/vm-candump.sh" "$root/usr/bin/vm-candump"
+    install -m 0755 "$VM_HARNESS_DIR/guest/vm-host.sh" "$root/usr/bin/vm-host"
     echo 'root:x:0:0:root:/root:/bin/sh' >"$root/etc/passwd"
     echo 'root:x:0:' >"$root/etc/group"
     echo '127.0.0.1 localhost' >"$root/etc/hosts"

@@ -1,14 +1,17 @@
 #!/usr/bin/env bash
 # CI entry point of the VM stage (for .ci/run, after the apt packages in apt-packages.txt are
-# installed): the VM image, the smoke test (can-utils on vcan0, candump log checked), then the
+# installed): the VM image, the smoke test (can-utils on vcan0, candump log checked), the
 # whole bench on vcan0 (tests/vm/bench.sh: static build, plain run + foreign-flood run, host
-# checks), inside one overall time limit.
+# checks), then python-canopen as the master of the emulator's CiA 408 valve
+# (tests/vm/canopen.sh), inside one overall time limit.
 #
-# Usage: tests/vm/ci.sh [--with-selftest] [--with-probe] [--no-bench] [--static] [--bench-arg ARG]...
+# Usage: tests/vm/ci.sh [--with-selftest] [--with-probe] [--no-bench] [--no-canopen] [--static]
+#                       [--bench-arg ARG]...
 #   --with-selftest  also the harness self-test (~1.5 min)
 #   --with-probe     also the smoke test's static probe (its own cold build: ~2.5 min); the bench
 #                    covers SocketCAN + tokio and iceoryx2 in the guest, so CI leaves it out
-#   --no-bench       image and smoke only
+#   --no-bench       image and smoke only (and the CANopen interop unless --no-canopen)
+#   --no-canopen     without the python-canopen interop run (tests/vm/canopen.sh)
 #   --static         the bench's static build (bench.sh's default) instead of --dynamic, the
 #                    ordinary release build that the test stage before this one has warmed: a
 #                    cold static build alone took more than 9.5 min on the 2-core dev host
@@ -19,7 +22,7 @@
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-run_selftest=0 run_bench=1 with_probe=0 static=0
+run_selftest=0 run_bench=1 run_canopen=1 with_probe=0 static=0
 smoke_args=() bench_args=()
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -28,6 +31,7 @@ while [ $# -gt 0 ]; do
         --skip-selftest) run_selftest=0; shift ;;
         --no-probe) with_probe=0; shift ;;
         --no-bench) run_bench=0; shift ;;
+        --no-canopen) run_canopen=0; shift ;;
         --static) static=1; shift ;;
         --bench-arg) bench_args+=("${2:?--bench-arg needs a value}"); shift 2 ;;
         *) die "unknown argument '$1' (see the header of $0)" ;;
@@ -53,4 +57,7 @@ stage "build image" "$VM_HARNESS_DIR/build-image.sh" >/dev/null
 [ "$run_selftest" -eq 0 ] || stage selftest "$VM_HARNESS_DIR/selftest.sh"
 stage smoke "$VM_HARNESS_DIR/smoke.sh" ${smoke_args[@]+"${smoke_args[@]}"}
 [ "$run_bench" -eq 0 ] || stage bench "$VM_HARNESS_DIR/bench.sh" ${bench_args[@]+"${bench_args[@]}"}
+# canopen.sh builds the release plant emulator (a no-op after bench.sh --dynamic); python canopen
+# comes from pip
+[ "$run_canopen" -eq 0 ] || stage canopen "$VM_HARNESS_DIR/canopen.sh"
 log "ci: VM stage passed in $(elapsed "$t0" "$(now_s)") s"

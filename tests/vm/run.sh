@@ -18,12 +18,15 @@
 #   --kernel-args "..."  extra kernel command line (default: tsc=reliable, see lib.sh)
 #   --nice N        host scheduling niceness of qemu (default 0; e.g. -10 for a real-time guest
 #                   on a busy host; a value the host refuses is reported and 0 is used)
+#   --host-root     share the host's / read-only (9p): the guest mounts it on /host and
+#                   `vm-host run CMD` runs a host program (python with its pip packages) chrooted
+#                   into it, on the guest's kernel and vcan0
 # Exit status: the guest script's status (0 = success); 124 = timeout; 125 = VM did not boot or
 # its setup failed; 4 = harness error. Every failure prints a line starting with "[vm] ERROR".
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-script="" bin_dir="" out_dir="" nice_n=0 run_timeout=300 boot_timeout=60 boot_retries=1 smp=2 mem=2048
+script="" bin_dir="" out_dir="" nice_n=0 run_timeout=300 boot_timeout=60 boot_retries=1 smp=2 mem=2048 host_root=0
 envs=()
 kernel_args="$VM_DEFAULT_KERNEL_ARGS"
 while [ $# -gt 0 ]; do
@@ -39,7 +42,8 @@ while [ $# -gt 0 ]; do
         --env) envs+=("${2:?}"); shift 2 ;;
         --kernel-args) kernel_args="${2?}"; shift 2 ;;
         --nice) nice_n="${2:?}"; shift 2 ;;
-        -h | --help) sed -n '2,24p' "$0"; exit 0 ;;
+        --host-root) host_root=1; shift ;;
+        -h | --help) sed -n '2,28p' "$0"; exit 0 ;;
         *) die "unknown argument '$1' (see --help)" ;;
     esac
 done
@@ -94,6 +98,12 @@ echo "export VM_SCRIPT_TIMEOUT_S=$guest_limit" >>"$stage/guest/env"
 for e in ${envs[@]+"${envs[@]}"}; do
     printf 'export %s=%q\n' "${e%%=*}" "${e#*=}" >>"$stage/guest/env"
 done
+host_root_args=()
+if [ "$host_root" -eq 1 ]; then
+    : >"$stage/guest/host-root"
+    host_root_args=(-fsdev "local,id=hostroot,path=/,security_model=none,readonly=on"
+        -device "virtio-9p-pci,fsdev=hostroot,mount_tag=hostroot")
+fi
 # -L: a directory of symlinks into target/ must carry the binaries, not dangling links.
 [ -z "$bin_dir" ] || cp -rL --preserve=mode "$bin_dir"/. "$stage/opt/spoolbench/bin/"
 make_initrd "$image/base.cpio.zst" "$stage" "$run_dir/initrd.cpio"
@@ -119,6 +129,7 @@ boot_vm() {
         -append "console=ttyS0 panic=-1 rdinit=/init $kernel_args" \
         -fsdev "local,id=out,path=$out_dir,security_model=none" \
         -device "virtio-9p-pci,fsdev=out,mount_tag=out" \
+        ${host_root_args[@]+"${host_root_args[@]}"} \
         </dev/null >"$run_dir/qemu.stdout" 2>&1 &
     qemu_pid=$!
     # Follow the console live.

@@ -47,6 +47,8 @@ vm-vcan vcan0 || fail "create vcan0"
 
 # The host shares its output directory as 9p tag "out".
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 out /out || fail "mount 9p out"
+# run.sh --host-root: the host's userland, read-only, for `vm-host run` (python and its packages).
+[ ! -e /guest/host-root ] || vm-host mount || fail "mount the host root (9p hostroot)"
 
 # shellcheck source=/dev/null
 [ -r /guest/env ] && . /guest/env
@@ -75,6 +77,7 @@ cp "$log" /out/guest.log
 cd /
 echo "$rc" > /out/guest.rc
 sync
+[ ! -e /guest/host-root ] || umount /host/tmp/out 2>/dev/null
 umount /out 2>/dev/null
 echo "@@SPOOLBENCH-VM exit=$rc uptime=$(cut -d' ' -f1 /proc/uptime)@@"
 poweroff -f
