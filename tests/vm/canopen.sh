@@ -38,9 +38,12 @@ cargo_dir="${CARGO_TARGET_DIR:-$REPO_ROOT/target}"
 rel="$cargo_dir/release"
 if [ "$build" -eq 1 ]; then
     need_cmd cargo
-    log "building the plant emulator (release, target dir $cargo_dir)"
+    log "building the release binaries as bench.sh --dynamic does (target dir $cargo_dir)"
+    # the same packages as bench.sh --dynamic: one feature resolution, so after it this is a
+    # no-op (the plant emulator alone would resolve its dependencies' features differently and
+    # rebuild them)
     (cd "$REPO_ROOT" && CARGO_TARGET_DIR="$cargo_dir" timeout --foreground 1500 cargo build --release --locked -q \
-        -p plant-emulator --bins) || die "building the plant emulator failed"
+        -p daemon -p rt-core -p plant-emulator -p cli --bins) || die "building the release binaries failed"
 fi
 emu="$rel/spoolbench-plant-emulator"
 [ -x "$emu" ] || die "$emu missing (run without --no-build)"
