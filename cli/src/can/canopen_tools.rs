@@ -177,7 +177,11 @@ pub fn parse_value(text: &str, t: DataType) -> anyhow::Result<Value> {
             Some(h) => i128::from_str_radix(h, 16).ok()?,
             None => s.parse::<i128>().ok()?,
         };
-        Some(if neg { -v } else { v })
+        if neg {
+            v.checked_neg()
+        } else {
+            Some(v)
+        }
     };
     Ok(match t {
         DataType::Boolean => match text {
@@ -190,7 +194,11 @@ pub fn parse_value(text: &str, t: DataType) -> anyhow::Result<Value> {
         DataType::VisibleString => Value::Text(text.to_owned()),
         DataType::OctetString | DataType::Domain | DataType::UnicodeString => {
             let hex: String = text.chars().filter(|c| !c.is_whitespace()).collect();
-            if hex.len() % 2 != 0 {
+            // checked before slicing by byte: a multi-byte character would split
+            if !hex.chars().all(|c| c.is_ascii_hexdigit()) {
+                return Err(bad("not hex bytes"));
+            }
+            if !hex.len().is_multiple_of(2) {
                 return Err(bad("an odd number of hex digits"));
             }
             let bytes: Result<Vec<u8>, _> = (0..hex.len())
@@ -578,6 +586,14 @@ mod tests {
             parse_value("de ad", parse_type("bytes").unwrap()).unwrap(),
             Value::Bytes(vec![0xDE, 0xAD])
         );
+        // non-hex and multi-byte characters are named errors, not a panic on a split character
+        let bytes = parse_type("bytes").unwrap();
+        for text in ["a\u{e9}b", "zz", "\u{e9}\u{e9}"] {
+            let e = parse_value(text, bytes).unwrap_err().to_string();
+            assert!(e.contains("not hex bytes"), "{text:?}: {e}");
+        }
+        let huge = format!("--{}", i128::MIN.unsigned_abs());
+        assert!(parse_value(&huge, parse_type("i64").unwrap()).is_err());
         assert!(parse_type("u12").unwrap_err().to_string().contains("u16"));
         assert_eq!(profile_name(0x000F_0191), "CiA 401 I/O module");
     }
