@@ -20,7 +20,7 @@ pub struct Cli {
 pub enum Command {
     /// Offline closed-loop simulation of the paper's four cases, faster than real time.
     Sim(crate::sim::Args),
-    /// CAN bus tools (bus-load budget, ...).
+    /// CAN bus tools: bus-load budget per profile, DBC, dump, CANopen scan and SDO.
     Can(crate::can::Args),
     /// Report on a run log: metrics recomputed from the MCAP alone, frame statistics, summary.
     Report(crate::report::Args),
