@@ -20,6 +20,7 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
+use crate::blend::rounded_ramp;
 use crate::sample::RefSample;
 
 /// Case 1 (Section 4): x1d = A (1 - exp(-a t^3)) atan(b sin(w t)).
@@ -229,27 +230,6 @@ fn case1(t: f64) -> [f64; 4] {
         amp * (f2 * g0 + 2.0 * f1 * g1 + f0 * g2),
         amp * (f3 * g0 + 3.0 * f2 * g1 + 3.0 * f1 * g2 + f0 * g3),
     ]
-}
-
-/// A rounded corner of unit velocity change centred at tau = 0 over a window of width w:
-/// [position, velocity, acceleration, jerk] of the smoothed ramp max(tau, 0).
-fn rounded_ramp(tau: f64, w: f64) -> [f64; 4] {
-    let x = tau / w + 0.5;
-    if x <= 0.0 {
-        return [0.0; 4];
-    }
-    if x >= 1.0 {
-        return [tau, 1.0, 0.0, 0.0];
-    }
-    let x2 = x * x;
-    let x3 = x2 * x;
-    let x4 = x3 * x;
-    // S and its antiderivative and derivatives, Horner-free for legibility.
-    let integral = 7.0 * x4 * x - 14.0 * x4 * x2 + 10.0 * x4 * x3 - 2.5 * x4 * x4;
-    let s = 35.0 * x4 - 84.0 * x4 * x + 70.0 * x4 * x2 - 20.0 * x4 * x3;
-    let ds = 140.0 * x3 - 420.0 * x4 + 420.0 * x4 * x - 140.0 * x4 * x2;
-    let dds = 420.0 * x2 - 1680.0 * x3 + 2100.0 * x4 - 840.0 * x4 * x;
-    [w * integral, s, ds / w, dds / (w * w)]
 }
 
 /// The 0-6 mm triangle of period 5 s, rising from 0 at t = 0, corners rounded over `w`.
