@@ -30,6 +30,10 @@ pub struct ValveParams {
     /// Pilot voltage limit u_max, V. Not in the paper; +-10 V is the usual proportional-valve
     /// command range.
     pub pilot_limit_v: f64,
+    /// Main-spool stroke either side of the centre, m: the range a set-point may take, and the
+    /// 100 % of the characterisation's amplitudes. Not in Table 2; the paper's cases span it
+    /// (case 3: 6 sin(1.57 t) mm; case 2: 0-6 mm): 6 mm.
+    pub stroke_m: f64,
 }
 
 impl Default for ValveParams {
@@ -51,6 +55,7 @@ impl ValveParams {
         damping_n_s_m: 350.0,
         flow_gain: 4e-8,
         pilot_limit_v: 10.0,
+        stroke_m: 6e-3,
     };
 
     /// Hydraulic stiffness coefficient 4 beta_e / V_t of Eq. 2, Pa/m^3.
@@ -115,6 +120,7 @@ impl ValveParams {
             ("supply_pa", self.supply_pa),
             ("bulk_modulus_pa", self.bulk_modulus_pa),
             ("pilot_limit_v", self.pilot_limit_v),
+            ("stroke_m", self.stroke_m),
         ];
         for (field, value) in positive {
             if !(value.is_finite() && value > 0.0) {
