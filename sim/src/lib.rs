@@ -13,13 +13,18 @@
 //! A run stops early, unstable, when the controller returns a non-finite command or the spool
 //! is more than [`DIVERGED_POSITION_M`] from the reference (it has left the valve).
 
+pub mod characterise;
 pub mod paper;
+pub mod parallel;
 
 use analysis::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
 use can_protocol::scale::{quantise_position, PILOT_LSB_V};
 use can_protocol::PilotCommand;
 use controllers::{Actuator, AnyController, Controller, ControllerKind};
-use reference::{BadCornerWidth, Case, Reference, DEFAULT_CORNER_WIDTH_S};
+use reference::{
+    BadCornerWidth, Case, Limits, StimulusError, StimulusSpec, Trajectory, TrajectoryError,
+    DEFAULT_CORNER_WIDTH_S,
+};
 use serde::{Deserialize, Serialize};
 use timing::{RunTiming, TimingError};
 use valve_model::{
@@ -45,8 +50,12 @@ pub const DIVERGED_POSITION_M: f64 = 0.1;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
-    /// The paper's test case (1-4): reference trajectory.
+    /// The paper's test case (1-4): reference trajectory (unless `stimulus` is given).
     pub case: Case,
+    /// A characterisation stimulus (`[stimulus]`, `kind = "step"` ...: `reference::stimulus`)
+    /// as the reference instead of the case; checked against the nominal valve's stroke and
+    /// the rate.
+    pub stimulus: Option<StimulusSpec>,
     /// The controller ("C1", "C2", "C3" or a variant's name such as "C1-pred"), built with the
     /// nominal params. Written as the name tables and JSON rows print.
     #[serde(with = "kind_as_name")]
@@ -77,6 +86,7 @@ impl Default for SimConfig {
     fn default() -> Self {
         Self {
             case: Case::One,
+            stimulus: None,
             controller: ControllerKind::C1,
             rate_hz: 10_000.0,
             delay_periods: 0.0,
@@ -102,9 +112,38 @@ impl SimConfig {
         }
     }
 
+    /// `duration_s`, else the stimulus's length, else the case's default (a stimulus that
+    /// cannot be built counts 0 s: `validate` says why).
     pub fn duration_s(&self) -> f64 {
-        self.duration_s
-            .unwrap_or_else(|| self.case.default_duration_s())
+        self.duration_s.unwrap_or_else(|| match &self.stimulus {
+            Some(spec) => spec
+                .build(&self.stimulus_limits())
+                .map_or(0.0, |s| s.duration_s()),
+            None => self.case.default_duration_s(),
+        })
+    }
+
+    /// What a stimulus must keep within: the nominal valve's stroke (what the bench is told
+    /// the valve is) and the rate.
+    pub fn stimulus_limits(&self) -> Limits {
+        Limits {
+            stroke_m: self.nominal_params.stroke_m,
+            rate_hz: self.rate_hz,
+        }
+    }
+
+    /// The reference of the run: the stimulus, else the case with its rounded corners.
+    pub fn trajectory(&self) -> Result<Trajectory, SimError> {
+        Trajectory::new(
+            self.case,
+            self.corner_width_s,
+            self.stimulus.as_ref(),
+            &self.stimulus_limits(),
+        )
+        .map_err(|e| match e {
+            TrajectoryError::Case(e) => SimError::Reference(e),
+            TrajectoryError::Stimulus(e) => SimError::Stimulus(e),
+        })
     }
 
     /// The run's timing at `rate_hz` (the bench's one range of rates).
@@ -137,6 +176,12 @@ impl SimConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         let bad = |field, value, need| Err(SimError::Config { field, value, need });
         self.timing()?;
+        self.nominal_params
+            .validate()
+            .map_err(|e| SimError::NominalParams(e.to_string()))?;
+        if self.stimulus.is_some() {
+            self.trajectory()?;
+        }
         if !(self.delay_periods.is_finite() && (0.0..=1.0).contains(&self.delay_periods)) {
             return bad("delay_periods", self.delay_periods, "within [0, 1]");
         }
@@ -153,9 +198,6 @@ impl SimConfig {
         if !self.initial_offset_m.is_finite() {
             return bad("initial_offset_m", self.initial_offset_m, "finite");
         }
-        self.nominal_params
-            .validate()
-            .map_err(|e| SimError::NominalParams(e.to_string()))?;
         Ok(())
     }
 }
@@ -175,6 +217,8 @@ pub enum SimError {
     Plant(#[from] PlantError),
     #[error("sim config, corner_width_s: {0}")]
     Reference(#[from] BadCornerWidth),
+    #[error("sim config, {0}")]
+    Stimulus(#[from] StimulusError),
     #[error("sim config, nominal_params: {0}")]
     NominalParams(String),
     #[error("sim config: cannot build the controller: {0}")]
@@ -214,7 +258,7 @@ pub struct SimOutcome {
 pub struct Simulation<C: Controller> {
     controller: C,
     plant: ValvePlant,
-    reference: Reference,
+    reference: Trajectory,
     nominal: ValveParams,
     metrics: MetricsAccumulator,
     timing: RunTiming,
@@ -232,7 +276,7 @@ impl<C: Controller> Simulation<C> {
     /// `trace_every`: record every n-th cycle (0: no trace); the trace is preallocated.
     pub fn new(cfg: &SimConfig, mut controller: C, trace_every: u64) -> Result<Self, SimError> {
         cfg.validate()?;
-        let reference = Reference::with_corner_width(cfg.case, cfg.corner_width_s)?;
+        let reference = cfg.trajectory()?;
         let plant = ValvePlant::new(PlantConfig {
             params: cfg.true_params,
             disturbance: cfg.disturbance,
@@ -241,12 +285,15 @@ impl<C: Controller> Simulation<C> {
             initial_position_m: cfg.initial_offset_m,
         })?;
         controller.reset();
-        let cycles = cfg.cycles();
+        let timing = cfg.timing()?;
+        let duration_s = cfg
+            .duration_s
+            .unwrap_or_else(|| reference.default_duration_s());
+        let cycles = timing.cycles_unchecked(duration_s);
         let trace = match cycles.checked_div(trace_every) {
             Some(n) => Vec::with_capacity(n as usize + 1),
             None => Vec::new(),
         };
-        let timing = cfg.timing()?;
         let period_s = timing.period_s();
         Ok(Self {
             controller,
@@ -279,6 +326,11 @@ impl<C: Controller> Simulation<C> {
 
     pub fn plant(&self) -> &ValvePlant {
         &self.plant
+    }
+
+    /// The reference the run follows.
+    pub fn trajectory(&self) -> &Trajectory {
+        &self.reference
     }
 
     pub fn controller(&self) -> &C {

@@ -218,6 +218,58 @@ fn config_loads_from_toml_and_names_bad_fields() {
 }
 
 #[test]
+fn a_stimulus_from_toml_is_the_reference_and_its_length_the_runs() {
+    let cfg: SimConfig = toml::from_str(
+        "controller = \"C3\"\nrate_hz = 1000.0\n[stimulus]\nkind = \"step\"\namplitude_m = 3e-4\n",
+    )
+    .unwrap();
+    let built = cfg.trajectory().unwrap();
+    let stimulus = built.stimulus().expect("the stimulus, not the case");
+    assert_eq!(cfg.duration_s(), stimulus.duration_s());
+    assert_eq!(
+        cfg.cycles(),
+        (stimulus.duration_s() * 1000.0).round() as u64
+    );
+    let out = run(&cfg, 1).unwrap();
+    let peak = out
+        .trace
+        .iter()
+        .map(|s| s.ref_position_m)
+        .fold(0.0, f64::max);
+    assert!((peak - 3e-4).abs() < 1e-15, "{peak}");
+    assert_eq!(back_and_forth(&cfg), cfg);
+    // beyond the nominal valve's stroke, or above what the rate carries: named at validation
+    let err = toml::from_str::<SimConfig>("[stimulus]\nkind = \"step\"\namplitude_m = 7e-3\n")
+        .unwrap()
+        .validate()
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("amplitude_m") && err.contains("stroke"),
+        "{err}"
+    );
+    let err = toml::from_str::<SimConfig>(
+        "rate_hz = 1000.0\n[stimulus]\nkind = \"sine_dwells\"\namplitude_m = 1e-4\nfrequencies_hz = [1, 200]\n",
+    )
+    .unwrap()
+    .validate()
+    .unwrap_err()
+    .to_string();
+    assert!(
+        err.contains("frequencies_hz[1]") && err.contains("100 Hz"),
+        "{err}"
+    );
+    let err = toml::from_str::<SimConfig>("[stimulus]\nkind = \"step\"\namplitude = 7e-3\n")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("amplitude"), "{err}");
+}
+
+fn back_and_forth(cfg: &SimConfig) -> SimConfig {
+    toml::from_str(&toml::to_string(cfg).unwrap()).unwrap()
+}
+
+#[test]
 fn every_controller_brings_an_offset_spool_back() {
     // Case 4 holds x1d = 0 until t = 10 s: start the spool 1 mm off and let each controller
     // bring it back, at the paper's 10 kHz and at the bench's 1 kHz with a full period of delay.

@@ -65,3 +65,29 @@ fn cycles_allocate_nothing_for_any_controller() {
         assert_eq!(sim.finish().trace.len(), 100);
     }
 }
+
+#[test]
+fn cycles_allocate_nothing_with_any_stimulus() {
+    use reference::stimulus::{ChirpStimulusSpec, DwellSpec, ReversalSpec, StepSpec, TriangleSpec};
+    use reference::StimulusSpec;
+    let stimuli = [
+        StimulusSpec::Step(StepSpec::new(3e-4, 1e-3)),
+        StimulusSpec::SineDwells(DwellSpec::new(3e-4, 0.0, vec![20.0, 50.0, 100.0])),
+        StimulusSpec::Chirp(ChirpStimulusSpec::new(3e-4, 0.0, 1.0, 100.0, 1.0)),
+        StimulusSpec::Triangle(TriangleSpec::new(1e-3, 0.0)),
+        StimulusSpec::Reversals(ReversalSpec::new(0.0, vec![1e-6, 1e-5])),
+    ];
+    for stimulus in stimuli {
+        let cfg = SimConfig {
+            controller: ControllerKind::C1,
+            stimulus: Some(stimulus.clone()),
+            duration_s: Some(1.0),
+            rate_hz: 2000.0,
+            ..SimConfig::default()
+        };
+        let mut sim = Simulation::new(&cfg, cfg.build_controller().unwrap(), 1).unwrap();
+        let (allocated, ran) = allocations_in(|| sim.run_cycles(u64::MAX));
+        assert_eq!(ran, 2000);
+        assert_eq!(allocated, 0, "{} allocated in the loop", stimulus.kind());
+    }
+}

@@ -208,6 +208,81 @@ pub enum StimulusSpec {
     Csv(CsvSpec),
 }
 
+impl StepSpec {
+    /// A step of `amplitude_m` from `offset_m` and back, the other fields their defaults.
+    pub fn new(amplitude_m: f64, offset_m: f64) -> Self {
+        Self {
+            amplitude_m,
+            offset_m,
+            hold_s: default_step_hold_s(),
+            rest_s: default_step_rest_s(),
+            transition_s: default_transition_s(),
+        }
+    }
+}
+
+impl DwellSpec {
+    /// Dwells of `amplitude_m` around `offset_m` at `frequencies_hz`, the rest defaults.
+    pub fn new(amplitude_m: f64, offset_m: f64, frequencies_hz: Vec<f64>) -> Self {
+        Self {
+            amplitude_m,
+            offset_m,
+            frequencies_hz,
+            settle_s: default_settle_s(),
+            fit_s: default_fit_s(),
+            min_fit_cycles: default_min_fit_cycles(),
+            fade_s: default_fade_s(),
+        }
+    }
+}
+
+impl ChirpStimulusSpec {
+    /// A chirp of `amplitude_m` around `offset_m` over the band in `duration_s`, the rests and
+    /// fades their defaults.
+    pub fn new(
+        amplitude_m: f64,
+        offset_m: f64,
+        f_start_hz: f64,
+        f_end_hz: f64,
+        duration_s: f64,
+    ) -> Self {
+        Self {
+            amplitude_m,
+            offset_m,
+            f_start_hz,
+            f_end_hz,
+            duration_s,
+            rest_s: default_chirp_rest_s(),
+            fade_s: default_chirp_fade_s(),
+        }
+    }
+}
+
+impl TriangleSpec {
+    /// A slow triangle of `amplitude_m` around `offset_m`, the rest defaults.
+    pub fn new(amplitude_m: f64, offset_m: f64) -> Self {
+        Self {
+            amplitude_m,
+            offset_m,
+            period_s: default_triangle_period_s(),
+            cycles: default_triangle_cycles(),
+            corner_s: default_corner_s(),
+        }
+    }
+}
+
+impl ReversalSpec {
+    /// Reversals of `amplitudes_m` around `offset_m`, the rest defaults.
+    pub fn new(offset_m: f64, amplitudes_m: Vec<f64>) -> Self {
+        Self {
+            offset_m,
+            amplitudes_m,
+            hold_s: default_reversal_hold_s(),
+            transition_s: default_transition_s(),
+        }
+    }
+}
+
 /// What a stimulus must keep within: the valve's stroke (the set-point's range either side of
 /// the centre) and the loop's rate.
 #[derive(Debug, Clone, Copy, PartialEq)]

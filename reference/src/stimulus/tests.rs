@@ -10,25 +10,11 @@ fn limits(rate_hz: f64) -> Limits {
 }
 
 fn step(amplitude_m: f64, offset_m: f64) -> StimulusSpec {
-    StimulusSpec::Step(StepSpec {
-        amplitude_m,
-        offset_m,
-        hold_s: default_step_hold_s(),
-        rest_s: default_step_rest_s(),
-        transition_s: default_transition_s(),
-    })
+    StimulusSpec::Step(StepSpec::new(amplitude_m, offset_m))
 }
 
 fn dwells(amplitude_m: f64, frequencies_hz: Vec<f64>) -> StimulusSpec {
-    StimulusSpec::SineDwells(DwellSpec {
-        amplitude_m,
-        offset_m: 1e-3,
-        frequencies_hz,
-        settle_s: default_settle_s(),
-        fit_s: default_fit_s(),
-        min_fit_cycles: default_min_fit_cycles(),
-        fade_s: default_fade_s(),
-    })
+    StimulusSpec::SineDwells(DwellSpec::new(amplitude_m, 1e-3, frequencies_hz))
 }
 
 fn every_kind() -> Vec<StimulusSpec> {
