@@ -133,6 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             delay_periods: args.delay,
             duration_s: Some(args.duration),
             name: Some(format!("demo-case3-{}-{}hz", kind.name(), args.rate)),
+            stimulus: None,
         };
         println!("  running {} ...", kind.name());
         results.push(bench.api.run(&sc, Duration::from_secs(60)));

@@ -182,6 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         delay_periods: args.delay,
         duration_s: args.duration,
         name: args.name.clone(),
+        stimulus: None,
     };
     // fail early, before any process starts, on a bad scenario
     scenario.validate(now_s)?;

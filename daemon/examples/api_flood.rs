@@ -78,6 +78,7 @@ fn main() -> anyhow::Result<()> {
             delay_periods: a.delay_periods,
             duration_s: Some(a.duration_s),
             name: Some(format!("{id}-{i}")),
+            stimulus: None,
         };
         let name = bench.api.start(&sc).context("starting a run")?;
         let deadline = Instant::now() + Duration::from_secs(30);

@@ -350,6 +350,7 @@ fn run_bench(a: &RunArgs, tag: &str, per_cycle: bool) -> anyhow::Result<Outcome>
         delay_periods: a.delay_periods,
         duration_s: Some(a.duration_s),
         name: Some(id.clone()),
+        stimulus: None,
     };
     let name = bench.api.start(&sc).context("starting the run")?;
     let cycles = (a.duration_s * a.rate_hz).round() as u64;

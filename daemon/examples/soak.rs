@@ -88,6 +88,7 @@ fn main() -> anyhow::Result<()> {
         delay_periods: args.delay_periods,
         duration_s: Some(args.duration_s),
         name: Some(format!("soak-{}", std::process::id())),
+        stimulus: None,
     };
     let t0 = Instant::now();
     let name = bench.api.start(&sc).context("starting the soak run")?;

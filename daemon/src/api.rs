@@ -228,6 +228,7 @@ mod tests {
                 delay_periods: 1.0,
                 duration_s: Some(1.0),
                 name: Some("../../etc/x".into()),
+                stimulus: None,
             };
             let e = c.start(&sc).unwrap_err().to_string();
             assert!(e.contains("400") && e.contains("name"), "{e}");

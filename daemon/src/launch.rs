@@ -133,6 +133,7 @@ pub fn core_args(cfg: &BenchConfig, sc: &ValidScenario, run_id: u64) -> CoreArgs
         rate_hz: sc.rate_hz,
         controller: sc.controller,
         case: sc.case,
+        stimulus: sc.stimulus.clone(),
         duration_s: Some(sc.duration_s),
         delay_periods: sc.delay_periods,
         pilot_limit_v: PilotCommand::PILOT_MAX_V,
@@ -177,6 +178,7 @@ mod tests {
             delay_periods: 0.5,
             duration_s: 1.5,
             name: "x".into(),
+            stimulus: None,
         };
         let args = core_args(&cfg, &sc, 7);
         let argv = std::iter::once("spoolbench-core".to_string()).chain(args.to_args());

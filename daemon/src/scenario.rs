@@ -6,7 +6,7 @@ use std::str::FromStr;
 
 use analysis::RunSummary;
 use controllers::ControllerKind;
-use reference::Case;
+use reference::{Case, StimulusSpec};
 use serde::{Deserialize, Serialize};
 
 /// Highest control rate the bench accepts, Hz (issue 4: 1-10 kHz).
@@ -33,6 +33,11 @@ pub struct Scenario {
     /// Run name = MCAP file stem (default: derived from the scenario and the time).
     #[serde(default)]
     pub name: Option<String>,
+    /// A characterisation stimulus as the reference instead of the case (`reference::stimulus`;
+    /// the default run length is then the stimulus's). The case still labels the run's
+    /// summary row and log metadata.
+    #[serde(default)]
+    pub stimulus: Option<StimulusSpec>,
 }
 
 /// Why a scenario or name was refused.
@@ -52,6 +57,8 @@ pub struct ValidScenario {
     pub delay_periods: f64,
     pub duration_s: f64,
     pub name: String,
+    /// Checked against the nominal valve's stroke and the rate.
+    pub stimulus: Option<StimulusSpec>,
 }
 
 impl ValidScenario {
@@ -103,7 +110,19 @@ impl Scenario {
                 format!("{} is not within [0, 1]", self.delay_periods),
             ));
         }
-        let duration_s = self.duration_s.unwrap_or_else(|| case.default_duration_s());
+        let stimulus_s = match &self.stimulus {
+            None => None,
+            Some(spec) => {
+                let built = spec
+                    .build(&ipc_contract::stimulus_limits(self.rate_hz))
+                    .map_err(|e| bad("stimulus", e.to_string()))?;
+                Some(built.duration_s())
+            }
+        };
+        let duration_s = self
+            .duration_s
+            .or(stimulus_s)
+            .unwrap_or_else(|| case.default_duration_s());
         if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_DURATION_S) {
             return Err(bad(
                 "duration_s",
@@ -128,6 +147,7 @@ impl Scenario {
             delay_periods: self.delay_periods,
             duration_s,
             name,
+            stimulus: self.stimulus.clone(),
         })
     }
 }
@@ -203,6 +223,7 @@ mod tests {
             delay_periods: 1.0,
             duration_s: Some(5.0),
             name: None,
+            stimulus: None,
         }
     }
 
@@ -247,5 +268,28 @@ mod tests {
         let bad_json =
             r#"{"case":3,"controller":"C1","rate_hz":1000,"delay_periods":1,"path":"/"}"#;
         assert!(serde_json::from_str::<Scenario>(bad_json).is_err());
+    }
+
+    #[test]
+    fn a_stimulus_is_checked_and_gives_the_default_length() {
+        let json = r#"{"case":3,"controller":"C3","rate_hz":1000,"delay_periods":1,
+            "stimulus":{"kind":"step","amplitude_m":3e-4}}"#;
+        let s: Scenario = serde_json::from_str(json).unwrap();
+        let v = s.validate(0).unwrap();
+        let built = v
+            .stimulus
+            .as_ref()
+            .unwrap()
+            .build(&ipc_contract::stimulus_limits(1000.0))
+            .unwrap();
+        assert_eq!(v.duration_s, built.duration_s());
+        let json = r#"{"case":3,"controller":"C3","rate_hz":1000,"delay_periods":1,
+            "stimulus":{"kind":"sine_dwells","amplitude_m":3e-4,"frequencies_hz":[5,500]}}"#;
+        let e = serde_json::from_str::<Scenario>(json)
+            .unwrap()
+            .validate(0)
+            .unwrap_err();
+        assert_eq!(e.field, "stimulus");
+        assert!(e.problem.contains("frequencies_hz[1]"), "{e}");
     }
 }

@@ -334,6 +334,7 @@ fn only_the_token_holder_changes_state() {
         delay_periods: 1.0,
         duration_s: Some(1.0),
         name: Some("owner".into()),
+        stimulus: None,
     };
     assert_eq!(c.start(&sc).unwrap(), "owner");
     c.stop().unwrap();

@@ -242,6 +242,7 @@ impl LiveBench {
             delay_periods: DELAY_PERIODS,
             duration_s: Some(RUN_S),
             name: Some(id),
+            stimulus: None,
         };
         Self {
             bench,

@@ -2,7 +2,7 @@
 //! per run cannot get a flag wrong), the controller it builds from it, and its JSON exit summary.
 
 use controllers::{Actuator, AnyController, ControllerKind};
-use reference::Case;
+use reference::{Case, Limits, StimulusSpec, Trajectory};
 use rt_setup::RtReport;
 use timing::RunTiming;
 use valve_model::ValveParams;
@@ -29,7 +29,12 @@ pub struct CoreArgs {
     /// Reference case 1-4.
     #[arg(long, default_value = "3")]
     pub case: Case,
-    /// Run length in seconds (default: the case's default duration).
+    /// A characterisation stimulus as the reference instead of the case: a `StimulusSpec` in
+    /// JSON, e.g. `{"kind":"step","amplitude_m":3e-4}` (a CSV trajectory's file is read by the
+    /// core: it runs on the daemon's host).
+    #[arg(long, value_parser = parse_stimulus)]
+    pub stimulus: Option<StimulusSpec>,
+    /// Run length in seconds (default: the case's default duration, or the stimulus's).
     #[arg(long = "duration")]
     pub duration_s: Option<f64>,
     /// Actuation delay in periods (0..=1) the controller is discretised for.
@@ -106,6 +111,14 @@ impl CoreArgs {
         if let Some(d) = self.duration_s {
             a.extend(["--duration".into(), d.to_string()]);
         }
+        if let Some(s) = &self.stimulus {
+            // a spec of plain fields always serialises (a non-finite number becomes null, which
+            // the core then refuses by name)
+            a.extend([
+                "--stimulus".into(),
+                serde_json::to_string(s).unwrap_or_default(),
+            ]);
+        }
         if let Some(c) = self.cpu {
             a.extend(["--cpu".into(), c.to_string()]);
         }
@@ -125,10 +138,23 @@ impl CoreArgs {
         RunTiming::for_field("--rate", self.rate_hz).map_err(|e| e.to_string())
     }
 
-    /// The run length: `--duration`, or the case's default.
+    /// The run length: `--duration`, or the case's (the stimulus's) default; 0 for a stimulus
+    /// that cannot be built (`trajectory` says why).
     pub fn duration_s(&self) -> f64 {
         self.duration_s
-            .unwrap_or_else(|| self.case.default_duration_s())
+            .unwrap_or_else(|| self.trajectory().map_or(0.0, |t| t.default_duration_s()))
+    }
+
+    /// The reference the core follows: `--stimulus` if given (checked against the nominal
+    /// valve's stroke and `--rate`), else `--case`; the error names the flag.
+    pub fn trajectory(&self) -> Result<Trajectory, String> {
+        Trajectory::new(
+            self.case,
+            reference::DEFAULT_CORNER_WIDTH_S,
+            self.stimulus.as_ref(),
+            &stimulus_limits(self.rate_hz),
+        )
+        .map_err(|e| format!("--stimulus: {e}"))
     }
 
     /// What the controller is built with, in one place: the core builds it from this and the
@@ -145,6 +171,19 @@ impl CoreArgs {
             delay_periods: self.delay_periods,
         })
     }
+}
+
+/// What a stimulus of the core must keep within at `rate_hz`: the stroke of the valve its
+/// controllers are designed for (Table 2's) and the rate.
+pub fn stimulus_limits(rate_hz: f64) -> Limits {
+    Limits {
+        stroke_m: ValveParams::TABLE_2.stroke_m,
+        rate_hz,
+    }
+}
+
+fn parse_stimulus(text: &str) -> Result<StimulusSpec, String> {
+    serde_json::from_str(text).map_err(|e| format!("not a stimulus spec (JSON): {e}"))
 }
 
 /// A controller as the core builds it: the nominal plant it is designed for, the command path
@@ -233,9 +272,39 @@ mod tests {
         a.pilot_lsb_v = 2.5e-4;
         let argv = std::iter::once("spoolbench-core".to_string()).chain(a.to_args());
         assert_eq!(CoreArgs::parse_from(argv), a);
+        a.stimulus = Some(StimulusSpec::Step(reference::stimulus::StepSpec::new(
+            3e-4, -1e-3,
+        )));
+        let argv = std::iter::once("spoolbench-core".to_string()).chain(a.to_args());
+        assert_eq!(CoreArgs::parse_from(argv), a);
         let d = CoreArgs::new("b2");
         let argv = std::iter::once("spoolbench-core".to_string()).chain(d.to_args());
         assert_eq!(CoreArgs::parse_from(argv), d);
+    }
+
+    #[test]
+    fn a_stimulus_is_the_reference_and_its_length_the_default_run() {
+        let mut a = CoreArgs::new("b");
+        a.rate_hz = 1000.0;
+        assert_eq!(a.duration_s(), Case::Three.default_duration_s());
+        a.stimulus = Some(StimulusSpec::Step(reference::stimulus::StepSpec::new(
+            3e-4, 0.0,
+        )));
+        let t = a.trajectory().unwrap();
+        let s = t.stimulus().expect("the stimulus");
+        assert_eq!(a.duration_s(), s.duration_s());
+        a.duration_s = Some(1.0);
+        assert_eq!(a.duration_s(), 1.0);
+        // beyond the stroke: refused by name
+        a.stimulus = Some(StimulusSpec::Step(reference::stimulus::StepSpec::new(
+            7e-3, 0.0,
+        )));
+        let e = a.trajectory().unwrap_err();
+        assert!(e.contains("--stimulus") && e.contains("stroke"), "{e}");
+        let e =
+            CoreArgs::try_parse_from(["x", "--bench", "b", "--stimulus", "{\"kind\":\"ramp\"}"])
+                .unwrap_err();
+        assert!(e.to_string().contains("ramp"), "{e}");
     }
 
     #[test]

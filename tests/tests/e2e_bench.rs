@@ -57,6 +57,7 @@ fn scenario(name: &str, duration_s: f64) -> Scenario {
         delay_periods: DELAY_PERIODS,
         duration_s: Some(duration_s),
         name: Some(name.into()),
+        stimulus: None,
     }
 }
 

@@ -9,7 +9,6 @@ use std::time::Duration;
 
 use clap::Parser;
 use ipc_contract::{CoreArgs, CoreSummary, LatencySummary};
-use reference::Reference;
 use rt_core::ports::CorePorts;
 use rt_core::rt::{self, LoopConfig};
 use rt_setup::RtConfig;
@@ -44,9 +43,14 @@ fn install_signal_handlers() -> Result<(), String> {
 fn run(args: CoreArgs) -> Result<(), String> {
     let (kind, case) = (args.controller, args.case);
     let run = args.run_timing()?;
+    // the case, or a stimulus (a CSV trajectory is read here, before the loop)
+    let trajectory = args.trajectory()?;
+    let duration_s = args
+        .duration_s
+        .unwrap_or_else(|| trajectory.default_duration_s());
     // the cycle count as the offline simulation computes it, so the two runs line up
     let total_cycles = run
-        .cycles(args.duration_s())
+        .cycles(duration_s)
         .map_err(|e| format!("--duration: {e}"))?;
     let mut controller = args.controller_design()?.build()?;
     let cfg = LoopConfig {
@@ -71,8 +75,7 @@ fn run(args: CoreArgs) -> Result<(), String> {
     rt_report.warn_if_degraded("spoolbench-core");
 
     // t_k = k * T exactly as the offline simulation computes it (bit-for-bit comparisons)
-    let reference = Reference::new(case);
-    let mut sample = |k: u64| reference.sample(run.t_s(k));
+    let mut sample = |k: u64| trajectory.sample(run.t_s(k));
     let report = rt::run(
         &ports,
         &mut controller,
