@@ -1,11 +1,13 @@
 //! The `spoolbench` command line and what only it does: one module per subcommand (`sim`, `can`,
-//! `report`, `test`, `run`, `demo`, `ctl`), the test plans, the plots and the HTML report.
+//! `report`, `test`, `run`, `demo`, `ctl`, `characterise`), the test plans, the plots and the HTML
+//! report.
 //!
 //! It drives the bench through the daemon's API and orchestration (`daemon::bench`), the offline
 //! simulation through `sim`, and reads run logs with `mcap-log`; each subcommand module has its
 //! own `Args` and `run`.
 
 pub mod can;
+pub mod characterise;
 pub mod ctl;
 pub mod demo;
 pub mod figures;

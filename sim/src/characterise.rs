@@ -340,7 +340,8 @@ fn why(unmeasured: &Unmeasured, key: &str) -> String {
 }
 
 impl Figures {
-    fn unmeasured(&self) -> &Unmeasured {
+    /// Why each missing figure is missing.
+    pub fn unmeasured(&self) -> &Unmeasured {
         match self {
             Figures::Step(r) => &r.unmeasured,
             Figures::Frequency(r) => &r.unmeasured,

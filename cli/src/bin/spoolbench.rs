@@ -29,6 +29,8 @@ enum Command {
     Demo(cli::demo::Args),
     /// Talk to a running daemon: status, stop, rearm (re-enable after a latched safe state).
     Ctl(cli::ctl::Args),
+    /// Data-sheet tests of a controller: step and frequency response, hysteresis, threshold.
+    Characterise(cli::characterise::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -41,6 +43,7 @@ fn main() -> std::process::ExitCode {
         Command::Run(args) => cli::run::run(args),
         Command::Demo(args) => cli::demo::run(args),
         Command::Ctl(args) => cli::ctl::run(args),
+        Command::Characterise(args) => cli::characterise::run(args),
     };
     match result {
         Ok(code) => code,

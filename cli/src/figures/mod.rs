@@ -2,6 +2,7 @@
 //! in the style of the paper's Figures 3-10 and histograms, for the HTML report and the SVG
 //! files of `spoolbench sim --plots`; every series min/max-decimated so that peaks survive.
 
+pub mod characterise;
 pub mod decimate;
 
 use std::ops::Range;

@@ -2,6 +2,7 @@
 //! no script, no external URL) with the configuration, software, figures, statistics and
 //! every verdict with its numbers, and the SHA-256 of the MCAP it was made from.
 
+pub mod characterise;
 mod checks;
 mod run_figures;
 

@@ -26,6 +26,16 @@
 //! faults = { silence = { from_cycle = 1000, cycles = 400 } } # the emulator's `[faults]` schema,
 //! # or `faults = "silence.toml"`: a fault-plan file, relative to the plan's directory
 //! criteria = ["safe_state_entries >= 1"]
+//!
+//!
+//! [[step]]
+//! name = "C3-bode"
+//! kind = "frequency_response"  # or "step_response", "hysteresis", "threshold" (default "case")
+//! controller = "C3"
+//! rate_hz = 1000.0
+//! delay_periods = 1.0
+//! amplitudes_pct = [5, 25]     # % of the stroke, one run each [default: the test's]
+//! criteria = ["bandwidth_3db_hz > 10", "phase_90_hz > 30"]   # held at every amplitude
 //! ```
 //!
 //! Verdicts: **error** when the step cannot be judged (bad step, the run failed, a criterion that
@@ -33,6 +43,7 @@
 //! else **inconclusive** when a criterion's metric was not measured (e.g. `overruns` offline,
 //! a NaN) or the step has no criteria; else **pass**.
 
+mod characterise;
 mod criterion;
 mod junit;
 mod runners;
@@ -44,6 +55,7 @@ use plant_emulator::faults::FaultPlan;
 use serde::Deserialize;
 
 use mcap_log::Verdict;
+use sim::characterise::{Test, FIGURES};
 
 pub use criterion::{Comparator, Criterion, CriterionError};
 pub use junit::junit_xml;
@@ -86,13 +98,55 @@ fn default_bench() -> BenchKind {
     BenchKind::Offline
 }
 
+/// What a step runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepKind {
+    /// One of the paper's cases, judged by the run metrics.
+    #[default]
+    Case,
+    StepResponse,
+    FrequencyResponse,
+    Hysteresis,
+    Threshold,
+}
+
+impl StepKind {
+    /// The data-sheet test of a characterisation step.
+    pub fn test(self) -> Option<Test> {
+        match self {
+            StepKind::Case => None,
+            StepKind::StepResponse => Some(Test::StepResponse),
+            StepKind::FrequencyResponse => Some(Test::FrequencyResponse),
+            StepKind::Hysteresis => Some(Test::Hysteresis),
+            StepKind::Threshold => Some(Test::Threshold),
+        }
+    }
+}
+
 /// One `[[step]]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Step {
     pub name: String,
-    /// The paper's case, 1-4.
-    pub case: u8,
+    /// `case` (default) or a data-sheet test (`step_response`, `frequency_response`,
+    /// `hysteresis`, `threshold`).
+    #[serde(default)]
+    pub kind: StepKind,
+    /// The paper's case, 1-4 (`kind = "case"` only).
+    #[serde(default)]
+    pub case: Option<u8>,
+    /// Characterisation steps: amplitudes, % of the stroke, one run each (the threshold: its
+    /// reversals) [default: the test's].
+    #[serde(default)]
+    pub amplitudes_pct: Vec<f64>,
+    /// Characterisation steps: the centre of the stimulus, % of the stroke.
+    #[serde(default)]
+    pub offset_pct: f64,
+    /// Frequency-response steps: the dwell frequencies, Hz [default: 1 Hz to a tenth of the
+    /// rate or 1000 Hz, 5 per decade].
+    #[serde(default)]
+    pub frequencies_hz: Vec<f64>,
     /// "C1", "C2", "C3" or a variant ("C1-pred", "C1-qs").
     pub controller: String,
     pub rate_hz: f64,
@@ -192,6 +246,39 @@ pub enum PlanError {
     Parse { path: PathBuf, message: String },
 }
 
+impl Step {
+    /// The fields a step of its kind needs, and none it cannot use.
+    fn check_kind(&self) -> Result<(), String> {
+        match (self.kind, self.case) {
+            (StepKind::Case, None) => return Err("`case` is missing (the paper's case, 1-4)".into()),
+            (StepKind::Case, Some(_)) => {
+                let extra = [
+                    ("amplitudes_pct", !self.amplitudes_pct.is_empty()),
+                    ("offset_pct", self.offset_pct != 0.0),
+                    ("frequencies_hz", !self.frequencies_hz.is_empty()),
+                ];
+                if let Some((field, _)) = extra.iter().find(|(_, set)| *set) {
+                    return Err(format!(
+                        "`{field}` is for characterisation steps (kind = \"step_response\", ...), not a case"
+                    ));
+                }
+            }
+            (_, Some(_)) => {
+                return Err(
+                    "`case` is for kind = \"case\": a characterisation step's reference is its stimulus"
+                        .into(),
+                )
+            }
+            (kind, None) => {
+                if kind != StepKind::FrequencyResponse && !self.frequencies_hz.is_empty() {
+                    return Err("`frequencies_hz` is for kind = \"frequency_response\"".into());
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Plan {
     pub fn load(path: &Path) -> Result<Self, PlanError> {
         let text = std::fs::read_to_string(path).map_err(|source| PlanError::Read {
@@ -218,6 +305,8 @@ impl Plan {
             if !seen.insert(s.name.as_str()) {
                 return Err(err(format!("two steps are named {:?}", s.name)));
             }
+            s.check_kind()
+                .map_err(|m| err(format!("step {:?}: {m}", s.name)))?;
         }
         Ok(plan)
     }
@@ -294,10 +383,20 @@ pub const METRICS: [(&str, &str); 22] = [
 /// What a runner measured: a value per known metric, `None` when not measured.
 pub type StepMetrics = BTreeMap<&'static str, Option<f64>>;
 
+/// A characterisation run's figures at one amplitude (none: the threshold's sweep): a value,
+/// or why it is missing, per figure its test has.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AmplitudeFigures {
+    pub amplitude_pct: Option<f64>,
+    pub values: BTreeMap<&'static str, Result<f64, String>>,
+}
+
 /// What a run of one step produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepRun {
     pub metrics: StepMetrics,
+    /// A characterisation step's figures, per amplitude (empty for a case).
+    pub figures: Vec<AmplitudeFigures>,
     /// The run log, when the runner wrote one.
     pub mcap: Option<PathBuf>,
     /// One line about the run (end reason, cycles).
@@ -333,7 +432,64 @@ pub struct StepReport {
 }
 
 fn is_known_metric(name: &str) -> bool {
-    METRICS.iter().any(|(m, _)| *m == name)
+    METRICS
+        .iter()
+        .chain(FIGURES.iter())
+        .any(|(m, _)| *m == name)
+}
+
+fn is_figure(name: &str) -> bool {
+    FIGURES.iter().any(|(m, _)| *m == name)
+}
+
+/// A criterion on a characterisation figure, held at every amplitude of the step: fail if it
+/// fails at one, else inconclusive ("not measured", with the analysis's reason) if a figure is
+/// missing at one, else pass.
+fn judge_figure(c: &Criterion, text: &str, run: &StepRun) -> CriterionResult {
+    let result = |verdict, evidence| CriterionResult {
+        text: text.to_owned(),
+        verdict,
+        evidence,
+    };
+    if run.figures.is_empty() {
+        return result(
+            Verdict::Inconclusive,
+            format!(
+                "not measured: `{}` is a characterisation figure, and this step is not one \
+                 that measures it",
+                c.metric
+            ),
+        );
+    }
+    let (mut values, mut failed, mut missing) = (Vec::new(), false, None);
+    for a in &run.figures {
+        let at = a
+            .amplitude_pct
+            .map_or("the reversals".to_owned(), |p| format!("{p} %"));
+        match a.values.get(c.metric.as_str()) {
+            None => {
+                missing.get_or_insert(format!(
+                    "not measured: this step's test has no `{}`",
+                    c.metric
+                ));
+            }
+            Some(Err(why)) => {
+                missing.get_or_insert(format!("not measured at {at}: {why}"));
+            }
+            Some(Ok(v)) => {
+                failed |= !c.holds(*v);
+                values.push(format!("{} at {at}", fmt_value(*v)));
+            }
+        }
+    }
+    let evidence = format!("{} = {}", c.metric, values.join(", "));
+    match (failed, missing) {
+        (true, Some(m)) => result(Verdict::Fail, format!("{evidence}; {m}")),
+        (true, None) => result(Verdict::Fail, evidence),
+        (false, Some(m)) if values.is_empty() => result(Verdict::Inconclusive, m),
+        (false, Some(m)) => result(Verdict::Inconclusive, format!("{m} ({evidence})")),
+        (false, None) => result(Verdict::Pass, evidence),
+    }
 }
 
 /// Judges `run` against the step's criteria (the verdict rules in the module docs).
@@ -352,9 +508,15 @@ pub fn judge(step: &Step, run: &StepRun) -> (Verdict, String, Vec<CriterionResul
                 evidence: format!(
                     "unknown metric `{}` (known: {})",
                     c.metric,
-                    METRICS.map(|m| m.0).join(", ")
+                    METRICS
+                        .iter()
+                        .chain(FIGURES.iter())
+                        .map(|m| m.0)
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 ),
             },
+            Ok(c) if is_figure(&c.metric) => judge_figure(&c, text, run),
             Ok(c) => match run.metrics.get(c.metric.as_str()).copied().flatten() {
                 None => CriterionResult {
                     text: text.clone(),
@@ -467,7 +629,11 @@ mod tests {
     fn step(criteria: &[&str]) -> Step {
         Step {
             name: "s".to_owned(),
-            case: 1,
+            kind: StepKind::Case,
+            case: Some(1),
+            amplitudes_pct: Vec::new(),
+            offset_pct: 0.0,
+            frequencies_hz: Vec::new(),
             controller: "C1".to_owned(),
             rate_hz: 1000.0,
             delay_periods: 0.0,
@@ -483,6 +649,7 @@ mod tests {
     fn run(pairs: &[(&'static str, Option<f64>)]) -> StepRun {
         StepRun {
             metrics: pairs.iter().copied().collect(),
+            figures: Vec::new(),
             mcap: None,
             detail: String::new(),
         }

@@ -92,7 +92,10 @@ pub struct OfflineRunner;
 impl OfflineRunner {
     /// The simulation configuration of a step (Table 2 nominal, the paper's disturbance).
     pub fn config(step: &Step) -> Result<SimConfig, String> {
-        let case = Case::try_from(step.case).map_err(|e| e.to_string())?;
+        let case = step
+            .case
+            .ok_or_else(|| format!("step {:?} has no case", step.name))
+            .and_then(|c| Case::try_from(c).map_err(|e| e.to_string()))?;
         let controller = ControllerKind::from_str(&step.controller).map_err(|e| e.to_string())?;
         let cfg = SimConfig {
             case,
@@ -110,6 +113,9 @@ impl OfflineRunner {
 
 impl StepRunner for OfflineRunner {
     fn run(&mut self, _plan: &Plan, step: &Step) -> Result<StepRun, String> {
+        if let Some(test) = step.kind.test() {
+            return super::characterise::run_offline(step, test);
+        }
         let cfg = Self::config(step)?;
         let outcome = sim::run(&cfg, 0).map_err(|e| e.to_string())?;
         let mut metrics = control_metrics(&outcome.metrics);
@@ -117,6 +123,7 @@ impl StepRunner for OfflineRunner {
         metrics.insert("cycles_missing", Some(0.0));
         Ok(StepRun {
             metrics,
+            figures: Vec::new(),
             mcap: None,
             detail: format!(
                 "offline simulation: {} of {} cycles{}",
@@ -261,6 +268,17 @@ impl BenchRunner {
 
 impl StepRunner for BenchRunner {
     fn run(&mut self, plan: &Plan, step: &Step) -> Result<StepRun, String> {
+        if let Some(test) = step.kind.test() {
+            let prefix = format!("{}-", self.run_name(step));
+            return super::characterise::run_bench(
+                plan,
+                step,
+                test,
+                self.bench_config.clone(),
+                self.log_dir.clone(),
+                &prefix,
+            );
+        }
         let name = self.free_run_name(step);
         // the fault plan is checked here, before anything starts, and handed to the run as a
         // file of its own (the emulator's `--faults` schema)
@@ -286,7 +304,7 @@ impl StepRunner for BenchRunner {
         }
         let mut cmd = Command::new(&self.exe);
         cmd.arg("run")
-            .args(["--case", &step.case.to_string()])
+            .args(["--case", &step.case.unwrap_or_default().to_string()])
             .args(["--controller", &step.controller])
             .args(["--rate", &step.rate_hz.to_string()])
             .args(["--delay", &step.delay_periods.to_string()])
@@ -337,6 +355,7 @@ impl StepRunner for BenchRunner {
         };
         Ok(StepRun {
             metrics: metrics_from_run(&file),
+            figures: Vec::new(),
             mcap: Some(mcap),
             detail,
         })
