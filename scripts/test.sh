@@ -67,13 +67,17 @@ step "paper reproduction (offline, all cases and controllers, 10 kHz)"
 cargo run --release -q -p cli --bin spoolbench -- sim --case all --controller all \
     --rate 10000 --format table
 
-step "test plans: acceptance and faults (must pass), the paper's (must run: its verdicts are information)"
+step "test plans: acceptance, faults and characterise (must pass), the paper's (must run: its verdicts are information)"
 # bench steps start the core and the emulator from beside the spoolbench binary
 cargo build --release -q -p daemon -p rt-core -p plant-emulator -p cli --bins
 cargo run --release -q -p cli --bin spoolbench -- test tests/plans/acceptance.toml \
     --junit target/junit-acceptance.xml --log-dir target/test-plans --html-dir target/test-plans
 cargo run --release -q -p cli --bin spoolbench -- test tests/plans/faults.toml \
     --junit target/junit-faults.xml --log-dir target/test-plans --html-dir target/test-plans
+# the data-sheet tests (step and frequency response, hysteresis, threshold), offline and one on
+# the bench (issue 14)
+cargo run --release -q -p cli --bin spoolbench -- test tests/plans/characterise.toml \
+    --junit target/junit-characterise.xml --log-dir target/test-plans --html-dir target/test-plans
 rc=0
 cargo run --release -q -p cli --bin spoolbench -- test tests/plans/paper.toml \
     --junit target/junit-paper.xml || rc=$?

@@ -170,7 +170,12 @@ fn exit_zero_when_all_pass_and_one_on_a_failure() {
 #[test]
 fn the_shipped_plans_are_valid() {
     let plans = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/plans");
-    for name in ["paper.toml", "acceptance.toml", "faults.toml"] {
+    for name in [
+        "paper.toml",
+        "acceptance.toml",
+        "faults.toml",
+        "characterise.toml",
+    ] {
         let path = plans.join(name);
         let plan = Plan::load(&path).unwrap_or_else(|e| panic!("{e:#}"));
         for step in &plan.steps {
@@ -182,13 +187,16 @@ fn the_shipped_plans_are_valid() {
             for text in &step.criteria {
                 let c = Criterion::parse(text).unwrap_or_else(|e| panic!("{name}: {e}"));
                 assert!(
-                    METRICS.iter().any(|(m, _)| *m == c.metric),
+                    METRICS
+                        .iter()
+                        .chain(sim::characterise::FIGURES.iter())
+                        .any(|(m, _)| *m == c.metric),
                     "{name} {}: unknown metric {}",
                     step.name,
                     c.metric
                 );
             }
-            if plan.bench_of(step) == BenchKind::Offline {
+            if plan.bench_of(step) == BenchKind::Offline && step.kind.test().is_none() {
                 OfflineRunner::config(step).unwrap_or_else(|e| panic!("{name} {}: {e}", step.name));
             }
             // a bench step's fault plan passes the emulator's own validation
@@ -213,7 +221,7 @@ fn the_shipped_plans_are_valid() {
         let step = paper
             .steps
             .iter()
-            .find(|s| s.case == p.case.number() && s.controller == p.controller)
+            .find(|s| s.case == Some(p.case.number()) && s.controller == p.controller)
             .unwrap_or_else(|| panic!("no step for case {} {}", p.case.number(), p.controller));
         if let Some(e) = p.max_err_pct {
             assert!(
