@@ -32,6 +32,8 @@ pub enum Command {
     Demo(crate::demo::Args),
     /// Talk to a running daemon: status, stop, rearm (re-enable after a latched safe state).
     Ctl(crate::ctl::Args),
+    /// Data-sheet tests of a controller: step and frequency response, hysteresis, threshold.
+    Characterise(crate::characterise::Args),
 }
 
 /// Restores the default action of SIGPIPE (the Rust runtime ignores it): a write to a closed
@@ -58,6 +60,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Run(args) => crate::run::run(args),
         Command::Demo(args) => crate::demo::run(args),
         Command::Ctl(args) => crate::ctl::run(args),
+        Command::Characterise(args) => crate::characterise::run(args),
     };
     match result {
         Ok(code) => code,

@@ -203,6 +203,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         delay_periods: args.delay,
         duration_s: args.duration,
         name: args.name.clone(),
+        stimulus: None,
     };
     if scenario.name.is_none() {
         scenario.name = Some(default_run_name(&scenario, now_s, pid));
