@@ -5,4 +5,6 @@ pub mod clock;
 pub mod run_timing;
 
 pub use clock::monotonic_ns;
-pub use run_timing::{RunTiming, TimingError, MAX_RATE_HZ, MIN_RATE_HZ};
+pub use run_timing::{
+    RunTiming, TimingError, MAX_RATE_HZ, MAX_RATE_MHZ, MILLIHERTZ_PER_HZ, MIN_RATE_HZ, MIN_RATE_MHZ,
+};
