@@ -64,6 +64,10 @@ impl TrafficPlan {
     }
 
     fn frames_per_s(&self, m: &MessageSpec) -> f64 {
+        if !spec::is_periodic(m) {
+            // once per run (the run's configuration): no share of the cyclic load
+            return 0.0;
+        }
         match m.id {
             spec::VALVE_STATUS_ID => self.heartbeat_hz.min(self.rate_hz),
             spec::VALVE_PRESSURES_ID => self.rate_hz / f64::from(self.pressures_every),
@@ -269,7 +273,7 @@ mod tests {
         let b = BusBudget::of(TrafficPlan::at_rate(1000.0)).unwrap();
         let per_cycle: u32 = spec::MESSAGES
             .iter()
-            .filter(|m| m.id != spec::VALVE_STATUS_ID)
+            .filter(|m| m.id != spec::VALVE_STATUS_ID && spec::is_periodic(m))
             .map(|m| 55 + 10 * u32::from(m.dlc))
             .sum();
         let heartbeat = 55 + 10 * u32::from(spec::VALVE_STATUS.dlc);

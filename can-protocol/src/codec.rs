@@ -1,5 +1,6 @@
 //! Typed messages of `spoolbench.dbc` and their allocation-free encoder (with per-message alive
 //! counters) and decoder (with per-message E2E checkers), plus the cycle-number unwrapping.
+//! The signal ranges are the spec's (`spec.rs`); the associated constants here name them.
 
 use crate::e2e::{self, AliveCounter, CounterError, E2eChecker};
 use crate::frame::{CanFrame, CanId, FrameKind};
@@ -127,8 +128,8 @@ pub struct ValveFeedback {
 }
 
 impl ValveFeedback {
-    /// Largest |position_raw| the DBC allows: 250000 = 25 mm.
-    pub const POSITION_RAW_MAX: i32 = 250_000;
+    /// Largest |position_raw| the DBC allows: [`spec::POSITION_RAW_MAX`].
+    pub const POSITION_RAW_MAX: i32 = spec::POSITION_RAW_MAX;
 
     /// Like [`Self::new`], but a position beyond +-25 mm is clamped to the range (a saturated
     /// sensor) instead of refused; the flag says whether it was. NaN reads as 0, clamped.
@@ -193,12 +194,12 @@ pub struct ValvePressures {
 }
 
 impl ValvePressures {
-    /// Largest supply_raw the DBC allows: 40000 = 40 MPa.
-    pub const SUPPLY_RAW_MAX: u16 = 40_000;
-    /// Largest |load_raw| the DBC allows: 32000 = 32 MPa.
-    pub const LOAD_RAW_MAX: i16 = 32_000;
-    /// Largest oil_temperature_raw the DBC allows: 190 = 150 degC.
-    pub const OIL_TEMPERATURE_RAW_MAX: u8 = 190;
+    /// Largest supply_raw the DBC allows: [`spec::SUPPLY_RAW_MAX`].
+    pub const SUPPLY_RAW_MAX: u16 = spec::SUPPLY_RAW_MAX;
+    /// Largest |load_raw| the DBC allows: [`spec::LOAD_RAW_MAX`].
+    pub const LOAD_RAW_MAX: i16 = spec::LOAD_RAW_MAX;
+    /// Largest oil_temperature_raw the DBC allows: [`spec::OIL_TEMPERATURE_RAW_MAX`].
+    pub const OIL_TEMPERATURE_RAW_MAX: u8 = spec::OIL_TEMPERATURE_RAW_MAX;
 
     /// Like [`Self::new`], but each value is clamped to its DBC range (NaN reads as the range's
     /// lower end); the flag says whether any was clamped.
@@ -294,8 +295,8 @@ pub struct PilotCommand {
 }
 
 impl PilotCommand {
-    /// Largest |pilot_raw| the DBC allows: 1000000 = 10 V.
-    pub const PILOT_RAW_MAX: i32 = 1_000_000;
+    /// Largest |pilot_raw| the DBC allows: [`spec::PILOT_RAW_MAX`].
+    pub const PILOT_RAW_MAX: i32 = spec::PILOT_RAW_MAX;
     /// Largest |pilot voltage| the DBC allows, V.
     pub const PILOT_MAX_V: f64 = Self::PILOT_RAW_MAX as f64 * scale::PILOT_LSB_V;
 
@@ -346,6 +347,76 @@ impl ValveStatus {
             self.state as i64,
             self.fault as i64,
             i64::from(self.cycle_low),
+        ])
+    }
+}
+
+/// `CycleConfig` (0x601, bench -> valve): the control rate of the run about to start, in mHz.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct CycleConfig {
+    /// Request number (the answer echoes it).
+    pub sequence: u8,
+    /// The run's control rate, mHz (`timing::RunTiming::rate_mhz`).
+    pub rate_mhz: u32,
+}
+
+impl CycleConfig {
+    fn raw(&self) -> [i64; MAX_SIGNALS] {
+        signals([i64::from(self.sequence), i64::from(self.rate_mhz)])
+    }
+}
+
+/// What the valve made of a `CycleConfig` (DBC value table of `CycleConfigAck.Result`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[repr(u8)]
+pub enum ConfigResult {
+    /// The valve integrates at the requested rate from the next Sync on.
+    #[default]
+    Accepted = 0,
+    /// The valve serves one fixed rate (the answer's `rate_mhz`), not the requested one.
+    FixedRate = 1,
+    /// The requested rate is outside what the valve supports.
+    Unsupported = 2,
+}
+
+impl ConfigResult {
+    /// Every result, by raw value.
+    pub const ALL: [ConfigResult; 3] = [
+        ConfigResult::Accepted,
+        ConfigResult::FixedRate,
+        ConfigResult::Unsupported,
+    ];
+
+    /// The DBC value description.
+    pub fn name(self) -> &'static str {
+        match self {
+            ConfigResult::Accepted => "Accepted",
+            ConfigResult::FixedRate => "FixedRate",
+            ConfigResult::Unsupported => "Unsupported",
+        }
+    }
+
+    fn from_raw(raw: i64) -> Option<Self> {
+        Self::ALL.get(usize::try_from(raw).ok()?).copied()
+    }
+}
+
+/// `CycleConfigAck` (0x581, valve -> bench): the answer to `CycleConfig`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct CycleConfigAck {
+    /// The request answered.
+    pub sequence: u8,
+    pub result: ConfigResult,
+    /// The rate the valve integrates at from now on, mHz (0: none).
+    pub rate_mhz: u32,
+}
+
+impl CycleConfigAck {
+    fn raw(&self) -> [i64; MAX_SIGNALS] {
+        signals([
+            self.result as i64,
+            i64::from(self.sequence),
+            i64::from(self.rate_mhz),
         ])
     }
 }
@@ -429,6 +500,17 @@ wire!(ValveStatus, spec::VALVE_STATUS, |raw| ValveStatus {
     state: ValveState::from_raw(raw[2]).unwrap_or_default(),
     fault: FaultCode::from_raw(raw[3]).unwrap_or_default(),
     cycle_low: raw[4] as u8,
+});
+wire!(CycleConfig, spec::CYCLE_CONFIG, |raw| CycleConfig {
+    sequence: raw[2] as u8,
+    rate_mhz: raw[3] as u32,
+});
+wire!(CycleConfigAck, spec::CYCLE_CONFIG_ACK, |raw| {
+    CycleConfigAck {
+        result: ConfigResult::from_raw(raw[2]).unwrap_or_default(),
+        sequence: raw[3] as u8,
+        rate_mhz: raw[4] as u32,
+    }
 });
 
 /// The payload word of `raw` (application signals only), range-checked in signal order.
@@ -558,6 +640,10 @@ pub enum Message {
     PilotCommand(PilotCommand),
     /// See [`ValveStatus`].
     ValveStatus(ValveStatus),
+    /// See [`CycleConfig`].
+    CycleConfig(CycleConfig),
+    /// See [`CycleConfigAck`].
+    CycleConfigAck(CycleConfigAck),
 }
 
 /// Which message, as a small index (for per-message tables).
@@ -573,18 +659,24 @@ pub enum MessageKind {
     PilotCommand = 3,
     /// `ValveStatus`.
     ValveStatus = 4,
+    /// `CycleConfig`.
+    CycleConfig = 5,
+    /// `CycleConfigAck`.
+    CycleConfigAck = 6,
 }
 
 impl MessageKind {
     /// Number of kinds.
-    pub const COUNT: usize = 5;
+    pub const COUNT: usize = 7;
     /// Every kind.
-    pub const ALL: [MessageKind; 5] = [
+    pub const ALL: [MessageKind; 7] = [
         MessageKind::Sync,
         MessageKind::ValveFeedback,
         MessageKind::ValvePressures,
         MessageKind::PilotCommand,
         MessageKind::ValveStatus,
+        MessageKind::CycleConfig,
+        MessageKind::CycleConfigAck,
     ];
 
     /// The DBC definition.
@@ -595,6 +687,8 @@ impl MessageKind {
             MessageKind::ValvePressures => &spec::VALVE_PRESSURES,
             MessageKind::PilotCommand => &spec::PILOT_COMMAND,
             MessageKind::ValveStatus => &spec::VALVE_STATUS,
+            MessageKind::CycleConfig => &spec::CYCLE_CONFIG,
+            MessageKind::CycleConfigAck => &spec::CYCLE_CONFIG_ACK,
         }
     }
 
@@ -611,6 +705,8 @@ impl MessageKind {
             spec::VALVE_PRESSURES_ID => Some(MessageKind::ValvePressures),
             spec::PILOT_COMMAND_ID => Some(MessageKind::PilotCommand),
             spec::VALVE_STATUS_ID => Some(MessageKind::ValveStatus),
+            spec::CYCLE_CONFIG_ID => Some(MessageKind::CycleConfig),
+            spec::CYCLE_CONFIG_ACK_ID => Some(MessageKind::CycleConfigAck),
             _ => None,
         }
     }
@@ -625,10 +721,13 @@ impl Message {
             Message::ValvePressures(_) => MessageKind::ValvePressures,
             Message::PilotCommand(_) => MessageKind::PilotCommand,
             Message::ValveStatus(_) => MessageKind::ValveStatus,
+            Message::CycleConfig(_) => MessageKind::CycleConfig,
+            Message::CycleConfigAck(_) => MessageKind::CycleConfigAck,
         }
     }
 
-    /// The low 8 bits of the cycle the message belongs to (all 32 bits for Sync, truncated).
+    /// The low 8 bits of the cycle the message belongs to (all 32 bits for Sync, truncated; 0
+    /// for the run's configuration, which belongs to no cycle).
     pub fn cycle_low(&self) -> u8 {
         match self {
             Message::Sync(m) => m.cycle as u8,
@@ -636,6 +735,7 @@ impl Message {
             Message::ValvePressures(m) => m.cycle_low,
             Message::PilotCommand(m) => m.cycle_low,
             Message::ValveStatus(m) => m.cycle_low,
+            Message::CycleConfig(_) | Message::CycleConfigAck(_) => 0,
         }
     }
 
@@ -648,6 +748,8 @@ impl Message {
             Message::ValvePressures(m) => encode_typed(m, alive),
             Message::PilotCommand(m) => encode_typed(m, alive),
             Message::ValveStatus(m) => encode_typed(m, alive),
+            Message::CycleConfig(m) => encode_typed(m, alive),
+            Message::CycleConfigAck(m) => encode_typed(m, alive),
         }
     }
 }
@@ -805,6 +907,8 @@ pub fn decode_unchecked(frame: &CanFrame) -> Result<(Message, u8), DecodeError> 
         MessageKind::ValvePressures => typed::<ValvePressures>(frame),
         MessageKind::PilotCommand => typed::<PilotCommand>(frame),
         MessageKind::ValveStatus => typed::<ValveStatus>(frame),
+        MessageKind::CycleConfig => typed::<CycleConfig>(frame),
+        MessageKind::CycleConfigAck => typed::<CycleConfigAck>(frame),
     }
 }
 
@@ -856,6 +960,8 @@ impl Decoder {
             MessageKind::ValvePressures => self.decode_typed::<ValvePressures>(frame),
             MessageKind::PilotCommand => self.decode_typed::<PilotCommand>(frame),
             MessageKind::ValveStatus => self.decode_typed::<ValveStatus>(frame),
+            MessageKind::CycleConfig => self.decode_typed::<CycleConfig>(frame),
+            MessageKind::CycleConfigAck => self.decode_typed::<CycleConfigAck>(frame),
         }
     }
 
@@ -905,6 +1011,13 @@ pub fn unwrap_cycle(reference: u32, low: u8) -> u32 {
     reference.wrapping_add_signed(i32::from(delta))
 }
 
+/// [`unwrap_cycle`] on the bench's 64-bit cycle numbers: the full cycle whose low 8 bits are
+/// `low`, within -128..=+127 cycles of `reference` (the last Sync's cycle).
+pub fn unwrap_cycle64(reference: u64, low: u8) -> u64 {
+    let delta = low.wrapping_sub(reference as u8) as i8;
+    reference.wrapping_add_signed(i64::from(delta))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -921,6 +1034,15 @@ mod tests {
                 state: ValveState::Fault,
                 fault: FaultCode::SyncLost,
                 cycle_low: 7,
+            }),
+            Message::CycleConfig(CycleConfig {
+                sequence: 3,
+                rate_mhz: 2_000_000,
+            }),
+            Message::CycleConfigAck(CycleConfigAck {
+                sequence: 3,
+                result: ConfigResult::FixedRate,
+                rate_mhz: 1_000_000,
             }),
         ]
     }
@@ -1149,6 +1271,8 @@ mod tests {
                     Message::ValvePressures(m) => Wire::raw(&m),
                     Message::PilotCommand(m) => Wire::raw(&m),
                     Message::ValveStatus(m) => Wire::raw(&m),
+                    Message::CycleConfig(m) => Wire::raw(&m),
+                    Message::CycleConfigAck(m) => Wire::raw(&m),
                 };
                 for (signal, value) in spec.signals.iter().zip(raw).skip(2) {
                     signal.insert(payload, value);
@@ -1172,6 +1296,17 @@ mod tests {
             for d in -128i32..=127 {
                 let c = reference.wrapping_add_signed(d);
                 assert_eq!(unwrap_cycle(reference, c as u8), c);
+            }
+        }
+        for reference in [200u64, 255, 256, 70_000, 1 << 40, (1 << 32) + 3] {
+            for d in -128i64..=127 {
+                let c = reference.wrapping_add_signed(d);
+                assert_eq!(unwrap_cycle64(reference, c as u8), c);
+                // what the bridge computed by hand from the 32-bit rule
+                let c32 = unwrap_cycle(reference as u32, c as u8);
+                let by_hand = reference
+                    .wrapping_add_signed(i64::from(c32.wrapping_sub(reference as u32) as i32));
+                assert_eq!(by_hand, c);
             }
         }
     }

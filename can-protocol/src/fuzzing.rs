@@ -90,4 +90,37 @@ mod tests {
         cannelloni_datagram(&[2, 0, 1, 0, 2, 0, 0, 0, 0x80, 1, 0xAA, 0x40, 0, 0, 1, 8]);
         cannelloni_datagram(&[]);
     }
+
+    /// The committed seeds of `fuzz/seeds/decode_frame/` run clean, and among them is a valid
+    /// frame of every message of the bus (a new message gets its seeds).
+    #[test]
+    fn committed_decode_seeds_cover_every_message() {
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fuzz/seeds/decode_frame");
+        let mut seen = [false; crate::codec::MessageKind::COUNT];
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let data = std::fs::read(entry.unwrap().path()).unwrap();
+            decode_frames(&data);
+            // split as decode_frames does
+            let mut rest = &data[..];
+            while rest.len() >= 6 {
+                let can_id = u32::from_le_bytes([rest[0], rest[1], rest[2], rest[3]]);
+                let len = usize::from(rest[4]) % (FD_MAX_LEN + 1);
+                let fd = (rest[5] & 0x80 != 0).then_some(rest[5] & 0x03);
+                let (payload, tail) = rest[6..].split_at(len.min(rest.len() - 6));
+                rest = tail;
+                if let Ok(frame) = CanFrame::from_linux(can_id, payload, payload.len() as u8, fd) {
+                    if let Ok((msg, _)) = decode_unchecked(&frame) {
+                        seen[msg.kind() as usize] = true;
+                    }
+                }
+            }
+        }
+        for kind in crate::codec::MessageKind::ALL {
+            assert!(
+                seen[kind as usize],
+                "no valid {kind:?} frame among the seeds"
+            );
+        }
+    }
 }

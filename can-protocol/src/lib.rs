@@ -1,6 +1,7 @@
 //! spoolbench's CAN contract: the frames of `spoolbench.dbc`, their E2E protection, the transports
 //! (SocketCAN, CAN over UDP), candump log files and the bus-load budget.
 
+pub mod bench_rx;
 pub mod budget;
 pub mod candump;
 pub mod codec;
@@ -11,9 +12,9 @@ pub mod scale;
 pub mod spec;
 
 pub use codec::{
-    decode_unchecked, unwrap_cycle, DecodeError, Decoder, EncodeError, Encoder, FaultCode, Message,
-    MessageKind, PilotCommand, RangeError, Sync, ValveFeedback, ValvePressures, ValveState,
-    ValveStatus,
+    decode_unchecked, unwrap_cycle, unwrap_cycle64, ConfigResult, CycleConfig, CycleConfigAck,
+    DecodeError, Decoder, EncodeError, Encoder, FaultCode, Message, MessageKind, PilotCommand,
+    RangeError, Sync, ValveFeedback, ValvePressures, ValveState, ValveStatus,
 };
 pub use frame::{CanFrame, CanId, FrameError, FrameKind};
 pub mod transport;

@@ -1,5 +1,6 @@
 //! The frame set of `spoolbench.dbc` as Rust constants (identifiers, DLCs, E2E data IDs, signal
-//! layout and ranges) and the little-endian bit packing the codec does with them.
+//! layout and ranges, owned here: the codec and the emulator read them from this file) and the
+//! little-endian bit packing the codec does with them.
 //!
 //! `tests/dbc.rs` parses the DBC with the can-dbc crate and proves these tables equal it, so
 //! the DBC stays the one definition and this file its checked transcription.
@@ -138,7 +139,8 @@ pub struct MessageSpec {
     pub data_id: u16,
     /// Sender.
     pub sender: Node,
-    /// Nominal cycle time at the default 1 kHz control rate, ms (DBC `GenMsgCycleTime`).
+    /// Nominal cycle time at the default 1 kHz control rate, ms (DBC `GenMsgCycleTime`); 0 for
+    /// a message sent on an event (once per run).
     pub cycle_time_ms: u16,
     /// The signals, CRC first, alive counter second.
     pub signals: &'static [SignalSpec],
@@ -150,6 +152,24 @@ impl MessageSpec {
         self.signals.iter().find(|s| s.name == name)
     }
 }
+
+/// Largest |raw| of `ValveFeedback.Position`: 250000 = 25 mm.
+pub const POSITION_RAW_MAX: i32 = 250_000;
+/// Largest raw `ValvePressures.SupplyPressure`: 40000 = 40 MPa.
+pub const SUPPLY_RAW_MAX: u16 = 40_000;
+/// Largest |raw| of `ValvePressures.LoadPressure`: 32000 = 32 MPa.
+pub const LOAD_RAW_MAX: i16 = 32_000;
+/// Largest raw `ValvePressures.OilTemperature`: 190 = 150 degC.
+pub const OIL_TEMPERATURE_RAW_MAX: u8 = 190;
+/// Largest |raw| of `PilotCommand.PilotVoltage`: 1000000 = 10 V.
+pub const PILOT_RAW_MAX: i32 = 1_000_000;
+/// Smallest raw `CycleConfig.Rate`: the bench's lowest rate in mHz (`timing::MIN_RATE_MHZ`).
+pub const RATE_RAW_MIN: u32 = timing::MIN_RATE_MHZ;
+/// Largest raw `Rate` of `CycleConfig` and `CycleConfigAck`: the bench's highest rate in mHz
+/// (`timing::MAX_RATE_MHZ`).
+pub const RATE_RAW_MAX: u32 = timing::MAX_RATE_MHZ;
+/// Largest raw `CycleConfigAck.Result` (the value table's last entry, `Unsupported`).
+pub const CONFIG_RESULT_RAW_MAX: i64 = 2;
 
 const CRC: SignalSpec = SignalSpec::plain("CRC", 0, 8, 255);
 const ALIVE: SignalSpec = SignalSpec::plain("AliveCounter", 8, 4, 15);
@@ -164,6 +184,10 @@ pub const VALVE_PRESSURES_ID: u16 = 0x281;
 pub const PILOT_COMMAND_ID: u16 = 0x201;
 /// Identifier of `ValveStatus` (CANopen heartbeat COB-ID of node 1; not a CANopen heartbeat).
 pub const VALVE_STATUS_ID: u16 = 0x701;
+/// Identifier of `CycleConfig` (CANopen SDO request COB-ID of node 1: the write of 0x1006).
+pub const CYCLE_CONFIG_ID: u16 = 0x601;
+/// Identifier of `CycleConfigAck` (CANopen SDO response COB-ID of node 1).
+pub const CYCLE_CONFIG_ACK_ID: u16 = 0x581;
 
 /// `Sync`: start of cycle k, full 32-bit cycle number.
 pub const SYNC: MessageSpec = MessageSpec {
@@ -200,8 +224,8 @@ pub const VALVE_FEEDBACK: MessageSpec = MessageSpec {
             signed: true,
             factor: crate::scale::POSITION_LSB_M,
             offset: 0.0,
-            raw_min: -(crate::codec::ValveFeedback::POSITION_RAW_MAX as i64),
-            raw_max: crate::codec::ValveFeedback::POSITION_RAW_MAX as i64,
+            raw_min: -(POSITION_RAW_MAX as i64),
+            raw_max: POSITION_RAW_MAX as i64,
             unit: "m",
         },
     ],
@@ -227,7 +251,7 @@ pub const VALVE_PRESSURES: MessageSpec = MessageSpec {
             factor: crate::scale::PRESSURE_LSB_PA,
             offset: 0.0,
             raw_min: 0,
-            raw_max: crate::codec::ValvePressures::SUPPLY_RAW_MAX as i64,
+            raw_max: SUPPLY_RAW_MAX as i64,
             unit: "Pa",
         },
         SignalSpec {
@@ -237,8 +261,8 @@ pub const VALVE_PRESSURES: MessageSpec = MessageSpec {
             signed: true,
             factor: crate::scale::PRESSURE_LSB_PA,
             offset: 0.0,
-            raw_min: -(crate::codec::ValvePressures::LOAD_RAW_MAX as i64),
-            raw_max: crate::codec::ValvePressures::LOAD_RAW_MAX as i64,
+            raw_min: -(LOAD_RAW_MAX as i64),
+            raw_max: LOAD_RAW_MAX as i64,
             unit: "Pa",
         },
         SignalSpec {
@@ -249,7 +273,7 @@ pub const VALVE_PRESSURES: MessageSpec = MessageSpec {
             factor: crate::scale::TEMPERATURE_LSB_C,
             offset: crate::scale::TEMPERATURE_OFFSET_C,
             raw_min: 0,
-            raw_max: crate::codec::ValvePressures::OIL_TEMPERATURE_RAW_MAX as i64,
+            raw_max: OIL_TEMPERATURE_RAW_MAX as i64,
             unit: "degC",
         },
     ],
@@ -275,8 +299,8 @@ pub const PILOT_COMMAND: MessageSpec = MessageSpec {
             signed: true,
             factor: crate::scale::PILOT_LSB_V,
             offset: 0.0,
-            raw_min: -(crate::codec::PilotCommand::PILOT_RAW_MAX as i64),
-            raw_max: crate::codec::PilotCommand::PILOT_RAW_MAX as i64,
+            raw_min: -(PILOT_RAW_MAX as i64),
+            raw_max: PILOT_RAW_MAX as i64,
             unit: "V",
         },
     ],
@@ -299,14 +323,75 @@ pub const VALVE_STATUS: MessageSpec = MessageSpec {
     ],
 };
 
+/// The run's control rate, sent by the bench before the run's first Sync (and again until it
+/// is answered); the valve integrates at this rate or refuses it (`CycleConfigAck`). The role
+/// CiA 301's 0x1006 (communication cycle period) plays, with the rate in mHz instead of the
+/// period in us, so that the valve derives the core's period bit for bit.
+pub const CYCLE_CONFIG: MessageSpec = MessageSpec {
+    name: "CycleConfig",
+    id: CYCLE_CONFIG_ID,
+    dlc: 7,
+    data_id: 0x5B06,
+    sender: Node::Bench,
+    cycle_time_ms: 0,
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("Sequence", 16, 8, 255),
+        RATE_SIGNAL_CONFIG,
+    ],
+};
+
+/// The valve's answer to `CycleConfig`: the request's sequence, the result, and the rate the
+/// valve integrates at from now on (its own fixed rate when it refuses; 0: none).
+pub const CYCLE_CONFIG_ACK: MessageSpec = MessageSpec {
+    name: "CycleConfigAck",
+    id: CYCLE_CONFIG_ACK_ID,
+    dlc: 7,
+    data_id: 0x5B07,
+    sender: Node::Valve,
+    cycle_time_ms: 0,
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("Result", 12, 4, CONFIG_RESULT_RAW_MAX),
+        SignalSpec::plain("Sequence", 16, 8, 255),
+        SignalSpec {
+            raw_min: 0,
+            ..RATE_SIGNAL_CONFIG
+        },
+    ],
+};
+
+/// `Rate` of `CycleConfig`: 1 mHz per bit, the bench's range.
+const RATE_SIGNAL_CONFIG: SignalSpec = SignalSpec {
+    name: "Rate",
+    start_bit: 24,
+    len: 32,
+    signed: false,
+    factor: 0.001,
+    offset: 0.0,
+    raw_min: RATE_RAW_MIN as i64,
+    raw_max: RATE_RAW_MAX as i64,
+    unit: "Hz",
+};
+
 /// Every message of the bus, in identifier order.
-pub const MESSAGES: [&MessageSpec; 5] = [
+pub const MESSAGES: [&MessageSpec; 7] = [
     &SYNC,
     &VALVE_FEEDBACK,
     &PILOT_COMMAND,
     &VALVE_PRESSURES,
+    &CYCLE_CONFIG_ACK,
+    &CYCLE_CONFIG,
     &VALVE_STATUS,
 ];
+
+/// Whether a message is sent once per cycle or heartbeat (`GenMsgCycleTime` > 0), not on an
+/// event such as a run start.
+pub fn is_periodic(m: &MessageSpec) -> bool {
+    m.cycle_time_ms > 0
+}
 
 /// The message with identifier `id`.
 pub fn message_by_id(id: u16) -> Option<&'static MessageSpec> {

@@ -4,8 +4,8 @@
 
 use can_protocol::candump::{Direction, Interface, Precision, Reader, Record, Writer};
 use can_protocol::codec::{
-    Encoder, FaultCode, Message, PilotCommand, Sync, ValveFeedback, ValvePressures, ValveState,
-    ValveStatus,
+    ConfigResult, CycleConfig, CycleConfigAck, Encoder, FaultCode, Message, PilotCommand, Sync,
+    ValveFeedback, ValvePressures, ValveState, ValveStatus,
 };
 use can_protocol::frame::{CanFrame, CanId};
 use std::path::PathBuf;
@@ -154,7 +154,17 @@ fn can_utils_parse_our_logs() {
 fn cantools_decodes_our_logs_with_the_dbc() {
     let mut enc = Encoder::new();
     let iface = Interface::new("can0").unwrap();
-    let mut messages = Vec::new();
+    let mut messages = vec![
+        Message::CycleConfig(CycleConfig {
+            sequence: 1,
+            rate_mhz: 1_234_567,
+        }),
+        Message::CycleConfigAck(CycleConfigAck {
+            sequence: 1,
+            result: ConfigResult::FixedRate,
+            rate_mhz: 1_000_000,
+        }),
+    ];
     for k in 0..30u32 {
         messages.push(Message::Sync(Sync {
             cycle: 4_000_000_000 + k,
@@ -237,6 +247,11 @@ with open(sys.argv[2]) as f:
                 (Message::ValveStatus(m), "ValveState") => f64::from(m.state as u8),
                 (Message::ValveStatus(m), "FaultCode") => f64::from(m.fault as u8),
                 (Message::ValveStatus(m), "Cycle") => f64::from(m.cycle_low),
+                (Message::CycleConfig(m), "Sequence") => f64::from(m.sequence),
+                (Message::CycleConfig(m), "Rate") => f64::from(m.rate_mhz) * 1e-3,
+                (Message::CycleConfigAck(m), "Result") => f64::from(m.result as u8),
+                (Message::CycleConfigAck(m), "Sequence") => f64::from(m.sequence),
+                (Message::CycleConfigAck(m), "Rate") => f64::from(m.rate_mhz) * 1e-3,
                 _ => panic!("unexpected signal {key} in {line}"),
             };
             // Both sides compute raw * factor + offset in f64; allow for Python's order of ops.

@@ -3,7 +3,7 @@
 //! and encode/decode agreement with a packer written from the parsed DBC alone.
 
 use can_dbc::{AttributeValue, ByteOrder, Dbc, MessageId, NumericValue, ValueType};
-use can_protocol::codec::{decode_unchecked, FaultCode, Message, ValveState};
+use can_protocol::codec::{decode_unchecked, ConfigResult, FaultCode, Message, ValveState};
 use can_protocol::e2e;
 use can_protocol::frame::{CanFrame, CanId};
 use can_protocol::spec::{self, MessageSpec, MESSAGES};
@@ -102,6 +102,12 @@ fn typed_value(msg: &Message, signal: &str) -> f64 {
         (Message::ValveStatus(m), "ValveState") => f64::from(m.state as u8),
         (Message::ValveStatus(m), "FaultCode") => f64::from(m.fault as u8),
         (Message::ValveStatus(m), "Cycle") => f64::from(m.cycle_low),
+        (Message::CycleConfig(m), "Sequence") => f64::from(m.sequence),
+        // the raw unit (mHz) times the DBC factor; the bench's own conversion is RunTiming's
+        (Message::CycleConfig(m), "Rate") => f64::from(m.rate_mhz) * 0.001,
+        (Message::CycleConfigAck(m), "Result") => f64::from(m.result as u8),
+        (Message::CycleConfigAck(m), "Sequence") => f64::from(m.sequence),
+        (Message::CycleConfigAck(m), "Rate") => f64::from(m.rate_mhz) * 0.001,
         _ => panic!("no typed field for {signal} in {msg:?}"),
     }
 }
@@ -186,6 +192,13 @@ fn value_tables_equal_the_enums() {
     assert_eq!(table.len(), FaultCode::ALL.len());
     for (d, f) in table.iter().zip(FaultCode::ALL) {
         assert_eq!((d.id, d.description.as_str()), (f as i64, f.name()));
+    }
+    let table = dbc
+        .value_descriptions_for_signal(MessageId::Standard(spec::CYCLE_CONFIG_ACK_ID), "Result")
+        .expect("value table");
+    assert_eq!(table.len(), ConfigResult::ALL.len());
+    for (d, r) in table.iter().zip(ConfigResult::ALL) {
+        assert_eq!((d.id, d.description.as_str()), (r as i64, r.name()));
     }
 }
 

@@ -698,7 +698,10 @@ impl Bridge {
                 self.note_valve(s.state, Some(s.fault))
             }
             // the bench's own messages from another node: not ours to act on
-            Message::Sync(_) | Message::PilotCommand(_) => {
+            Message::Sync(_)
+            | Message::PilotCommand(_)
+            | Message::CycleConfig(_)
+            | Message::CycleConfigAck(_) => {
                 self.foreign_total += 1;
                 if let Some(run) = &mut self.run {
                     run.foreign += 1;

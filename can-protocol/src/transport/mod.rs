@@ -3,7 +3,8 @@
 //! counters, bus events, and the URL syntax that selects one.
 //!
 //! Receive timestamps are CLOCK_REALTIME, nanoseconds since the Unix epoch (the clock of
-//! candump logs and of SocketCAN's `SO_TIMESTAMPNS`).
+//! candump logs and of SocketCAN's `SO_TIMESTAMPNS`); [`Received::rx_monotonic_ns`] puts one on
+//! the bench's clock (CLOCK_MONOTONIC), the one every other stamp of a run uses.
 
 pub mod cannelloni;
 pub mod memory;
@@ -142,6 +143,12 @@ impl Received {
             Received::Frame { rx_time_ns, .. } | Received::Event { rx_time_ns, .. } => *rx_time_ns,
         }
     }
+
+    /// Receive time on the bench's clock, CLOCK_MONOTONIC ns ([`realtime_to_monotonic_ns`]);
+    /// call it when the frame is taken from the transport.
+    pub fn rx_monotonic_ns(&self) -> u64 {
+        realtime_to_monotonic_ns(self.rx_time_ns())
+    }
 }
 
 /// CLOCK_REALTIME now, ns since the Unix epoch.
@@ -149,6 +156,15 @@ pub fn realtime_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// A CLOCK_REALTIME stamp of the recent past mapped onto CLOCK_MONOTONIC: the monotonic clock
+/// now less the stamp's age (a step of the wall clock in between shifts it, which the short age
+/// of a received frame makes harmless).
+pub fn realtime_to_monotonic_ns(t_realtime_ns: u64) -> u64 {
+    let mono = timing::monotonic_ns();
+    let age = realtime_ns().saturating_sub(t_realtime_ns);
+    mono.saturating_sub(age)
 }
 
 /// Counters of one transport, shared (`Arc`) so a monitor can read them while the owner is

@@ -1,7 +1,8 @@
-//! `spoolbench-plant-emulator`: the valve on the bus. Answers every Sync(k) with
-//! ValveFeedback(k) and ValvePressures(k) from the emulated plant, obeys PilotCommands under the
-//! state machine and watchdog of `plant_emulator::emulator`, sends ValveStatus heartbeats, and
-//! prints its counters as JSON at exit (SIGINT/SIGTERM).
+//! `spoolbench-plant-emulator`: the valve on the bus. Takes each run's rate from the bench's
+//! CycleConfig (or serves the one `--rate` fixes), answers every Sync(k) with ValveFeedback(k)
+//! and ValvePressures(k) from the emulated plant, obeys PilotCommands under the state machine
+//! and watchdog of `plant_emulator::emulator`, sends ValveStatus heartbeats, and prints its
+//! counters as JSON at exit (SIGINT/SIGTERM).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -15,7 +16,9 @@ use clap::Parser;
 use plant_emulator::emulator::timing::{
     monotonic_ns, RoundTripSummary, RoundTripTimer, DEFAULT_CAPACITY_CYCLES,
 };
-use plant_emulator::emulator::{CommandOutcome, Emulator, EmulatorConfig, EmulatorCounters};
+use plant_emulator::emulator::{
+    CommandOutcome, Emulator, EmulatorConfig, EmulatorCounters, SyncError,
+};
 use plant_emulator::faults::{
     crash_now, FaultPlan, FaultStats, FaultyTransport, ValveFaultStats, ValveFaults,
 };
@@ -36,7 +39,8 @@ struct Args {
     /// Emulator configuration (TOML: rate, delay, watchdog, plant); defaults without it.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Override the config's control rate, Hz.
+    /// Serve only this control rate, Hz (a run at another is refused); without it (nor
+    /// `rate_hz` in the config) the emulator takes each run's rate from the bench.
     #[arg(long)]
     rate: Option<f64>,
     /// Override the config's actuation delay, periods.
@@ -78,7 +82,8 @@ enum LogFormat {
 #[derive(Serialize)]
 struct ExitStats<'a> {
     transport: &'a str,
-    rate_hz: f64,
+    /// The rate in force at exit (null: none came).
+    rate_hz: Option<f64>,
     delay_periods: f64,
     final_state: &'static str,
     final_fault: &'static str,
@@ -116,7 +121,7 @@ fn load_config(args: &Args) -> anyhow::Result<EmulatorConfig> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("<command line>"));
     if let Some(r) = args.rate {
-        cfg.rate_hz = r;
+        cfg.rate_hz = Some(r);
     }
     if let Some(d) = args.delay {
         cfg.delay_periods = d;
@@ -194,8 +199,27 @@ impl Valve {
                     self.send(Message::ValveFeedback(feedback)).await;
                     self.send(Message::ValvePressures(reply.pressures)).await;
                 }
+                Err(SyncError::NoRate) => {
+                    if self.emu.counters().syncs_without_rate == 1 {
+                        tracing::warn!("Sync({}) unanswered: {}", s.cycle, SyncError::NoRate);
+                    }
+                }
                 Err(e) => tracing::error!("plant refused cycle {}: {e}", s.cycle),
             },
+            Message::CycleConfig(c) => {
+                let ack = self.emu.on_cycle_config(&c);
+                let rate = |mhz: u32| {
+                    timing::RunTiming::from_rate_mhz("Rate", mhz)
+                        .map_or_else(|_| format!("{mhz} mHz"), |t| format!("{} Hz", t.rate_hz()))
+                };
+                tracing::info!(
+                    "bench asks {} for the next run: {} (in force: {})",
+                    rate(c.rate_mhz),
+                    ack.result.name(),
+                    rate(ack.rate_mhz)
+                );
+                self.send(Message::CycleConfigAck(ack)).await;
+            }
             Message::PilotCommand(c) => {
                 self.timing.on_command(c.cycle_low, t_rx_ns);
                 let before = (self.emu.state(), self.emu.fault());
@@ -214,7 +238,10 @@ impl Valve {
                 }
             }
             // a frame of ours, from another node: not for us
-            Message::ValveFeedback(_) | Message::ValvePressures(_) | Message::ValveStatus(_) => {
+            Message::ValveFeedback(_)
+            | Message::ValvePressures(_)
+            | Message::ValveStatus(_)
+            | Message::CycleConfigAck(_) => {
                 self.emu.counters_mut().foreign_frames += 1;
             }
         }
@@ -248,9 +275,10 @@ async fn serve(
         timing: RoundTripTimer::new(args.timing_capacity, args.timestamps.is_some()),
     };
     tracing::info!(
-        "plant emulator on {} at {} Hz, delay {} periods, watchdog {} cycles / {} ms",
+        "plant emulator on {} at {}, delay {} periods, watchdog {} cycles / {} ms",
         args.transport,
-        cfg.rate_hz,
+        cfg.rate_hz
+            .map_or("each run's rate".to_owned(), |r| format!("{r} Hz only")),
         cfg.delay_periods,
         cfg.watchdog_cycles,
         cfg.watchdog_timeout_ms
@@ -346,7 +374,7 @@ fn main() -> ExitCode {
         }
         let stats = ExitStats {
             transport: &args.transport,
-            rate_hz: cfg.rate_hz,
+            rate_hz: emu.timing().map(|t| t.rate_hz()),
             delay_periods: cfg.delay_periods,
             final_state: emu.state().name(),
             final_fault: emu.fault().name(),

@@ -1,5 +1,6 @@
-//! The emulator's TOML configuration: the true plant, the bench timing (rate, delay), the
-//! command watchdog and the heartbeat; every field has a default so an empty file is valid.
+//! The emulator's TOML configuration: the true plant, the bench timing (a fixed rate or none,
+//! the delay), the command watchdog and the heartbeat; every field has a default so an empty
+//! file is valid.
 
 use std::path::{Path, PathBuf};
 
@@ -13,13 +14,16 @@ use valve_model::{PlantConfig, PlantError, ValvePlant};
 /// Everything the emulator process needs besides its transport, loadable from `plant.toml`.
 ///
 /// Defaults: the offline simulation's defaults (Table 2, the paper's disturbance, no sensor
-/// noise, the spool at 0) at 1 kHz with one period of delay, so that a bench run with the
-/// defaults reproduces `spoolbench sim --rate 1000 --delay 1`.
+/// noise, the spool at 0), one period of delay, and the rate of whichever run the bench starts
+/// (its `CycleConfig`), so that a bench run reproduces `spoolbench sim --rate R --delay 1`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EmulatorConfig {
-    /// Control rate of the bench, Hz: emulated time is `cycle / rate_hz`.
-    pub rate_hz: f64,
+    /// The one control rate this valve serves, Hz (emulated time is `cycle / rate_hz`): a run
+    /// the bench announces at another rate is refused (`CycleConfigAck` `FixedRate`). Absent
+    /// (the default): the valve takes each run's rate from the bench's `CycleConfig`, and
+    /// answers no Sync before one came.
+    pub rate_hz: Option<f64>,
     /// Actuation delay delta in periods, [0, 1]: PilotCommand(k) acts from t_k + delta.
     pub delay_periods: f64,
     /// Syncs in a row not followed by an on-time valid command, while enabled, after which the
@@ -41,7 +45,7 @@ pub struct EmulatorConfig {
 impl Default for EmulatorConfig {
     fn default() -> Self {
         Self {
-            rate_hz: 1000.0,
+            rate_hz: None,
             delay_periods: 1.0,
             // above the core's default hold (10 misses), so that the bench's own policy
             // (hold, then the safe command) acts before the valve's last line of defence
@@ -161,21 +165,12 @@ impl EmulatorConfig {
         Ok(())
     }
 
-    /// The bench's timing at `rate_hz` (the one range of rates of every part of the bench).
-    pub fn timing(&self) -> Result<RunTiming, TimingError> {
-        RunTiming::new(self.rate_hz)
-    }
-
-    /// Control period, s, as the offline simulation computes it ([`RunTiming::period_s`]);
-    /// NaN for a rate `validate` refuses (the plant then refuses to integrate).
-    pub fn period_s(&self) -> f64 {
-        self.timing().map_or(f64::NAN, |t| t.period_s())
-    }
-
-    /// Actuation delay, s, computed as the offline simulation does.
-    pub fn delay_s(&self) -> f64 {
-        let period_s = self.period_s();
-        (self.delay_periods * period_s).min(period_s)
+    /// The fixed rate's timing, if the valve has one (checked against the bench's one range of
+    /// rates).
+    pub fn timing(&self) -> Result<Option<RunTiming>, TimingError> {
+        self.rate_hz
+            .map(|r| RunTiming::for_field("rate_hz", r))
+            .transpose()
     }
 }
 

@@ -4,8 +4,11 @@
 //!
 //! # Timing (the offline simulation's, bit for bit)
 //!
-//! Emulated time is `k * period` from the Sync's cycle number, independent of when frames
-//! arrive. At Sync(k) the plant integrates every cycle c since the previous Sync with
+//! The period is the run's: the bench announces the run's rate (`CycleConfig`) before its first
+//! Sync, and the valve takes it ([`Emulator::on_cycle_config`]), or, if its configuration fixes
+//! another rate, refuses it (the bench then does not start the run). Without a rate the valve
+//! answers no Sync. Emulated time is `k * period` from the Sync's cycle number, independent of
+//! when frames arrive. At Sync(k) the plant integrates every cycle c since the previous Sync with
 //! [`ValvePlant::advance_cycle`]`(c T, T, delta, u_{c-1}, u_c)`: u_{c-1} until t_c + delta, u_c
 //! after. u_c is the PilotCommand of cycle c if it arrived before Sync(c+1); otherwise it is
 //! *late*: counted, and the previous command stays in force (u_c = u_{c-1}). Since emulated time
@@ -34,15 +37,16 @@
 pub mod config;
 pub mod timing;
 
+use ::timing::RunTiming;
 use can_protocol::codec::{FaultCode, PilotCommand, ValveFeedback, ValvePressures, ValveState};
-use can_protocol::{unwrap_cycle, ValveStatus};
+use can_protocol::{unwrap_cycle64, ConfigResult, CycleConfig, CycleConfigAck, ValveStatus};
 use serde::Serialize;
 
 pub use config::{ConfigError, EmulatorConfig};
 use valve_model::{PlantError, ValvePlant};
 
-/// Raw bus limit of `ValveFeedback.Position` (DBC range +-0.025 m at 0.1 um).
-const POSITION_RAW_LIMIT: i32 = 250_000;
+/// Raw bus limit of `ValveFeedback.Position` (the spec's range).
+const POSITION_RAW_LIMIT: i32 = can_protocol::spec::POSITION_RAW_MAX;
 /// Syncs further apart than this are a new time base, not cycles to integrate (a bench that
 /// restarted with another counter would otherwise make the emulator integrate for minutes).
 const MAX_SYNC_GAP_CYCLES: u64 = 100_000;
@@ -52,6 +56,12 @@ const MAX_SYNC_GAP_CYCLES: u64 = 100_000;
 pub struct EmulatorCounters {
     /// Syncs received (valid frames).
     pub syncs: u64,
+    /// Syncs left unanswered because no rate was known yet (no `CycleConfig` came, none fixed).
+    pub syncs_without_rate: u64,
+    /// `CycleConfig` requests accepted (the rate in force since).
+    pub configs_accepted: u64,
+    /// `CycleConfig` requests refused (another fixed rate, or one outside the range).
+    pub configs_refused: u64,
     /// Runs started (a Sync not after the previous one, or the first Sync).
     pub runs: u64,
     /// Cycles integrated (Sync gaps included).
@@ -104,12 +114,24 @@ pub enum CommandOutcome {
     Disabled,
 }
 
+/// Why a Sync got no answer.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SyncError {
+    #[error(
+        "no control rate yet: the bench sent no CycleConfig (and no rate_hz/--rate fixes one)"
+    )]
+    NoRate,
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+}
+
 /// The emulated valve.
 #[derive(Debug)]
 pub struct Emulator {
     cfg: EmulatorConfig,
     plant: ValvePlant,
-    period_s: f64,
+    /// The run's timing: the fixed rate's, or the one the bench announced (None: none yet).
+    timing: Option<RunTiming>,
     delay_s: f64,
     state: ValveState,
     fault: FaultCode,
@@ -124,11 +146,14 @@ pub struct Emulator {
 }
 
 impl Emulator {
+    /// A valve with `cfg` (validated by `EmulatorConfig::validate`: a fixed rate out of range
+    /// counts as none).
     pub fn new(cfg: EmulatorConfig) -> Result<Self, PlantError> {
+        let timing = cfg.timing().ok().flatten();
         Ok(Self {
             plant: ValvePlant::new(cfg.plant)?,
-            period_s: cfg.period_s(),
-            delay_s: cfg.delay_s(),
+            delay_s: timing.map_or(0.0, |t| t.delay_s(cfg.delay_periods)),
+            timing,
             cfg,
             state: ValveState::Init,
             fault: FaultCode::None,
@@ -146,6 +171,43 @@ impl Emulator {
 
     pub fn plant(&self) -> &ValvePlant {
         &self.plant
+    }
+
+    /// The timing the valve integrates at (None: no rate yet).
+    pub fn timing(&self) -> Option<RunTiming> {
+        self.timing
+    }
+
+    /// The bench announced the next run's rate: take it (a new time base: the next Sync starts
+    /// the run), or refuse it if the configuration fixes another rate or it is out of range.
+    /// The answer carries the rate in force afterwards.
+    pub fn on_cycle_config(&mut self, req: &CycleConfig) -> CycleConfigAck {
+        let result = match self.cfg.rate_hz {
+            Some(_) => match self.timing {
+                Some(own) if own.rate_mhz() == req.rate_mhz => ConfigResult::Accepted,
+                _ => ConfigResult::FixedRate,
+            },
+            None => match RunTiming::from_rate_mhz("CycleConfig.Rate", req.rate_mhz) {
+                Ok(t) => {
+                    self.timing = Some(t);
+                    self.delay_s = t.delay_s(self.cfg.delay_periods);
+                    ConfigResult::Accepted
+                }
+                Err(_) => ConfigResult::Unsupported,
+            },
+        };
+        if result == ConfigResult::Accepted {
+            self.counters.configs_accepted += 1;
+            self.last_sync = None;
+            self.pending_v = None;
+        } else {
+            self.counters.configs_refused += 1;
+        }
+        CycleConfigAck {
+            sequence: req.sequence,
+            result,
+            rate_mhz: self.timing.map_or(0, |t| t.rate_mhz()),
+        }
     }
 
     pub fn state(&self) -> ValveState {
@@ -201,10 +263,14 @@ impl Emulator {
         self.counters.runs += 1;
     }
 
-    /// Sync(cycle) arrived: integrate up to t_cycle and answer. Errors only when the plant
-    /// refuses a cycle (it diverged to a non-finite state).
-    pub fn on_sync(&mut self, cycle: u32) -> Result<SyncReply, PlantError> {
+    /// Sync(cycle) arrived: integrate up to t_cycle and answer. Errors when no rate is known
+    /// yet, or the plant refuses a cycle (it diverged to a non-finite state).
+    pub fn on_sync(&mut self, cycle: u32) -> Result<SyncReply, SyncError> {
         self.counters.syncs += 1;
+        let Some(timing) = self.timing else {
+            self.counters.syncs_without_rate += 1;
+            return Err(SyncError::NoRate);
+        };
         // full cycle number, continued across the 32-bit wrap
         let k = match self.last_sync {
             Some(prev) => {
@@ -228,8 +294,8 @@ impl Emulator {
                 for c in prev..k {
                     let u_new_v = self.command_for_cycle(c == prev);
                     self.plant.advance_cycle(
-                        c as f64 * self.period_s,
-                        self.period_s,
+                        timing.t_s(c),
+                        timing.period_s(),
                         self.delay_s,
                         self.u_prev_v,
                         u_new_v,
@@ -330,8 +396,7 @@ impl Emulator {
             self.counters.commands_refused += 1;
             return CommandOutcome::Refused;
         };
-        let c32 = unwrap_cycle(prev as u32, cmd.cycle_low);
-        let c = prev.wrapping_add_signed(i64::from(c32.wrapping_sub(prev as u32) as i32));
+        let c = unwrap_cycle64(prev, cmd.cycle_low);
         let on_time = c == prev;
         if !cmd.enable {
             // disabling is always obeyed, even late; it acknowledges a fault

@@ -1,6 +1,7 @@
 //! The emulator against a plant driven the offline simulation's way, and its state machine.
 
 use super::*;
+use ::timing::RunTiming;
 use can_protocol::codec::PilotCommand;
 use can_protocol::scale::quantise_position;
 use valve_model::ValvePlant;
@@ -14,9 +15,15 @@ fn u_of(k: u64) -> f64 {
     can_protocol::scale::quantise_pilot(12.0 * ((k as f64) * 0.2).sin())
 }
 
+const RATE_HZ: f64 = 2000.0;
+
+fn timing() -> RunTiming {
+    RunTiming::new(RATE_HZ).unwrap()
+}
+
 fn cfg(delay_periods: f64) -> EmulatorConfig {
     EmulatorConfig {
-        rate_hz: 2000.0,
+        rate_hz: Some(RATE_HZ),
         delay_periods,
         ..EmulatorConfig::default()
     }
@@ -28,10 +35,7 @@ fn on_time_commands_reproduce_the_offline_timing_model_bit_for_bit() {
         let cfg = cfg(delay);
         let mut emu = Emulator::new(cfg).unwrap();
         let mut plant = ValvePlant::new(cfg.plant).unwrap();
-        let (period_s, delay_s) = (
-            1.0 / cfg.rate_hz,
-            (delay * (1.0 / cfg.rate_hz)).min(1.0 / cfg.rate_hz),
-        );
+        let (period_s, delay_s) = (timing().period_s(), timing().delay_s(delay));
         let mut u_prev = 0.0;
         for k in 0..400u64 {
             let reply = emu.on_sync(k as u32).unwrap();
@@ -44,7 +48,7 @@ fn on_time_commands_reproduce_the_offline_timing_model_bit_for_bit() {
                 CommandOutcome::OnTime
             );
             plant
-                .advance_cycle(k as f64 * period_s, period_s, delay_s, u_prev, u)
+                .advance_cycle(timing().t_s(k), period_s, delay_s, u_prev, u)
                 .unwrap();
             u_prev = u;
         }
@@ -59,7 +63,7 @@ fn a_late_command_is_counted_and_the_previous_one_stays_in_force() {
     let cfg = cfg(1.0);
     let mut emu = Emulator::new(cfg).unwrap();
     let mut plant = ValvePlant::new(cfg.plant).unwrap();
-    let period_s = 1.0 / cfg.rate_hz;
+    let period_s = timing().period_s();
     emu.on_sync(0).unwrap();
     emu.on_command(&cmd(0, true, 2.0));
     plant
@@ -88,7 +92,7 @@ fn skipped_syncs_are_integrated_with_the_command_in_force() {
     let cfg = cfg(1.0);
     let mut emu = Emulator::new(cfg).unwrap();
     let mut plant = ValvePlant::new(cfg.plant).unwrap();
-    let period_s = 1.0 / cfg.rate_hz;
+    let period_s = timing().period_s();
     emu.on_sync(0).unwrap();
     emu.on_command(&cmd(0, true, 4.0));
     plant
@@ -96,7 +100,7 @@ fn skipped_syncs_are_integrated_with_the_command_in_force() {
         .unwrap();
     for c in 1..3u64 {
         plant
-            .advance_cycle(c as f64 * period_s, period_s, period_s, 4.0, 4.0)
+            .advance_cycle(timing().t_s(c), period_s, period_s, 4.0, 4.0)
             .unwrap();
     }
     let r = emu.on_sync(3).unwrap();
@@ -198,4 +202,88 @@ fn skipped_syncs_do_not_trip_the_cycle_watchdog() {
     assert_eq!(emu.counters().commands_missing, 0);
     assert_eq!(emu.on_command(&cmd(10, true, 1.0)), CommandOutcome::OnTime);
     assert_eq!(emu.state(), ValveState::Active);
+}
+
+fn config(sequence: u8, rate_hz: f64) -> CycleConfig {
+    CycleConfig {
+        sequence,
+        rate_mhz: RunTiming::new(rate_hz).unwrap().rate_mhz(),
+    }
+}
+
+/// The first `cycles` feedback positions of a run at `rate_hz` driven by `u_of`, after the
+/// valve got `cfg` and (if given) the bench's rate.
+fn positions(emu: &mut Emulator, cycles: u64) -> Vec<f64> {
+    (0..cycles)
+        .map(|k| {
+            let y = emu.on_sync(k as u32).unwrap().feedback.position_m();
+            emu.on_command(&cmd(k, true, u_of(k).clamp(-10.0, 10.0)));
+            y
+        })
+        .collect()
+}
+
+#[test]
+fn a_valve_without_a_rate_takes_the_runs_and_integrates_at_it() {
+    let free = EmulatorConfig {
+        rate_hz: None,
+        ..cfg(1.0)
+    };
+    let mut emu = Emulator::new(free).unwrap();
+    assert_eq!(emu.timing(), None);
+    // no rate, no answer, nothing integrated
+    assert_eq!(emu.on_sync(0), Err(SyncError::NoRate));
+    assert_eq!(emu.counters().syncs_without_rate, 1);
+    let ack = emu.on_cycle_config(&config(4, 2000.0));
+    assert_eq!(
+        ack,
+        CycleConfigAck {
+            sequence: 4,
+            result: ConfigResult::Accepted,
+            rate_mhz: 2_000_000
+        }
+    );
+    assert_eq!(emu.timing(), Some(timing()));
+    // the run equals one on a valve fixed at that rate, bit for bit
+    let learnt = positions(&mut emu, 300);
+    let mut fixed = Emulator::new(cfg(1.0)).unwrap();
+    assert_eq!(learnt, positions(&mut fixed, 300));
+    // the next run at another rate: a new time base, integrated at the new period
+    assert_eq!(
+        emu.on_cycle_config(&config(5, 1000.0)).result,
+        ConfigResult::Accepted
+    );
+    let mut at_1k = Emulator::new(EmulatorConfig {
+        rate_hz: Some(1000.0),
+        ..cfg(1.0)
+    })
+    .unwrap();
+    assert_eq!(positions(&mut emu, 300), positions(&mut at_1k, 300));
+    assert_eq!(emu.counters().runs, 2);
+    assert_eq!(emu.counters().configs_accepted, 2);
+}
+
+#[test]
+fn a_valve_with_a_fixed_rate_refuses_another_and_says_its_own() {
+    let mut emu = Emulator::new(cfg(1.0)).unwrap();
+    let ack = emu.on_cycle_config(&config(1, 1000.0));
+    assert_eq!(ack.result, ConfigResult::FixedRate);
+    assert_eq!(ack.rate_mhz, timing().rate_mhz());
+    assert_eq!(emu.timing(), Some(timing()));
+    assert_eq!(
+        emu.on_cycle_config(&config(2, RATE_HZ)).result,
+        ConfigResult::Accepted
+    );
+    // a rate outside the bench's range is refused by a valve that takes the bench's rate
+    let mut free = Emulator::new(EmulatorConfig {
+        rate_hz: None,
+        ..cfg(1.0)
+    })
+    .unwrap();
+    let ack = free.on_cycle_config(&CycleConfig {
+        sequence: 3,
+        rate_mhz: ::timing::MAX_RATE_MHZ + 1,
+    });
+    assert_eq!((ack.result, ack.rate_mhz), (ConfigResult::Unsupported, 0));
+    assert_eq!(emu.counters().configs_refused, 1);
 }
