@@ -352,9 +352,11 @@ fn run_bench(a: &RunArgs, tag: &str, per_cycle: bool) -> anyhow::Result<Outcome>
         name: Some(id.clone()),
     };
     let name = bench.api.start(&sc).context("starting the run")?;
-    let cycles = (a.duration_s * a.rate_hz).round() as u64;
-    let warm = ((2.0 * a.rate_hz) as u64).min(cycles / 10);
-    let end_at = cycles.saturating_sub((a.rate_hz as u64).min(cycles / 10));
+    // the run's cycle count and its timing, as the daemon computes them
+    let timing = sc.validate(0)?.timing;
+    let cycles = timing.cycles_unchecked(a.duration_s);
+    let warm = timing.cycles_unchecked(2.0).min(cycles / 10);
+    let end_at = cycles.saturating_sub(timing.cycles_unchecked(1.0).min(cycles / 10));
     let deadline = Instant::now() + Duration::from_secs_f64(a.duration_s + 60.0);
     let (mut rss0, mut cpu0, mut t0) = (None, None, None);
     let pid = bench.daemon_pid();

@@ -91,12 +91,14 @@ fn main() -> anyhow::Result<()> {
     };
     let t0 = Instant::now();
     let name = bench.api.start(&sc).context("starting the soak run")?;
-    let cycles = (args.duration_s * args.rate_hz).round() as u64;
+    // the run's cycle count and its timing, as the daemon computes them
+    let timing = sc.validate(0)?.timing;
+    let cycles = timing.cycles_unchecked(args.duration_s);
     // "start": once the run is in its stride (2 s in, or 10 % of a short run)
-    let warm = ((2.0 * args.rate_hz) as u64).min(cycles / 10);
+    let warm = timing.cycles_unchecked(2.0).min(cycles / 10);
     wait_cycle(&bench, warm, Duration::from_secs(30))?;
     let start = sample(&bench);
-    let end_at = cycles.saturating_sub((args.rate_hz as u64).min(cycles / 10));
+    let end_at = cycles.saturating_sub(timing.cycles_unchecked(1.0).min(cycles / 10));
     let mut next_print = Instant::now() + Duration::from_secs(30);
     loop {
         let st = bench.api.status()?;

@@ -181,10 +181,14 @@ pub struct Supervision {
 }
 
 impl Supervision {
-    /// The stuck-sensor check's parameters at `rate_hz` (its window in cycles, rounded up).
-    pub fn stuck_params(&self, rate_hz: f64) -> super::supervision::StuckParams {
-        super::supervision::StuckParams {
-            demand_cycles: (self.stuck_after_ms * 1e-3 * rate_hz).ceil() as u32,
+    /// The stuck-sensor check's parameters for a run at `timing` (its window in cycles,
+    /// rounded up).
+    pub fn stuck_params(
+        &self,
+        timing: &timing::RunTiming,
+    ) -> crate::relay::supervision::StuckParams {
+        crate::relay::supervision::StuckParams {
+            demand_cycles: timing.cycles_covering(self.stuck_after_ms * 1e-3) as u32,
             min_pilot_v: self.stuck_min_pilot_v,
         }
     }
@@ -549,11 +553,24 @@ mod tests {
         }
         let s = Supervision::default();
         assert!(s.latch_safe_state, "latching is the default");
-        assert_eq!(s.stuck_params(1000.0).demand_cycles, 50);
-        assert_eq!(s.stuck_params(10_000.0).demand_cycles, 500);
+        assert_eq!(
+            s.stuck_params(&timing::RunTiming::new(1000.0).unwrap())
+                .demand_cycles,
+            50
+        );
+        assert_eq!(
+            s.stuck_params(&timing::RunTiming::new(10_000.0).unwrap())
+                .demand_cycles,
+            500
+        );
         let off =
             BenchConfig::parse("[supervision]\nstuck_after_ms = 0", Path::new("b.toml")).unwrap();
-        assert_eq!(off.supervision.stuck_params(1000.0).demand_cycles, 0);
+        assert_eq!(
+            off.supervision
+                .stuck_params(&timing::RunTiming::new(1000.0).unwrap())
+                .demand_cycles,
+            0
+        );
     }
 
     #[test]

@@ -1,8 +1,8 @@
 //! The daemon's half of the iceoryx2 ports ([`DaemonPorts`]): subscribers to the core's cycle
 //! starts, commands and statistics, the feedback publisher, and the core's liveness.
 //!
-//! The bridge drives these from its tokio runtime (`super::ipc_side`: the listener's descriptor
-//! in an `AsyncFd`, then the non-blocking [`DaemonPorts::poll`]). A stand-in daemon without tokio
+//! The bridge (the relay's shell) drives these from its tokio runtime (`super::ipc_side`: the
+//! listener's descriptor in an `AsyncFd`, then the non-blocking [`DaemonPorts::poll`]). A stand-in daemon without tokio
 //! (a test, `examples/echo_daemon.rs`) blocks in [`DaemonPorts::wait`] on a thread of its own
 //! instead (the ports are not `Send`: create them on that thread):
 //!
@@ -252,9 +252,12 @@ impl DaemonPorts {
         Ok(s)
     }
 
-    /// Publishes Feedback and notifies the core. `t_ipc_tx_ns` is stamped here.
+    /// Publishes Feedback and notifies the core. `t_ipc_tx_ns` is stamped here unless the
+    /// caller stamped it (the relay does, so that its log and the core see the same stamp).
     pub fn send_feedback(&self, mut sample: Feedback) -> Result<Feedback, IpcError> {
-        sample.t_ipc_tx_ns = monotonic_ns();
+        if sample.t_ipc_tx_ns == 0 {
+            sample.t_ipc_tx_ns = monotonic_ns();
+        }
         self.feedback_pub
             .send_copy(sample)
             .map_err(|e| self.runtime_err("feedback send", e))?;

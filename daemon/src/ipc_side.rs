@@ -16,21 +16,6 @@ use ipc_contract::monotonic_ns;
 use ipc_contract::{Command, CoreStats, CycleStart, Feedback};
 use tokio::io::unix::AsyncFd;
 
-use mcap_log::HopStamps;
-
-/// Cycles of feedback stamps kept for pairing with the commands (a command answers the
-/// feedback of its own cycle, normally within one period).
-const FEEDBACK_STAMP_SLOTS: usize = 256;
-
-/// The daemon's stamps of the Feedback sample it published for one cycle.
-#[derive(Debug, Clone, Copy, Default)]
-struct FeedbackSent {
-    cycle: u64,
-    t_sync_tx_ns: u64,
-    t_can_rx_ns: u64,
-    t_ipc_tx_ns: u64,
-}
-
 /// What the core's side produced.
 #[derive(Debug)]
 pub enum FromIpc {
@@ -56,8 +41,6 @@ pub struct IpcSide {
     ports: DaemonPorts,
     silence_limit: Duration,
     silence_reported: bool,
-    /// By cycle % FEEDBACK_STAMP_SLOTS; allocated once, written on every feedback.
-    feedback_sent: Box<[FeedbackSent; FEEDBACK_STAMP_SLOTS]>,
 }
 
 impl IpcSide {
@@ -76,7 +59,6 @@ impl IpcSide {
             fd,
             silence_limit,
             silence_reported: false,
-            feedback_sent: Box::new([FeedbackSent::default(); FEEDBACK_STAMP_SLOTS]),
         })
     }
 
@@ -153,41 +135,12 @@ impl IpcSide {
         }
     }
 
-    /// Publishes Feedback(k) to the core and keeps its stamps for [`Self::hop_stamps`].
+    /// Publishes Feedback(k) to the core, with the send stamp the relay gave it.
     pub fn send_feedback(&mut self, fb: Feedback) -> Result<(), String> {
-        let sent = self.ports.send_feedback(fb).map_err(|e| e.to_string())?;
-        self.feedback_sent[(sent.cycle % FEEDBACK_STAMP_SLOTS as u64) as usize] = FeedbackSent {
-            cycle: sent.cycle,
-            t_sync_tx_ns: sent.t_sync_tx_ns,
-            t_can_rx_ns: sent.t_can_rx_ns,
-            t_ipc_tx_ns: sent.t_ipc_tx_ns,
-        };
-        Ok(())
-    }
-
-    /// Every stamp of cycle `cmd.cycle` along the round trip: the core's (in `cmd`), the
-    /// daemon's of the feedback it published for that cycle (none if the command was not
-    /// computed from it), `t_cmd_rx_ns` (the daemon took the command) and `t_pilot_tx_ns`
-    /// (its PilotCommand was sent; 0 if the send failed).
-    pub fn hop_stamps(&self, cmd: &Command, t_cmd_rx_ns: u64, t_pilot_tx_ns: u64) -> HopStamps {
-        let slot = self.feedback_sent[(cmd.cycle % FEEDBACK_STAMP_SLOTS as u64) as usize];
-        let fed = cmd.t_feedback_rx_ns != 0 && cmd.feedback_cycle == cmd.cycle;
-        let fb = if fed && slot.cycle == cmd.cycle && slot.t_ipc_tx_ns != 0 {
-            slot
-        } else {
-            FeedbackSent::default()
-        };
-        HopStamps {
-            t_sched_ns: cmd.t_sched_ns,
-            t_wake_ns: cmd.t_wake_ns,
-            t_sync_tx_ns: fb.t_sync_tx_ns,
-            t_can_rx_ns: fb.t_can_rx_ns,
-            t_ipc_tx_ns: fb.t_ipc_tx_ns,
-            t_feedback_rx_ns: if fed { cmd.t_feedback_rx_ns } else { 0 },
-            t_cmd_tx_ns: cmd.t_cmd_tx_ns,
-            t_cmd_rx_ns,
-            t_pilot_tx_ns,
-        }
+        self.ports
+            .send_feedback(fb)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
     }
 
     /// Once per silence episode: the core sent nothing for longer than the limit.

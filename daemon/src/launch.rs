@@ -6,8 +6,7 @@ use std::process::{ExitStatus, Stdio};
 
 use anyhow::{bail, Context};
 
-use can_protocol::scale::PILOT_LSB_V;
-use can_protocol::PilotCommand;
+use controllers::Actuator;
 use ipc_contract::CoreArgs;
 
 use super::config::BenchConfig;
@@ -124,19 +123,24 @@ pub fn describe_exit(status: &ExitStatus) -> String {
     }
 }
 
-/// The core's arguments for one run: the scenario, the `[core]` settings, and the bus's pilot
-/// command path (`PilotCommand.PilotVoltage`: its range and step), which the core's controller
-/// drives as its actuator.
-pub fn core_args(cfg: &BenchConfig, sc: &ValidScenario, run_id: u64) -> CoreArgs {
+/// The core's arguments for one run: the scenario, the `[core]` settings, and the device's
+/// command path (`actuator`: its range and step, from the device profile's axis), which the
+/// core's controller drives as its actuator.
+pub fn core_args(
+    cfg: &BenchConfig,
+    sc: &ValidScenario,
+    run_id: u64,
+    actuator: &Actuator,
+) -> CoreArgs {
     let c = &cfg.core;
     CoreArgs {
-        rate_hz: sc.rate_hz,
+        rate_hz: sc.timing.rate_hz(),
         controller: sc.controller,
         case: sc.case,
         duration_s: Some(sc.duration_s),
         delay_periods: sc.delay_periods,
-        pilot_limit_v: PilotCommand::PILOT_MAX_V,
-        pilot_lsb_v: PILOT_LSB_V,
+        pilot_limit_v: actuator.limit_v,
+        pilot_lsb_v: actuator.resolution_v,
         priority: c.priority,
         cpu: c.cpu,
         feedback_deadline: c.feedback_deadline,
@@ -169,16 +173,21 @@ mod tests {
 
     #[test]
     fn the_core_gets_the_scenario_the_settings_and_the_bus_command_path() {
+        use can_protocol::scale::PILOT_LSB_V;
+        use can_protocol::PilotCommand;
         let cfg = BenchConfig::default();
+        let timing = timing::RunTiming::new(2000.0).unwrap();
         let sc = ValidScenario {
             case: reference::Case::Two,
             controller: controllers::ControllerKind::C1Qs,
-            rate_hz: 2000.0,
+            timing,
             delay_periods: 0.5,
             duration_s: 1.5,
+            cycles: 3000,
             name: "x".into(),
         };
-        let args = core_args(&cfg, &sc, 7);
+        let axis = crate::relay::spoolbench::SpoolbenchProfile::axis();
+        let args = core_args(&cfg, &sc, 7, &axis.actuator);
         let argv = std::iter::once("spoolbench-core".to_string()).chain(args.to_args());
         let back = <CoreArgs as clap::Parser>::parse_from(argv);
         assert_eq!(back, args);
@@ -188,10 +197,10 @@ mod tests {
         );
         assert_eq!(back.priority, cfg.core.priority);
         // the command path is the bus's, and the core's defaults are that same path
-        let design = back.controller_design().unwrap();
+        let design = back.run_plan().unwrap().design;
         assert_eq!(design.actuator.limit_v, PilotCommand::PILOT_MAX_V);
         assert_eq!(design.actuator.resolution_v, PILOT_LSB_V);
-        let defaults = CoreArgs::new("b").controller_design().unwrap();
+        let defaults = CoreArgs::new("b").run_plan().unwrap().design;
         assert_eq!(defaults.actuator, design.actuator);
     }
 }

@@ -21,9 +21,9 @@ pub mod listener;
 pub mod live;
 pub mod live_web;
 pub mod orchestrate;
+pub mod relay;
 pub mod scenario;
 pub mod server;
-pub mod supervision;
 pub mod token;
 
 pub use config::BenchConfig;

@@ -8,9 +8,8 @@ use analysis::RunSummary;
 use controllers::ControllerKind;
 use reference::Case;
 use serde::{Deserialize, Serialize};
+use timing::RunTiming;
 
-/// Highest control rate the bench accepts, Hz (issue 4: 1-10 kHz).
-pub const MAX_RATE_HZ: f64 = 10_000.0;
 /// Longest run the API accepts, s.
 pub const MAX_DURATION_S: f64 = 3600.0;
 /// Longest run name.
@@ -24,6 +23,7 @@ pub struct Scenario {
     pub case: u8,
     /// "C1", "C2", "C3", "C1-pred".
     pub controller: String,
+    /// Control rate, Hz: within the bench's range (`timing::MIN_RATE_HZ..=MAX_RATE_HZ`), whole mHz.
     pub rate_hz: f64,
     /// Actuation delay the controller is designed for, periods in [0, 1].
     pub delay_periods: f64,
@@ -43,22 +43,18 @@ pub struct ScenarioError {
     pub problem: String,
 }
 
-/// A checked scenario, with the parsed case and controller.
+/// A checked scenario, with the parsed case and controller and the run's timing (built here,
+/// once, and passed to the core, the device, the log and the live views).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ValidScenario {
     pub case: Case,
     pub controller: ControllerKind,
-    pub rate_hz: f64,
+    pub timing: RunTiming,
     pub delay_periods: f64,
     pub duration_s: f64,
+    /// Cycles of the run (`timing.cycles(duration_s)`: as the simulation and the core count).
+    pub cycles: u64,
     pub name: String,
-}
-
-impl ValidScenario {
-    /// Number of cycles, computed as the offline simulation and the core compute it.
-    pub fn cycles(&self) -> u64 {
-        (self.duration_s * self.rate_hz).round() as u64
-    }
 }
 
 /// Checks a run name: 1-64 characters of `[A-Za-z0-9_.-]`, not starting with `.`, so that
@@ -91,12 +87,8 @@ impl Scenario {
             Case::from_str(&self.case.to_string()).map_err(|e| bad("case", e.to_string()))?;
         let controller = ControllerKind::from_str(&self.controller)
             .map_err(|e| bad("controller", e.to_string()))?;
-        if !(self.rate_hz.is_finite() && self.rate_hz >= 1.0 && self.rate_hz <= MAX_RATE_HZ) {
-            return Err(bad(
-                "rate_hz",
-                format!("{} is not within [1, 10000] Hz", self.rate_hz),
-            ));
-        }
+        let timing = RunTiming::for_field("rate_hz", self.rate_hz)
+            .map_err(|e| bad("rate_hz", e.to_string()))?;
         if !(self.delay_periods.is_finite() && (0.0..=1.0).contains(&self.delay_periods)) {
             return Err(bad(
                 "delay_periods",
@@ -110,6 +102,9 @@ impl Scenario {
                 format!("{duration_s} is not within (0, 3600] s"),
             ));
         }
+        let cycles = timing
+            .cycles(duration_s)
+            .map_err(|e| bad("duration_s", e.to_string()))?;
         let name = match &self.name {
             Some(n) => n.clone(),
             None => format!(
@@ -124,9 +119,10 @@ impl Scenario {
         Ok(ValidScenario {
             case,
             controller,
-            rate_hz: self.rate_hz,
+            timing,
             delay_periods: self.delay_periods,
             duration_s,
+            cycles,
             name,
         })
     }
@@ -227,7 +223,8 @@ mod tests {
     #[test]
     fn scenario_fields_are_checked() {
         let v = sc().validate(7).unwrap();
-        assert_eq!(v.cycles(), 5000);
+        assert_eq!(v.cycles, 5000);
+        assert_eq!(v.timing, RunTiming::new(1000.0).unwrap());
         assert_eq!(v.name, "case3-C1-1000hz-d1-7");
         let mut s = sc();
         s.case = 9;
@@ -235,9 +232,14 @@ mod tests {
         let mut s = sc();
         s.controller = "PID".into();
         assert_eq!(s.validate(0).unwrap_err().field, "controller");
-        let mut s = sc();
-        s.rate_hz = f64::NAN;
-        assert_eq!(s.validate(0).unwrap_err().field, "rate_hz");
+        for rate in [f64::NAN, 0.5, 10_000.5, 1000.0001] {
+            let mut s = sc();
+            s.rate_hz = rate;
+            let e = s.validate(0).unwrap_err();
+            assert_eq!(e.field, "rate_hz", "{rate}");
+            // the one range, as timing states it
+            assert_eq!(e.problem, RunTiming::new(rate).unwrap_err().to_string());
+        }
         let mut s = sc();
         s.delay_periods = 1.5;
         assert_eq!(s.validate(0).unwrap_err().field, "delay_periods");

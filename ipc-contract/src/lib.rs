@@ -37,7 +37,7 @@ pub mod services;
 pub mod stats;
 
 pub use payload::{command_flags, feedback_flags, Command, CoreStats, CycleStart, Feedback};
-pub use process::{default_run_id, ControllerDesign, CoreArgs, CoreSummary, StopReason};
+pub use process::{default_run_id, ControllerDesign, CoreArgs, CoreRun, CoreSummary, StopReason};
 pub use services::{
     core_node_name, create_node, daemon_node_name, event, service_name, validate_bench_id,
     wait_listener, HotPathError, Ipc, IpcError, Services, DAEMON_BUFFER, FEEDBACK_BUFFER,

@@ -131,42 +131,67 @@ impl CoreArgs {
             .unwrap_or_else(|| self.case.default_duration_s())
     }
 
-    /// What the controller is built with, in one place: the core builds it from this and the
-    /// daemon logs this as the run's controller parameters.
-    pub fn controller_design(&self) -> Result<ControllerDesign, String> {
+    /// The run these arguments describe, checked once: its timing (from `--rate`), its cycle
+    /// count (from `--duration`) and what its controller is built with. The core builds its
+    /// loop and controller from this; the daemon logs the design as the run's controller
+    /// parameters.
+    pub fn run_plan(&self) -> Result<CoreRun, String> {
+        let timing = self.run_timing()?;
+        let cycles = timing
+            .cycles(self.duration_s())
+            .map_err(|e| format!("--duration: {e}"))?;
         let actuator = Actuator::new(self.pilot_limit_v, self.pilot_lsb_v)
             .map_err(|e| format!("--pilot-limit-v/--pilot-lsb-v: {e}"))?;
-        Ok(ControllerDesign {
+        let design = ControllerDesign {
             kind: self.controller.name(),
             // the core's controllers are designed for the paper's valve
             nominal_params: ValveParams::TABLE_2,
             actuator,
-            rate_hz: self.rate_hz,
+            timing,
             delay_periods: self.delay_periods,
+        };
+        Ok(CoreRun {
+            timing,
+            cycles,
+            design,
         })
     }
 }
 
+/// A run of the core, from its arguments ([`CoreArgs::run_plan`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoreRun {
+    pub timing: RunTiming,
+    /// Cycles to run: `timing.cycles(duration)`, as the offline simulation counts them.
+    pub cycles: u64,
+    pub design: ControllerDesign,
+}
+
 /// A controller as the core builds it: the nominal plant it is designed for, the command path
-/// it drives, its rate and delay (serialised into the run log's controller parameters).
+/// it drives, its timing and delay (serialised into the run log's controller parameters, the
+/// timing as `rate_hz`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ControllerDesign {
     pub kind: &'static str,
     pub nominal_params: ValveParams,
     pub actuator: Actuator,
-    pub rate_hz: f64,
+    #[serde(rename = "rate_hz", serialize_with = "rate_of")]
+    pub timing: RunTiming,
     pub delay_periods: f64,
+}
+
+fn rate_of<S: serde::Serializer>(t: &RunTiming, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_f64(t.rate_hz())
 }
 
 impl ControllerDesign {
     pub fn build(&self) -> Result<AnyController, String> {
         let kind: ControllerKind = self.kind.parse().map_err(|e| format!("{e}"))?;
-        let run = RunTiming::for_field("--rate", self.rate_hz).map_err(|e| e.to_string())?;
         controllers::build(
             kind,
             &self.nominal_params,
             &self.actuator,
-            &run,
+            &self.timing,
             self.delay_periods,
         )
         .map_err(|e| format!("controller {kind}: {e}"))

@@ -26,15 +26,8 @@ use mcap_log::{
 const DIST_FREQ_RAD_S: f64 = 3.14;
 
 fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
-    let mut meta = RunMetadata::new(RunInfo {
-        run_id: "m".into(),
-        case: 3,
-        controller: "C1".into(),
-        rate_hz,
-        delay_periods: 1.0,
-        duration_s: seconds,
-        transient_s: 0.1,
-    });
+    let timing = timing::RunTiming::new(rate_hz).expect("a rate of the bench");
+    let mut meta = RunMetadata::new(RunInfo::new("m", 3, "C1", &timing, 1.0, seconds));
     meta.clock = ClockAnchor {
         cycle0_monotonic_ns: 0,
         cycle0_unix_ns: 1_765_000_000_000_000_000,
@@ -51,12 +44,12 @@ fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
         ..Default::default()
     };
     let log = RunLog::create_with_options(&path, &meta, &opts).unwrap();
-    let n = (rate_hz * seconds) as u64;
-    let period = (1e9 / rate_hz) as u64;
+    let n = timing.cycles_unchecked(seconds);
+    let period = timing.period_ns();
     let t0 = Instant::now();
     let mut recs = 0u64;
     for k in 0..n {
-        let t_s = k as f64 / rate_hz;
+        let t_s = timing.t_s(k);
         let t = k * period;
         let r = 0.006 * (1.57 * t_s).sin();
         let y = (r / 1e-7).round() * 1e-7;
@@ -201,15 +194,8 @@ fn sleep_until_ns(t_ns: u64) {
 
 /// A 10 kHz run in real time: what the daemon logs per cycle, never retried.
 fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
-    let mut meta = RunMetadata::new(RunInfo {
-        run_id: "paced".into(),
-        case: 3,
-        controller: "C1".into(),
-        rate_hz,
-        delay_periods: 1.0,
-        duration_s: seconds,
-        transient_s: 0.1,
-    });
+    let timing = timing::RunTiming::new(rate_hz).expect("a rate of the bench");
+    let mut meta = RunMetadata::new(RunInfo::new("paced", 3, "C1", &timing, 1.0, seconds));
     meta.clock = ClockAnchor {
         cycle0_monotonic_ns: 0,
         cycle0_unix_ns: 1_765_000_000_000_000_000,
@@ -223,8 +209,8 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
         compression: comp,
         ..Default::default()
     };
-    let n = (rate_hz * seconds) as u64;
-    let period = (1e9 / rate_hz) as u64;
+    let n = timing.cycles_unchecked(seconds);
+    let period = timing.period_ns();
     let (cpu0_all, cpu0_me) = (cpu_s(libc::RUSAGE_SELF), cpu_s(libc::RUSAGE_THREAD));
     let wall0 = Instant::now();
     let log = RunLog::create_with_options(&path, &meta, &opts).unwrap();
@@ -237,7 +223,7 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
             late += 1;
         }
         sleep_until_ns(t);
-        let t_s = k as f64 / rate_hz;
+        let t_s = timing.t_s(k);
         let r = 0.006 * (1.57 * t_s).sin();
         let y = (r / 1e-7).round() * 1e-7;
         let d = 18000.0 * (DIST_FREQ_RAD_S * t_s).sin();

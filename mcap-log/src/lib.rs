@@ -36,12 +36,12 @@
 //! ```no_run
 //! # use mcap_log::*;
 //! # fn demo(cmd: &ipc_contract::Command, summary: RunSummary) -> Result<(), LogError> {
-//! let mut meta = RunMetadata::new(RunInfo { case: 3, controller: "C1".into(), rate_hz: 5000.0,
-//!     delay_periods: 1.0, ..RunInfo::default() });
+//! let timing = timing::RunTiming::new(5000.0).unwrap();
+//! let mut meta = RunMetadata::new(RunInfo::new("run", 3, "C1", &timing, 1.0, 10.0));
 //! meta.clock = ClockAnchor::now(); // better: both clocks read at the core's cycle 0
 //! let log = RunLog::create("run.mcap".as_ref(), &meta)?;
 //! let handle = log.handle(); // Clone into each tokio task; log_* never blocks
-//! handle.log_cycle(&CycleRecord::from_command(cmd, 1.0 / 5000.0));
+//! handle.log_cycle(&CycleRecord::from_command(cmd, &timing));
 //! handle.log_timing(&TimingRecord::from_command(cmd));
 //! // ... frames, events, histograms; then, at the end (blocking: use spawn_blocking):
 //! let stats = log.finish(&summary)?;

@@ -97,9 +97,10 @@ pub(crate) fn start_records(meta: &RunMetadata) -> Vec<Metadata> {
                 ("case", run.case.to_string()),
                 ("controller", run.controller.clone()),
                 ("rate_hz", run.rate_hz.to_string()),
-                ("period_ns", run.period_ns().to_string()),
+                ("period_ns", run.period_ns.to_string()),
                 ("delay_periods", run.delay_periods.to_string()),
                 ("duration_s", run.duration_s.to_string()),
+                ("cycles", run.cycles.to_string()),
                 ("transient_s", run.transient_s.to_string()),
                 (
                     "clock.cycle0_monotonic_ns",
@@ -252,14 +253,22 @@ pub(crate) fn parse_start(
     let run = get(META_RUN);
     let software = get(META_SOFTWARE);
     let host = get(META_HOST);
+    let (rate_hz, duration_s): (f64, f64) = (run.parse("rate_hz")?, run.parse("duration_s")?);
+    // logs written before the cycle count was recorded: as the run's timing counts them
+    let cycles = match run.map.contains_key("cycles") {
+        true => run.parse("cycles")?,
+        false => timing::RunTiming::new(rate_hz).map_or(0, |t| t.cycles_unchecked(duration_s)),
+    };
     Ok(Some(RunMetadata {
         run: RunInfo {
             run_id: run.text("run_id")?,
             case: run.parse("case")?,
             controller: run.text("controller")?,
-            rate_hz: run.parse("rate_hz")?,
+            rate_hz,
+            period_ns: run.parse("period_ns")?,
             delay_periods: run.parse("delay_periods")?,
-            duration_s: run.parse("duration_s")?,
+            duration_s,
+            cycles,
             transient_s: run.parse("transient_s")?,
         },
         clock: ClockAnchor {

@@ -8,6 +8,7 @@
 use analysis::MetricsAccumulator;
 use ipc_contract::DurationHistogram;
 use ipc_contract::{command_flags, Command, CoreStats};
+use timing::RunTiming;
 
 /// One control cycle of the core, as the daemon received it (`/control`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,14 +42,14 @@ pub struct CycleRecord {
 }
 
 impl CycleRecord {
-    /// The record of the core's command sample for cycle k. `t_s = k * period_s` exactly as the
-    /// offline simulation computes t_k; `error_m` is `position - reference` (the metrics' sign,
-    /// the opposite of `Command::err_m`); the true disturbance is unknown here (NaN: set it when
-    /// the plant emulator reports it).
-    pub fn from_command(cmd: &Command, period_s: f64) -> Self {
+    /// The record of the core's command sample for cycle k of a run at `timing`. `t_s` is t_k
+    /// exactly as the offline simulation computes it ([`RunTiming::t_s`]); `error_m` is
+    /// `position - reference` (the metrics' sign, the opposite of `Command::err_m`); the true
+    /// disturbance is unknown here (NaN: set it when the plant emulator reports it).
+    pub fn from_command(cmd: &Command, timing: &RunTiming) -> Self {
         Self {
             cycle: cmd.cycle,
-            t_s: cmd.cycle as f64 * period_s,
+            t_s: timing.t_s(cmd.cycle),
             ref_position_m: cmd.ref_position_m,
             ref_velocity_m_s: cmd.ref_vel_m_s,
             position_m: cmd.position_m,

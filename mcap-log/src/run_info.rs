@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 
 use analysis::{Metrics, DEFAULT_TRANSIENT_S};
+use timing::RunTiming;
 
 /// Where the file's times come from: CLOCK_MONOTONIC and CLOCK_REALTIME read together at the
 /// nominal time of cycle 0. Cycle k's nominal time is `+ k * period`.
@@ -54,22 +55,41 @@ pub struct RunInfo {
     pub case: u8,
     /// Controller name as printed in tables ("C1", "C2", "C3", ...).
     pub controller: String,
+    /// Control rate, Hz.
     pub rate_hz: f64,
+    /// The control period in whole ns, as the log's time axis uses it (`RunTiming::period_ns`).
+    pub period_ns: u64,
     /// Command delay delta in control periods (fractional delays allowed, as in `sim`).
     pub delay_periods: f64,
     /// Planned duration of the run.
     pub duration_s: f64,
+    /// Cycles the run is to have (`RunTiming::cycles` of the duration).
+    pub cycles: u64,
     /// Start-up window the metrics exclude.
     pub transient_s: f64,
 }
 
 impl RunInfo {
-    /// The control period in whole ns (rounded), as the log's time axis uses it.
-    pub fn period_ns(&self) -> u64 {
-        if self.rate_hz > 0.0 && self.rate_hz.is_finite() {
-            (1e9 / self.rate_hz).round() as u64
-        } else {
-            0
+    /// A run of `controller` on `case` at `timing` for `duration_s`: rate, period and cycle
+    /// count all from the run's one timing; the default transient.
+    pub fn new(
+        run_id: &str,
+        case: u8,
+        controller: &str,
+        timing: &RunTiming,
+        delay_periods: f64,
+        duration_s: f64,
+    ) -> Self {
+        Self {
+            run_id: run_id.to_owned(),
+            case,
+            controller: controller.to_owned(),
+            rate_hz: timing.rate_hz(),
+            period_ns: timing.period_ns(),
+            delay_periods,
+            duration_s,
+            cycles: timing.cycles_unchecked(duration_s),
+            transient_s: DEFAULT_TRANSIENT_S,
         }
     }
 }
@@ -81,8 +101,10 @@ impl Default for RunInfo {
             case: 0,
             controller: String::new(),
             rate_hz: 0.0,
+            period_ns: 0,
             delay_periods: 0.0,
             duration_s: 0.0,
+            cycles: 0,
             transient_s: DEFAULT_TRANSIENT_S,
         }
     }

@@ -265,7 +265,7 @@ impl RunLog {
             channels,
             sequences: [0; TOPICS],
             anchor: meta.clock,
-            period_ns: meta.run.period_ns(),
+            period_ns: meta.run.period_ns,
             cdr: CdrWriter::default(),
             shared: Arc::clone(&shared),
             error: None,

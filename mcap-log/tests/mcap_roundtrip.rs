@@ -201,10 +201,10 @@ fn a_core_command_maps_onto_a_cycle_record() {
         est_dist_m_s3: 17_000.0,
         ..Command::SAFE
     };
-    let period_s = 1.0 / 5000.0;
-    let c = CycleRecord::from_command(&cmd, period_s);
+    let timing = timing::RunTiming::new(5000.0).unwrap();
+    let c = CycleRecord::from_command(&cmd, &timing);
     assert_eq!(c.cycle, 1234);
-    assert_eq!(c.t_s, 1234.0 * period_s);
+    assert_eq!(c.t_s, timing.t_s(1234));
     assert_eq!(
         c.error_m,
         cmd.position_m - cmd.ref_position_m,
@@ -222,7 +222,7 @@ fn a_core_command_maps_onto_a_cycle_record() {
         None,
         "no true D, no disturbance metric"
     );
-    let safe = CycleRecord::from_command(&Command::SAFE, period_s);
+    let safe = CycleRecord::from_command(&Command::SAFE, &timing);
     assert!(!safe.stale && !safe.enabled);
 }
 

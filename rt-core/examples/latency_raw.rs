@@ -38,9 +38,7 @@ struct Args {
 
 fn main() -> Result<(), String> {
     let args = Args::parse();
-    if !(args.rate.is_finite() && args.rate > 0.0) {
-        return Err(format!("--rate {}: not a positive rate", args.rate));
-    }
+    let run = timing::RunTiming::for_field("--rate", args.rate).map_err(|e| e.to_string())?;
     // Reserved before `rt_setup::apply`: its mlockall(MCL_CURRENT) makes these pages resident, so no
     // page fault lands inside the loop.
     let mut latencies_ns: Vec<u64> = Vec::with_capacity(args.cycles as usize);
@@ -51,7 +49,7 @@ fn main() -> Result<(), String> {
     });
     report.warn_if_degraded("latency_raw");
     let stop = AtomicBool::new(false);
-    let period_ns = (1e9 / args.rate).round() as u64;
+    let period_ns = run.period_ns();
     let mut timer = PeriodicTimer::starting_in(10_000_000, period_ns);
     // Counted in cycles run, not grid points, as cyclictest's -l: after an overrun both skip the
     // missed grid points and go on until they have the same number of samples.

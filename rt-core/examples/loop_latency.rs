@@ -41,11 +41,11 @@ fn main() -> Result<(), String> {
     let stop = AtomicBool::new(false);
     let mut hist = Box::new(DurationHistogram::new());
     for &rate_hz in &args.rates {
-        if !(rate_hz.is_finite() && rate_hz > 0.0) {
-            return Err(format!("--rate {rate_hz}: not a positive rate"));
-        }
-        let period_ns = (1e9 / rate_hz).round() as u64;
-        let cycles = (args.duration * rate_hz).round() as u64;
+        let run = timing::RunTiming::for_field("--rate", rate_hz).map_err(|e| e.to_string())?;
+        let cycles = run
+            .cycles(args.duration)
+            .map_err(|e| format!("--duration: {e}"))?;
+        let period_ns = run.period_ns();
         *hist = DurationHistogram::new();
         let mut timer = PeriodicTimer::starting_in(10_000_000, period_ns);
         loop {

@@ -165,7 +165,7 @@ fn run_core(bench: &str, controller: &mut Proportional, cycles: u64, max_misses:
         max_consecutive_misses: max_misses,
         stats_every: 100,
         start_lead: Duration::from_millis(20),
-        ..LoopConfig::for_rate(RATE_HZ)
+        ..LoopConfig::new(timing::RunTiming::new(RATE_HZ).unwrap())
     };
     let stop = AtomicBool::new(false);
     let mut r = reference;

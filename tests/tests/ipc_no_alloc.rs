@@ -131,7 +131,7 @@ fn the_running_loop_allocates_only_iceoryx2s_one_rc_per_published_sample() {
         stats_every: 50,
         max_consecutive_misses: 3,
         start_lead: Duration::from_millis(20),
-        ..LoopConfig::for_rate(500.0)
+        ..LoopConfig::new(timing::RunTiming::new(500.0).unwrap())
     };
     let stop = AtomicBool::new(false);
     // The reference is called once per cycle, inside the loop, between sending CycleStart(k)

@@ -86,16 +86,29 @@ impl Emulator {
     /// Starts the emulator on `transport` with `toml` as its config file (e.g. a `[faults]`
     /// table).
     pub fn start(dir: &Path, tag: &str, transport: &str, toml: &str) -> Self {
+        Self::start_at(dir, tag, transport, toml, Some(RATE_HZ))
+    }
+
+    /// As [`Emulator::start`], with `--rate` (the only rate it serves) or without it (it takes
+    /// the rate each run announces).
+    pub fn start_at(
+        dir: &Path,
+        tag: &str,
+        transport: &str,
+        toml: &str,
+        rate_hz: Option<f64>,
+    ) -> Self {
         let config = dir.join(format!("{tag}-plant.toml"));
         std::fs::write(&config, toml).unwrap();
         let log = dir.join(format!("{tag}-emulator.log"));
         let stats = dir.join(format!("{tag}-emulator-stats.json"));
         let _ = std::fs::remove_file(&stats);
-        let child = Command::new(&bins().emulator)
-            .arg("--transport")
-            .arg(transport)
-            .arg("--rate")
-            .arg(RATE_HZ.to_string())
+        let mut cmd = Command::new(&bins().emulator);
+        cmd.arg("--transport").arg(transport);
+        if let Some(r) = rate_hz {
+            cmd.arg("--rate").arg(r.to_string());
+        }
+        let child = cmd
             .arg("--delay")
             .arg(DELAY_PERIODS.to_string())
             .arg("--config")
@@ -193,6 +206,11 @@ impl Bench {
 
     pub fn emulator(&self, tag: &str, toml: &str) -> Emulator {
         Emulator::start(&self.dir, tag, &self.emulator_transport, toml)
+    }
+
+    /// An emulator with `--rate rate_hz`, or (None) one that takes each run's rate.
+    pub fn emulator_at(&self, tag: &str, toml: &str, rate_hz: Option<f64>) -> Emulator {
+        Emulator::start_at(&self.dir, tag, &self.emulator_transport, toml, rate_hz)
     }
 
     pub fn daemon(&self, tag: &str) -> BenchProcesses {

@@ -53,15 +53,8 @@ pub struct SyntheticRun {
 }
 
 pub fn metadata(rate_hz: f64, duration_s: f64) -> RunMetadata {
-    let mut meta = RunMetadata::new(RunInfo {
-        run_id: "synthetic".to_owned(),
-        case: 3,
-        controller: "C1".to_owned(),
-        rate_hz,
-        delay_periods: 1.0,
-        duration_s,
-        transient_s: 0.1,
-    });
+    let timing = timing::RunTiming::new(rate_hz).expect("a rate of the bench");
+    let mut meta = RunMetadata::new(RunInfo::new("synthetic", 3, "C1", &timing, 1.0, duration_s));
     // A fixed anchor keeps the expected stamps computable in the tests.
     meta.clock = ClockAnchor {
         cycle0_monotonic_ns: 5_000_000_000,
@@ -83,8 +76,9 @@ pub fn metadata(rate_hz: f64, duration_s: f64) -> RunMetadata {
 /// command tx), a timing record every 10 cycles, histograms every 500, events now and then.
 pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
     let meta = metadata(rate_hz, duration_s);
-    let period_ns = meta.run.period_ns();
-    let n = (duration_s * rate_hz).round() as u64;
+    let timing = timing::RunTiming::new(rate_hz).expect("a rate of the bench");
+    let period_ns = meta.run.period_ns;
+    let n = meta.run.cycles;
     let mut rng = Lcg(42);
     let mut acc = MetricsAccumulator::new(meta.run.transient_s);
     let mut run = SyntheticRun {
@@ -117,7 +111,7 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
     let mut missed = 0;
     let mut late = 0;
     for k in 0..n {
-        let t_s = k as f64 / rate_hz;
+        let t_s = timing.t_s(k);
         let t_mono = 5_000_000_000 + k * period_ns;
         let r = 0.006 * (1.57 * t_s).sin();
         let y = r + 2e-6 * rng.next_f64() + 1e-5 * (-t_s * 20.0).exp();

@@ -43,20 +43,19 @@ fn install_signal_handlers() -> Result<(), String> {
 
 fn run(args: CoreArgs) -> Result<(), String> {
     let (kind, case) = (args.controller, args.case);
-    let run = args.run_timing()?;
-    // the cycle count as the offline simulation computes it, so the two runs line up
-    let total_cycles = run
-        .cycles(args.duration_s())
-        .map_err(|e| format!("--duration: {e}"))?;
-    let mut controller = args.controller_design()?.build()?;
+    // the run's timing, built once from --rate; the cycle count as the offline simulation
+    // computes it, so the two runs line up
+    let plan = args.run_plan()?;
+    let run = plan.timing;
+    let mut controller = plan.design.build()?;
     let cfg = LoopConfig {
         run_id: args.run_id.unwrap_or_else(ipc_contract::default_run_id),
-        total_cycles: Some(total_cycles),
+        total_cycles: Some(plan.cycles),
         feedback_deadline_fraction: args.feedback_deadline,
         max_consecutive_misses: args.max_misses,
         stats_every: args.stats_every,
         start_lead: Duration::from_millis(args.start_lead_ms),
-        ..LoopConfig::for_rate(args.rate_hz)
+        ..LoopConfig::new(run)
     };
     cfg.validate().map_err(|e| e.to_string())?;
     install_signal_handlers()?;
@@ -89,7 +88,7 @@ fn run(args: CoreArgs) -> Result<(), String> {
         run_id: report.run_id,
         controller: kind.name().to_string(),
         case: case.number(),
-        rate_hz: args.rate_hz,
+        rate_hz: run.rate_hz(),
         reason: report.reason,
         last_cycle: report.last_cycle,
         cycles_run: s.cycles_run,

@@ -25,7 +25,7 @@ use ipc_contract::{
     Feedback, LoopStats, StopReason,
 };
 use reference::RefSample;
-use timing::{RunTiming, TimingError};
+use timing::RunTiming;
 
 use crate::ports::CorePorts;
 use crate::rt::timer::PeriodicTimer;
@@ -46,7 +46,8 @@ impl<F: FnMut(u64) -> RefSample> Reference for F {
 pub struct LoopConfig {
     /// Identifies the run in every sample (so a receiver tells a restarted core apart).
     pub run_id: u64,
-    pub rate_hz: f64,
+    /// The run's timing (the period the timer runs on), built once by the caller.
+    pub timing: RunTiming,
     /// The feedback wait ends at t_k + fraction * T; in (0, 1).
     pub feedback_deadline_fraction: f64,
     /// Misses in a row after which the safe command is sent; >= 1.
@@ -60,11 +61,12 @@ pub struct LoopConfig {
 }
 
 impl LoopConfig {
-    /// Defaults for a rate: deadline 0.8 T, safe after 10 misses, stats every 1000 cycles.
-    pub fn for_rate(rate_hz: f64) -> Self {
+    /// Defaults for a run at `timing`: deadline 0.8 T, safe after 10 misses, stats every 1000
+    /// cycles.
+    pub fn new(timing: RunTiming) -> Self {
         Self {
             run_id: default_run_id(),
-            rate_hz,
+            timing,
             feedback_deadline_fraction: 0.8,
             max_consecutive_misses: 10,
             total_cycles: None,
@@ -74,7 +76,6 @@ impl LoopConfig {
     }
 
     pub fn validate(&self) -> Result<(), LoopError> {
-        self.timing()?;
         let f = self.feedback_deadline_fraction;
         if !(f.is_finite() && f > 0.0 && f < 1.0) {
             return Err(LoopError::Config {
@@ -90,19 +91,12 @@ impl LoopConfig {
         }
         Ok(())
     }
-
-    /// The run's timing at `rate_hz` (the bench's one range of rates).
-    pub fn timing(&self) -> Result<RunTiming, LoopError> {
-        Ok(RunTiming::new(self.rate_hz)?)
-    }
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum LoopError {
     #[error("loop configuration: {field}: {why}")]
     Config { field: &'static str, why: String },
-    #[error("loop configuration: {0}")]
-    Timing(#[from] TimingError),
 }
 
 /// What the loop returns at the end.
@@ -166,7 +160,7 @@ pub fn run<C: Controller, R: Reference>(
     stop: &AtomicBool,
 ) -> Result<RunReport, LoopError> {
     cfg.validate()?;
-    let period_ns = cfg.timing()?.period_ns();
+    let period_ns = cfg.timing.period_ns();
     let deadline_offset_ns = (cfg.feedback_deadline_fraction * period_ns as f64) as u64;
 
     // everything the loop touches exists before the first cycle

@@ -38,7 +38,8 @@ from mcap_ros2.decoder import DecoderFactory
 SYNC_ID = 0x080
 FEEDBACK_ID = 0x181
 PILOT_ID = 0x201
-BENCH_TX_IDS = {SYNC_ID, PILOT_ID}
+CYCLE_CONFIG_ID = 0x601  # the run's rate, sent by the bench before its first Sync
+BENCH_TX_IDS = {SYNC_ID, PILOT_ID, CYCLE_CONFIG_ID}
 # Metrics fields of `spoolbench sim --format json` rows compared with the run's.
 METRIC_FIELDS = ("max_err_pct", "rms_err_pct", "max_abs_err_m", "dist_est_err_pct", "stable")
 # The DBC's Position resolution (can-protocol/src/scale.rs: 0.1 um).
@@ -170,7 +171,7 @@ def check_frames(c: Checks, dump: list[Frame], run: McapRun) -> list[int] | None
     tx_mismatch = [fr for d, fr in run.frames if (d == 1) != (fr.can_id in BENCH_TX_IDS)]
     c.ok(
         not tx_mismatch,
-        "MCAP directions: every tx frame is a Sync/PilotCommand and every Sync/PilotCommand is tx"
+        "MCAP directions: every tx frame is a Sync/PilotCommand/CycleConfig and every one of those is tx"
         + (f" (first offender {tx_mismatch[0]})" if tx_mismatch else ""),
     )
     start = find_block(dump, mcap_all)

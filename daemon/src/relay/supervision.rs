@@ -1,5 +1,6 @@
-//! The daemon's I/O-free supervision state: exact lost-frame counting from the cycle each
-//! valve frame answers (the alive counter as the E2E cross-check), and the stuck-sensor check.
+//! The relay's supervision parts: exact lost-frame counting from the cycle each periodic device
+//! frame answers (an alive counter, where the protocol has one, as the E2E cross-check), and
+//! the stuck-sensor check.
 
 /// Which Sync each cycle slot last carried, numbered in send order: the cycle field of a
 /// valve frame maps back to "the n-th Sync sent", so a gap between two frames is an exact
@@ -78,8 +79,9 @@ impl FrameGaps {
     }
 
     /// A frame answering the Sync with send number `seq` was accepted; `alive_lost` is the
-    /// gap its alive counter showed (0 when in sequence).
-    pub fn accepted(&mut self, seq: u64, alive_lost: u8) -> Gap {
+    /// gap its alive counter showed (0 when in sequence; None: the protocol has no counter, so
+    /// there is nothing to cross-check).
+    pub fn accepted(&mut self, seq: u64, alive_lost: Option<u8>) -> Gap {
         let Some(last) = self.last_seq else {
             self.last_seq = Some(seq);
             self.rejected_since = 0;
@@ -96,7 +98,7 @@ impl FrameGaps {
         // the sender's counter advanced for every frame the checker did not see (lost or
         // rejected unseen), modulo 16
         let expected = (lost + self.unseen_since) % u64::from(can_protocol::e2e::ALIVE_MODULUS);
-        let alive_mismatch = u64::from(alive_lost) != expected;
+        let alive_mismatch = alive_lost.is_some_and(|n| u64::from(n) != expected);
         self.last_seq = Some(seq);
         self.rejected_since = 0;
         self.unseen_since = 0;
@@ -202,9 +204,9 @@ mod tests {
     fn a_burst_longer_than_the_alive_counter_is_counted_exactly() {
         let l = ledger(0..100);
         let mut g = FrameGaps::default();
-        assert_eq!(g.accepted(l.seq_of(10).unwrap(), 0), Gap::default());
+        assert_eq!(g.accepted(l.seq_of(10).unwrap(), Some(0)), Gap::default());
         // frames 11..=30 lost: the alive counter shows 20 mod 16 = 4
-        let gap = g.accepted(l.seq_of(31).unwrap(), 4);
+        let gap = g.accepted(l.seq_of(31).unwrap(), Some(4));
         assert_eq!(
             gap,
             Gap {
@@ -213,7 +215,7 @@ mod tests {
             }
         );
         // the counter says 5 where 20 are missing: inconsistent
-        let gap = g.accepted(l.seq_of(52).unwrap(), 5);
+        let gap = g.accepted(l.seq_of(52).unwrap(), Some(5));
         assert_eq!(gap.lost, 20);
         assert!(gap.alive_mismatch);
     }
@@ -223,8 +225,8 @@ mod tests {
         // the core overran: cycles 5 and 6 had no Sync
         let l = ledger([1, 2, 3, 4, 7, 8]);
         let mut g = FrameGaps::default();
-        g.accepted(l.seq_of(4).unwrap(), 0);
-        assert_eq!(g.accepted(l.seq_of(7).unwrap(), 0), Gap::default());
+        g.accepted(l.seq_of(4).unwrap(), Some(0));
+        assert_eq!(g.accepted(l.seq_of(7).unwrap(), Some(0)), Gap::default());
         assert_eq!(l.seq_of(5), None);
     }
 
@@ -232,27 +234,36 @@ mod tests {
     fn rejected_frames_are_not_lost_and_the_alive_check_follows_them() {
         let l = ledger(0..10);
         let mut g = FrameGaps::default();
-        g.accepted(l.seq_of(1).unwrap(), 0);
+        g.accepted(l.seq_of(1).unwrap(), Some(0));
         // frame 2 had a bad CRC: the checker did not see its counter
         g.rejected(Rejected::CounterUnseen);
-        assert_eq!(g.accepted(l.seq_of(3).unwrap(), 1), Gap::default());
+        assert_eq!(g.accepted(l.seq_of(3).unwrap(), Some(1)), Gap::default());
         // frame 4 repeated the counter of 3: seen, so no alive gap at 5
         g.rejected(Rejected::CounterSeen);
-        assert_eq!(g.accepted(l.seq_of(5).unwrap(), 0), Gap::default());
+        assert_eq!(g.accepted(l.seq_of(5).unwrap(), Some(0)), Gap::default());
         // a counter that skips with no frame missing is the E2E inconsistency
-        let gap = g.accepted(l.seq_of(6).unwrap(), 3);
+        let gap = g.accepted(l.seq_of(6).unwrap(), Some(3));
         assert_eq!(gap.lost, 0);
         assert!(gap.alive_mismatch);
+        // a protocol without a counter: the gap alone, nothing to cross-check
+        let gap = g.accepted(l.seq_of(9).unwrap(), None);
+        assert_eq!(
+            gap,
+            Gap {
+                lost: 2,
+                alive_mismatch: false
+            }
+        );
     }
 
     #[test]
     fn the_first_frame_of_a_run_and_duplicates_count_nothing() {
         let l = ledger(0..300);
         let mut g = FrameGaps::default();
-        assert_eq!(g.accepted(l.seq_of(250).unwrap(), 7), Gap::default());
-        assert_eq!(g.accepted(l.seq_of(250).unwrap(), 0), Gap::default());
+        assert_eq!(g.accepted(l.seq_of(250).unwrap(), Some(7)), Gap::default());
+        assert_eq!(g.accepted(l.seq_of(250).unwrap(), Some(0)), Gap::default());
         g.reset();
-        assert_eq!(g.accepted(l.seq_of(299).unwrap(), 0), Gap::default());
+        assert_eq!(g.accepted(l.seq_of(299).unwrap(), Some(0)), Gap::default());
         // the ledger keeps the last 256 cycles: cycle 43's slot holds 299 now
         assert_eq!(l.seq_of(43), None);
     }

@@ -1,0 +1,433 @@
+//! The relay's per-cycle path: CycleStart(k) -> the device's trigger; the device's feedback ->
+//! Feedback(k) for the core; Command(k) -> the device's command; with the bookkeeping that goes
+//! along (lost, late, rejected and foreign frames, the stuck-sensor check, the latch, the
+//! cycle's log records). Nothing here allocates, locks or logs.
+
+use can_protocol::transport::BusEvent;
+use can_protocol::{CanFrame, ValveState};
+use ipc_contract::{command_flags, feedback_flags, Command, CycleStart, Feedback};
+use mcap_log::{CycleRecord, Direction, EventCode, EventLevel, HopStamps, TimingRecord};
+
+use super::profile::{CycleFeedback, DeviceProfile, DeviceRx, Reject, Stream};
+use super::run::{CorePhase, PendingCycle, Repeated};
+use super::supervision::Rejected;
+use super::{frame_record, slot, FeedbackSent, LogRecord, Relay, TxKind, NO_FAULT};
+
+/// Whether the core commands its safe state: SAFE_STATE without STALE. A STALE command carrying
+/// SAFE_STATE is the core's initial command (the safe one) held through a miss at the start of
+/// a run, not the safe state of a lost loop.
+fn entered_safe_state(cmd: &Command) -> bool {
+    cmd.flags & command_flags::SAFE_STATE != 0 && cmd.flags & command_flags::STALE == 0
+}
+
+impl<P: DeviceProfile> Relay<P> {
+    /// CycleStart(k) from the core, taken at `now_ns`: the device's trigger of cycle k.
+    pub fn on_cycle_start(&mut self, now_ns: u64, cs: &CycleStart) {
+        let k = cs.cycle;
+        let frames = self.profile.trigger(k);
+        self.queue(&frames, TxKind::Trigger { cycle: k });
+        self.last_trigger = Some(k);
+        let first = self.run.as_mut().and_then(|run| match run.core.phase {
+            CorePhase::Starting { since_ns } if cs.run_id == run.req.run_id => {
+                run.core.phase = CorePhase::Cycling { since_ns };
+                run.valve.last_rx_ns = now_ns;
+                Some(cs.run_id)
+            }
+            _ => None,
+        });
+        if let Some(id) = first {
+            let text = format!("first cycle {k} of run {id:#x}");
+            self.event(now_ns, k, EventLevel::Info, EventCode::RunStart, text);
+        }
+        self.settle(now_ns);
+    }
+
+    /// A frame from the bus, received at `t_rx_ns` (CLOCK_MONOTONIC).
+    pub fn on_frame(&mut self, t_rx_ns: u64, frame: &CanFrame) {
+        if self.run.is_some() {
+            if let Some(rec) = frame_record(t_rx_ns, Direction::Rx, frame) {
+                self.log.push_back(LogRecord::Frame(rec));
+            }
+        }
+        match self.profile.on_frame(t_rx_ns, frame) {
+            DeviceRx::Periodic {
+                stream,
+                cycle,
+                alive_lost,
+                feedback,
+            } => {
+                // the core is waiting: forward first, bookkeeping after
+                if let Some(fb) = &feedback {
+                    self.forward(fb);
+                }
+                if let Some(c) = cycle {
+                    self.count_gap(t_rx_ns, stream, c, alive_lost);
+                }
+                match feedback {
+                    Some(fb) => self.note_state(t_rx_ns, fb.state, None),
+                    None => self.device_heard(t_rx_ns),
+                }
+            }
+            DeviceRx::Status { state, fault, lost } => {
+                if let Some(run) = &mut self.run {
+                    run.counts.lost += lost;
+                }
+                self.note_state(t_rx_ns, state, fault);
+            }
+            DeviceRx::Consumed => self.device_heard(t_rx_ns),
+            DeviceRx::Rejected {
+                stream,
+                counter_seen,
+                why,
+            } => self.rejected(t_rx_ns, stream, counter_seen, why),
+            DeviceRx::Foreign => {
+                self.foreign_total += 1;
+                if let Some(run) = &mut self.run {
+                    run.counts.foreign += 1;
+                }
+            }
+        }
+        self.settle(t_rx_ns);
+    }
+
+    /// Feedback(k) for the core, when `fb` answers the cycle in progress for the first time.
+    fn forward(&mut self, fb: &CycleFeedback) {
+        let Some(last) = self.last_trigger else {
+            return;
+        };
+        let s = slot(fb.cycle);
+        if fb.cycle == last && self.forwarded[s] != fb.cycle {
+            self.forwarded[s] = fb.cycle;
+            let reset = self
+                .run
+                .as_mut()
+                .is_some_and(|r| std::mem::take(&mut r.safe.reset_on_next_feedback));
+            self.feedback = Some(Feedback {
+                cycle: fb.cycle,
+                // the core's payload carries one axis (issue 18 adds the second)
+                position_m: *fb.positions_m.first(),
+                load_pa: fb.aux.load_pa,
+                supply_pa: fb.aux.supply_pa,
+                oil_temp_c: fb.aux.oil_temperature_c,
+                valve_state: fb.state as u32,
+                flags: if reset {
+                    feedback_flags::RESET_CONTROLLER
+                } else {
+                    0
+                },
+                t_sync_tx_ns: self.trigger_tx_ns[s],
+                t_can_rx_ns: fb.t_rx_ns,
+                t_ipc_tx_ns: 0,
+            });
+        } else if fb.cycle < last {
+            let Some(run) = &mut self.run else { return };
+            run.counts.late_feedback += 1;
+            if run.caps.allow(Repeated::LateFeedback) {
+                let text = format!(
+                    "feedback of cycle {} arrived after the trigger of cycle {last}",
+                    fb.cycle
+                );
+                self.event(
+                    fb.t_rx_ns,
+                    last,
+                    EventLevel::Warning,
+                    EventCode::LateFrame,
+                    text,
+                );
+            }
+        }
+    }
+
+    /// Lost frames of a periodic stream, exactly, from the trigger the frame's cycle answers
+    /// (any burst length); the alive counter's gap, where the protocol has one, must agree, or
+    /// the frame is an E2E inconsistency (`alive_mismatch`).
+    fn count_gap(&mut self, now_ns: u64, stream: Stream, cycle: u64, alive_lost: Option<u8>) {
+        let Some(seq) = self.ledger.seq_of(cycle) else {
+            return;
+        };
+        let Some(run) = &mut self.run else { return };
+        let Some(gaps) = run.valve.gaps.get_mut(usize::from(stream.0)) else {
+            return;
+        };
+        let gap = gaps.accepted(seq, alive_lost);
+        run.counts.lost += gap.lost;
+        if gap.alive_mismatch {
+            run.counts.alive_mismatches += 1;
+            if run.caps.allow(Repeated::AliveMismatch) {
+                let text = format!(
+                    "stream {} frame of cycle {cycle}: the alive counter shows {} lost, the cycle \
+                     {} (frame used)",
+                    stream.0,
+                    alive_lost.unwrap_or(0),
+                    gap.lost
+                );
+                let code = EventCode::Other("alive_mismatch".into());
+                self.event(now_ns, cycle, EventLevel::Warning, code, text);
+            }
+        }
+    }
+
+    fn rejected(&mut self, now_ns: u64, stream: Option<Stream>, counter_seen: bool, why: Reject) {
+        let Some(run) = &mut self.run else { return };
+        run.counts.rejected += 1;
+        let how = if counter_seen {
+            Rejected::CounterSeen
+        } else {
+            Rejected::CounterUnseen
+        };
+        if let Some(g) = stream.and_then(|s| run.valve.gaps.get_mut(usize::from(s.0))) {
+            g.rejected(how);
+        }
+        if run.caps.allow(Repeated::RejectedFrame) {
+            let cycle = run.cycle_now();
+            let text = why.to_string();
+            self.event(
+                now_ns,
+                cycle,
+                EventLevel::Warning,
+                EventCode::RejectedFrame,
+                text,
+            );
+        }
+    }
+
+    /// A valid frame of the device: it is alive (and back, if it was reported lost).
+    fn device_heard(&mut self, now_ns: u64) {
+        let Some(run) = &mut self.run else { return };
+        run.valve.last_rx_ns = now_ns;
+        if std::mem::take(&mut run.valve.lost) {
+            let cycle = run.cycle_now();
+            let code = EventCode::Other("valve_back".into());
+            let text = "the valve answers again".to_owned();
+            self.event(now_ns, cycle, EventLevel::Info, code, text);
+        }
+    }
+
+    /// The device's state (and fault: None keeps the last one reported).
+    fn note_state(&mut self, now_ns: u64, state: ValveState, fault: Option<&'static str>) {
+        let fault = fault.unwrap_or(self.valve.map_or(NO_FAULT, |v| v.1));
+        let fault = if state == ValveState::Fault {
+            fault
+        } else {
+            NO_FAULT
+        };
+        let before = self.valve.replace((state, fault));
+        self.device_heard(now_ns);
+        if before == Some((state, fault)) {
+            return;
+        }
+        self.status_changed = true;
+        let (level, code) = if state == ValveState::Fault {
+            (EventLevel::Error, EventCode::Fault)
+        } else {
+            (EventLevel::Info, EventCode::StateChange)
+        };
+        let text = if state == ValveState::Fault && fault == NO_FAULT {
+            "valve Fault (fault code not reported yet)".to_owned()
+        } else {
+            format!("valve {} (fault {fault})", state.name())
+        };
+        self.event(now_ns, self.cycle_now(), level, code, text);
+    }
+
+    /// An error frame (a bus condition), received at `t_rx_ns`: logged with the run.
+    pub fn on_bus_event(&mut self, t_rx_ns: u64, event: BusEvent, error_frame: &CanFrame) {
+        if self.run.is_none() {
+            return;
+        }
+        if let Some(rec) = frame_record(t_rx_ns, Direction::Rx, error_frame) {
+            self.log.push_back(LogRecord::Frame(rec));
+        }
+        let code = EventCode::Other("bus_event".into());
+        let text = format!("bus event {event:?}");
+        self.event(t_rx_ns, self.cycle_now(), EventLevel::Warning, code, text);
+    }
+
+    /// Command(k) from the core, taken at `now_ns`: the device's command of cycle k (or its safe
+    /// command while the safe state is latched, or for a command it cannot carry), the cycle's
+    /// log records once it has been sent.
+    pub fn on_command(&mut self, now_ns: u64, cmd: &Command) {
+        if cmd.flags & command_flags::FINAL != 0 {
+            self.on_final(now_ns, cmd);
+            return;
+        }
+        let ours = self
+            .run
+            .as_ref()
+            .is_some_and(|r| r.req.run_id == cmd.run_id);
+        let finite = cmd.pilot_v.is_finite();
+        let latched = ours && self.supervise(now_ns, cmd, finite);
+        let enable = cmd.enable && finite && !latched;
+        let pilot_v = if latched || !finite { 0.0 } else { cmd.pilot_v };
+        let pilot = super::profile::Axes::one(pilot_v);
+        let (frames, sent_enable) = match self.profile.command(cmd.cycle, enable, &pilot) {
+            Ok(frames) => (frames, enable),
+            // never clamped: the valve gets the safe command for the cycle, and it is counted
+            Err(refusal) => {
+                if ours {
+                    self.refused(now_ns, cmd.cycle, refusal);
+                }
+                (self.profile.safe_command(cmd.cycle), false)
+            }
+        };
+        self.queue(&frames, TxKind::Command { cycle: cmd.cycle });
+        if ours {
+            self.log_cycle(now_ns, cmd, sent_enable);
+            self.note_core_state(now_ns, cmd);
+        }
+        self.settle(now_ns);
+    }
+
+    fn refused(&mut self, now_ns: u64, cycle: u64, refusal: super::profile::Refusal) {
+        let Some(run) = &mut self.run else { return };
+        run.counts.refused_commands += 1;
+        if run.caps.allow(Repeated::RefusedCommand) {
+            let code = EventCode::Other("command_refused".into());
+            let text =
+                format!("the core's command does not fit the bus ({refusal}): safe command sent");
+            self.event(now_ns, cycle, EventLevel::Error, code, text);
+        }
+    }
+
+    /// The stuck-sensor check and the latch on one command of the run; returns whether the
+    /// safe state is latched.
+    fn supervise(&mut self, now_ns: u64, cmd: &Command, finite: bool) -> bool {
+        let latch = self.supervision.latch_safe_state;
+        let min_pilot_v = self.supervision.stuck_min_pilot_v;
+        let Some(run) = &mut self.run else {
+            return false;
+        };
+        // the demand the valve is given: none while disabled or latched (a disabled spool
+        // resting at a stop is no stuck sensor)
+        let driving = cmd.enable && finite && !run.safe.latched;
+        let demand_v = if driving { cmd.pilot_v } else { 0.0 };
+        if let Some(trip) = run.safe.stuck.observe(cmd.position_m, demand_v) {
+            // latched whatever latch_safe_state says: the core cannot see this fault and would
+            // never go safe by itself
+            run.counts.sensor_stuck += 1;
+            run.safe.latched = true;
+            let text = format!(
+                "position frozen at {:.7} m for {} cycles, {} of them with |pilot| >= {} V: stuck \
+                 sensor, or the spool held at its stop (a loop gone unstable); safe state latched \
+                 until re-armed",
+                trip.position_m, trip.frozen_cycles, trip.demand_cycles, min_pilot_v
+            );
+            let code = EventCode::Other("sensor_stuck".into());
+            self.event(now_ns, cmd.cycle, EventLevel::Error, code, text);
+        }
+        let Some(run) = &mut self.run else {
+            return false;
+        };
+        if latch && entered_safe_state(cmd) && !run.safe.latched {
+            run.safe.latched = true;
+            let text = "safe state latched: the valve stays disabled until re-armed \
+                        (POST /runs/rearm, spoolbench ctl rearm) or the next run"
+                .to_owned();
+            self.event(
+                now_ns,
+                cmd.cycle,
+                EventLevel::Error,
+                EventCode::SafeState,
+                text,
+            );
+        }
+        self.run.as_ref().is_some_and(|r| r.safe.latched)
+    }
+
+    /// The cycle's records, kept until its command has been sent (the last hop of its timing).
+    fn log_cycle(&mut self, now_ns: u64, cmd: &Command, sent_enable: bool) {
+        let hops = self.hop_stamps(cmd, now_ns);
+        let Some(run) = &mut self.run else { return };
+        let mut rec = CycleRecord::from_command(cmd, &run.req.timing);
+        // what went to the valve: a latched safe state disables the core's command
+        rec.enabled = sent_enable;
+        // the core's safe command after too many misses has no measurement either (NaN
+        // position, no feedback time) but is not flagged STALE: mark it so that it stays out
+        // of the metrics like the other cycles without feedback
+        rec.stale |= cmd.t_feedback_rx_ns == 0 && cmd.position_m.is_nan();
+        rec.push_metrics(&mut run.metrics);
+        let timing = TimingRecord {
+            hops,
+            ..TimingRecord::from_command(cmd)
+        };
+        if let Some(p) = run.pending.replace(PendingCycle { rec, timing }) {
+            // its command was never reported sent: logged without the last hop
+            self.log.push_back(LogRecord::Cycle(p.rec, p.timing));
+        }
+        let run = self.run.as_mut().expect("checked above");
+        run.counts.cycles_logged += 1;
+        run.last_cycle = Some(cmd.cycle);
+        run.counts.missed_feedback = cmd.missed_feedback_total;
+        run.counts.overruns = cmd.overruns_total;
+    }
+
+    /// Cycle `cycle`'s command was handed to the transport at `t_tx_ns` (0: the send failed).
+    pub(super) fn cycle_sent(&mut self, cycle: u64, t_tx_ns: u64) {
+        let Some(run) = &mut self.run else { return };
+        let Some(mut p) = run.pending.take_if(|p| p.rec.cycle == cycle) else {
+            return;
+        };
+        p.timing.hops.t_pilot_tx_ns = t_tx_ns;
+        self.log.push_back(LogRecord::Cycle(p.rec, p.timing));
+    }
+
+    /// Every stamp of the cycle along the round trip: the core's (in `cmd`), the relay's of
+    /// the feedback it published for that cycle (none if the command was not computed from it),
+    /// and `t_cmd_rx_ns` (the command taken); the send of the command comes in `cycle_sent`.
+    fn hop_stamps(&self, cmd: &Command, t_cmd_rx_ns: u64) -> HopStamps {
+        let fed = cmd.t_feedback_rx_ns != 0 && cmd.feedback_cycle == cmd.cycle;
+        let s = self.fed[slot(cmd.cycle)];
+        let fb = if fed && s.cycle == cmd.cycle && s.t_ipc_tx_ns != 0 {
+            s
+        } else {
+            FeedbackSent::default()
+        };
+        HopStamps {
+            t_sched_ns: cmd.t_sched_ns,
+            t_wake_ns: cmd.t_wake_ns,
+            t_sync_tx_ns: fb.t_sync_tx_ns,
+            t_can_rx_ns: fb.t_can_rx_ns,
+            t_ipc_tx_ns: fb.t_ipc_tx_ns,
+            t_feedback_rx_ns: if fed { cmd.t_feedback_rx_ns } else { 0 },
+            t_cmd_tx_ns: cmd.t_cmd_tx_ns,
+            t_cmd_rx_ns,
+            t_pilot_tx_ns: 0,
+        }
+    }
+
+    /// The core's safe-state and held-command transitions, as events.
+    fn note_core_state(&mut self, now_ns: u64, cmd: &Command) {
+        let Some(run) = &mut self.run else { return };
+        let safe = entered_safe_state(cmd);
+        if safe {
+            run.counts.safe_commands += 1;
+        }
+        let safe_changed = safe != std::mem::replace(&mut run.safe.core_safe, safe);
+        let stale = cmd.flags & command_flags::STALE != 0;
+        let stale_began = stale && !std::mem::replace(&mut run.safe.stale, stale);
+        if safe_changed {
+            let (level, text) = if safe {
+                let n = cmd.consecutive_missed;
+                let text =
+                    format!("the core commands the safe state ({n} feedback misses in a row)");
+                (EventLevel::Error, text)
+            } else {
+                (EventLevel::Info, "the core left the safe state".to_owned())
+            };
+            self.event(now_ns, cmd.cycle, level, EventCode::SafeState, text);
+        }
+        if stale_began {
+            let text = format!(
+                "no feedback for cycle {} in time: previous command held",
+                cmd.cycle
+            );
+            self.event(
+                now_ns,
+                cmd.cycle,
+                EventLevel::Warning,
+                EventCode::MissedFeedback,
+                text,
+            );
+        }
+    }
+}
