@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use can_protocol::{AnyTransport, CanTransport, Received};
 use ipc_contract::{monotonic_ns, CoreArgs};
-use mcap_log::{ClockAnchor, EventLevel, LogHandle, RunInfo, RunLog, RunMetadata};
+use mcap_log::{EventLevel, LogHandle, RunLog};
 use tokio::sync::{mpsc, oneshot};
 
 use super::config::BenchConfig;
@@ -23,6 +23,7 @@ use super::relay::spoolbench::SpoolbenchProfile;
 use super::relay::{
     Action, CoreEvent, CoreSignal, DeviceProfile, EndReason, LogRecord, Relay, RunEnd, RunRequest,
 };
+use super::run_metadata::run_metadata;
 use super::scenario::{Status, ValidScenario};
 
 pub use super::relay::{RearmError, StartError};
@@ -476,7 +477,15 @@ impl Bridge {
         let run_id = ipc_contract::default_run_id();
         let axes = self.relay.profile().axes();
         let core_args = launch::core_args(&self.cfg, &sc, run_id, &axes.first().actuator);
-        let meta = match self.metadata(&sc, &core_args, run_id) {
+        let profile = self.relay.profile();
+        let meta = match run_metadata(
+            &self.cfg,
+            &self.config_text,
+            &sc,
+            &core_args,
+            run_id,
+            profile,
+        ) {
             Ok(m) => m,
             Err(e) => return Err(refuse(reply, StartError::Failed(e))),
         };
@@ -519,71 +528,6 @@ impl Bridge {
             reply: Some(reply),
         });
         Ok(())
-    }
-
-    /// The run's metadata: the scenario from its one timing, the clock anchor, the bench's
-    /// configuration, what the core builds its controller from, the plant, the device.
-    fn metadata(
-        &self,
-        sc: &ValidScenario,
-        core_args: &CoreArgs,
-        run_id: u64,
-    ) -> Result<RunMetadata, String> {
-        let info = RunInfo::new(
-            &sc.name,
-            sc.case.number(),
-            sc.controller.name(),
-            &sc.timing,
-            sc.delay_periods,
-            sc.duration_s,
-        );
-        let mut meta = RunMetadata::new(info);
-        // cycle 0 comes start_lead_ms after the core opens its ports; the anchor is refined
-        // from nothing better here, so it is read now plus the lead
-        let lead_ns = self.cfg.core.start_lead_ms * 1_000_000;
-        let now = ClockAnchor::now();
-        meta.clock = ClockAnchor {
-            cycle0_monotonic_ns: now.cycle0_monotonic_ns + lead_ns,
-            cycle0_unix_ns: now.cycle0_unix_ns + lead_ns,
-        };
-        meta.config_toml = self.config_text.clone();
-        // what the core builds its controller from: logged from the same arguments it gets
-        let plan = core_args
-            .run_plan()
-            .map_err(|e| format!("core arguments: {e}"))?;
-        meta.controller_params = serde_json::to_value(plan.design).unwrap_or_default();
-        meta.plant_params = self.emulator_params_json();
-        let profile = self.relay.profile();
-        let axes = serde_json::to_string(profile.axes().as_slice()).unwrap_or_default();
-        for (key, value) in [
-            ("bench_id", self.cfg.bench_id.clone()),
-            ("transport", self.cfg.transport.clone()),
-            ("core_run_id", format!("{run_id:#x}")),
-            ("core_priority", self.cfg.core.priority.to_string()),
-            (
-                "core_feedback_deadline",
-                self.cfg.core.feedback_deadline.to_string(),
-            ),
-            ("device_profile", profile.name().to_owned()),
-            ("device_axes", axes),
-        ] {
-            meta.extra.insert(key.into(), value);
-        }
-        Ok(meta)
-    }
-
-    fn emulator_params_json(&self) -> serde_json::Value {
-        let Some(emu) = &self.cfg.emulator else {
-            return serde_json::json!({ "emulated": false });
-        };
-        let cfg = match &emu.config {
-            Some(p) => plant_emulator::emulator::EmulatorConfig::load(p)
-                .map(|c| serde_json::to_value(c).unwrap_or_default())
-                .unwrap_or_else(|e| serde_json::json!({ "error": e.to_string() })),
-            None => serde_json::to_value(plant_emulator::emulator::EmulatorConfig::default())
-                .unwrap_or_default(),
-        };
-        serde_json::json!({ "emulated": true, "emulator": cfg, "transport": emu.transport })
     }
 
     async fn on_tick(&mut self) {

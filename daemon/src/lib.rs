@@ -22,6 +22,7 @@ pub mod live;
 pub mod live_web;
 pub mod orchestrate;
 pub mod relay;
+pub mod run_metadata;
 pub mod scenario;
 pub mod server;
 pub mod token;
