@@ -1,0 +1,291 @@
+//! The codec's tests: every message round-trips, every check rejects what it must.
+
+use super::*;
+use crate::scale;
+
+fn sample_messages() -> Vec<Message> {
+    vec![
+        Message::Sync(Sync { cycle: 0xDEAD_BEEF }),
+        Message::ValveFeedback(ValveFeedback::new(300, ValveState::Active, -0.0012345).unwrap()),
+        Message::ValvePressures(ValvePressures::new(301, 5e6, -1.2e6, 45.0).unwrap()),
+        Message::PilotCommand(PilotCommand::new(302, true, -3.21).unwrap()),
+        Message::ValveStatus(ValveStatus {
+            state: ValveState::Fault,
+            fault: FaultCode::SyncLost,
+            cycle_low: 7,
+        }),
+        Message::CycleConfig(CycleConfig {
+            sequence: 3,
+            rate_mhz: 2_000_000,
+        }),
+        Message::CycleConfigAck(CycleConfigAck {
+            sequence: 3,
+            result: ConfigResult::FixedRate,
+            rate_mhz: 1_000_000,
+        }),
+    ]
+}
+
+#[test]
+fn encode_decode_round_trip_with_counters() {
+    let mut enc = Encoder::new();
+    let mut dec = Decoder::new();
+    for _ in 0..20 {
+        for msg in sample_messages() {
+            let frame = enc.encode(&msg).unwrap();
+            assert_eq!(frame.len(), usize::from(msg.kind().spec().dlc));
+            assert_eq!(dec.decode(&frame).unwrap(), msg);
+        }
+    }
+}
+
+#[test]
+fn physical_helpers_invert() {
+    let fb = ValveFeedback::new(1, ValveState::Hold, 0.006).unwrap();
+    assert_eq!(fb.position_raw, 60_000);
+    assert_eq!(fb.position_m(), scale::quantise_position(0.006));
+    let p = ValvePressures::new(1, 5e6, -2e5, -40.0).unwrap();
+    assert_eq!(
+        (p.supply_raw, p.load_raw, p.oil_temperature_raw),
+        (5000, -200, 0)
+    );
+    assert_eq!(
+        (p.supply_pa(), p.load_pa(), p.oil_temperature_c()),
+        (5e6, -2e5, -40.0)
+    );
+    let c = PilotCommand::new(1, true, 9.999_94).unwrap();
+    assert_eq!(c.pilot_raw, 999_994);
+    assert_eq!(c.pilot_v(), scale::quantise_pilot(9.999_94));
+}
+
+#[test]
+fn saturating_constructors_clamp_to_the_dbc_range() {
+    let (fb, sat) = ValveFeedback::new_saturating(3, ValveState::Active, 0.1);
+    assert!(sat);
+    assert_eq!(fb.position_raw, ValveFeedback::POSITION_RAW_MAX);
+    let (fb, sat) = ValveFeedback::new_saturating(3, ValveState::Active, -0.001);
+    assert!(!sat);
+    assert_eq!(
+        fb,
+        ValveFeedback::new(3, ValveState::Active, -0.001).unwrap()
+    );
+    assert!(ValveFeedback::new_saturating(0, ValveState::Init, f64::NAN).1);
+    let (p, sat) = ValvePressures::new_saturating(1, 5e7, -4e7, 200.0);
+    assert!(sat);
+    assert_eq!(
+        (p.supply_pa(), p.load_pa(), p.oil_temperature_c()),
+        (40e6, -32e6, 150.0)
+    );
+    let (p, sat) = ValvePressures::new_saturating(1, 5e6, 1e5, 40.0);
+    assert!(!sat);
+    assert_eq!(p, ValvePressures::new(1, 5e6, 1e5, 40.0).unwrap());
+    for m in [Message::ValveFeedback(fb), Message::ValvePressures(p)] {
+        assert!(m.encode_with_alive(0).is_ok());
+    }
+    assert_eq!(PilotCommand::PILOT_MAX_V, 10.0);
+}
+
+#[test]
+fn encode_refuses_out_of_range_values() {
+    assert_eq!(
+        PilotCommand::new(0, true, 10.5).unwrap_err(),
+        EncodeError::OutOfRange(RangeError {
+            message: "PilotCommand",
+            signal: "PilotVoltage",
+            raw: 1_050_000,
+            min: -1_000_000,
+            max: 1_000_000
+        })
+    );
+    assert!(matches!(
+        ValveFeedback::new(0, ValveState::Active, f64::NAN),
+        Err(EncodeError::NotRepresentable {
+            signal: "Position",
+            ..
+        })
+    ));
+    assert!(ValveFeedback::new(0, ValveState::Active, 0.03).is_err());
+    assert!(ValvePressures::new(0, -1e3, 0.0, 20.0).is_err());
+    let mut enc = Encoder::new();
+    let bad = Message::ValveFeedback(ValveFeedback {
+        cycle_low: 0,
+        state: ValveState::Init,
+        position_raw: 250_001,
+    });
+    assert!(enc.encode(&bad).is_err());
+    // The refused frame did not consume a counter value.
+    let good = enc.encode(&sample_messages()[1]).unwrap();
+    assert_eq!(e2e::alive_of(good.data()), 0);
+}
+
+#[test]
+fn decoder_names_each_failure() {
+    let msg = sample_messages()[3];
+    let frame = msg.encode_with_alive(4).unwrap();
+    let mut dec = Decoder::new();
+    assert_eq!(dec.decode(&frame).unwrap(), msg);
+    assert_eq!(
+        dec.decode(&frame),
+        Err(DecodeError::RepeatedCounter {
+            message: "PilotCommand",
+            counter: 4
+        })
+    );
+    let skipped = msg.encode_with_alive(7).unwrap();
+    assert_eq!(
+        dec.decode(&skipped),
+        Err(DecodeError::SkippedCounter {
+            message: "PilotCommand",
+            expected: 5,
+            got: 7,
+            lost: 2,
+            value: msg
+        })
+    );
+
+    let mut corrupt = frame.data().to_vec();
+    corrupt[3] ^= 0x01;
+    let corrupt = CanFrame::new_data(frame.id(), &corrupt).unwrap();
+    let computed = e2e::crc8(spec::PILOT_COMMAND.data_id, corrupt.data());
+    assert_eq!(
+        dec.decode(&corrupt),
+        Err(DecodeError::BadCrc {
+            message: "PilotCommand",
+            computed,
+            got: frame.data()[0]
+        })
+    );
+
+    let short = CanFrame::new_data(frame.id(), &frame.data()[..4]).unwrap();
+    assert_eq!(
+        dec.decode(&short),
+        Err(DecodeError::WrongDlc {
+            message: "PilotCommand",
+            expected: 6,
+            got: 4
+        })
+    );
+    let unknown = CanFrame::new_data(CanId::Standard(0x123), frame.data()).unwrap();
+    assert_eq!(
+        dec.decode(&unknown),
+        Err(DecodeError::UnknownId {
+            id: 0x123,
+            extended: false
+        })
+    );
+    let ext = CanFrame::new_data(CanId::Extended(0x201), frame.data()).unwrap();
+    assert!(matches!(
+        dec.decode(&ext),
+        Err(DecodeError::UnknownId { extended: true, .. })
+    ));
+    let rtr = CanFrame::new_remote(frame.id(), 5).unwrap();
+    assert!(matches!(
+        dec.decode(&rtr),
+        Err(DecodeError::NotClassicData {
+            kind: FrameKind::Remote,
+            ..
+        })
+    ));
+
+    // A frame with a valid CRC but an undefined enum value.
+    let mut payload = [0u8; 4];
+    spec::VALVE_STATUS
+        .signal("ValveState")
+        .unwrap()
+        .insert(&mut payload, 9);
+    e2e::protect(spec::VALVE_STATUS.data_id, 0, &mut payload);
+    let frame = CanFrame::new_data(CanId::Standard(spec::VALVE_STATUS_ID), &payload).unwrap();
+    assert_eq!(
+        dec.decode(&frame),
+        Err(DecodeError::OutOfRange(RangeError {
+            message: "ValveStatus",
+            signal: "ValveState",
+            raw: 9,
+            min: 0,
+            max: 4
+        }))
+    );
+}
+
+#[test]
+fn a_frame_on_the_wrong_id_fails_its_crc() {
+    // ValveFeedback and Sync share DLC 6: the data ID is what tells them apart.
+    let fb = sample_messages()[1].encode_with_alive(0).unwrap();
+    let moved = CanFrame::new_data(CanId::Standard(spec::SYNC_ID), fb.data()).unwrap();
+    assert!(matches!(
+        decode_unchecked(&moved),
+        Err(DecodeError::BadCrc { .. })
+    ));
+}
+
+#[test]
+fn from_id_agrees_with_the_spec_table() {
+    for kind in MessageKind::ALL {
+        let id = CanId::Standard(kind.spec().id);
+        assert_eq!(MessageKind::from_id(id), Some(kind));
+        assert_eq!(
+            MessageKind::from_id(CanId::Extended(kind.spec().id.into())),
+            None
+        );
+    }
+    for raw in 0..=0x7FFu16 {
+        let by_table = MessageKind::ALL.into_iter().find(|k| k.spec().id == raw);
+        assert_eq!(MessageKind::from_id(CanId::Standard(raw)), by_table);
+    }
+}
+
+#[test]
+fn fast_encoder_equals_the_slice_codec() {
+    // The word-at-a-time encoder against the signal-by-signal definition (`insert` on a
+    // byte slice, then `e2e::protect`), for every alive counter.
+    for msg in sample_messages() {
+        let spec = msg.kind().spec();
+        for alive in 0..e2e::ALIVE_MODULUS {
+            let frame = msg.encode_with_alive(alive).unwrap();
+            let mut payload = [0u8; 8];
+            let payload = &mut payload[..usize::from(spec.dlc)];
+            let raw = match msg {
+                Message::Sync(m) => Wire::raw(&m),
+                Message::ValveFeedback(m) => Wire::raw(&m),
+                Message::ValvePressures(m) => Wire::raw(&m),
+                Message::PilotCommand(m) => Wire::raw(&m),
+                Message::ValveStatus(m) => Wire::raw(&m),
+                Message::CycleConfig(m) => Wire::raw(&m),
+                Message::CycleConfigAck(m) => Wire::raw(&m),
+            };
+            for (signal, value) in spec.signals.iter().zip(raw).skip(2) {
+                signal.insert(payload, value);
+            }
+            e2e::protect(spec.data_id, alive, payload);
+            assert_eq!(frame.data(), &payload[..], "{} alive {alive}", spec.name);
+            assert_eq!(frame, CanFrame::new_data(frame.id(), payload).unwrap());
+        }
+    }
+}
+
+#[test]
+fn cycle_unwrapping() {
+    assert_eq!(unwrap_cycle(1000, 1000u32 as u8), 1000);
+    assert_eq!(unwrap_cycle(1000, 999u32 as u8), 999);
+    assert_eq!(unwrap_cycle(1000, (1000u32 - 128) as u8), 1000 - 128);
+    assert_eq!(unwrap_cycle(1000, (1000u32 + 127) as u8), 1000 + 127);
+    assert_eq!(unwrap_cycle(3, 0xFE), u32::MAX - 1); // wraps below zero
+    assert_eq!(unwrap_cycle(u32::MAX, 1), 1);
+    for reference in [0u32, 5, 255, 256, 70_000, u32::MAX - 3] {
+        for d in -128i32..=127 {
+            let c = reference.wrapping_add_signed(d);
+            assert_eq!(unwrap_cycle(reference, c as u8), c);
+        }
+    }
+    for reference in [200u64, 255, 256, 70_000, 1 << 40, (1 << 32) + 3] {
+        for d in -128i64..=127 {
+            let c = reference.wrapping_add_signed(d);
+            assert_eq!(unwrap_cycle64(reference, c as u8), c);
+            // what the bridge computed by hand from the 32-bit rule
+            let c32 = unwrap_cycle(reference as u32, c as u8);
+            let by_hand =
+                reference.wrapping_add_signed(i64::from(c32.wrapping_sub(reference as u32) as i32));
+            assert_eq!(by_hand, c);
+        }
+    }
+}
