@@ -124,14 +124,20 @@ impl Bridge {
         let mut shutdown: Option<(tokio::time::Instant, oneshot::Sender<()>)> = None;
         let mut tick = tokio::time::interval(TICK);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        // one timer, kept across iterations and moved to the relay's deadline when it changes:
+        // a sleep made anew each iteration would be dropped whenever a busier branch wins, and
+        // at the core's rate one always does (the relay's timeouts would never fire)
+        let timer = tokio::time::sleep(Duration::ZERO);
+        tokio::pin!(timer);
+        let mut armed: Option<u64> = None;
         loop {
-            let deadline = self.relay.poll_timeout().map(instant_of);
-            let timer = async move {
-                match deadline {
-                    Some(at) => tokio::time::sleep_until(at).await,
-                    None => std::future::pending().await,
+            let deadline = self.relay.poll_timeout();
+            if deadline != armed {
+                if let Some(at) = deadline {
+                    timer.as_mut().reset(instant_of(at));
                 }
-            };
+                armed = deadline;
+            }
             tokio::select! {
                 biased;
                 r = self.ipc.notified() => {
@@ -154,7 +160,8 @@ impl Bridge {
                     None => return,
                     Some(c) => self.on_ctl(c).await,
                 },
-                () = timer => {
+                () = &mut timer, if armed.is_some() => {
+                    armed = None;
                     self.relay.on_timeout(monotonic_ns());
                     self.flush().await;
                 }
