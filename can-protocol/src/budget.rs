@@ -222,6 +222,8 @@ fn frame_set(f: &ProfileFrames, plan: &TrafficPlan) -> Result<Vec<Entry>, PlanEr
         }
         return Ok(spec::MESSAGES
             .iter()
+            // the run's configuration is sent once per run: no share of the cyclic load
+            .filter(|m| spec::is_periodic(m))
             .map(|m| Entry {
                 name: m.name.to_owned(),
                 id: m.id,
@@ -491,7 +493,7 @@ mod tests {
         let b = BusBudget::of(TrafficPlan::at_rate(1000.0)).unwrap();
         let per_cycle: u32 = spec::MESSAGES
             .iter()
-            .filter(|m| m.id != spec::VALVE_STATUS_ID)
+            .filter(|m| m.id != spec::VALVE_STATUS_ID && spec::is_periodic(m))
             .map(|m| 55 + 10 * u32::from(m.dlc))
             .sum();
         let heartbeat = 55 + 10 * u32::from(spec::VALVE_STATUS.dlc);

@@ -2,6 +2,7 @@
 //! (SocketCAN, CAN over UDP), candump log files, the device profiles' quantisation and the
 //! bus-load budget of each profile.
 
+pub mod bench_rx;
 pub mod budget;
 pub mod candump;
 pub mod codec;
@@ -13,9 +14,9 @@ pub mod scale;
 pub mod spec;
 
 pub use codec::{
-    decode_unchecked, unwrap_cycle, DecodeError, Decoder, EncodeError, Encoder, FaultCode, Message,
-    MessageKind, PilotCommand, RangeError, Sync, ValveFeedback, ValvePressures, ValveState,
-    ValveStatus,
+    decode_unchecked, unwrap_cycle, unwrap_cycle64, ConfigResult, CycleConfig, CycleConfigAck,
+    DecodeError, Decoder, EncodeError, Encoder, FaultCode, Message, MessageKind, PilotCommand,
+    RangeError, Sync, ValveFeedback, ValvePressures, ValveState, ValveStatus,
 };
 pub use frame::{CanFrame, CanId, FrameError, FrameKind};
 pub mod transport;

@@ -23,9 +23,10 @@ pub mod listener;
 pub mod live;
 pub mod live_web;
 pub mod orchestrate;
+pub mod relay;
+pub mod run_metadata;
 pub mod scenario;
 pub mod server;
-pub mod supervision;
 pub mod token;
 
 pub use config::BenchConfig;

@@ -38,7 +38,7 @@ pub mod stats;
 
 pub use payload::{command_flags, feedback_flags, Command, CoreStats, CycleStart, Feedback};
 pub use process::{
-    default_run_id, stimulus_limits, ControllerDesign, CoreArgs, CoreSummary, StopReason,
+    default_run_id, stimulus_limits, ControllerDesign, CoreArgs, CoreRun, CoreSummary, StopReason,
 };
 pub use services::{
     core_node_name, create_node, daemon_node_name, event, service_name, validate_bench_id,

@@ -257,7 +257,7 @@ fn run_one(
         .with_context(|| format!("bench run {name}"))?;
     let file = read_run(&result.mcap)
         .with_context(|| format!("reading the run log {}", result.mcap.display()))?;
-    let planned = valid.cycles();
+    let planned = valid.cycles;
     let trace = trace_of(&file, planned)?;
     let stroke_m = job.base.nominal_params.stroke_m;
     let figures = analyse(job.test, &job.run.built, &trace, stroke_m)?;
