@@ -260,7 +260,8 @@ mod tests {
     fn budget_table_lists_every_message_and_the_total() {
         let b = BusBudget::of(TrafficPlan::at_rate(1000.0)).unwrap();
         let text = render_budget(&b);
-        for m in spec::MESSAGES {
+        // the cyclic frames (the run's configuration is sent once per run, not budgeted)
+        for m in spec::MESSAGES.iter().filter(|m| spec::is_periodic(m)) {
             assert!(text.contains(m.name), "{text}");
             assert!(text.contains(&format!("0x{:03X}", m.id)), "{text}");
         }

@@ -18,6 +18,18 @@ fn argv(path: &[String], cmd: &clap::Command, flag: &str, value: &str) -> Vec<St
         for a in c.get_positionals().filter(|a| a.is_required_set()) {
             v.push(format!("{}-x", a.get_id()));
         }
+        // the other required options, with the first value each lists
+        for a in c.get_opts().filter(|a| a.is_required_set()) {
+            let Some(long) = a.get_long().filter(|l| *l != flag) else {
+                continue;
+            };
+            let first = a
+                .get_possible_values()
+                .first()
+                .map(|p| p.get_name().to_owned());
+            v.push(format!("--{long}"));
+            v.push(first.unwrap_or_else(|| "x".to_owned()));
+        }
     };
     fill(cmd, &mut v);
     if let Some(sub) = cmd.get_subcommands().next() {
