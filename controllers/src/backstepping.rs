@@ -71,16 +71,10 @@ impl<const N: usize> ObserverBackstepping<N> {
     pub fn observer(&self) -> &DiscreteObserver<N> {
         &self.observer
     }
-}
 
-impl<const N: usize> Controller for ObserverBackstepping<N> {
-    fn name(&self) -> &'static str {
-        self.name
-    }
-
-    fn step(&mut self, position_m: f64, reference: &RefSample) -> f64 {
-        let x = self.observer.update(position_m);
-        let x_hat = [x[0], x[1], x[2]];
+    /// The law on the position `position_m` (measured, or predicted on a miss) and the
+    /// observer's outputs `x_hat` at t_k; commits the command to the observer and returns it.
+    fn control(&mut self, position_m: f64, x_hat: [f64; 3], reference: &RefSample) -> f64 {
         let law = match &self.predictor {
             None => backstepping(&self.model, &self.gains, position_m, x_hat, reference),
             Some(p) => {
@@ -107,6 +101,34 @@ impl<const N: usize> Controller for ObserverBackstepping<N> {
             dist_m_s3: x_hat[2],
         };
         pilot_v
+    }
+}
+
+impl<const N: usize> Controller for ObserverBackstepping<N> {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn step(&mut self, position_m: f64, reference: &RefSample) -> f64 {
+        let x = self.observer.update(position_m);
+        self.control(position_m, [x[0], x[1], x[2]], reference)
+    }
+
+    fn step_missed(&mut self, reference: &RefSample) -> Option<f64> {
+        let (y_pred, x) = self.observer.predict()?;
+        Some(self.control(y_pred, [x[0], x[1], x[2]], reference))
+    }
+
+    fn skip_cycle(&mut self) {
+        if let Some((_, x)) = self.observer.predict() {
+            // nothing was sent for this grid point: the last command goes on acting
+            self.observer.commit_input(self.observer.last_input());
+            self.estimates = Estimates {
+                vel_m_s: x[0],
+                acc_m_s2: x[1],
+                dist_m_s3: x[2],
+            };
+        }
     }
 
     fn estimates(&self) -> Estimates {

@@ -54,6 +54,20 @@ impl Controller for AnyController {
             AnyController::Pid(c) => c.step(position_m, reference),
         }
     }
+    fn step_missed(&mut self, reference: &RefSample) -> Option<f64> {
+        match self {
+            AnyController::Cascaded(c) => c.step_missed(reference),
+            AnyController::Standard(c) => c.step_missed(reference),
+            AnyController::Pid(c) => c.step_missed(reference),
+        }
+    }
+    fn skip_cycle(&mut self) {
+        match self {
+            AnyController::Cascaded(c) => c.skip_cycle(),
+            AnyController::Standard(c) => c.skip_cycle(),
+            AnyController::Pid(c) => c.skip_cycle(),
+        }
+    }
     fn estimates(&self) -> Estimates {
         match self {
             AnyController::Cascaded(c) => c.estimates(),

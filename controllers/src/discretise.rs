@@ -11,6 +11,10 @@
 //! zeta1 catch up with y completely, so x̂2 becomes (l1/eps) * Δy, i.e. l1 T / eps = 9 times the
 //! true velocity at 1 kHz, and the loop is unstable. With the ramp hold a ramp in y gives exactly
 //! its slope at every rate, so the observer keeps its continuous-time meaning from 1 to 10 kHz.
+//!
+//! A cycle without a fresh sample ([`DiscreteObserver::predict`]) runs the time update alone:
+//! the observer's estimate of the plant state [y, x2, x3, x4] is advanced by the nominal model
+//! with the commands that really act over the interval, and the observer restarts from it.
 
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
@@ -28,6 +32,13 @@ pub struct ContinuousObserver {
     /// Diagonal state scaling used for the computation (states of very different magnitude make
     /// the matrix exponential inaccurate); any positive values are correct, good ones are faster.
     pub scale: DVector<f64>,
+    /// The nominal plant on [x1, x2, x3, x4] the observer carries (input h u into x3'): its
+    /// time update on a cycle without a measurement.
+    pub model_a: nalgebra::Matrix4<f64>,
+    /// The observer's position estimate y^ = `position_c` . state + `position_d_y` y (the
+    /// cascade has none of its own: it is the measurement).
+    pub position_c: DVector<f64>,
+    pub position_d_y: f64,
 }
 
 /// The observer discretised for one period and one actuation delay. `step` allocates nothing.
@@ -50,6 +61,15 @@ pub struct DiscreteObserver<const N: usize> {
     hu_older: f64,
     hu_newer: f64,
     started: bool,
+    /// The plant-state estimate p = [y^, x2^, x3^, x4^] = `to_plant` state + `to_plant_y` y.
+    to_plant: SMatrix<f64, 4, N>,
+    to_plant_y: SVector<f64, 4>,
+    /// A left inverse of `to_plant` on the rows that carry state.
+    from_plant: SMatrix<f64, N, 4>,
+    /// The nominal model over one period with the older command until the delay, the newer after.
+    plant_phi: SMatrix<f64, 4, 4>,
+    plant_gamma_early: SVector<f64, 4>,
+    plant_gamma_late: SVector<f64, 4>,
 }
 
 /// exp([[A, b], [0, 0]] * tau): returns (e^{A tau}, ∫_0^tau e^{A s} ds b).
@@ -101,6 +121,40 @@ impl<const N: usize> DiscreteObserver<N> {
             .solve(&(-&b_y))
             .unwrap_or_else(|| DVector::zeros(N));
 
+        // p = [y^; x^] in plant units: the position row, then the outputs.
+        let mut to_plant = DMatrix::zeros(4, N);
+        to_plant
+            .row_mut(0)
+            .copy_from(&(obs.position_c.transpose() * &s));
+        to_plant.view_mut((1, 0), (3, N)).copy_from(&c);
+        let mut to_plant_y = DVector::zeros(4);
+        to_plant_y[0] = obs.position_d_y;
+        to_plant_y.rows_mut(1, 3).copy_from(&obs.d_y);
+        // Exactly N rows carry state (the cascade's position row is the measurement alone);
+        // the others are met by the position itself.
+        let rows: Vec<usize> = (0..4)
+            .filter(|&i| to_plant.row(i).iter().any(|v| *v != 0.0))
+            .collect();
+        assert_eq!(
+            rows.len(),
+            N,
+            "observer state not recoverable from its estimates"
+        );
+        let square = DMatrix::from_fn(N, N, |i, j| to_plant[(rows[i], j)]);
+        let inverse = square
+            .try_inverse()
+            .expect("observer state not recoverable from its estimates");
+        let mut from_plant = DMatrix::zeros(N, 4);
+        for (i, &r) in rows.iter().enumerate() {
+            from_plant.column_mut(r).copy_from(&inverse.column(i));
+        }
+        let model_a = DMatrix::from_iterator(4, 4, obs.model_a.iter().copied());
+        let model_b = DVector::from_row_slice(&[0.0, 0.0, 1.0, 0.0]);
+        let (plant_phi, _) = exp_with_input(&model_a, &model_b, period_s);
+        let (_, plant_early) = exp_with_input(&model_a, &model_b, delay_s);
+        let (plant_phi_rest, plant_late) = exp_with_input(&model_a, &model_b, period_s - delay_s);
+        let plant_gamma_early = &plant_phi_rest * plant_early;
+
         Self {
             phi: SMatrix::from_iterator(phi.iter().copied()),
             gamma_y0: SVector::from_iterator(gamma_y0.iter().copied()),
@@ -116,6 +170,12 @@ impl<const N: usize> DiscreteObserver<N> {
             hu_older: 0.0,
             hu_newer: 0.0,
             started: false,
+            to_plant: SMatrix::from_iterator(to_plant.iter().copied()),
+            to_plant_y: SVector::from_iterator(to_plant_y.iter().copied()),
+            from_plant: SMatrix::from_iterator(from_plant.iter().copied()),
+            plant_phi: SMatrix::from_iterator(plant_phi.iter().copied()),
+            plant_gamma_early: SVector::from_iterator(plant_gamma_early.iter().copied()),
+            plant_gamma_late: SVector::from_iterator(plant_late.iter().copied()),
         }
     }
 
@@ -140,6 +200,30 @@ impl<const N: usize> DiscreteObserver<N> {
         self.started = true;
         self.y_prev = y_m;
         self.c * self.state + self.d_y * y_m
+    }
+
+    /// Advances over an interval that ended without a fresh sample: the time update alone (the
+    /// nominal model with the commands that acted, no measurement correction). Returns the
+    /// predicted position and the outputs at the interval's end, or `None` before the first
+    /// sample (there is nothing to predict from). The next sample's first-order hold starts
+    /// from the predicted position.
+    pub fn predict(&mut self) -> Option<(f64, SVector<f64, 3>)> {
+        if !self.started {
+            return None;
+        }
+        let p = self.to_plant * self.state + self.to_plant_y * self.y_prev;
+        let p = self.plant_phi * p
+            + self.plant_gamma_early * self.hu_older
+            + self.plant_gamma_late * self.hu_newer;
+        let y_m = p[0];
+        self.state = self.from_plant * (p - self.to_plant_y * y_m);
+        self.y_prev = y_m;
+        Some((y_m, self.c * self.state + self.d_y * y_m))
+    }
+
+    /// Whether the observer has had its first sample.
+    pub fn is_started(&self) -> bool {
+        self.started
     }
 
     /// Records the input h u computed in this cycle (it acts from this cycle's t_k + delay).

@@ -1,6 +1,7 @@
 //! The nominal model the controllers are designed with: the coefficients of Eq. 4-8 of the paper
 //! computed once from a `ValveParams`.
 
+use nalgebra::Matrix4;
 use valve_model::ValveParams;
 
 /// Coefficients of the third-order model x3' = h(P_L) u + h1(x2) - (B/m) x3 + D (Eq. 7).
@@ -40,5 +41,18 @@ impl NominalModel {
     pub fn h(&self, load_pa: f64, command_sign: f64) -> f64 {
         let radicand = self.params.supply_pa - command_sign * load_pa;
         self.h_gain * radicand.max(0.01 * self.params.supply_pa).sqrt()
+    }
+
+    /// The linear part of Eq. 9 on the state [x1, x2, x3, x4] with D constant (x4' = 0): the
+    /// time update of every observer and the predictor; the input h u enters x3'.
+    pub fn state_matrix(&self) -> Matrix4<f64> {
+        #[rustfmt::skip]
+        let f = Matrix4::new(
+            0.0, 1.0, 0.0, 0.0,
+            0.0, 0.0, 1.0, 0.0,
+            0.0, -self.h1_coeff, -self.damping_per_mass, 1.0,
+            0.0, 0.0, 0.0, 0.0,
+        );
+        f
     }
 }

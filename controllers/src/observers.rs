@@ -36,6 +36,9 @@ pub fn cascaded(model: &NominalModel, gains: &CascadedLesoGains) -> ContinuousOb
         c,
         d_y,
         scale: DVector::from_row_slice(&[1.0, g1, g1 * g2]),
+        model_a: model.state_matrix(),
+        position_c: DVector::zeros(3),
+        position_d_y: 1.0,
     }
 }
 
@@ -76,5 +79,8 @@ pub fn standard(model: &NominalModel, gains: &StandardLesoGains) -> ContinuousOb
         c,
         d_y: DVector::zeros(3),
         scale: DVector::from_row_slice(&[1.0, w, w * w, w.powi(3)]),
+        model_a: model.state_matrix(),
+        position_c: DVector::from_row_slice(&[1.0, 0.0, 0.0, 0.0]),
+        position_d_y: 0.0,
     }
 }

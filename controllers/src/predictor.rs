@@ -26,13 +26,7 @@ pub struct Predictor {
 
 impl Predictor {
     pub fn new(model: &NominalModel, horizon_s: f64) -> Self {
-        #[rustfmt::skip]
-        let f = Matrix4::new(
-            0.0, 1.0, 0.0, 0.0,
-            0.0, 0.0, 1.0, 0.0,
-            0.0, -model.h1_coeff, -model.damping_per_mass, 1.0,
-            0.0, 0.0, 0.0, 0.0,
-        );
+        let f = model.state_matrix();
         // [[F, G], [0, 0]] in a 5x5 exponential gives e^{F tau} and ∫ e^{F s} ds G together.
         let mut m = nalgebra::DMatrix::<f64>::zeros(5, 5);
         m.view_mut((0, 0), (4, 4)).copy_from(&(f * horizon_s));

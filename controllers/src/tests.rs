@@ -195,3 +195,153 @@ fn bad_timing_and_names_are_refused() {
         Err(ControllerError::UnknownKind(_))
     ));
 }
+
+/// A reference that keeps the loop busy: a 5 Hz sine of 2 mm with its derivatives.
+fn sine(t_s: f64) -> RefSample {
+    let w = 2.0 * std::f64::consts::PI * 5.0;
+    let a = 0.002;
+    RefSample {
+        t_s,
+        position_m: a * (w * t_s).sin(),
+        vel_m_s: a * w * (w * t_s).cos(),
+        acc_m_s2: -a * w * w * (w * t_s).sin(),
+        jerk_m_s3: -a * w * w * w * (w * t_s).cos(),
+    }
+}
+
+/// The nominal model's response over [0, T]: the older command until the delay, the newer
+/// after it, by the predictor (its own matrix exponential), from a plant-state estimate.
+fn time_update(
+    m: &NominalModel,
+    period_s: f64,
+    delay_s: f64,
+    (y, x): (f64, [f64; 3]),
+    hu_older: f64,
+    hu_newer: f64,
+) -> (f64, [f64; 3]) {
+    let r = RefSample::default();
+    let (y, x, _) = Predictor::new(m, delay_s).predict(y, x, hu_older, &r);
+    let (y, x, _) = Predictor::new(m, period_s - delay_s).predict(y, x, hu_newer, &r);
+    (y, x)
+}
+
+#[test]
+fn a_miss_is_the_pure_time_update_of_every_observer() {
+    let m = model();
+    let p = ValveParams::TABLE_2;
+    for kind in [
+        ControllerKind::C1,
+        ControllerKind::C2,
+        ControllerKind::C1Pred,
+        ControllerKind::C1Qs,
+    ] {
+        for (rate_hz, delay) in [(1000.0, 1.0), (2000.0, 0.5), (10_000.0, 0.0)] {
+            let run = RunTiming::new(rate_hz).unwrap();
+            let t = run.period_s();
+            let mut c = build(kind, &p, &actuator(), &run, delay).unwrap();
+            let mut plant_y = 0.0;
+            let mut hu = [0.0; 2];
+            let mut last = (0.0, [0.0; 3]);
+            // fresh samples from a made-up spool that follows the reference loosely
+            for k in 0..200 {
+                let r = sine(k as f64 * t);
+                plant_y = 0.9 * plant_y + 0.1 * r.position_m;
+                c.step(plant_y, &r);
+                hu = [hu[1], observer_input(&c)];
+                let e = c.estimates();
+                last = (plant_y, [e.vel_m_s, e.acc_m_s2, e.dist_m_s3]);
+            }
+            // the first miss starts from the last sample; a second from the first prediction
+            let mut expected = last;
+            for miss in 0..2 {
+                expected = time_update(&m, t, delay * t, expected, hu[0], hu[1]);
+                let r = sine((200 + miss) as f64 * t);
+                let u = c.step_missed(&r).expect("a model to predict with");
+                assert!(u.is_finite());
+                hu = [hu[1], observer_input(&c)];
+                let e = c.estimates();
+                let got = [e.vel_m_s, e.acc_m_s2, e.dist_m_s3];
+                for i in 0..3 {
+                    let tol = 1e-7 * expected.1[i].abs().max(1e-3);
+                    assert!(
+                        (got[i] - expected.1[i]).abs() <= tol,
+                        "{kind} {rate_hz} Hz miss {miss} x{}: {} vs {}",
+                        i + 2,
+                        got[i],
+                        expected.1[i]
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The command (times h) the controller committed last, as its observer saw it.
+fn observer_input(c: &AnyController) -> f64 {
+    match c {
+        AnyController::Cascaded(c) => c.observer().last_input(),
+        AnyController::Standard(c) => c.observer().last_input(),
+        AnyController::Pid(_) => unreachable!("no observer"),
+    }
+}
+
+#[test]
+fn a_skipped_cycle_is_the_time_update_with_the_last_command_held() {
+    let m = model();
+    let run = RunTiming::new(1000.0).unwrap();
+    let t = run.period_s();
+    for kind in [ControllerKind::C1, ControllerKind::C2, ControllerKind::C1Qs] {
+        let mut c = build(kind, &ValveParams::TABLE_2, &actuator(), &run, 1.0).unwrap();
+        let mut hu = [0.0; 2];
+        for k in 0..100 {
+            let r = sine(k as f64 * t);
+            c.step(0.5 * r.position_m, &r);
+            hu = [hu[1], observer_input(&c)];
+        }
+        let e = c.estimates();
+        let y = 0.5 * sine(99.0 * t).position_m;
+        let once = time_update(
+            &m,
+            t,
+            t,
+            (y, [e.vel_m_s, e.acc_m_s2, e.dist_m_s3]),
+            hu[0],
+            hu[1],
+        );
+        // the second skipped period has the last command throughout
+        let (_, twice) = time_update(&m, t, t, once, hu[1], hu[1]);
+        c.skip_cycle();
+        c.skip_cycle();
+        assert_eq!(observer_input(&c), hu[1], "{kind}: the command stays");
+        let e = c.estimates();
+        let got = [e.vel_m_s, e.acc_m_s2, e.dist_m_s3];
+        for i in 0..3 {
+            let tol = 1e-7 * twice[i].abs().max(1e-3);
+            assert!(
+                (got[i] - twice[i]).abs() <= tol,
+                "{kind} x{}: {} vs {}",
+                i + 2,
+                got[i],
+                twice[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn without_a_model_or_a_first_sample_a_miss_holds() {
+    let run = RunTiming::new(1000.0).unwrap();
+    let p = ValveParams::TABLE_2;
+    let r = sine(0.0);
+    // C3 has no model: the caller holds its last command
+    let mut c3 = build(ControllerKind::C3, &p, &actuator(), &run, 1.0).unwrap();
+    c3.step(0.0, &r);
+    assert_eq!(c3.step_missed(&r), None);
+    // an observer before its first sample has nothing to predict from
+    for kind in [ControllerKind::C1, ControllerKind::C2, ControllerKind::C1Qs] {
+        let mut c = build(kind, &p, &actuator(), &run, 1.0).unwrap();
+        assert_eq!(c.step_missed(&r), None, "{kind}");
+        c.skip_cycle();
+        assert!(c.estimates().vel_m_s.is_nan(), "{kind}: no estimate yet");
+    }
+}
