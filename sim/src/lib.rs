@@ -12,13 +12,20 @@
 //!
 //! A run stops early, unstable, when the controller returns a non-finite command or the spool
 //! is more than [`DIVERGED_POSITION_M`] from the reference (it has left the valve).
+//!
+//! With a [`loss::LossModel`] ([`Simulation::with_loss`]) a cycle may lose its sample (step 2 is
+//! then `Controller::step_missed`, or the last command held) or be skipped (no step, the last
+//! command goes on acting); step 3 still scores the plant's reading at t_k, which the simulation
+//! knows even when the controller did not see it. Without one, every cycle is as above.
 
+pub mod loss;
 pub mod paper;
 
 use analysis::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
 use can_protocol::scale::{quantise_position, PILOT_LSB_V};
 use can_protocol::PilotCommand;
 use controllers::{Actuator, AnyController, Controller, ControllerKind};
+use loss::{CycleEvent, LossConfig, LossModel};
 use reference::{BadCornerWidth, Case, Reference, DEFAULT_CORNER_WIDTH_S};
 use serde::{Deserialize, Serialize};
 use timing::{RunTiming, TimingError};
@@ -207,6 +214,12 @@ pub struct SimOutcome {
     pub diverged: Option<String>,
     /// Every `trace_every`-th cycle, when a trace was requested.
     pub trace: Vec<TraceSample>,
+    /// Cycles that ran without their sample, and grid points skipped (loss model only).
+    pub lost_cycles: u64,
+    pub skipped_cycles: u64,
+    /// When the loop commanded the safe state after too many misses in a row (the run ends
+    /// there: the valve latches it).
+    pub safe_state_at_s: Option<f64>,
 }
 
 /// A closed loop in progress; drive it with [`Simulation::run_cycles`] (e.g. to report
@@ -225,6 +238,11 @@ pub struct Simulation<C: Controller> {
     diverged: Option<String>,
     trace_every: u64,
     trace: Vec<TraceSample>,
+    loss: Option<LossModel>,
+    consecutive_misses: u32,
+    lost_cycles: u64,
+    skipped_cycles: u64,
+    safe_state_at_s: Option<f64>,
 }
 
 impl<C: Controller> Simulation<C> {
@@ -262,7 +280,19 @@ impl<C: Controller> Simulation<C> {
             diverged: None,
             trace_every,
             trace,
+            loss: None,
+            consecutive_misses: 0,
+            lost_cycles: 0,
+            skipped_cycles: 0,
+            safe_state_at_s: None,
         })
+    }
+
+    /// The same run with lost samples and skipped cycles drawn by `loss` (see [`loss`]).
+    pub fn with_loss(mut self, loss: LossConfig) -> Result<Self, SimError> {
+        loss.validate()?;
+        self.loss = Some(LossModel::new(loss, self.timing.period_s()));
+        Ok(self)
     }
 
     pub fn cycles_total(&self) -> u64 {
@@ -274,7 +304,7 @@ impl<C: Controller> Simulation<C> {
     }
 
     pub fn is_done(&self) -> bool {
-        self.k >= self.cycles || self.diverged.is_some()
+        self.k >= self.cycles || self.diverged.is_some() || self.safe_state_at_s.is_some()
     }
 
     pub fn plant(&self) -> &ValvePlant {
@@ -309,6 +339,9 @@ impl<C: Controller> Simulation<C> {
             cycles_run: self.k,
             diverged: self.diverged,
             trace: self.trace,
+            lost_cycles: self.lost_cycles,
+            skipped_cycles: self.skipped_cycles,
+            safe_state_at_s: self.safe_state_at_s,
         }
     }
 
@@ -317,7 +350,36 @@ impl<C: Controller> Simulation<C> {
         // the LVDT's reading as the bus carries it (0.1 um), as the emulator sends it
         let y_k = quantise_position(self.plant.lvdt_position_m());
         let r_k = self.reference.sample(t_k);
-        let u_k = self.controller.step(y_k, &r_k);
+        let event = match &mut self.loss {
+            None => CycleEvent::Fresh,
+            Some(l) => l.next_event(),
+        };
+        let u_k = match event {
+            CycleEvent::Fresh => {
+                self.consecutive_misses = 0;
+                self.controller.step(y_k, &r_k)
+            }
+            CycleEvent::Lost => {
+                self.lost_cycles += 1;
+                self.consecutive_misses += 1;
+                let max = self
+                    .loss
+                    .as_ref()
+                    .map_or(u32::MAX, |l| l.config().max_misses);
+                if self.consecutive_misses >= max {
+                    self.safe_state_at_s = Some(t_k);
+                    self.metrics.push(t_k, r_k.position_m, y_k, None);
+                    self.k += 1;
+                    return;
+                }
+                self.controller.step_missed(&r_k).unwrap_or(self.u_prev_v)
+            }
+            CycleEvent::Skipped => {
+                self.skipped_cycles += 1;
+                self.controller.skip_cycle();
+                self.u_prev_v
+            }
+        };
         let est = self.controller.estimates().dist_m_s3;
         let p_ld =
             self.nominal

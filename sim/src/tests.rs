@@ -271,3 +271,83 @@ fn the_bus_actuator_is_a_valid_one_and_the_valves_range() {
     assert_eq!(a.limit_v, ValveParams::TABLE_2.pilot_limit_v);
     assert_eq!(a.apply(a.limit_v), a.limit_v);
 }
+
+fn qs_1khz() -> SimConfig {
+    SimConfig {
+        controller: ControllerKind::C1Qs,
+        rate_hz: 1000.0,
+        delay_periods: 1.0,
+        duration_s: Some(1.0),
+        ..SimConfig::paper(Case::Three)
+    }
+}
+
+#[test]
+fn a_loss_model_that_loses_nothing_changes_nothing() {
+    let cfg = qs_1khz();
+    let plain = Simulation::new(&cfg, cfg.build_controller().unwrap(), 1)
+        .unwrap()
+        .run();
+    let none = Simulation::new(&cfg, cfg.build_controller().unwrap(), 1)
+        .unwrap()
+        .with_loss(LossConfig::default())
+        .unwrap()
+        .run();
+    assert_eq!(none.lost_cycles + none.skipped_cycles, 0);
+    assert_eq!(plain.trace.len(), none.trace.len());
+    for (a, b) in plain.trace.iter().zip(&none.trace) {
+        assert_eq!(
+            a.position_m.to_bits(),
+            b.position_m.to_bits(),
+            "t {}",
+            a.t_s
+        );
+        assert_eq!(a.pilot_v.to_bits(), b.pilot_v.to_bits(), "t {}", a.t_s);
+    }
+    assert_eq!(plain.metrics, none.metrics);
+}
+
+#[test]
+fn lost_and_skipped_cycles_are_counted_and_a_long_burst_ends_in_the_safe_state() {
+    let cfg = qs_1khz();
+    let run = |loss| {
+        Simulation::new(&cfg, cfg.build_controller().unwrap(), 0)
+            .unwrap()
+            .with_loss(loss)
+            .unwrap()
+            .run()
+    };
+    let lossy = run(LossConfig {
+        loss_pct: 2.0,
+        skip_pct: 1.0,
+        ..LossConfig::default()
+    });
+    assert!(lossy.lost_cycles > 0 && lossy.skipped_cycles > 0);
+    assert_eq!(lossy.safe_state_at_s, None);
+    assert_eq!(lossy.cycles_run, cfg.cycles());
+    // a burst as long as the hold limit: the safe command at its last cycle
+    let burst = run(LossConfig {
+        burst_cycles: 10,
+        bursts_per_s: 5.0,
+        max_misses: 10,
+        ..LossConfig::default()
+    });
+    let at = burst.safe_state_at_s.expect("safe state");
+    assert!(burst.cycles_run < cfg.cycles());
+    assert_eq!(burst.lost_cycles % 10, 0, "{} lost", burst.lost_cycles);
+    assert!(at > 0.0);
+}
+
+#[test]
+fn a_bad_loss_configuration_is_refused_by_name() {
+    let cfg = qs_1khz();
+    let err = Simulation::new(&cfg, cfg.build_controller().unwrap(), 0)
+        .unwrap()
+        .with_loss(LossConfig {
+            loss_pct: 120.0,
+            ..LossConfig::default()
+        })
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("loss_pct"), "{err}");
+}
