@@ -1,5 +1,6 @@
 //! `spoolbench sim`: the paper's four cases x its controllers, simulated offline faster than real
-//! time on all cores, printed beside the paper's numbers (table) or as one JSON array.
+//! time on all cores, printed beside the paper's numbers (table) or as one JSON array; with
+//! `--loss`/`--burst`/`--skip`, the loss and jitter study (`sim::loss`).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -12,6 +13,8 @@ use anyhow::{bail, Context};
 use controllers::ControllerKind;
 use indicatif::{ProgressBar, ProgressStyle};
 use reference::Case;
+use serde::Serialize;
+use sim::loss::LossConfig;
 use sim::paper::paper_result;
 use sim::{SimConfig, SimOutcome};
 
@@ -49,6 +52,26 @@ pub struct Args {
     /// Worker threads [default: the number of cores].
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Feedback loss, % of cycles lost at random (a list runs each): e.g. 0,0.1,1,5. Any of
+    /// --loss, --burst, --skip turns the loss study on (every combination of their values).
+    #[arg(long, value_delimiter = ',')]
+    pub loss: Vec<f64>,
+    /// Loss bursts: this many consecutive cycles without feedback, --bursts-per-s on average
+    /// (0: none; a list runs each).
+    #[arg(long, value_delimiter = ',')]
+    pub burst: Vec<u32>,
+    /// Skipped cycles (grid points the loop skips after an overrun), % (a list runs each).
+    #[arg(long, value_delimiter = ',')]
+    pub skip: Vec<f64>,
+    /// Mean number of loss bursts per second of run.
+    #[arg(long, default_value_t = LossConfig::default().bursts_per_s)]
+    pub bursts_per_s: f64,
+    /// Misses in a row after which the loop sends the safe command (the core's max_misses).
+    #[arg(long, default_value_t = LossConfig::default().max_misses)]
+    pub max_misses: u32,
+    /// Seed of the loss model's generator (ChaCha8).
+    #[arg(long, default_value_t = LossConfig::default().seed)]
+    pub seed: u64,
 }
 
 /// How results are printed on stdout.
@@ -67,6 +90,8 @@ pub enum Format {
 #[derive(Debug, Clone)]
 pub struct Job {
     pub cfg: SimConfig,
+    /// The loss model of the loss study (None: every sample arrives).
+    pub loss: Option<LossConfig>,
 }
 
 /// A finished run.
@@ -96,7 +121,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let results = run_grid(&jobs, threads, trace)?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
+    let study = jobs.iter().any(|j| j.loss.is_some());
     match args.format {
+        Format::Json if study => {
+            let rows: Vec<LossRow> = results.iter().map(LossRow::new).collect();
+            serde_json::to_writer_pretty(&mut out, &rows)?;
+            writeln!(out)?;
+        }
+        Format::Table if study => print_loss_table(&mut out, &results)?,
+        Format::Markdown if study => print_loss_markdown(&mut out, &results)?,
         Format::Json => {
             let rows: Vec<&RunSummary> = results.iter().map(|r| &r.summary).collect();
             serde_json::to_writer_pretty(&mut out, &rows)?;
@@ -156,28 +189,67 @@ pub fn grid(args: &Args, base: &SimConfig, from_file: bool) -> anyhow::Result<Ve
     } else {
         args.delay.clone()
     };
+    let losses = loss_grid(args)?;
     let mut jobs = Vec::new();
     for &rate_hz in &rates {
         for &delay_periods in &delays {
             for &case in &cases {
-                for &controller in &controllers {
-                    let cfg = SimConfig {
-                        case,
-                        controller,
-                        rate_hz,
-                        delay_periods,
-                        duration_s: args.duration.or(base.duration_s),
-                        ..base.clone()
-                    };
-                    cfg.validate().with_context(|| {
-                        format!("case {case} {controller} at {rate_hz} Hz, delay {delay_periods}")
-                    })?;
-                    jobs.push(Job { cfg });
+                for loss in &losses {
+                    for &controller in &controllers {
+                        let cfg = SimConfig {
+                            case,
+                            controller,
+                            rate_hz,
+                            delay_periods,
+                            duration_s: args.duration.or(base.duration_s),
+                            ..base.clone()
+                        };
+                        cfg.validate().with_context(|| {
+                            format!(
+                                "case {case} {controller} at {rate_hz} Hz, delay {delay_periods}"
+                            )
+                        })?;
+                        jobs.push(Job { cfg, loss: *loss });
+                    }
                 }
             }
         }
     }
     Ok(jobs)
+}
+
+/// The loss settings the arguments ask for: `[None]` without --loss/--burst/--skip, else every
+/// combination of their values (a flag not given contributes 0).
+fn loss_grid(args: &Args) -> anyhow::Result<Vec<Option<LossConfig>>> {
+    if args.loss.is_empty() && args.burst.is_empty() && args.skip.is_empty() {
+        return Ok(vec![None]);
+    }
+    let or_zero = |v: &[f64]| if v.is_empty() { vec![0.0] } else { v.to_vec() };
+    let bursts = if args.burst.is_empty() {
+        vec![0]
+    } else {
+        args.burst.clone()
+    };
+    let mut out = Vec::new();
+    for &skip_pct in &or_zero(&args.skip) {
+        for &burst_cycles in &bursts {
+            for &loss_pct in &or_zero(&args.loss) {
+                let cfg = LossConfig {
+                    loss_pct,
+                    burst_cycles,
+                    bursts_per_s: args.bursts_per_s,
+                    skip_pct,
+                    max_misses: args.max_misses,
+                    seed: args.seed,
+                };
+                cfg.validate().with_context(|| {
+                    format!("--loss {loss_pct} --burst {burst_cycles} --skip {skip_pct}")
+                })?;
+                out.push(Some(cfg));
+            }
+        }
+    }
+    Ok(out)
 }
 
 fn parse_all<T>(words: &[String], flag: &str, all: &[T]) -> anyhow::Result<Vec<T>>
@@ -259,6 +331,9 @@ fn run_job(job: &Job, trace: bool, bar: &ProgressBar) -> anyhow::Result<JobResul
     };
     let mut sim = sim::Simulation::new(cfg, controller, trace_every)
         .with_context(|| format!("case {} {}", cfg.case, cfg.controller))?;
+    if let Some(loss) = job.loss {
+        sim = sim.with_loss(loss)?;
+    }
     while !sim.is_done() {
         let ran = sim.run_cycles(PROGRESS_CHUNK);
         bar.inc(ran);
@@ -412,6 +487,175 @@ fn print_markdown(out: &mut impl Write, results: &[JobResult]) -> std::io::Resul
     writeln!(
         out,
         "\nCells: max tracking error % / disturbance-estimation error % (C3 has no observer)."
+    )?;
+    Ok(())
+}
+
+/// One run of the loss study, as `--format json` prints it: the run's summary and what the
+/// loss model did.
+#[derive(Debug, Serialize)]
+pub struct LossRow<'a> {
+    #[serde(flatten)]
+    pub summary: &'a RunSummary,
+    pub loss: LossConfig,
+    pub lost_cycles: u64,
+    pub skipped_cycles: u64,
+    /// When the safe state was commanded (null: never).
+    pub safe_state_at_s: Option<f64>,
+}
+
+impl<'a> LossRow<'a> {
+    fn new(r: &'a JobResult) -> Self {
+        Self {
+            summary: &r.summary,
+            loss: r.job.loss.unwrap_or_default(),
+            lost_cycles: r.outcome.lost_cycles,
+            skipped_cycles: r.outcome.skipped_cycles,
+            safe_state_at_s: r.outcome.safe_state_at_s,
+        }
+    }
+}
+
+/// The loss-free run of the same case, controller, rate and delay in `results`, if any.
+fn loss_free<'a>(results: &'a [JobResult], r: &JobResult) -> Option<&'a JobResult> {
+    results.iter().find(|o| {
+        o.job
+            .loss
+            .is_some_and(|l| l.loss_pct == 0.0 && l.burst_cycles == 0 && l.skip_pct == 0.0)
+            && o.job.cfg.case == r.job.cfg.case
+            && o.job.cfg.controller == r.job.cfg.controller
+            && o.job.cfg.rate_hz.to_bits() == r.job.cfg.rate_hz.to_bits()
+            && o.job.cfg.delay_periods.to_bits() == r.job.cfg.delay_periods.to_bits()
+    })
+}
+
+/// A cell of the loss study: the max error %, its ratio to the loss-free run where there is
+/// one, or why the run is not stable.
+fn loss_cell(results: &[JobResult], r: &JobResult) -> String {
+    let s = &r.summary;
+    if let Some(t) = r.outcome.safe_state_at_s {
+        return format!("**SAFE** at {t:.3} s");
+    }
+    if !s.stable {
+        return format!("**UNSTABLE** ({})", pct(Some(s.max_err_pct)));
+    }
+    let mut t = pct(Some(s.max_err_pct));
+    if let Some(free) = loss_free(results, r).filter(|f| f.summary.stable) {
+        if !std::ptr::eq(free, r) && free.summary.max_err_pct > 0.0 {
+            t.push_str(&format!(
+                " (x{:.2})",
+                s.max_err_pct / free.summary.max_err_pct
+            ));
+        }
+    }
+    t
+}
+
+fn print_loss_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{:>4} {:>7} {:>7} {:>5} {:>6} {:>5} {:>5} | {:>9} {:>9} {:>6} {:>7} | {}",
+        "case",
+        "ctrl",
+        "rate",
+        "delay",
+        "loss%",
+        "burst",
+        "skip%",
+        "max_err%",
+        "rms_err%",
+        "lost",
+        "skipped",
+        "result"
+    )?;
+    for r in results {
+        let s = &r.summary;
+        let l = r.job.loss.unwrap_or_default();
+        writeln!(
+            out,
+            "{:>4} {:>7} {:>7} {:>5} {:>6} {:>5} {:>5} | {:>9} {:>9} {:>6} {:>7} | {}",
+            s.case,
+            s.controller,
+            s.rate_hz,
+            s.delay_periods,
+            l.loss_pct,
+            l.burst_cycles,
+            l.skip_pct,
+            pct(Some(s.max_err_pct)),
+            pct(Some(s.rms_err_pct)),
+            r.outcome.lost_cycles,
+            r.outcome.skipped_cycles,
+            loss_cell(results, r),
+        )?;
+    }
+    Ok(())
+}
+
+/// One row per (rate, delay, case, loss setting), one column per controller.
+fn print_loss_markdown(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<()> {
+    let mut controllers: Vec<&str> = Vec::new();
+    for r in results {
+        if !controllers.contains(&r.summary.controller.as_str()) {
+            controllers.push(&r.summary.controller);
+        }
+    }
+    write!(
+        out,
+        "| rate (Hz) | delay | case | loss % | burst | skip % |"
+    )?;
+    for c in &controllers {
+        write!(out, " {c} |")?;
+    }
+    writeln!(out)?;
+    write!(out, "|---:|---:|---:|---:|---:|---:|")?;
+    for _ in &controllers {
+        write!(out, "---|")?;
+    }
+    writeln!(out)?;
+    let key = |r: &JobResult| {
+        let l = r.job.loss.unwrap_or_default();
+        (
+            r.job.cfg.rate_hz.to_bits(),
+            r.job.cfg.delay_periods.to_bits(),
+            r.job.cfg.case.number(),
+            l.loss_pct.to_bits(),
+            l.burst_cycles,
+            l.skip_pct.to_bits(),
+        )
+    };
+    let mut rows = Vec::new();
+    for r in results {
+        if !rows.contains(&key(r)) {
+            rows.push(key(r));
+        }
+    }
+    for row in rows {
+        let (rate, delay, case, loss, burst, skip) = row;
+        write!(
+            out,
+            "| {} | {} | {case} | {} | {burst} | {} |",
+            f64::from_bits(rate),
+            f64::from_bits(delay),
+            f64::from_bits(loss),
+            f64::from_bits(skip)
+        )?;
+        for c in &controllers {
+            let cell = results
+                .iter()
+                .find(|r| key(r) == row && r.summary.controller == *c)
+                .map_or_else(String::new, |r| loss_cell(results, r));
+            write!(out, " {cell} |")?;
+        }
+        writeln!(out)?;
+    }
+    let (bursts_per_s, max_misses, seed) = results
+        .first()
+        .and_then(|r| r.job.loss)
+        .map_or((0.0, 0, 0), |l| (l.bursts_per_s, l.max_misses, l.seed));
+    writeln!(
+        out,
+        "\nCells: max tracking error % (x its loss-free value); bursts {bursts_per_s} per second; \
+         safe state after {max_misses} misses in a row; seed {seed}."
     )?;
     Ok(())
 }
