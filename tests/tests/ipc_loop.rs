@@ -34,7 +34,14 @@ struct Proportional {
     stall_at_step: Option<u64>,
     nan_at_step: Option<u64>,
     resets: u64,
+    /// Answer a miss with [`PREDICTED_V`] (as a controller with a model does) instead of `None`.
+    predicts: bool,
+    predicted: u64,
+    skipped: u64,
 }
+
+/// What a predicting test controller returns for a cycle without feedback.
+const PREDICTED_V: f64 = -1.25;
 
 impl Proportional {
     fn new() -> Self {
@@ -43,6 +50,9 @@ impl Proportional {
             stall_at_step: None,
             nan_at_step: None,
             resets: 0,
+            predicts: false,
+            predicted: 0,
+            skipped: 0,
         }
     }
 }
@@ -62,6 +72,16 @@ impl Controller for Proportional {
             return f64::NAN;
         }
         KP * (reference.position_m - position_m)
+    }
+    fn step_missed(&mut self, _reference: &RefSample) -> Option<f64> {
+        // like an observer: nothing to predict from before the first sample
+        (self.predicts && self.steps > 0).then(|| {
+            self.predicted += 1;
+            PREDICTED_V
+        })
+    }
+    fn skip_cycle(&mut self) {
+        self.skipped += 1;
     }
     fn estimates(&self) -> Estimates {
         Estimates::NONE
@@ -568,4 +588,52 @@ fn a_second_core_on_the_same_bench_is_refused() {
     }
     drop(first);
     CorePorts::open(&bench).expect("the bench is free again");
+}
+
+#[test]
+fn a_controller_with_a_model_commands_its_prediction_on_a_miss_and_sees_skipped_points() {
+    let mut c = Proportional::new();
+    c.predicts = true;
+    c.stall_at_step = Some(30);
+    let (report, log) = with_daemon("predict", 200, 5, &mut c, |k| {
+        if (100..103).contains(&k) {
+            Answer::Silent
+        } else {
+            Answer::Fresh
+        }
+    });
+    let run = &log.commands[..log.commands.len() - 1];
+    let mut predicted = 0;
+    let mut seen_fresh = false;
+    let mut prev: Option<&Command> = None;
+    for cmd in run {
+        if is_fresh(cmd) {
+            seen_fresh = true;
+        } else if cmd.flags & command_flags::STALE != 0 {
+            assert!(
+                cmd.position_m.is_nan(),
+                "cycle {}: no measurement",
+                cmd.cycle
+            );
+            let latched = prev.is_none_or(|p| p.flags & command_flags::SAFE_STATE != 0);
+            if seen_fresh && !latched {
+                assert_eq!(cmd.pilot_v, PREDICTED_V, "cycle {}", cmd.cycle);
+                assert!(cmd.enable);
+                predicted += 1;
+            } else {
+                let held = prev.map_or((0.0, false), |p| (p.pilot_v, p.enable));
+                assert_eq!((cmd.pilot_v, cmd.enable), held, "held at {}", cmd.cycle);
+            }
+        }
+        prev = Some(cmd);
+    }
+    assert!(predicted >= 1, "the silent cycles 100-102 ran predicted");
+    assert_eq!(c.predicted, predicted);
+    // skip_cycle once per grid point skipped between two cycles that ran
+    let gaps: u64 = run.windows(2).map(|w| w[1].cycle - w[0].cycle - 1).sum();
+    assert!(
+        report.stats.skipped_cycles >= 3,
+        "the 8 ms stall skips grid points"
+    );
+    assert_eq!(c.skipped, gaps);
 }

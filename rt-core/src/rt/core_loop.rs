@@ -4,12 +4,18 @@
 //! Policies, in one place:
 //! - Feedback(k) is the only feedback used in cycle k. Older samples are drained and counted as
 //!   stale; samples for a later cycle are counted and dropped.
-//! - No Feedback(k) by `t_k + feedback_deadline_fraction * T`: the cycle counts a miss and
-//!   publishes the previous command again, flagged `STALE`. After `max_consecutive_misses`
-//!   misses in a row it publishes the safe command (0 V, disabled, `SAFE_STATE`) until feedback
-//!   returns; the first good cycle after that resets the controller (its observer state is
-//!   stale) and is flagged `RECOVERED`; so is a feedback the daemon flags
-//!   `feedback_flags::RESET_CONTROLLER` (it re-armed a latched safe state).
+//! - No Feedback(k) by `t_k + feedback_deadline_fraction * T`: the cycle counts a miss, flagged
+//!   `STALE` (no fresh measurement), and asks the controller (`Controller::step_missed`): one
+//!   with a model (C1, C2, C1-pred, C1-qs) runs its observer's time update alone and its law on
+//!   the predicted state, and that command is published; one without (C3), or an observer
+//!   before its first sample, makes the cycle publish the previous command again. A
+//!   Feedback(k) that arrives after its cycle is never used: the next cycle drains it as stale.
+//!   After `max_consecutive_misses` misses in a row it publishes the safe command (0 V,
+//!   disabled, `SAFE_STATE`) until feedback returns; the first good cycle after that resets the
+//!   controller (its observer state is stale) and is flagged `RECOVERED`; so is a feedback the
+//!   daemon flags `feedback_flags::RESET_CONTROLLER` (it re-armed a latched safe state).
+//! - Grid points skipped after an overrun: the controller advances over each
+//!   (`Controller::skip_cycle`, the last command having gone on acting) before the next cycle.
 //! - A non-finite controller output is never sent: that cycle publishes the safe command
 //!   flagged `CONTROLLER_FAULT` and resets the controller.
 //! - Overruns: see `rt::timer` (skip to the next future grid point, count, never catch up).
@@ -209,6 +215,12 @@ pub fn run<C: Controller, R: Reference>(
             break StopReason::Completed;
         }
         let k = tick.cycle;
+        // grid points skipped since the last cycle: nothing was sent, the last command acted
+        if let Some(prev) = last_cycle {
+            for _ in prev + 1..k {
+                controller.skip_cycle();
+            }
+        }
         let st = &mut snapshot.stats;
         st.cycles_run += 1;
         st.skipped_cycles = timer.skipped_total();
@@ -288,12 +300,30 @@ pub fn run<C: Controller, R: Reference>(
                         ..Command::SAFE
                     }
                 } else {
-                    Command {
+                    // a latched safe command is held, never replaced by a prediction
+                    let predicted = (last_cmd.flags & command_flags::SAFE_STATE == 0)
+                        .then(|| controller.step_missed(&r))
+                        .flatten()
+                        .filter(|u| u.is_finite());
+                    let held = Command {
                         flags: command_flags::STALE | (last_cmd.flags & command_flags::SAFE_STATE),
                         position_m: f64::NAN,
                         err_m: f64::NAN,
                         t_feedback_rx_ns: 0,
                         ..last_cmd
+                    };
+                    match predicted {
+                        Some(pilot_v) => {
+                            let est = controller.estimates();
+                            Command {
+                                pilot_v,
+                                est_vel_m_s: est.vel_m_s,
+                                est_acc_m_s2: est.acc_m_s2,
+                                est_dist_m_s3: est.dist_m_s3,
+                                ..held
+                            }
+                        }
+                        None => held,
                     }
                 }
             }
