@@ -554,7 +554,7 @@ fn loss_cell(results: &[JobResult], r: &JobResult) -> String {
 fn print_loss_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Result<()> {
     writeln!(
         out,
-        "{:>4} {:>7} {:>7} {:>5} {:>6} {:>5} {:>5} | {:>9} {:>9} {:>6} {:>7} | {}",
+        "{:>4} {:>7} {:>7} {:>5} {:>6} {:>5} {:>5} | {:>9} {:>9} {:>6} {:>7} | result",
         "case",
         "ctrl",
         "rate",
@@ -566,7 +566,6 @@ fn print_loss_table(out: &mut impl Write, results: &[JobResult]) -> std::io::Res
         "rms_err%",
         "lost",
         "skipped",
-        "result"
     )?;
     for r in results {
         let s = &r.summary;

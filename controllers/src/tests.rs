@@ -261,18 +261,17 @@ fn a_miss_is_the_pure_time_update_of_every_observer() {
                 hu = [hu[1], observer_input(&c)];
                 let e = c.estimates();
                 let got = [e.vel_m_s, e.acc_m_s2, e.dist_m_s3];
-                for i in 0..3 {
-                    let tol = 1e-7 * expected.1[i].abs().max(1e-3);
-                    assert!(
-                        (got[i] - expected.1[i]).abs() <= tol,
-                        "{kind} {rate_hz} Hz miss {miss} x{}: {} vs {}",
-                        i + 2,
-                        got[i],
-                        expected.1[i]
-                    );
-                }
+                assert_close(got, expected.1, &format!("{kind} {rate_hz} Hz miss {miss}"));
             }
         }
+    }
+}
+
+/// [x2, x3, x4] estimates equal to 1e-7 (relative; absolute near zero).
+fn assert_close(got: [f64; 3], want: [f64; 3], what: &str) {
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        let tol = 1e-7 * w.abs().max(1e-3);
+        assert!((g - w).abs() <= tol, "{what} x{}: {g} vs {w}", i + 2);
     }
 }
 
@@ -315,16 +314,7 @@ fn a_skipped_cycle_is_the_time_update_with_the_last_command_held() {
         assert_eq!(observer_input(&c), hu[1], "{kind}: the command stays");
         let e = c.estimates();
         let got = [e.vel_m_s, e.acc_m_s2, e.dist_m_s3];
-        for i in 0..3 {
-            let tol = 1e-7 * twice[i].abs().max(1e-3);
-            assert!(
-                (got[i] - twice[i]).abs() <= tol,
-                "{kind} x{}: {} vs {}",
-                i + 2,
-                got[i],
-                twice[i]
-            );
-        }
+        assert_close(got, twice, &kind.to_string());
     }
 }
 
