@@ -96,20 +96,7 @@ fn a_test_plan_ends_quietly_on_a_closed_pipe() {
 fn ctl_status_ends_quietly_on_a_closed_pipe() {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let addr = listener.local_addr().unwrap();
-    let status = daemon::Status {
-        bench_id: "pipe".into(),
-        transport: "udp://127.0.0.1:1".into(),
-        log_dir: "runs".into(),
-        state: "idle".into(),
-        current: None,
-        cycle: None,
-        core_pid: None,
-        valve_state: None,
-        valve_fault: None,
-        runs_completed: 0,
-        last_result: None,
-        foreign_frames_total: 0,
-    };
+    let status = daemon::Status::idle("pipe", "udp://127.0.0.1:1", "runs");
     let body = serde_json::to_string(&status).unwrap();
     std::thread::spawn(move || {
         for conn in listener.incoming().flatten() {

@@ -165,20 +165,7 @@ mod tests {
     use crate::scenario::Scenario;
 
     fn status() -> Status {
-        Status {
-            bench_id: "t".into(),
-            transport: "udp://127.0.0.1:1".into(),
-            log_dir: "runs".into(),
-            state: "idle".into(),
-            current: None,
-            cycle: None,
-            core_pid: None,
-            valve_state: None,
-            valve_fault: None,
-            runs_completed: 0,
-            last_result: None,
-            foreign_frames_total: 0,
-        }
+        Status::idle("t", "udp://127.0.0.1:1", "runs")
     }
 
     /// The API against a stand-in bridge that accepts every start and has no run to stop.

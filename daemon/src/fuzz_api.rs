@@ -64,20 +64,7 @@ fn harness() -> &'static Harness {
                 }
             }
         });
-        let status = Status {
-            bench_id: "fuzz".into(),
-            transport: "udp://127.0.0.1:1".into(),
-            log_dir: "runs".into(),
-            state: "idle".into(),
-            current: None,
-            cycle: None,
-            core_pid: None,
-            valve_state: None,
-            valve_fault: None,
-            runs_completed: 0,
-            last_result: None,
-            foreign_frames_total: 0,
-        };
+        let status = Status::idle("fuzz", "udp://127.0.0.1:1", "runs");
         let mut cfg = BenchConfig::default();
         cfg.api_guard.body_timeout_ms = 200;
         let token = Token::parse(FUZZ_TOKEN).expect("FUZZ_TOKEN is a token");

@@ -207,6 +207,30 @@ pub struct Status {
     pub foreign_frames_total: u64,
 }
 
+impl Status {
+    /// A bench that has started and run nothing yet.
+    pub fn idle(
+        bench_id: impl Into<String>,
+        transport: impl Into<String>,
+        log_dir: impl Into<PathBuf>,
+    ) -> Self {
+        Self {
+            bench_id: bench_id.into(),
+            transport: transport.into(),
+            log_dir: log_dir.into(),
+            state: "idle".into(),
+            current: None,
+            cycle: None,
+            core_pid: None,
+            valve_state: None,
+            valve_fault: None,
+            runs_completed: 0,
+            last_result: None,
+            foreign_frames_total: 0,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

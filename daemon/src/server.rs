@@ -23,20 +23,11 @@ use std::io::IsTerminal;
 pub async fn serve(cfg: BenchConfig, config_text: String) -> anyhow::Result<()> {
     std::fs::create_dir_all(&cfg.log_dir)
         .with_context(|| format!("cannot create the log directory {}", cfg.log_dir.display()))?;
-    let status = Arc::new(Mutex::new(Status {
-        bench_id: cfg.bench_id.clone(),
-        transport: cfg.transport.clone(),
-        log_dir: cfg.log_dir.clone(),
-        state: "idle".into(),
-        current: None,
-        cycle: None,
-        core_pid: None,
-        valve_state: None,
-        valve_fault: None,
-        runs_completed: 0,
-        last_result: None,
-        foreign_frames_total: 0,
-    }));
+    let status = Arc::new(Mutex::new(Status::idle(
+        cfg.bench_id.clone(),
+        cfg.transport.clone(),
+        cfg.log_dir.clone(),
+    )));
     let (ctl_tx, ctl_rx) = mpsc::unbounded_channel();
     let listener = tokio::net::TcpListener::bind(cfg.api)
         .await

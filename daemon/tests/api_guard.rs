@@ -29,20 +29,7 @@ struct StandIn {
 }
 
 fn status() -> Status {
-    Status {
-        bench_id: "guard".into(),
-        transport: "udp://127.0.0.1:1".into(),
-        log_dir: "runs".into(),
-        state: "idle".into(),
-        current: None,
-        cycle: None,
-        core_pid: None,
-        valve_state: None,
-        valve_fault: None,
-        runs_completed: 0,
-        last_result: None,
-        foreign_frames_total: 0,
-    }
+    Status::idle("guard", "udp://127.0.0.1:1", "runs")
 }
 
 impl StandIn {
