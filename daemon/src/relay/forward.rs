@@ -418,7 +418,7 @@ impl<P: DeviceProfile> Relay<P> {
         }
         if stale_began {
             let text = format!(
-                "no feedback for cycle {} in time: previous command held",
+                "no feedback for cycle {} in time: the core sent its controller's miss command (a prediction, or the previous command held)",
                 cmd.cycle
             );
             self.event(
