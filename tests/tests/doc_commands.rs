@@ -457,18 +457,7 @@ fn run_to_end(mut c: Command) -> (Option<std::process::ExitStatus>, String) {
     let file = std::fs::File::create(&out_path).unwrap();
     c.stdout(file.try_clone().unwrap()).stderr(file);
     let mut child = c.spawn().expect("bash starts");
-    let deadline = Instant::now() + COMMAND_TIMEOUT;
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break Some(s);
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = wait_or_kill(&mut child, COMMAND_TIMEOUT);
     let mut text = String::new();
     std::fs::File::open(&out_path)
         .unwrap()
@@ -665,18 +654,7 @@ fn serve(block: &Block, dir: &Path, path_env: &str) -> Vec<String> {
     }
     for (c, mut child, log) in children {
         daemon::launch::signal_pid(child.id(), libc::SIGINT);
-        let deadline = Instant::now() + Duration::from_secs(15);
-        let status = loop {
-            if let Some(s) = child.try_wait().unwrap() {
-                break Some(s);
-            }
-            if Instant::now() > deadline {
-                let _ = child.kill();
-                let _ = child.wait();
-                break None;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        };
+        let status = wait_or_kill(&mut child, Duration::from_secs(15));
         let text = std::fs::read_to_string(&log).unwrap_or_default();
         let _ = std::fs::remove_file(&log);
         let mut problems = output_problems(&text);
@@ -703,4 +681,23 @@ fn serve(block: &Block, dir: &Path, path_env: &str) -> Vec<String> {
         }
     }
     failures
+}
+
+/// The child's exit status within `timeout`, or `None` after killing it there.
+fn wait_or_kill(
+    child: &mut std::process::Child,
+    timeout: Duration,
+) -> Option<std::process::ExitStatus> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return Some(s);
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
