@@ -39,7 +39,8 @@ use reference::{
 use serde::{Deserialize, Serialize};
 use timing::{RunTiming, TimingError};
 use valve_model::{
-    Disturbance, PlantConfig, PlantError, SensorNoise, ValveParams, ValvePlant, DEFAULT_MAX_STEP_S,
+    Disturbance, PlantConfig, PlantError, SensorNoise, Unmodelled, ValveParams, ValvePlant,
+    DEFAULT_MAX_STEP_S,
 };
 
 /// The pilot command path as the bus carries it (`PilotCommand.PilotVoltage`: +-10 V in 10 uV
@@ -102,6 +103,10 @@ pub struct SimConfig {
     /// Spool position at t = 0 (at rest in static equilibrium), m; the reference starts at 0.
     pub initial_offset_m: f64,
     pub sensor_noise: SensorNoise,
+    /// What Eq. 1-3 leave out, in the true plant (`[unmodelled]`: `valve_model::unmodelled`);
+    /// all off by default, and then not written out.
+    #[serde(skip_serializing_if = "Unmodelled::is_off")]
+    pub unmodelled: Unmodelled,
     /// The device profile whose quantisation the loop sees (`[device]`: spoolbench by default;
     /// `profile = "cia408"` with `[device.cia408]`, `"cia401"` with `[device.cia401]`).
     pub device: DeviceProfile,
@@ -124,6 +129,7 @@ impl Default for SimConfig {
             disturbance: Disturbance::PAPER,
             initial_offset_m: 0.0,
             sensor_noise: SensorNoise::default(),
+            unmodelled: Unmodelled::OFF,
             device: DeviceProfile::default(),
         }
     }
@@ -224,6 +230,9 @@ impl SimConfig {
         if !self.initial_offset_m.is_finite() {
             return bad("initial_offset_m", self.initial_offset_m, "finite");
         }
+        self.unmodelled
+            .validate(&self.true_params)
+            .map_err(|e| SimError::Plant(e.into()))?;
         profile_actuator(&self.device)?;
         Ok(())
     }
@@ -324,6 +333,7 @@ impl<C: Controller> Simulation<C> {
             max_step_s: cfg.plant_step_s,
             noise: cfg.sensor_noise,
             initial_position_m: cfg.initial_offset_m,
+            unmodelled: cfg.unmodelled,
         })?;
         controller.reset();
         let timing = cfg.timing()?;

@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::disturbance::{Disturbance, M3_PER_MM3};
 use crate::params::{sign, ParamsError, ValveParams};
+use crate::unmodelled::{ExtState, Unmodelled, UnmodelledError};
 
 /// Default largest RK4 step, s. The hydraulic mode is ~7300 rad/s, so omega h = 0.037; halving
 /// the step changes a 1 s trajectory that excites the mode by 1.5e-9 (position) and 6e-8
@@ -68,6 +69,10 @@ pub struct PlantConfig {
     /// Initial spool position, m. The spool starts at rest in static equilibrium there
     /// (A P_L = k y), as a valve held at an offset before the run starts would be.
     pub initial_position_m: f64,
+    /// What Eq. 1-3 leave out (`[unmodelled]`), each off by default (and then not written
+    /// out, so the configuration a run logs is unchanged).
+    #[serde(skip_serializing_if = "Unmodelled::is_off")]
+    pub unmodelled: Unmodelled,
 }
 
 impl Default for PlantConfig {
@@ -78,6 +83,7 @@ impl Default for PlantConfig {
             max_step_s: DEFAULT_MAX_STEP_S,
             noise: SensorNoise::default(),
             initial_position_m: 0.0,
+            unmodelled: Unmodelled::OFF,
         }
     }
 }
@@ -87,6 +93,8 @@ impl Default for PlantConfig {
 pub enum PlantError {
     #[error("plant parameters: {0}")]
     Params(#[from] ParamsError),
+    #[error("plant config: {0}")]
+    Unmodelled(#[from] UnmodelledError),
     #[error("plant config: `{field}` = {value} must be {need}")]
     Config {
         field: &'static str,
@@ -110,11 +118,14 @@ pub struct ValvePlant {
     pilot_acting_v: f64,
     lvdt_position_m: f64,
     rng: ChaCha8Rng,
+    /// The states of the unmodelled effects (unused while all are off).
+    ext: ExtState,
 }
 
 impl ValvePlant {
     pub fn new(cfg: PlantConfig) -> Result<Self, PlantError> {
         cfg.params.validate()?;
+        cfg.unmodelled.validate(&cfg.params)?;
         let check = |field, value: f64, ok: bool, need| {
             if ok {
                 Ok(())
@@ -152,6 +163,7 @@ impl ValvePlant {
             pilot_acting_v: 0.0,
             lvdt_position_m: 0.0,
             rng: ChaCha8Rng::seed_from_u64(cfg.noise.seed),
+            ext: ExtState::default(),
         };
         plant.reset();
         Ok(plant)
@@ -167,6 +179,7 @@ impl ValvePlant {
             load_pressure_pa: p.spring_n_m * y0 / p.area_m2,
         };
         self.pilot_acting_v = 0.0;
+        self.ext = self.cfg.unmodelled.initial(y0);
         self.rng = ChaCha8Rng::seed_from_u64(self.cfg.noise.seed);
         self.measure();
     }
@@ -190,6 +203,17 @@ impl ValvePlant {
     /// is the same.
     pub fn lvdt_position_m(&self) -> f64 {
         self.lvdt_position_m
+    }
+
+    /// The opening Eq. 3's flow law sees now, V: the acting pilot voltage through the dead band
+    /// and the pilot stage when those are on (`unmodelled`), else the acting pilot voltage.
+    pub fn pilot_opening_v(&self) -> f64 {
+        let um = &self.cfg.unmodelled;
+        um.opening_v(
+            &self.ext,
+            um.dead_band_v(self.pilot_acting_v),
+            self.cfg.params.pilot_limit_v,
+        )
     }
 
     /// The pilot voltage acting at the end of the last cycle, as the valve applied it.
@@ -236,11 +260,11 @@ impl ValvePlant {
         let u_new = self.applied_pilot_v(u_new_v);
         let second_s = period_s - delay_s;
         if delay_s > 0.0 {
-            self.integrate(t_k_s, delay_s, u_prev);
+            self.integrate_any(t_k_s, delay_s, u_prev);
             self.pilot_acting_v = u_prev;
         }
         if second_s > 0.0 {
-            self.integrate(t_k_s + delay_s, second_s, u_new);
+            self.integrate_any(t_k_s + delay_s, second_s, u_new);
             self.pilot_acting_v = u_new;
         }
         self.measure();
@@ -249,6 +273,9 @@ impl ValvePlant {
 
     /// Spool acceleration y'' = x3 at time t for the current state, m/s^2.
     pub fn acceleration_m_s2(&self, t_s: f64) -> f64 {
+        if !self.cfg.unmodelled.is_off() {
+            return self.ext_derivative_now(t_s)[1];
+        }
         let x = [
             self.state.position_m,
             self.state.velocity_m_s,
@@ -261,6 +288,16 @@ impl ValvePlant {
     /// m/s^3, exactly from the model (the time derivative of Eq. 1 with Eq. 2-3 substituted).
     pub fn jerk_m_s3(&self, t_s: f64) -> f64 {
         let p = &self.cfg.params;
+        if !self.cfg.unmodelled.is_off() {
+            // Coulomb friction is constant while the spool slides, and holds it still at rest.
+            let dx = self.ext_derivative_now(t_s);
+            if self.cfg.unmodelled.friction.is_some() && dx[0] == 0.0 && dx[1] == 0.0 {
+                return 0.0;
+            }
+            return (p.area_m2 * dx[2] - p.spring_n_m * dx[0] - p.damping_n_s_m * dx[1]
+                + self.cfg.disturbance.force_rate_n_s(t_s))
+                / p.mass_kg;
+        }
         let x = [
             self.state.position_m,
             self.state.velocity_m_s,
@@ -295,7 +332,88 @@ impl ValvePlant {
         } else {
             0.0
         };
-        self.lvdt_position_m = self.state.position_m + noise_m;
+        let sensed_m = match self.cfg.unmodelled.lvdt_filter {
+            Some(_) => self.ext.lvdt_m,
+            None => self.state.position_m,
+        };
+        self.lvdt_position_m = sensed_m + noise_m;
+    }
+
+    /// One segment with Eq. 1-3 alone (the paper's plant, bit for bit) or with the unmodelled
+    /// effects that are on.
+    fn integrate_any(&mut self, t0_s: f64, len_s: f64, u_v: f64) {
+        if self.cfg.unmodelled.is_off() {
+            self.integrate(t0_s, len_s, u_v);
+        } else {
+            self.integrate_extended(t0_s, len_s, u_v);
+        }
+    }
+
+    fn ext_vector(&self) -> [f64; 7] {
+        [
+            self.state.position_m,
+            self.state.velocity_m_s,
+            self.state.load_pressure_pa,
+            self.ext.pilot_v,
+            self.ext.pilot_rate_v_s,
+            self.ext.lvdt_m,
+            self.ext.lvdt_rate_m_s,
+        ]
+    }
+
+    fn ext_derivative_now(&self, t_s: f64) -> [f64; 7] {
+        let um = &self.cfg.unmodelled;
+        um.derivative(
+            &self.cfg.params,
+            &self.cfg.disturbance,
+            t_s,
+            &self.ext_vector(),
+            um.dead_band_v(self.pilot_acting_v),
+        )
+    }
+
+    /// RK4 on the extended state (`unmodelled`), the same steps as [`Self::integrate`]. With
+    /// friction on, a spool whose velocity crosses zero within a step stops there (v = 0): the
+    /// next step's derivative then holds it or lets it break away.
+    fn integrate_extended(&mut self, t0_s: f64, len_s: f64, u_v: f64) {
+        let n = ((len_s / self.cfg.max_step_s) * (1.0 - 1e-9))
+            .ceil()
+            .max(1.0) as u64;
+        let h = len_s / n as f64;
+        let um = self.cfg.unmodelled;
+        let (p, d) = (&self.cfg.params, &self.cfg.disturbance);
+        let command_v = um.dead_band_v(u_v);
+        let f = |t: f64, x: &[f64; 7]| um.derivative(p, d, t, x, command_v);
+        let mut x = self.ext_vector();
+        for i in 0..n {
+            let t = t0_s + i as f64 * h;
+            let k1 = f(t, &x);
+            let k2 = f(t + 0.5 * h, &axpy7(&x, 0.5 * h, &k1));
+            let k3 = f(t + 0.5 * h, &axpy7(&x, 0.5 * h, &k2));
+            let k4 = f(t + h, &axpy7(&x, h, &k3));
+            let v_before = x[1];
+            for j in 0..7 {
+                x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+            }
+            if um.friction.is_some_and(|c| c.force_n > 0.0)
+                && v_before != 0.0
+                && sign(x[1]) != sign(v_before)
+            {
+                x[1] = 0.0;
+            }
+        }
+        let [y, v, pl, up, up_rate, f1, f2] = x;
+        self.state = PlantState {
+            position_m: y,
+            velocity_m_s: v,
+            load_pressure_pa: pl,
+        };
+        self.ext = ExtState {
+            pilot_v: up,
+            pilot_rate_v_s: up_rate,
+            lvdt_m: f1,
+            lvdt_rate_m_s: f2,
+        };
     }
 
     fn integrate(&mut self, t0_s: f64, len_s: f64, u_v: f64) {
@@ -476,6 +594,10 @@ impl SegmentSine {
 
 fn axpy(x: &[f64; 3], a: f64, y: &[f64; 3]) -> [f64; 3] {
     [x[0] + a * y[0], x[1] + a * y[1], x[2] + a * y[2]]
+}
+
+fn axpy7(x: &[f64; 7], a: f64, y: &[f64; 7]) -> [f64; 7] {
+    std::array::from_fn(|j| x[j] + a * y[j])
 }
 
 #[cfg(test)]

@@ -290,6 +290,12 @@ async fn serve(
     if !cfg.faults.is_empty() {
         tracing::warn!("fault plan active: {:?}", cfg.faults);
     }
+    if !cfg.plant.unmodelled.is_off() {
+        tracing::warn!(
+            "unmodelled effects in the plant: {}",
+            cfg.plant.unmodelled.describe().join(", ")
+        );
+    }
     let mut valve = Valve {
         emu: Emulator::new(cfg.clone())?,
         transport: FaultyTransport::new(transport, cfg.faults),
@@ -448,6 +454,12 @@ async fn canopen_main(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<()> {
     let mut transport = FaultyTransport::new(transport, cfg.faults);
     if !cfg.faults.is_empty() {
         tracing::warn!("fault plan active: {:?}", cfg.faults);
+    }
+    if !cfg.plant.unmodelled.is_off() {
+        tracing::warn!(
+            "unmodelled effects in the plant: {}",
+            cfg.plant.unmodelled.describe().join(", ")
+        );
     }
     tracing::info!(
         "plant emulator on {}: CANopen {} node {} ({}), {}",

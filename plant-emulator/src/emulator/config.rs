@@ -320,4 +320,22 @@ mod tests {
             .to_string();
         assert!(err.contains("max_step_s"), "{err}");
     }
+
+    #[test]
+    fn unmodelled_effects_parse_and_bad_ones_are_named() {
+        let text = "[plant.unmodelled.pilot_stage]\nnatural_freq_hz = 100.0\ndamping_ratio = 0.7\n\
+                    [plant.unmodelled.friction]\nforce_n = 10.0\n";
+        let cfg = EmulatorConfig::parse(text, Path::new("p.toml")).unwrap();
+        let um = cfg.plant.unmodelled;
+        assert_eq!(um.pilot_stage.map(|p| p.natural_freq_hz), Some(100.0));
+        assert_eq!(um.friction.map(|f| f.force_n), Some(10.0));
+        assert!(um.dead_band.is_none() && um.lvdt_filter.is_none());
+        let err = EmulatorConfig::parse(
+            "[plant.unmodelled.lvdt_filter]\ncutoff_hz = 500.0\norder = 4\n",
+            Path::new("p.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("lvdt_filter.order"), "{err}");
+    }
 }
