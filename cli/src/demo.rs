@@ -25,9 +25,11 @@ pub const DEMO_CONTROLLERS: [ControllerKind; 5] = ControllerKind::ALL;
 /// Arguments of `spoolbench demo`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Control rate, Hz. 2 kHz with one period of delay: the offline study finds every
-    /// controller stable on case 3 there (`spoolbench sim --case 3 --rate 2000 --delay 1`).
-    #[arg(long, default_value_t = 2000.0)]
+    /// Control rate, Hz. 1 kHz with one period of delay: our profile's frame set then loads a
+    /// real 1 Mbit/s bus below the 50 % the bench accepts (`spoolbench can budget`: up to about
+    /// 1039 Hz; 2 kHz would be 96 %). The paper's C1 and C2 are unstable there offline too
+    /// (`spoolbench sim --case 3 --rate 1000 --delay 1`); the line under the table says so.
+    #[arg(long, default_value_t = 1000.0)]
     pub rate: f64,
     /// Actuation delay, periods.
     #[arg(long, default_value_t = 1.0)]
@@ -83,6 +85,65 @@ fn pct(x: f64) -> String {
         format!("{x:8.3}")
     } else {
         format!("{:>8}", "-")
+    }
+}
+
+/// One controller's outcome as the line under the table reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Row {
+    pub kind: ControllerKind,
+    /// The offline simulation's stability (None: it could not run).
+    pub sim_stable: Option<bool>,
+    /// The bench run's stability and max error, % (None: the run failed).
+    pub bench: Option<(bool, f64)>,
+}
+
+/// The one line under the demo's table: which controllers are the paper's and which ours, which
+/// failed on the bench and why (the design, when the offline simulation of the same run fails
+/// too; the bench's timing, when only the bench run failed), and which tracked best.
+pub fn reading(rate_hz: f64, delay_periods: f64, rows: &[Row]) -> String {
+    let names = |pick: &dyn Fn(&Row) -> bool| -> Vec<&str> {
+        rows.iter()
+            .filter(|r| pick(r))
+            .map(|r| r.kind.name())
+            .collect()
+    };
+    let paper = |r: &Row| ControllerKind::PAPER.contains(&r.kind);
+    let failed = |r: &Row| !matches!(r.bench, Some((true, _)));
+    let by_design = names(&|r| failed(r) && r.sim_stable == Some(false));
+    let by_bench = names(&|r| failed(r) && r.sim_stable != Some(false));
+    let mut line = format!(
+        "reading: {} are the paper's controllers, {} ours;",
+        names(&paper).join(", "),
+        names(&|r| !paper(r)).join(", ")
+    );
+    if by_design.is_empty() && by_bench.is_empty() {
+        line += &format!(" all stable at {rate_hz} Hz with a delay of {delay_periods} period(s);");
+    }
+    if !by_design.is_empty() {
+        line += &format!(
+            " {} fail(s) at {rate_hz} Hz with a delay of {delay_periods} period(s) offline too: \
+             the design, not the bench (the paper's law assumes the command acts at once; \
+             C1-pred and C1-qs predict over the delay);",
+            by_design.join(", ")
+        );
+    }
+    if !by_bench.is_empty() {
+        line += &format!(
+            " {} failed on the bench only (stable offline): the run was disturbed, see late/missed/ovr;",
+            by_bench.join(", ")
+        );
+    }
+    let best = rows
+        .iter()
+        .filter_map(|r| match r.bench {
+            Some((true, max)) if max.is_finite() => Some((r.kind.name(), max)),
+            _ => None,
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    match best {
+        Some((name, max)) => line + &format!(" the smallest max error is {name}'s, {max:.3} %."),
+        None => line + " no controller ran stable on the bench.",
     }
 }
 
@@ -212,6 +273,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    let rows: Vec<Row> = DEMO_CONTROLLERS
+        .iter()
+        .zip(&sims)
+        .zip(&results)
+        .map(|((&kind, sim), res)| Row {
+            kind,
+            sim_stable: sim.as_ref().ok().map(|s| s.stable),
+            bench: res
+                .as_ref()
+                .ok()
+                .map(|r| (r.summary.stable, r.summary.max_err_pct)),
+        })
+        .collect();
+    println!("{}", reading(args.rate, args.delay, &rows));
     println!();
     println!("identical = the bench's tracking error equals the offline simulation's bit for bit (it does when no frame was late or missed);");
     println!("late = ValveFeedback after the next Sync, missed = cycles the core ran without feedback (then it holds the last command),");
@@ -235,4 +310,45 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::from(1)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(kind: ControllerKind, sim_stable: bool, bench: Option<(bool, f64)>) -> Row {
+        Row {
+            kind,
+            sim_stable: Some(sim_stable),
+            bench,
+        }
+    }
+
+    #[test]
+    fn the_reading_names_the_failures_and_their_cause_from_the_results() {
+        use ControllerKind::*;
+        let rows = [
+            row(C1, false, Some((false, 109.0))),
+            row(C2, true, Some((false, 400.0))),
+            row(C3, true, Some((true, 13.1))),
+            row(C1Pred, true, None),
+            row(C1Qs, true, Some((true, 0.1))),
+        ];
+        let line = reading(1000.0, 1.0, &rows);
+        assert!(line.contains("C1, C2, C3 are the paper's"), "{line}");
+        assert!(line.contains("C1-pred, C1-qs ours"), "{line}");
+        assert!(line.contains(" C1 fail(s)"), "{line}");
+        assert!(
+            line.contains("C2, C1-pred failed on the bench only"),
+            "{line}"
+        );
+        assert!(line.contains("C1-qs's, 0.100 %"), "{line}");
+        let all_ok: Vec<Row> = rows
+            .iter()
+            .map(|r| row(r.kind, true, Some((true, 1.0))))
+            .collect();
+        let line = reading(1000.0, 1.0, &all_ok);
+        assert!(line.contains("all stable"), "{line}");
+        assert!(!line.contains("fail"), "{line}");
+    }
 }

@@ -17,5 +17,6 @@ pub mod report;
 pub mod report_html;
 pub mod run;
 pub mod sim;
+pub mod sim_effects;
 pub mod test;
 pub mod testplan;

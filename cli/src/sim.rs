@@ -83,6 +83,9 @@ pub struct Args {
     /// Seed of the loss model's generator (ChaCha8).
     #[arg(long, default_value_t = LossConfig::default().seed)]
     pub seed: u64,
+    /// What the model leaves out, in the true plant, and the robustness study.
+    #[command(flatten)]
+    pub effects: crate::sim_effects::EffectArgs,
 }
 
 /// How results are printed on stdout.
@@ -166,6 +169,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         None => BaseConfig::default(),
     };
+    if args.effects.robustness {
+        return crate::sim_effects::run_robustness(&args, &base.cfg);
+    }
+    let base = BaseConfig {
+        cfg: args.effects.apply(base.cfg)?,
+        ..base
+    };
+    let on = crate::sim_effects::describe(&base.cfg);
+    if !on.is_empty() {
+        eprintln!("spoolbench sim: the true plant has: {on}");
+    }
     let jobs = grid(&args, &base)?;
     for j in &jobs {
         let c = &j.cfg;
@@ -333,7 +347,7 @@ fn loss_grid(args: &Args) -> anyhow::Result<Vec<Option<LossConfig>>> {
     Ok(out)
 }
 
-fn parse_all<T>(words: &[String], flag: &str, all: &[T]) -> anyhow::Result<Vec<T>>
+pub(crate) fn parse_all<T>(words: &[String], flag: &str, all: &[T]) -> anyhow::Result<Vec<T>>
 where
     T: Copy + PartialEq + std::str::FromStr,
     T::Err: std::fmt::Display,
