@@ -122,10 +122,15 @@ pub fn reading(rate_hz: f64, delay_periods: f64, rows: &[Row]) -> String {
     }
     if !by_design.is_empty() {
         line += &format!(
-            " {} fail(s) at {rate_hz} Hz with a delay of {delay_periods} period(s) offline too: \
+            " {} {} at {rate_hz} Hz with a delay of {delay_periods} period(s) offline too: \
              the design, not the bench (the paper's law assumes the command acts at once; \
              C1-pred and C1-qs predict over the delay);",
-            by_design.join(", ")
+            by_design.join(", "),
+            if by_design.len() == 1 {
+                "fails"
+            } else {
+                "fail"
+            }
         );
     }
     if !by_bench.is_empty() {
@@ -337,7 +342,7 @@ mod tests {
         let line = reading(1000.0, 1.0, &rows);
         assert!(line.contains("C1, C2, C3 are the paper's"), "{line}");
         assert!(line.contains("C1-pred, C1-qs ours"), "{line}");
-        assert!(line.contains(" C1 fail(s)"), "{line}");
+        assert!(line.contains(" C1 fails at 1000 Hz"), "{line}");
         assert!(
             line.contains("C2, C1-pred failed on the bench only"),
             "{line}"
