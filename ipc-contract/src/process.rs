@@ -1,7 +1,7 @@
 //! The `spoolbench-core` process contract: its command line (typed, so the daemon that starts it
 //! per run cannot get a flag wrong), the controller it builds from it, and its JSON exit summary.
 
-use controllers::{Actuator, AnyController, ControllerKind};
+use controllers::{Actuator, AnyController, ControllerGains, ControllerKind};
 use reference::{Case, Limits, StimulusSpec, Trajectory};
 use rt_setup::RtReport;
 use timing::RunTiming;
@@ -172,6 +172,8 @@ impl CoreArgs {
             kind: self.controller.name(),
             // the core's controllers are designed for the paper's valve
             nominal_params: ValveParams::TABLE_2,
+            // the paper's Table 3: logged with the design, so a replay needs no defaults
+            gains: ControllerGains::default(),
             actuator,
             timing,
             delay_periods: self.delay_periods,
@@ -213,6 +215,7 @@ pub struct CoreRun {
 pub struct ControllerDesign {
     pub kind: &'static str,
     pub nominal_params: ValveParams,
+    pub gains: ControllerGains,
     pub actuator: Actuator,
     #[serde(rename = "rate_hz", serialize_with = "rate_of")]
     pub timing: RunTiming,
@@ -226,9 +229,10 @@ fn rate_of<S: serde::Serializer>(t: &RunTiming, s: S) -> Result<S::Ok, S::Error>
 impl ControllerDesign {
     pub fn build(&self) -> Result<AnyController, String> {
         let kind: ControllerKind = self.kind.parse().map_err(|e| format!("{e}"))?;
-        controllers::build(
+        controllers::build_with_gains(
             kind,
             &self.nominal_params,
+            &self.gains,
             &self.actuator,
             &self.timing,
             self.delay_periods,

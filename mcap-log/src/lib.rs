@@ -68,7 +68,7 @@ pub use reader::{
     SummaryComparison,
 };
 pub use records::{
-    CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags, FrameRecord,
+    CoreCycle, CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags, FrameRecord,
     FrameTooLong, HistogramKind, HistogramRecord, HopStamps, TimingRecord, MAX_FRAME_DATA,
 };
 pub use run_info::{

@@ -39,6 +39,21 @@ pub struct CycleRecord {
     pub enabled: bool,
     /// Whether the feedback of this cycle was missing and the previous position was reused.
     pub stale: bool,
+    /// What the core decided in this cycle, as `spoolbench replay` needs it; `None` in a log
+    /// written before it was recorded.
+    pub core: Option<CoreCycle>,
+}
+
+/// The core's own view of one cycle (the command sample's flags and counters), logged so that
+/// the controller's behaviour can be replayed from the log alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CoreCycle {
+    /// The command's `ipc_contract::command_flags` (STALE, SAFE_STATE, RECOVERED, ...).
+    pub flags: u32,
+    /// Grid points the core skipped after overruns since the start of the run.
+    pub skipped_total: u64,
+    /// Misses in a row at the end of this cycle (0 when it had feedback).
+    pub consecutive_missed: u32,
 }
 
 impl CycleRecord {
@@ -61,6 +76,11 @@ impl CycleRecord {
             pilot_command_v: cmd.pilot_v,
             enabled: cmd.enable,
             stale: cmd.flags & command_flags::STALE != 0,
+            core: Some(CoreCycle {
+                flags: cmd.flags,
+                skipped_total: cmd.skipped_total,
+                consecutive_missed: cmd.consecutive_missed,
+            }),
         }
     }
 

@@ -3,7 +3,7 @@
 
 use super::cdr::{CdrError, CdrReader, CdrWriter};
 use super::records::{
-    CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags, FrameRecord,
+    CoreCycle, CycleRecord, Direction, EventCode, EventLevel, EventRecord, FrameFlags, FrameRecord,
     HistogramKind, HistogramRecord, HopStamps, TimingRecord,
 };
 use super::run_info::ClockAnchor;
@@ -50,6 +50,11 @@ float64 true_disturbance_m_s3
 float64 pilot_command_v
 bool enabled
 bool stale
+# The core's view of the cycle (absent in logs written before it was recorded): its command
+# flags (ipc_contract::command_flags), grid points skipped since the start, misses in a row.
+uint32 core_flags
+uint64 skipped_total
+uint32 consecutive_missed
 ";
 
 const TIMING_BODY: &str = "\
@@ -220,6 +225,11 @@ pub(crate) fn encode_cycle(w: &mut CdrWriter, t_unix_ns: u64, r: &CycleRecord) {
         .f64(r.pilot_command_v)
         .bool(r.enabled)
         .bool(r.stale);
+    if let Some(c) = r.core {
+        w.u32(c.flags)
+            .u64(c.skipped_total)
+            .u32(c.consecutive_missed);
+    }
 }
 
 pub(crate) fn decode_cycle(data: &[u8]) -> Result<CycleRecord, CdrError> {
@@ -239,7 +249,23 @@ pub(crate) fn decode_cycle(data: &[u8]) -> Result<CycleRecord, CdrError> {
         pilot_command_v: r.f64("pilot_command_v")?,
         enabled: r.bool("enabled")?,
         stale: r.bool("stale")?,
+        core: decode_core_cycle(&mut r)?,
     })
+}
+
+/// The core's view of a `/control` message; a message that ends before it (a log written
+/// before it was recorded) has none.
+fn decode_core_cycle(r: &mut CdrReader<'_>) -> Result<Option<CoreCycle>, CdrError> {
+    let flags = match r.u32("core_flags") {
+        Ok(v) => v,
+        Err(CdrError::Short { .. }) => return Ok(None),
+        Err(e) => return Err(e),
+    };
+    Ok(Some(CoreCycle {
+        flags,
+        skipped_total: r.u64("skipped_total")?,
+        consecutive_missed: r.u32("consecutive_missed")?,
+    }))
 }
 
 pub(crate) fn encode_timing(w: &mut CdrWriter, t_unix_ns: u64, r: &TimingRecord) {

@@ -25,6 +25,7 @@ pub mod characterise;
 pub mod loss;
 pub mod paper;
 pub mod parallel;
+pub mod replay;
 
 use analysis::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
 use can_protocol::profile::DeviceProfile;
