@@ -34,6 +34,8 @@ pub enum Command {
     Ctl(crate::ctl::Args),
     /// Data-sheet tests of a controller: step and frequency response, hysteresis, threshold.
     Characterise(crate::characterise::Args),
+    /// Replay a run's controller from its MCAP alone: every logged pilot command bit for bit.
+    Replay(crate::replay::Args),
 }
 
 /// Restores the default action of SIGPIPE (the Rust runtime ignores it): a write to a closed
@@ -61,6 +63,7 @@ pub fn main() -> std::process::ExitCode {
         Command::Demo(args) => crate::demo::run(args),
         Command::Ctl(args) => crate::ctl::run(args),
         Command::Characterise(args) => crate::characterise::run(args),
+        Command::Replay(args) => crate::replay::run(args),
     };
     match result {
         Ok(code) => code,

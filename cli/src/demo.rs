@@ -86,6 +86,21 @@ fn pct(x: f64) -> String {
     }
 }
 
+/// The `identical` cell of a bench run: "yes", or "no @k" with the cause for the note below
+/// the table (`timing_from`: the offline closed loop with the run's recorded timing).
+fn identical(r: &RunResult) -> (String, Option<String>) {
+    let verdict = mcap_log::read_run(&r.mcap)
+        .map_err(anyhow::Error::from)
+        .and_then(|f| crate::timing_from::timing_from(&f));
+    match verdict {
+        Ok(out) => match out.first_difference {
+            None => ("yes".to_owned(), None),
+            Some(d) => (format!("no @{}", d.cycle), Some(d.to_string())),
+        },
+        Err(e) => ("?".to_owned(), Some(daemon::error_chain(&e))),
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let now_s = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -172,6 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "verdict"
     );
     let mut failures = 0;
+    let mut causes = Vec::new();
     for ((kind, sim), res) in DEMO_CONTROLLERS.iter().zip(&sims).zip(&results) {
         let (smax, srms, sst) = match sim {
             Ok(s) => (pct(s.max_err_pct), pct(s.rms_err_pct), s.stable.to_string()),
@@ -179,10 +195,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         };
         match res {
             Ok(r) => {
-                let same = sim.as_ref().is_ok_and(|s| {
-                    s.max_err_pct.to_bits() == r.summary.max_err_pct.to_bits()
-                        && s.rms_err_pct.to_bits() == r.summary.rms_err_pct.to_bits()
-                });
+                let (identical, why) = identical(r);
+                if let Some(why) = why {
+                    causes.push(format!("{}: {why}", kind.name()));
+                }
                 println!(
                     "{:<8} | {} {} {:>6} | {} {} {:>6} | {:>9} | {:>5} {:>6} {:>5} | {:<12} | {}",
                     kind.name(),
@@ -192,7 +208,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     pct(r.summary.max_err_pct),
                     pct(r.summary.rms_err_pct),
                     r.summary.stable,
-                    if same { "bit-exact" } else { "no" },
+                    identical,
                     r.late_feedback,
                     r.missed_feedback,
                     r.overruns,
@@ -213,7 +229,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     }
     println!();
-    println!("identical = the bench's tracking error equals the offline simulation's bit for bit (it does when no frame was late or missed);");
+    for c in &causes {
+        println!("  not identical: {c}");
+    }
+    println!("identical = every cycle of the bench's /control equals the offline closed loop run with the bench's recorded timing");
+    println!("(`spoolbench sim --timing-from LOG`: its skipped cycles, missed or late feedback, commands late at the valve) bit for bit;");
     println!("late = ValveFeedback after the next Sync, missed = cycles the core ran without feedback (then it holds the last command),");
     println!("ovr = overruns: control cycles that missed their deadline (the grid points skipped are counted, never caught up).");
     println!("verdict (the daemon's): pass = stable and every cycle had its feedback and was logged; inconclusive = stable, but");

@@ -244,6 +244,17 @@ fn timing_json(file: &RunFile) -> serde_json::Value {
     })
 }
 
+/// The replay verdict as `spoolbench replay` prints it, or why the log cannot be replayed.
+pub fn replay_line(file: &RunFile) -> String {
+    match crate::replay::replay_run(file) {
+        Ok(out) => crate::replay::verdict_line(&out),
+        Err(e) => format!(
+            "controller behaviour reproduced from the log: cannot tell ({})",
+            daemon::error_chain(&e)
+        ),
+    }
+}
+
 /// The human-readable report.
 pub fn text_report(file: &RunFile, warnings: &[String]) -> String {
     let mut s = String::new();
@@ -280,6 +291,7 @@ pub fn text_report(file: &RunFile, warnings: &[String]) -> String {
             meta.host.hostname, meta.host.kernel, meta.host.clock_source
         );
     }
+    let _ = writeln!(s, "replay:    {}", replay_line(file));
     let cs = file.cycle_stats();
     let _ = writeln!(
         s,

@@ -83,6 +83,14 @@ pub struct Args {
     /// Seed of the loss model's generator (ChaCha8).
     #[arg(long, default_value_t = LossConfig::default().seed)]
     pub seed: u64,
+    /// Instead of the study: the closed loop offline with the recorded timing of this bench run
+    /// (skipped cycles, missed or late feedback, commands late at the valve), every cycle of its
+    /// /control compared bit for bit (`timing_from`); exit 1 when one differs.
+    #[arg(long, value_name = "RUN.mcap", conflicts_with_all = [
+        "case", "controller", "rate", "delay", "profile", "duration", "config", "loss", "burst",
+        "skip", "plots",
+    ])]
+    pub timing_from: Option<PathBuf>,
 }
 
 /// How results are printed on stdout.
@@ -145,6 +153,9 @@ impl BaseConfig {
 
 /// Runs `spoolbench sim`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(path) = &args.timing_from {
+        return crate::timing_from::run(path);
+    }
     let base = match &args.config {
         Some(path) => {
             let b = BaseConfig::load(path)?;

@@ -8,6 +8,9 @@ use crate::config::BenchConfig;
 use crate::relay::DeviceProfile;
 use crate::scenario::ValidScenario;
 
+/// The `spoolbench.extra` key holding the core's argument list (a JSON array of strings).
+pub const CORE_ARGS_KEY: &str = "core_args";
+
 /// The run's metadata: the scenario from its one timing, the clock anchor, the bench's
 /// configuration, what the core builds its controller from, the plant, the device.
 pub fn run_metadata<P: DeviceProfile>(
@@ -43,6 +46,8 @@ pub fn run_metadata<P: DeviceProfile>(
     meta.controller_params = serde_json::to_value(plan.design).unwrap_or_default();
     meta.plant_params = emulator_params_json(cfg);
     let axes = serde_json::to_string(profile.axes().as_slice()).unwrap_or_default();
+    // the core's whole command line: its reference and miss policy, for `spoolbench replay`
+    let core_argv = serde_json::to_string(&core_args.to_args()).unwrap_or_default();
     for (key, value) in [
         ("bench_id", cfg.bench_id.clone()),
         ("transport", cfg.transport.clone()),
@@ -54,6 +59,7 @@ pub fn run_metadata<P: DeviceProfile>(
         ),
         ("device_profile", profile.name().to_owned()),
         ("device_axes", axes),
+        (CORE_ARGS_KEY, core_argv),
     ] {
         meta.extra.insert(key.into(), value);
     }

@@ -96,6 +96,70 @@ struct CoreState {
     last_flags: CycleFlags,
 }
 
+/// The core's rules, one logged cycle at a time: what [`replay`] runs, and what an offline
+/// closed loop with the bench's timing (`sim --timing-from`) drives its controller with.
+pub struct CoreReplay {
+    max_misses: u32,
+    st: CoreState,
+    /// The previous logged cycle and its skipped-cycle counter.
+    prev: Option<(u64, u64)>,
+    out: ReplayOutcome,
+}
+
+impl CoreReplay {
+    /// The core before its first cycle, `max_misses` misses in a row before the safe command.
+    pub fn new(max_misses: u32) -> Self {
+        Self {
+            max_misses,
+            // the core starts from its safe command (a miss before a first sample holds it)
+            st: CoreState {
+                consecutive: 0,
+                in_safe: false,
+                last_pilot_v: 0.0,
+                last_flags: CycleFlags::SAFE,
+            },
+            prev: None,
+            out: ReplayOutcome {
+                cycles_matched: 0,
+                missed: 0,
+                skipped: 0,
+                resets: 0,
+                safe_cycles: 0,
+                first_difference: None,
+            },
+        }
+    }
+
+    /// Cycle `c` as the core ran it (the grid points skipped before it, then the cycle),
+    /// checked against the log; returns the cycle's pilot command, or why it differs.
+    pub fn cycle<C: Controller>(
+        &mut self,
+        controller: &mut C,
+        reference: &mut dyn FnMut(u64) -> RefSample,
+        c: &LoggedCycle,
+    ) -> Result<f64, Divergence> {
+        let at = |why| Divergence {
+            cycle: c.cycle,
+            why,
+        };
+        advance_over_gap(controller, self.prev, c, &mut self.out).map_err(at)?;
+        let max = self.max_misses;
+        let u =
+            replay_cycle(controller, reference, max, c, &mut self.st, &mut self.out).map_err(at)?;
+        self.out.cycles_matched += 1;
+        self.prev = Some((c.cycle, c.skipped_total));
+        Ok(u)
+    }
+
+    /// The counts so far, with `first_difference` if one was found.
+    pub fn outcome(&self, first_difference: Option<Divergence>) -> ReplayOutcome {
+        ReplayOutcome {
+            first_difference,
+            ..self.out.clone()
+        }
+    }
+}
+
 /// Replays `cycles` (in log order) through `controller`, sampling `reference` per cycle, with
 /// the core's `max_misses` (misses in a row before the safe command).
 pub fn replay<C: Controller>(
@@ -104,59 +168,30 @@ pub fn replay<C: Controller>(
     max_misses: u32,
     cycles: &[LoggedCycle],
 ) -> ReplayOutcome {
-    let mut out = ReplayOutcome {
-        cycles_matched: 0,
-        missed: 0,
-        skipped: 0,
-        resets: 0,
-        safe_cycles: 0,
-        first_difference: None,
-    };
-    // the core starts from its safe command (the miss before a first sample holds it)
-    let mut st = CoreState {
-        consecutive: 0,
-        in_safe: false,
-        last_pilot_v: 0.0,
-        last_flags: CycleFlags::SAFE,
-    };
-    let mut prev: Option<&LoggedCycle> = None;
+    let mut core = CoreReplay::new(max_misses);
     for c in cycles {
-        if let Err(why) = advance_over_gap(controller, prev, c, &mut out) {
-            out.first_difference = Some(Divergence {
-                cycle: c.cycle,
-                why,
-            });
-            return out;
+        if let Err(d) = core.cycle(controller, reference, c) {
+            return core.outcome(Some(d));
         }
-        if let Err(why) = replay_cycle(controller, reference, max_misses, c, &mut st, &mut out) {
-            out.first_difference = Some(Divergence {
-                cycle: c.cycle,
-                why,
-            });
-            return out;
-        }
-        out.cycles_matched += 1;
-        prev = Some(c);
     }
-    out
+    core.outcome(None)
 }
 
 /// The grid points between the previous logged cycle and this one: each must be one the core
 /// skipped (its counter says so), else the log lacks cycles and the replay cannot go on.
 fn advance_over_gap<C: Controller>(
     controller: &mut C,
-    prev: Option<&LoggedCycle>,
+    prev: Option<(u64, u64)>,
     c: &LoggedCycle,
     out: &mut ReplayOutcome,
 ) -> Result<(), String> {
     let (prev_cycle, prev_skipped) = match prev {
-        Some(p) if c.cycle <= p.cycle => {
+        Some((p, _)) if c.cycle <= p => {
             return Err(format!(
-                "logged after cycle {} (the log's cycles are out of order)",
-                p.cycle
+                "logged after cycle {p} (the log's cycles are out of order)"
             ))
         }
-        Some(p) => (Some(p.cycle), p.skipped_total),
+        Some((p, skipped)) => (Some(p), skipped),
         None => (None, 0),
     };
     let gap = prev_cycle.map_or(c.cycle, |p| c.cycle - p - 1);
@@ -185,7 +220,7 @@ fn replay_cycle<C: Controller>(
     c: &LoggedCycle,
     st: &mut CoreState,
     out: &mut ReplayOutcome,
-) -> Result<(), String> {
+) -> Result<f64, String> {
     let r = reference(c.cycle);
     if r.position_m.to_bits() != c.ref_position_m.to_bits()
         || r.vel_m_s.to_bits() != c.ref_velocity_m_s.to_bits()
@@ -265,7 +300,7 @@ fn replay_cycle<C: Controller>(
     }
     st.last_pilot_v = pilot_v;
     st.last_flags = flags;
-    Ok(())
+    Ok(pilot_v)
 }
 
 /// The flags by name ("none" without any), for messages.

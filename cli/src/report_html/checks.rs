@@ -60,6 +60,8 @@ pub fn checks(file: &RunFile) -> Vec<Check> {
         ),
     });
 
+    out.push(replay_check(file));
+
     let c = &file.completeness;
     out.push(check(
         "log complete (footer, CRCs, summary)",
@@ -210,4 +212,25 @@ pub fn checks(file: &RunFile) -> Vec<Check> {
         "writer's count in the summary",
     ));
     out
+}
+
+/// Whether the run's controller replays from the log alone (`spoolbench replay`).
+fn replay_check(file: &RunFile) -> Check {
+    let name = "controller behaviour reproduced from the log";
+    match crate::replay::replay_run(file) {
+        Ok(out) => check(
+            name,
+            if out.reproduced() {
+                Verdict::Pass
+            } else {
+                Verdict::Fail
+            },
+            crate::replay::verdict_line(&out),
+        ),
+        Err(e) => check(
+            name,
+            Verdict::Inconclusive,
+            format!("cannot replay: {}", daemon::error_chain(&e)),
+        ),
+    }
 }
