@@ -1,11 +1,13 @@
 //! End-to-end: the three processes (plant emulator, daemon, core) over CAN-over-UDP on
 //! loopback. (1) Case 3 with C1-pred at 1 kHz and one period of delay (stable in the offline
-//! study: `spoolbench sim --case 3 --controller C1-pred --rate 1000 --delay 1`), 5 s: the
-//! tracking error recomputed from the MCAP equals the offline simulation's bit for bit when no
-//! cycle was late or missed; otherwise the test reports how many, checks that every cycle up to
-//! the first disturbed one is bit-identical, and checks a looser agreement. (2) The emulator is
+//! study: `spoolbench sim --case 3 --controller C1-pred --rate 1000 --delay 1`), 5 s: on every
+//! run, loaded host or not, `spoolbench replay` reproduces every pilot command from the log and
+//! `spoolbench sim --timing-from` the whole /control bit for bit with the run's recorded timing;
+//! and the plain offline simulation (no timing from the bench) equals the bench bit for bit up
+//! to the first cycle the host disturbed (all of them when none was). (2) The emulator is
 //! SIGKILLed mid-run: the daemon reports the valve lost, the core commands the safe state,
-//! and the MCAP is complete and readable with the counts in its summary.
+//! the MCAP is complete and readable with the counts in its summary, and it replays; (3) the
+//! core is killed mid-run: the log is finished and replays as far as it goes.
 //!
 //! The binaries are built in release mode by the test itself (`cargo build --release`), since a
 //! debug emulator and controller are slow enough to miss 1 kHz deadlines on a loaded host.
@@ -40,6 +42,30 @@ fn workspace_root() -> PathBuf {
 fn release_bins() -> &'static Path {
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     DIR.get_or_init(|| daemon::launch::build_release_bins(&workspace_root()).unwrap())
+}
+
+/// `spoolbench replay` and `spoolbench sim --timing-from` on a run's log: both must say the
+/// run is reproduced bit for bit (exit 0), whatever its misses, late frames and skipped cycles.
+fn assert_reproduced_from_log(bins: &Path, mcap: &Path) {
+    for args in [&["replay"][..], &["sim", "--timing-from"][..]] {
+        let out = std::process::Command::new(bins.join("spoolbench"))
+            .args(args)
+            .arg(mcap)
+            .output()
+            .expect("spoolbench starts");
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            out.status.success(),
+            "spoolbench {} {}: {text}",
+            args.join(" "),
+            mcap.display()
+        );
+        eprintln!("e2e: spoolbench {}: {}", args.join(" "), text.trim());
+    }
 }
 
 fn scratch_dir(tag: &str) -> PathBuf {
@@ -225,27 +251,15 @@ fn case3_over_udp_matches_the_offline_simulation() {
             );
         }
         Some(k) => {
+            // the plain simulation cannot know the host's timing; the bench's own is replayed
             eprintln!(
-                "e2e: NOT bit-exact over the whole run: {} late feedback frames, {} missed cycles \
-                 (host load), first at cycle {k}; looser agreement checked",
+                "e2e: plain offline run bit-exact up to cycle {k} ({} late feedback frames, {} \
+                 missed cycles: host load); the whole run checked with its recorded timing",
                 result.late_feedback, result.missed_feedback
-            );
-            assert!(bench_m.stable, "bench run unstable: {bench_m:?}");
-            let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
-            assert!(
-                rel(bench_m.rms_err_pct, sim.metrics.rms_err_pct) < 0.25,
-                "rms error {} % vs offline {} %",
-                bench_m.rms_err_pct,
-                sim.metrics.rms_err_pct
-            );
-            assert!(
-                rel(bench_m.max_err_pct, sim.metrics.max_err_pct) < 0.5,
-                "max error {} % vs offline {} %",
-                bench_m.max_err_pct,
-                sim.metrics.max_err_pct
             );
         }
     }
+    assert_reproduced_from_log(bins, &result.mcap);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -349,6 +363,7 @@ fn killing_the_emulator_mid_run_puts_the_valve_safe_and_the_log_stays_complete()
         })
         .expect("PilotCommand frames in the log");
     assert!(!last_cmd.enable && last_cmd.pilot_raw == 0);
+    assert_reproduced_from_log(bins, &result.mcap);
     eprintln!(
         "e2e kill: {} cycles, {} missed, {} safe commands, events {events:?}",
         run.cycles.len(),
@@ -425,6 +440,7 @@ fn killing_the_core_mid_run_puts_the_valve_safe_and_finishes_the_log() {
         })
         .expect("PilotCommand frames in the log");
     assert!(!last_cmd.enable && last_cmd.pilot_raw == 0, "{last_cmd:?}");
+    assert_reproduced_from_log(bins, &result.mcap);
     eprintln!(
         "e2e core kill: {} ({} cycles), events {events:?}",
         result.end_reason, result.cycles_logged
