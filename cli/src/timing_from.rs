@@ -7,9 +7,9 @@
 //! Which command acts at the valve is the emulator's rule ([`Emulator::on_command`]): a
 //! PilotCommand(k) that reaches it after Sync(k+1) is late. The daemon sends both on one socket,
 //! and the log's transmit order is the order the emulator received them (CAN-over-UDP on one
-//! loopback socket keeps it). What the log cannot tell is named where it matters: frames the
-//! emulator's fault injector dropped on its receive side, or valve-side effects of an emulator
-//! whose configuration the daemon did not start (and so did not log).
+//! loopback socket keeps it). What the log cannot tell is named where it matters: a frame sent
+//! that never reached the valve (a real bus), or valve-side effects of an emulator the daemon
+//! did not start (and so did not log).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -142,7 +142,6 @@ pub fn timing_from(file: &RunFile) -> anyhow::Result<TimingFromOutcome> {
         ));
     }
     let mut reference = |k: u64| trajectory.sample(timing.t_s(k));
-    let by_cycle: BTreeMap<u64, &LoggedCycle> = cycles.iter().map(|c| (c.cycle, c)).collect();
     let mut core = CoreReplay::new(max_misses);
     // the valve's reading at each Sync, offline
     let mut measured: BTreeMap<u64, f64> = BTreeMap::new();
@@ -193,8 +192,8 @@ pub fn timing_from(file: &RunFile) -> anyhow::Result<TimingFromOutcome> {
                 }
                 // what the daemon sent: the offline command where it sent the core's (a
                 // latched safe state or a refusal sends its own safe command)
-                let cmd = match (pilot_v, by_cycle.get(&k)) {
-                    (Some(u), Some(_)) if p.enable => PilotCommand::new(k as u32, true, u)
+                let cmd = match pilot_v {
+                    Some(u) if p.enable => PilotCommand::new(k as u32, true, u)
                         .map_err(|e| anyhow!("cycle {k}: the offline command: {e}"))?,
                     _ => p,
                 };
@@ -246,9 +245,8 @@ fn closed_loop_cycle(
     if y.to_bits() != logged.to_bits() {
         return Err(format!(
             "the offline valve reads {y:e} m, the bench's measurement was {logged:e} m (the \
-             plant, or a valve-side effect the log does not describe: a fault plan or \
-             configuration of an emulator the daemon did not start, commands dropped on the \
-             emulator's receive side)"
+             plant, or what the log does not describe: the fault plan or configuration of an \
+             emulator the daemon did not start, a command sent that never reached the valve)"
         ));
     }
     Ok(LoggedCycle {
