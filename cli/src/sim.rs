@@ -86,6 +86,15 @@ pub struct Args {
     /// What the model leaves out, in the true plant, and the robustness study.
     #[command(flatten)]
     pub effects: crate::sim_effects::EffectArgs,
+    /// Instead of the study: the closed loop offline with the recorded timing of this bench run
+    /// (skipped cycles, missed or late feedback, commands late at the valve), every cycle of its
+    /// /control compared bit for bit (`timing_from`); exit 1 when one differs.
+    #[arg(long, value_name = "RUN.mcap", conflicts_with_all = [
+        "case", "controller", "rate", "delay", "profile", "duration", "config", "loss", "burst",
+        "skip", "plots", "pilot_stage_hz", "lvdt_filter_hz", "lvdt_noise", "dead_band", "friction",
+        "mismatch", "robustness",
+    ])]
+    pub timing_from: Option<PathBuf>,
 }
 
 /// How results are printed on stdout.
@@ -148,6 +157,9 @@ impl BaseConfig {
 
 /// Runs `spoolbench sim`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    if let Some(path) = &args.timing_from {
+        return crate::timing_from::run(path);
+    }
     let base = match &args.config {
         Some(path) => {
             let b = BaseConfig::load(path)?;

@@ -25,7 +25,10 @@ fn rust_files(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) {
         let name = entry.file_name();
         let name = name.to_string_lossy();
         if path.is_dir() {
-            if !matches!(name.as_ref(), "target" | "node_modules" | ".git" | "corpus" | "artifacts") {
+            if !matches!(
+                name.as_ref(),
+                "target" | "node_modules" | ".git" | "corpus" | "artifacts"
+            ) {
                 rust_files(root, &path, out);
             }
         } else if name.ends_with(".rs") {
@@ -54,7 +57,12 @@ fn every_file_over_the_limit_is_named_in_the_readme_and_no_other() {
     let root = workspace_root();
     let mut files = Vec::new();
     rust_files(&root, &root, &mut files);
-    assert!(files.len() > 50, "only {} .rs files found under {}", files.len(), root.display());
+    assert!(
+        files.len() > 50,
+        "only {} .rs files found under {}",
+        files.len(),
+        root.display()
+    );
     let long: BTreeSet<String> = files
         .iter()
         .filter_map(|p| {
