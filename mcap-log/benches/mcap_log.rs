@@ -149,6 +149,12 @@ fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
         sensor_stuck: 0,
         alive_mismatches: 0,
         refused_commands: 0,
+        triggers_sent: 0,
+        missed_triggers_unsent: 0,
+        missed_core_late: 0,
+        missed_feedback_rejected: 0,
+        missed_feedback_missing: 0,
+        missed_at_end: 0,
     };
     let stats = log.finish(&summary).unwrap();
     let el = t0.elapsed().as_secs_f64();
@@ -345,6 +351,12 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
         sensor_stuck: 0,
         alive_mismatches: 0,
         refused_commands: 0,
+        triggers_sent: 0,
+        missed_triggers_unsent: 0,
+        missed_core_late: 0,
+        missed_feedback_rejected: 0,
+        missed_feedback_missing: 0,
+        missed_at_end: 0,
     };
     let stats = log.finish(&summary).unwrap();
     let wall = wall0.elapsed().as_secs_f64();

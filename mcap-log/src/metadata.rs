@@ -174,6 +174,21 @@ pub(crate) fn summary_record(s: &RunSummary, facts: WriterFacts) -> Metadata {
             ("sensor_stuck", s.sensor_stuck.to_string()),
             ("alive_mismatches", s.alive_mismatches.to_string()),
             ("refused_commands", s.refused_commands.to_string()),
+            ("triggers_sent", s.triggers_sent.to_string()),
+            (
+                "missed.triggers_unsent",
+                s.missed_triggers_unsent.to_string(),
+            ),
+            ("missed.core_late", s.missed_core_late.to_string()),
+            (
+                "missed.feedback_rejected",
+                s.missed_feedback_rejected.to_string(),
+            ),
+            (
+                "missed.feedback_missing",
+                s.missed_feedback_missing.to_string(),
+            ),
+            ("missed.at_end", s.missed_at_end.to_string()),
             (KEY_RECORDS_WRITTEN, facts.records_written.to_string()),
             (KEY_RECORDS_DROPPED, facts.records_dropped.to_string()),
         ]),
@@ -330,6 +345,12 @@ pub(crate) fn parse_summary(
         sensor_stuck: f.parse_or_zero("sensor_stuck")?,
         alive_mismatches: f.parse_or_zero("alive_mismatches")?,
         refused_commands: f.parse_or_zero("refused_commands")?,
+        triggers_sent: f.parse_or_zero("triggers_sent")?,
+        missed_triggers_unsent: f.parse_or_zero("missed.triggers_unsent")?,
+        missed_core_late: f.parse_or_zero("missed.core_late")?,
+        missed_feedback_rejected: f.parse_or_zero("missed.feedback_rejected")?,
+        missed_feedback_missing: f.parse_or_zero("missed.feedback_missing")?,
+        missed_at_end: f.parse_or_zero("missed.at_end")?,
     };
     let facts = WriterFacts {
         records_written: f.parse(KEY_RECORDS_WRITTEN)?,

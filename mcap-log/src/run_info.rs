@@ -252,4 +252,17 @@ pub struct RunSummary {
     /// Commands of the core that did not fit the bus's pilot range, refused by the daemon (the
     /// valve got the safe command instead); 0 when the core drives the bus's actuator.
     pub refused_commands: u64,
+    /// Where the core's `missed_feedback` came from, each counted where it is seen: cycles
+    /// whose trigger never reached the bus, feedback handed to the core after it gave up on
+    /// the cycle (the host too late), feedback that came after the next trigger
+    /// (`late_frames`), feedback rejected by the checks, triggers whose feedback never came
+    /// (though later feedback did), and triggers still unanswered when the run ended. They add
+    /// up to `missed_feedback`.
+    /// Triggers (Syncs) the run put on the bus.
+    pub triggers_sent: u64,
+    pub missed_triggers_unsent: u64,
+    pub missed_core_late: u64,
+    pub missed_feedback_rejected: u64,
+    pub missed_feedback_missing: u64,
+    pub missed_at_end: u64,
 }

@@ -58,6 +58,7 @@ impl<P: DeviceProfile> Relay<P> {
             } => {
                 // the core is waiting: forward first, bookkeeping after
                 if let Some(fb) = &feedback {
+                    self.feedback_stream = Some(stream);
                     self.forward(fb);
                 }
                 if let Some(c) = cycle {
@@ -98,6 +99,12 @@ impl<P: DeviceProfile> Relay<P> {
         let s = slot(fb.cycle);
         if fb.cycle == last && self.forwarded[s] != fb.cycle {
             self.forwarded[s] = fb.cycle;
+            if self.commanded_without[s] == fb.cycle {
+                // in time for the trigger, but the core had already sent its cycle's command
+                if let Some(run) = &mut self.run {
+                    run.counts.missed.core_late += 1;
+                }
+            }
             let reset = self
                 .run
                 .as_mut()
@@ -149,6 +156,15 @@ impl<P: DeviceProfile> Relay<P> {
         let Some(gaps) = run.valve.gaps.get_mut(usize::from(stream.0)) else {
             return;
         };
+        let of_run = run
+            .valve
+            .first_trigger_seq
+            .is_some_and(|first| seq >= first);
+        if of_run && self.feedback_stream == Some(stream) && gaps.is_new(seq) {
+            run.counts.missed.feedback_accepted += 1;
+            run.counts.missed.last_feedback_seq = Some(seq);
+            run.counts.missed.rejected_since_feedback = 0;
+        }
         let gap = gaps.accepted(seq, alive_lost);
         run.counts.lost += gap.lost;
         if gap.alive_mismatch {
@@ -170,6 +186,10 @@ impl<P: DeviceProfile> Relay<P> {
     fn rejected(&mut self, now_ns: u64, stream: Option<Stream>, counter_seen: bool, why: Reject) {
         let Some(run) = &mut self.run else { return };
         run.counts.rejected += 1;
+        if stream.is_some() && stream == self.feedback_stream {
+            run.counts.missed.feedback_rejected += 1;
+            run.counts.missed.rejected_since_feedback += 1;
+        }
         let how = if counter_seen {
             Rejected::CounterSeen
         } else {
@@ -272,10 +292,28 @@ impl<P: DeviceProfile> Relay<P> {
         };
         self.queue(&frames, TxKind::Command { cycle: cmd.cycle });
         if ours {
+            self.note_missed(cmd);
             self.log_cycle(now_ns, cmd, sent_enable);
             self.note_core_state(now_ns, cmd);
         }
         self.settle(now_ns);
+    }
+
+    /// A command of the run computed without its cycle's feedback: if the feedback had been
+    /// handed to the core already, the core was too late for it; otherwise the cycle is noted,
+    /// for feedback that is handed over after the command.
+    fn note_missed(&mut self, cmd: &Command) {
+        let used = cmd.t_feedback_rx_ns != 0 && cmd.feedback_cycle == cmd.cycle;
+        let Some(run) = &mut self.run else { return };
+        if used {
+            return;
+        }
+        let s = slot(cmd.cycle);
+        if self.forwarded[s] == cmd.cycle {
+            run.counts.missed.core_late += 1;
+        } else {
+            self.commanded_without[s] = cmd.cycle;
+        }
     }
 
     fn refused(&mut self, now_ns: u64, cycle: u64, refusal: super::profile::Refusal) {

@@ -41,6 +41,10 @@ impl<P: DeviceProfile> Relay<P> {
         }
         let stuck = self.supervision.stuck_params(&req.timing);
         let timing = req.timing;
+        // a new core numbers its cycles afresh: what the last run forwarded or commanded for a
+        // cycle number says nothing about this run's
+        self.forwarded.fill(u64::MAX);
+        self.commanded_without.fill(u64::MAX);
         self.run = Some(RunState::new(
             req,
             stuck,
@@ -444,7 +448,32 @@ impl<P: DeviceProfile> Relay<P> {
         };
         let text = format!("run ended: {reason}");
         let cycle = run.cycle_now();
+        let (c, spawned) = (run.counts, run.core.spawned_at_ns().is_some());
         self.event(now_ns, cycle, EventLevel::Info, EventCode::RunStop, text);
+        let explained = c.missed.triggers_unsent
+            + c.missed.core_late
+            + c.late_feedback
+            + c.missed.feedback_rejected
+            + c.missed.feedback_missing()
+            + c.missed.unanswered_at_end();
+        if spawned && explained != c.missed_feedback {
+            // the counts are measured at their sources: a difference is a bookkeeping bug
+            // (or a core that died mid-cycle), and the log says so
+            let text = format!(
+                "the core missed {} feedbacks; the relay accounts for {explained}: {} triggers \
+                 unsent, {} handed to the core too late, {} late, {} rejected, {} never came, {} \
+                 unanswered at the end",
+                c.missed_feedback,
+                c.missed.triggers_unsent,
+                c.missed.core_late,
+                c.late_feedback,
+                c.missed.feedback_rejected,
+                c.missed.feedback_missing(),
+                c.missed.unanswered_at_end()
+            );
+            let code = EventCode::Other("missed_unexplained".into());
+            self.event(now_ns, cycle, EventLevel::Warning, code, text);
+        }
         let Some(mut run) = self.run.take() else {
             return;
         };
@@ -472,6 +501,12 @@ impl<P: DeviceProfile> Relay<P> {
             sensor_stuck: c.sensor_stuck,
             alive_mismatches: c.alive_mismatches,
             refused_commands: c.refused_commands,
+            triggers_sent: c.missed.triggers_sent,
+            missed_triggers_unsent: c.missed.triggers_unsent,
+            missed_core_late: c.missed.core_late,
+            missed_feedback_rejected: c.missed.feedback_rejected,
+            missed_feedback_missing: c.missed.feedback_missing(),
+            missed_at_end: c.missed.unanswered_at_end(),
         };
         let r = &run.req;
         let result = RunResult {

@@ -186,6 +186,10 @@ pub struct Relay<P: DeviceProfile> {
     /// The cycle whose feedback was forwarded, per slot (forwarded once).
     forwarded: Box<[u64; SLOTS]>,
     fed: Box<[FeedbackSent; SLOTS]>,
+    /// The cycle whose command the core sent without its feedback, per slot.
+    commanded_without: Box<[u64; SLOTS]>,
+    /// The device's stream that carries the feedback (learnt from its first frame).
+    feedback_stream: Option<profile::Stream>,
     valve: Option<(ValveState, &'static str)>,
     foreign_total: u64,
     /// The transport's count of strangers' datagrams, as last reported.
@@ -236,6 +240,8 @@ impl<P: DeviceProfile> Relay<P> {
             trigger_tx_ns: Box::new([0; SLOTS]),
             forwarded: Box::new([u64::MAX; SLOTS]),
             fed: Box::new([FeedbackSent::default(); SLOTS]),
+            commanded_without: Box::new([u64::MAX; SLOTS]),
+            feedback_stream: None,
             valve: None,
             foreign_total: 0,
             foreign_datagrams_total: 0,
@@ -303,6 +309,16 @@ impl<P: DeviceProfile> Relay<P> {
                 // a trigger the transport refused never reached the bus: no answer is due
                 if sent {
                     self.ledger.sent(cycle);
+                }
+                if let Some(run) = &mut self.run {
+                    if sent {
+                        run.counts.missed.triggers_sent += 1;
+                        let seq = self.ledger.sent_total();
+                        run.valve.first_trigger_seq.get_or_insert(seq);
+                        run.counts.missed.last_trigger_seq = seq;
+                    } else {
+                        run.counts.missed.triggers_unsent += 1;
+                    }
                 }
             }
             TxKind::Command { cycle } => self.cycle_sent(cycle, if sent { t_tx_ns } else { 0 }),

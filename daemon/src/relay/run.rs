@@ -112,6 +112,54 @@ pub struct RunCounters {
     pub overruns: u64,
     /// Commands the device could not carry (the safe command went instead).
     pub refused_commands: u64,
+    /// Where each missed feedback of the core was lost (see [`MissedCauses`]).
+    pub missed: MissedCauses,
+}
+
+/// Why the core missed its feedback, counted where each cause is seen: every cycle the core
+/// ran without its measurement is exactly one of these (the relay's unit tests and the fault
+/// matrix check the sum against the core's own `missed_feedback`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MissedCauses {
+    /// Cycles whose trigger the transport refused (it never reached the bus).
+    pub triggers_unsent: u64,
+    /// Triggers sent on the bus during the run.
+    pub triggers_sent: u64,
+    /// Feedback that reached the relay in time and was handed to the core, which had already
+    /// given up on its cycle: the host was too late, not the bus.
+    pub core_late: u64,
+    /// Feedback frames of the run's triggers accepted (each cycle once, late ones included).
+    pub feedback_accepted: u64,
+    /// Feedback frames rejected by the checks (CRC, alive counter, range).
+    pub feedback_rejected: u64,
+    /// The ledger's number of the last trigger sent and of the last one whose feedback was
+    /// accepted, and the feedback frames rejected since: what the run's end left unanswered.
+    pub last_trigger_seq: u64,
+    pub last_feedback_seq: Option<u64>,
+    pub rejected_since_feedback: u64,
+}
+
+impl MissedCauses {
+    /// Triggers sent whose feedback never reached the bench though later feedback did: dropped
+    /// by the device, or lost on the way there or back.
+    pub fn feedback_missing(&self) -> u64 {
+        self.unanswered().saturating_sub(self.unanswered_at_end())
+    }
+
+    /// Of the triggers without feedback, those after the last feedback accepted: the run ended
+    /// before their answer came (still in flight, or never to come).
+    pub fn unanswered_at_end(&self) -> u64 {
+        let after = match self.last_feedback_seq {
+            Some(seq) => self.last_trigger_seq.saturating_sub(seq),
+            None => self.triggers_sent,
+        };
+        after.saturating_sub(self.rejected_since_feedback)
+    }
+
+    fn unanswered(&self) -> u64 {
+        self.triggers_sent
+            .saturating_sub(self.feedback_accepted + self.feedback_rejected)
+    }
 }
 
 /// The safe state as the relay keeps it: what the core commands, the latch, the re-arm, the
@@ -149,6 +197,9 @@ pub struct ValveLink {
     pub last_rx_ns: u64,
     pub lost: bool,
     pub gaps: [FrameGaps; MAX_STREAMS],
+    /// The ledger's number of the run's first trigger (frames answering earlier ones are not
+    /// the run's).
+    pub first_trigger_seq: Option<u64>,
 }
 
 impl ValveLink {
@@ -157,6 +208,7 @@ impl ValveLink {
             last_rx_ns: now_ns,
             lost: false,
             gaps: [FrameGaps::default(); MAX_STREAMS],
+            first_trigger_seq: None,
         }
     }
 }

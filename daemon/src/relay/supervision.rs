@@ -28,6 +28,11 @@ impl SyncLedger {
         self.slots[(cycle % 256) as usize] = (cycle, self.sent);
     }
 
+    /// Syncs sent so far (the send number of the last one).
+    pub fn sent_total(&self) -> u64 {
+        self.sent
+    }
+
     /// The send number of Sync(`cycle`), if it is still in the ledger (the last 256 cycles).
     pub fn seq_of(&self, cycle: u64) -> Option<u64> {
         let (c, seq) = self.slots[(cycle % 256) as usize];
@@ -68,6 +73,11 @@ impl FrameGaps {
     /// Forgets the previous frame (a new run): the next accepted frame counts no gap.
     pub fn reset(&mut self) {
         *self = Self::default();
+    }
+
+    /// Whether a frame answering the Sync with send number `seq` is one not accepted before.
+    pub fn is_new(&self, seq: u64) -> bool {
+        self.last_seq.is_none_or(|last| seq > last)
     }
 
     /// A frame of this message was rejected.

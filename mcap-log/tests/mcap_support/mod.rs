@@ -104,6 +104,12 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             sensor_stuck: 1,
             alive_mismatches: 2,
             refused_commands: 1,
+            triggers_sent: 5,
+            missed_triggers_unsent: 1,
+            missed_core_late: 2,
+            missed_feedback_rejected: 3,
+            missed_feedback_missing: 4,
+            missed_at_end: 6,
         },
     };
     let mut wake_hist = DurationHistogram::new();

@@ -58,6 +58,11 @@ pub struct EmulatorCounters {
     pub syncs: u64,
     /// Syncs left unanswered because no rate was known yet (no `CycleConfig` came, none fixed).
     pub syncs_without_rate: u64,
+    /// Syncs left unanswered because the plant refused to integrate (a non-finite state).
+    pub syncs_plant_refused: u64,
+    /// Syncs answered (ValveFeedback and ValvePressures handed to the bus, where the fault
+    /// plan may still drop, delay or corrupt them): `syncs` less the two unanswered counts.
+    pub syncs_answered: u64,
     /// `CycleConfig` requests accepted (the rate in force since).
     pub configs_accepted: u64,
     /// `CycleConfig` requests refused (another fixed rate, or one outside the range).
@@ -267,8 +272,18 @@ impl Emulator {
     /// yet, or the plant refuses a cycle (it diverged to a non-finite state).
     pub fn on_sync(&mut self, cycle: u32) -> Result<SyncReply, SyncError> {
         self.counters.syncs += 1;
+        let reply = self.integrate_to(cycle);
+        match &reply {
+            Ok(_) => self.counters.syncs_answered += 1,
+            Err(SyncError::Plant(_)) => self.counters.syncs_plant_refused += 1,
+            Err(SyncError::NoRate) => self.counters.syncs_without_rate += 1,
+        }
+        reply
+    }
+
+    /// The Sync's integration and answer, uncounted.
+    fn integrate_to(&mut self, cycle: u32) -> Result<SyncReply, SyncError> {
         let Some(timing) = self.timing else {
-            self.counters.syncs_without_rate += 1;
             return Err(SyncError::NoRate);
         };
         // full cycle number, continued across the 32-bit wrap

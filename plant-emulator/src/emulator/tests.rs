@@ -234,6 +234,7 @@ fn a_valve_without_a_rate_takes_the_runs_and_integrates_at_it() {
     // no rate, no answer, nothing integrated
     assert_eq!(emu.on_sync(0), Err(SyncError::NoRate));
     assert_eq!(emu.counters().syncs_without_rate, 1);
+    assert_eq!(emu.counters().syncs_answered, 0);
     let ack = emu.on_cycle_config(&config(4, 2000.0));
     assert_eq!(
         ack,
@@ -261,6 +262,13 @@ fn a_valve_without_a_rate_takes_the_runs_and_integrates_at_it() {
     assert_eq!(positions(&mut emu, 300), positions(&mut at_1k, 300));
     assert_eq!(emu.counters().runs, 2);
     assert_eq!(emu.counters().configs_accepted, 2);
+    // every Sync is either answered or counted unanswered with its reason
+    let c = emu.counters();
+    assert_eq!(c.syncs_answered, 600);
+    assert_eq!(
+        c.syncs,
+        c.syncs_answered + c.syncs_without_rate + c.syncs_plant_refused
+    );
 }
 
 #[test]

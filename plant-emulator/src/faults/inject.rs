@@ -34,6 +34,9 @@ pub struct FaultStats {
     pub alive_skipped: u64,
     /// Foreign frames (another node's identifier) sent.
     pub foreign_sent: u64,
+    /// Of the frames lost or silenced, those that were ValveFeedback (the bench's measurement:
+    /// what its count of feedback that never came is compared with).
+    pub feedback_dropped: u64,
 }
 
 /// The fate of one frame.
@@ -150,6 +153,15 @@ impl FaultInjector {
             FrameKind::Data => MessageKind::from_id(frame.id()),
             _ => None,
         };
+        let verdict = self.decide(frame, kind, now);
+        if verdict == Verdict::Drop && kind == Some(MessageKind::ValveFeedback) {
+            self.stats.feedback_dropped += 1;
+        }
+        verdict
+    }
+
+    /// [`Self::on_send`]'s decision.
+    fn decide(&mut self, frame: &CanFrame, kind: Option<MessageKind>, now: Instant) -> Verdict {
         let cycle = self.cycle;
         let plan = self.plan;
 

@@ -104,6 +104,18 @@ fn late_lost_rejected_and_foreign_frames_are_counted_exactly() {
     // cycle 1's frame came (late), 8's came (rejected): 3..=7 were lost
     assert_eq!(s.lost_frames, 5);
     assert_eq!(s.rejected_frames, 1);
+    // each of the core's 7 misses has its cause: 1 late, 1 rejected, 5 never came
+    assert_eq!(s.missed_feedback, 7);
+    assert_eq!(
+        (
+            s.missed_triggers_unsent,
+            s.missed_core_late,
+            s.missed_feedback_rejected,
+            s.missed_feedback_missing
+        ),
+        (0, 0, 1, 5)
+    );
+    assert!(h.events("missed_unexplained").is_empty());
     assert_eq!(s.alive_mismatches, 0);
     assert_eq!(s.foreign_frames, 2);
     assert_eq!(h.events("late_frame").len(), 1);
@@ -140,7 +152,46 @@ fn a_trigger_the_transport_refused_leaves_no_answer_due() {
     h.cycle_start(1);
     h.core_sends(&held(1, 0.0, false, 1));
     h.full_cycle(2, 0.0, 0.0);
-    assert_eq!(h.finish().summary.lost_frames, 0);
+    let s = h.finish().summary;
+    assert_eq!(s.lost_frames, 0);
+    assert_eq!(
+        (s.missed_triggers_unsent, s.missed_feedback_missing),
+        (1, 0)
+    );
+    assert!(h.events("missed_unexplained").is_empty());
+}
+
+/// Feedback the relay handed over in time, which the core had given up on (before or after
+/// its command): the host was too late, nothing was lost on the bus.
+#[test]
+fn feedback_the_core_was_too_late_for_is_told_from_a_lost_frame() {
+    let mut h = Harness::new();
+    h.start(1.0);
+    h.full_cycle(0, 0.0, 0.0);
+    // cycle 1: forwarded, yet the core's command says it missed it
+    h.cycle_start(1);
+    let f = h.feedback_frame(1, 0.0);
+    h.frame(f);
+    assert_eq!(h.fed.last().unwrap().cycle, 1);
+    h.core_sends(&held(1, 0.0, false, 1));
+    // cycle 2: the command first, its feedback before the next trigger
+    h.cycle_start(2);
+    let f = h.feedback_frame(2, 0.0);
+    h.core_sends(&held(2, 0.0, false, 2));
+    h.frame(f);
+    // cycle 3: never answered
+    h.cycle_start(3);
+    let _lost = h.feedback_frame(3, 0.0);
+    h.core_sends(&held(3, 0.0, false, 3));
+    h.full_cycle(4, 0.0, 0.0);
+    // cycle 5: the run ends before its answer comes
+    h.cycle_start(5);
+    h.core_sends(&held(5, 0.0, false, 4));
+    let s = h.finish().summary;
+    assert_eq!(s.missed_feedback, 4);
+    assert_eq!((s.missed_core_late, s.late_frames), (2, 0));
+    assert_eq!((s.missed_feedback_missing, s.missed_at_end), (1, 1));
+    assert!(h.events("missed_unexplained").is_empty());
 }
 
 #[test]

@@ -34,6 +34,9 @@ pub struct Harness {
     pub actions: Vec<Action>,
     /// The transport refuses the next this many sends.
     pub refuse_sends: u32,
+    /// The core's count of missed feedback, as its commands carried it (its final statistics
+    /// report it).
+    pub core_missed: u64,
 }
 
 pub fn timing() -> RunTiming {
@@ -117,6 +120,7 @@ impl Harness {
             log: Vec::new(),
             actions: Vec::new(),
             refuse_sends: 0,
+            core_missed: 0,
         }
     }
 
@@ -229,6 +233,7 @@ impl Harness {
 
     pub fn core_sends(&mut self, cmd: &Command) {
         self.now += 1_000;
+        self.core_missed = self.core_missed.max(cmd.missed_feedback_total);
         self.relay.on_command(self.now, cmd);
         self.drain();
     }
@@ -249,7 +254,9 @@ impl Harness {
             ..Command::SAFE
         };
         self.core_sends(&final_cmd);
-        self.relay.on_stats(self.now, &stats(true));
+        let mut st = stats(true);
+        st.stats.missed_feedback = self.core_missed;
+        self.relay.on_stats(self.now, &st);
         self.drain();
         self.run_end()
     }
