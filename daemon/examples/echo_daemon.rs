@@ -92,7 +92,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let now = monotonic_ns();
             let sent = ports.send_feedback(Feedback {
                 cycle: cs.cycle,
-                position_m,
+                position_m: [position_m, 0.0],
                 t_sync_tx_ns: now,
                 t_can_rx_ns: now,
                 ..Feedback::default()
@@ -112,7 +112,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 *hops = Hops::default();
                 continue;
             }
-            pilot_v = cmd.pilot_v;
+            pilot_v = cmd.axis[0].pilot_v;
             hops.command_to_daemon
                 .record(t_rx.saturating_sub(cmd.t_cmd_tx_ns));
             if cmd.flags & command_flags::STALE == 0 && cmd.t_feedback_rx_ns != 0 {

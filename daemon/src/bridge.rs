@@ -240,6 +240,12 @@ impl Bridge {
                     run.live.push(&cycle, &timing);
                 }
             }
+            // the live views show axis 0 (both spools come with the dual-spool views)
+            LogRecord::AxisCycle(cycle) => {
+                if let Some(run) = run.filter(|_| per_cycle) {
+                    run.handle.log_cycle(&cycle);
+                }
+            }
             LogRecord::Frame(frame) => {
                 if let Some(run) = run.filter(|_| per_cycle) {
                     run.handle.log_frame(&frame);
@@ -477,6 +483,9 @@ impl Bridge {
         if let Some(name) = self.relay.current_run() {
             return Err(refuse(reply, StartError::Busy(name.to_owned())));
         }
+        if let Err(e) = self.relay.check_axes(&sc.name, sc.axes) {
+            return Err(refuse(reply, e));
+        }
         let mcap = self.cfg.log_dir.join(format!("{}.mcap", sc.name));
         if mcap.exists() {
             return Err(refuse(reply, StartError::Exists(mcap)));
@@ -514,6 +523,7 @@ impl Bridge {
             case,
             controller,
             delay_periods: sc.delay_periods,
+            axes: sc.axes,
         };
         if let Err(e) = self.relay.start_run(monotonic_ns(), req) {
             return Err(refuse(reply, e));

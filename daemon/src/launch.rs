@@ -136,6 +136,7 @@ pub fn core_args(
     CoreArgs {
         rate_hz: sc.timing.rate_hz(),
         controller: sc.controller,
+        axes: sc.axes,
         case: sc.case,
         stimulus: sc.stimulus.clone(),
         duration_s: Some(sc.duration_s),
@@ -187,6 +188,7 @@ mod tests {
             cycles: 3000,
             name: "x".into(),
             stimulus: None,
+            axes: 1,
         };
         let axis = crate::relay::spoolbench::SpoolbenchProfile::axis();
         let args = core_args(&cfg, &sc, 7, &axis.actuator);

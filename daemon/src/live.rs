@@ -366,6 +366,7 @@ mod tests {
             pilot_command_v: 0.5,
             enabled: true,
             stale: false,
+            axis: 0,
         };
         feed.push_cycle(&rec, wake_ns, 1000, 0);
     }

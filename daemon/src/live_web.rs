@@ -195,6 +195,7 @@ mod tests {
             pilot_command_v: 0.0,
             enabled: true,
             stale: false,
+            axis: 0,
         }
     }
 

@@ -26,7 +26,10 @@ pub fn run_metadata<P: DeviceProfile>(
         sc.delay_periods,
         sc.duration_s,
     );
-    let mut meta = RunMetadata::new(info);
+    let mut meta = RunMetadata::new(RunInfo {
+        axes: sc.axes,
+        ..info
+    });
     // cycle 0 comes start_lead_ms after the core opens its ports; the anchor is refined
     // from nothing better here, so it is read now plus the lead
     let lead_ns = cfg.core.start_lead_ms * 1_000_000;

@@ -62,6 +62,9 @@ pub struct ValidScenario {
     pub name: String,
     /// Checked against the nominal valve's stroke and the rate.
     pub stimulus: Option<StimulusSpec>,
+    /// Axes the run closes loops on (the device's profile must carry as many): one, until a
+    /// scenario can name its axes (the dual-spool configuration).
+    pub axes: usize,
 }
 
 /// Checks a run name: 1-64 characters of `[A-Za-z0-9_.-]`, not starting with `.`, so that
@@ -144,6 +147,7 @@ impl Scenario {
             cycles,
             name,
             stimulus: self.stimulus.clone(),
+            axes: 1,
         })
     }
 }

@@ -15,6 +15,9 @@
 //! | `spoolbench/<id>/to_daemon`  | event        | core notifies, daemon listens              |
 //! | `spoolbench/<id>/to_core`    | event        | daemon notifies, core listens              |
 //!
+//! Feedback and Command carry 1..=[`MAX_AXES`] axes (the valve's main spools), all sampled and
+//! commanded in the same cycle under one CycleStart / Sync.
+//!
 //! Every sample carries the cycle counter k (grid index, t_k = t_0 + k T) and the run id, so a
 //! receiver sees gaps and a restarted core. All timestamps are CLOCK_MONOTONIC nanoseconds
 //! ([`monotonic_ns`], one clock for every process on the host), so a benchmark can break the
@@ -31,12 +34,16 @@
 //! The two halves of the ports live with their process: `CorePorts` in `rt-core`, `DaemonPorts`
 //! in `daemon`; both open the services through [`Services::open`], so their settings match.
 
+pub mod axes;
 pub mod payload;
 pub mod process;
 pub mod services;
 pub mod stats;
 
-pub use payload::{command_flags, feedback_flags, Command, CoreStats, CycleStart, Feedback};
+pub use axes::{check_axis_count, Axes, MAX_AXES};
+pub use payload::{
+    command_flags, feedback_flags, AxisCommand, Command, CoreStats, CycleStart, Feedback,
+};
 pub use process::{
     default_run_id, stimulus_limits, ControllerDesign, CoreArgs, CoreRun, CoreSummary, StopReason,
 };

@@ -7,6 +7,7 @@ use rt_setup::RtReport;
 use timing::RunTiming;
 use valve_model::ValveParams;
 
+use crate::axes::check_axis_count;
 use crate::stats::LatencySummary;
 
 /// The command line of `spoolbench-core`.
@@ -14,7 +15,7 @@ use crate::stats::LatencySummary;
 #[command(
     name = "spoolbench-core",
     version,
-    about = "The spoolbench hard-periodic core: one controller, one run"
+    about = "The spoolbench hard-periodic core: one controller per axis, one run"
 )]
 pub struct CoreArgs {
     /// Bench id (names the iceoryx2 services: spoolbench/<bench>/...).
@@ -26,6 +27,11 @@ pub struct CoreArgs {
     /// Controller (C1, C2, C3 or any other `ControllerKind` name).
     #[arg(long, default_value = "C1")]
     pub controller: ControllerKind,
+    /// Axes (main spools) the run closes loops on, 1..=`MAX_AXES`: each gets its own instance of
+    /// `--controller` following the same reference, all in the same cycle (per-axis controllers
+    /// and references come with the dual-spool configuration).
+    #[arg(long, default_value_t = 1)]
+    pub axes: usize,
     /// Reference case 1-4.
     #[arg(long, default_value = "3")]
     pub case: Case,
@@ -89,6 +95,8 @@ impl CoreArgs {
             self.rate_hz.to_string(),
             "--controller".into(),
             self.controller.to_string(),
+            "--axes".into(),
+            self.axes.to_string(),
             "--case".into(),
             self.case.to_string(),
             "--delay".into(),
@@ -163,6 +171,7 @@ impl CoreArgs {
     /// parameters.
     pub fn run_plan(&self) -> Result<CoreRun, String> {
         let timing = self.run_timing()?;
+        let axes = check_axis_count("--axes", self.axes)?;
         let cycles = timing
             .cycles(self.duration_s())
             .map_err(|e| format!("--duration: {e}"))?;
@@ -179,6 +188,7 @@ impl CoreArgs {
         Ok(CoreRun {
             timing,
             cycles,
+            axes,
             design,
         })
     }
@@ -203,6 +213,8 @@ pub struct CoreRun {
     pub timing: RunTiming,
     /// Cycles to run: `timing.cycles(duration)`, as the offline simulation counts them.
     pub cycles: u64,
+    /// Axes, 1..=`MAX_AXES`, each with its own controller built from `design`.
+    pub axes: usize,
     pub design: ControllerDesign,
 }
 
@@ -251,6 +263,10 @@ pub fn default_run_id() -> u64 {
     ((std::process::id() as u64) << 32) ^ (timing::monotonic_ns() & 0xffff_ffff)
 }
 
+fn one_axis() -> usize {
+    1
+}
+
 /// The JSON object `spoolbench-core` prints on stdout (one line) when a run ends.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CoreSummary {
@@ -259,6 +275,9 @@ pub struct CoreSummary {
     pub controller: String,
     pub case: u8,
     pub rate_hz: f64,
+    /// Axes the run closed loops on (absent in a summary of a core before axes: one).
+    #[serde(default = "one_axis")]
+    pub axes: usize,
     pub reason: StopReason,
     pub last_cycle: Option<u64>,
     pub cycles_run: u64,
@@ -330,6 +349,19 @@ mod tests {
             CoreArgs::try_parse_from(["x", "--bench", "b", "--stimulus", "{\"kind\":\"ramp\"}"])
                 .unwrap_err();
         assert!(e.to_string().contains("ramp"), "{e}");
+    }
+
+    #[test]
+    fn the_axis_count_defaults_to_one_and_is_checked_by_name() {
+        let mut a = CoreArgs::new("b");
+        assert_eq!(a.run_plan().unwrap().axes, 1);
+        a.axes = 2;
+        assert_eq!(a.run_plan().unwrap().axes, 2);
+        let argv = std::iter::once("spoolbench-core".to_string()).chain(a.to_args());
+        assert_eq!(CoreArgs::parse_from(argv).axes, 2);
+        a.axes = 3;
+        let e = a.run_plan().unwrap_err();
+        assert!(e.contains("--axes") && e.contains("3 axes"), "{e}");
     }
 
     #[test]

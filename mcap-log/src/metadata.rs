@@ -102,6 +102,7 @@ pub(crate) fn start_records(meta: &RunMetadata) -> Vec<Metadata> {
                 ("duration_s", run.duration_s.to_string()),
                 ("cycles", run.cycles.to_string()),
                 ("transient_s", run.transient_s.to_string()),
+                ("axes", run.axes.to_string()),
                 (
                     "clock.cycle0_monotonic_ns",
                     meta.clock.cycle0_monotonic_ns.to_string(),
@@ -259,6 +260,11 @@ pub(crate) fn parse_start(
         true => run.parse("cycles")?,
         false => timing::RunTiming::new(rate_hz).map_or(0, |t| t.cycles_unchecked(duration_s)),
     };
+    // logs written before axes were recorded: one axis
+    let axes = match run.map.contains_key("axes") {
+        true => run.parse("axes")?,
+        false => 1,
+    };
     Ok(Some(RunMetadata {
         run: RunInfo {
             run_id: run.text("run_id")?,
@@ -270,6 +276,7 @@ pub(crate) fn parse_start(
             duration_s,
             cycles,
             transient_s: run.parse("transient_s")?,
+            axes,
         },
         clock: ClockAnchor {
             cycle0_monotonic_ns: run.parse("clock.cycle0_monotonic_ns")?,

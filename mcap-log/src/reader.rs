@@ -52,7 +52,10 @@ pub struct RunFile {
     pub metadata: Option<RunMetadata>,
     /// Every metadata record by name, as read (the start records, the summary, any others).
     pub metadata_records: BTreeMap<String, BTreeMap<String, String>>,
+    /// `/control` of axis 0 (a one-axis run's every record), in file order.
     pub cycles: Vec<CycleRecord>,
+    /// `/control` of the further axes (1..) of a multi-axis run, in file order.
+    pub other_axes: Vec<CycleRecord>,
     pub timing: Vec<TimingRecord>,
     pub histograms: Vec<HistogramRecord>,
     pub frames: Vec<FrameRecord>,
@@ -214,6 +217,16 @@ impl RunFile {
         s
     }
 
+    /// The `/control` records of axis `axis`, in file order.
+    pub fn axis_cycles(&self, axis: u8) -> impl Iterator<Item = &CycleRecord> {
+        let from = if axis == 0 {
+            &self.cycles
+        } else {
+            &self.other_axes
+        };
+        from.iter().filter(move |c| c.axis == axis)
+    }
+
     pub fn cycle_stats(&self) -> CycleStats {
         let mut s = CycleStats::default();
         let mut seen: Vec<u64> = Vec::with_capacity(self.cycles.len());
@@ -278,6 +291,7 @@ pub fn read_run(path: &Path) -> Result<RunFile, LogError> {
         metadata: None,
         metadata_records: BTreeMap::new(),
         cycles: Vec::new(),
+        other_axes: Vec::new(),
         timing: Vec::new(),
         histograms: Vec::new(),
         frames: Vec::new(),
@@ -392,7 +406,11 @@ pub fn read_run(path: &Path) -> Result<RunFile, LogError> {
                         };
                         match topic {
                             Topic::Control => {
-                                out.cycles.push(schema::decode_cycle(&data).map_err(bad)?)
+                                let c = schema::decode_cycle(&data).map_err(bad)?;
+                                match c.axis {
+                                    0 => out.cycles.push(c),
+                                    _ => out.other_axes.push(c),
+                                }
                             }
                             Topic::Timing => {
                                 out.timing.push(schema::decode_timing(&data).map_err(bad)?)

@@ -7,11 +7,12 @@
 
 use analysis::MetricsAccumulator;
 use ipc_contract::DurationHistogram;
-use ipc_contract::{command_flags, Command, CoreStats};
+use ipc_contract::{command_flags, AxisCommand, Command, CoreStats};
 use timing::RunTiming;
 
-/// One control cycle of the core, as the daemon received it (`/control`).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One control cycle of one axis of the core, as the daemon received it (`/control`: one record
+/// per axis per cycle, axis 0 first).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct CycleRecord {
     /// The core's cycle counter, 0 at the first cycle of the run.
     pub cycle: u64,
@@ -39,6 +40,9 @@ pub struct CycleRecord {
     pub enabled: bool,
     /// Whether the feedback of this cycle was missing and the previous position was reused.
     pub stale: bool,
+    /// The axis (main spool) the record is of, 0-based (0 in a one-axis run, and in a log
+    /// written before axes were logged).
+    pub axis: u8,
 }
 
 impl CycleRecord {
@@ -47,20 +51,29 @@ impl CycleRecord {
     /// `position - reference` (the metrics' sign, the opposite of `Command::err_m`); the true
     /// disturbance is unknown here (NaN: set it when the plant emulator reports it).
     pub fn from_command(cmd: &Command, timing: &RunTiming) -> Self {
+        Self::from_command_axis(cmd, 0, timing)
+    }
+
+    /// The record of axis `axis` of the command sample (as [`CycleRecord::from_command`]; the
+    /// valve's one enable, the axis's own stale flag); an axis the command does not carry gives
+    /// its safe values.
+    pub fn from_command_axis(cmd: &Command, axis: usize, timing: &RunTiming) -> Self {
+        let a = cmd.axes().get(axis).copied().unwrap_or(AxisCommand::SAFE);
         Self {
             cycle: cmd.cycle,
             t_s: timing.t_s(cmd.cycle),
-            ref_position_m: cmd.ref_position_m,
-            ref_velocity_m_s: cmd.ref_vel_m_s,
-            position_m: cmd.position_m,
-            error_m: cmd.position_m - cmd.ref_position_m,
-            x2_hat_m_s: cmd.est_vel_m_s,
-            x3_hat_m_s2: cmd.est_acc_m_s2,
-            x4_hat_m_s3: cmd.est_dist_m_s3,
+            ref_position_m: a.ref_position_m,
+            ref_velocity_m_s: a.ref_vel_m_s,
+            position_m: a.position_m,
+            error_m: a.position_m - a.ref_position_m,
+            x2_hat_m_s: a.est_vel_m_s,
+            x3_hat_m_s2: a.est_acc_m_s2,
+            x4_hat_m_s3: a.est_dist_m_s3,
             true_disturbance_m_s3: f64::NAN,
-            pilot_command_v: cmd.pilot_v,
+            pilot_command_v: a.pilot_v,
             enabled: cmd.enable,
-            stale: cmd.flags & command_flags::STALE != 0,
+            stale: a.flags & command_flags::STALE != 0,
+            axis: axis as u8,
         }
     }
 

@@ -67,11 +67,14 @@ pub struct RunInfo {
     pub cycles: u64,
     /// Start-up window the metrics exclude.
     pub transient_s: f64,
+    /// Axes (main spools) per cycle, 1..=`ipc_contract::MAX_AXES`: `/control` has one record
+    /// per axis per cycle.
+    pub axes: usize,
 }
 
 impl RunInfo {
     /// A run of `controller` on `case` at `timing` for `duration_s`: rate, period and cycle
-    /// count all from the run's one timing; the default transient.
+    /// count all from the run's one timing; the default transient; one axis.
     pub fn new(
         run_id: &str,
         case: u8,
@@ -90,6 +93,7 @@ impl RunInfo {
             duration_s,
             cycles: timing.cycles_unchecked(duration_s),
             transient_s: DEFAULT_TRANSIENT_S,
+            axes: 1,
         }
     }
 }
@@ -106,6 +110,7 @@ impl Default for RunInfo {
             duration_s: 0.0,
             cycles: 0,
             transient_s: DEFAULT_TRANSIENT_S,
+            axes: 1,
         }
     }
 }

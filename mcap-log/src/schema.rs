@@ -50,6 +50,8 @@ float64 true_disturbance_m_s3
 float64 pilot_command_v
 bool enabled
 bool stale
+# The axis (main spool) of this record, 0-based: one record per axis per cycle, axis 0 first.
+uint8 axis
 ";
 
 const TIMING_BODY: &str = "\
@@ -219,7 +221,8 @@ pub(crate) fn encode_cycle(w: &mut CdrWriter, t_unix_ns: u64, r: &CycleRecord) {
         .f64(r.true_disturbance_m_s3)
         .f64(r.pilot_command_v)
         .bool(r.enabled)
-        .bool(r.stale);
+        .bool(r.stale)
+        .u8(r.axis);
 }
 
 pub(crate) fn decode_cycle(data: &[u8]) -> Result<CycleRecord, CdrError> {
@@ -239,6 +242,12 @@ pub(crate) fn decode_cycle(data: &[u8]) -> Result<CycleRecord, CdrError> {
         pilot_command_v: r.f64("pilot_command_v")?,
         enabled: r.bool("enabled")?,
         stale: r.bool("stale")?,
+        // a log written before axes has none: its one axis
+        axis: match r.u8("axis") {
+            Ok(a) => a,
+            Err(CdrError::Short { .. }) => 0,
+            Err(e) => return Err(e),
+        },
     })
 }
 

@@ -185,12 +185,10 @@ fn dropping_the_log_without_finish_leaves_a_readable_incomplete_file() {
 
 #[test]
 fn a_core_command_maps_onto_a_cycle_record() {
-    use ipc_contract::{command_flags, Command};
+    use ipc_contract::{command_flags, AxisCommand, Command};
     use mcap_log::CycleRecord;
-    let cmd = Command {
-        cycle: 1234,
+    let axis0 = AxisCommand {
         pilot_v: 1.25,
-        enable: true,
         flags: command_flags::STALE,
         ref_position_m: 0.004,
         ref_vel_m_s: 0.002,
@@ -199,6 +197,21 @@ fn a_core_command_maps_onto_a_cycle_record() {
         est_vel_m_s: 0.5,
         est_acc_m_s2: -2.0,
         est_dist_m_s3: 17_000.0,
+        ..AxisCommand::SAFE
+    };
+    let axis1 = AxisCommand {
+        pilot_v: -3.0,
+        flags: 0,
+        position_m: 0.001,
+        ref_position_m: 0.002,
+        ..axis0
+    };
+    let cmd = Command {
+        cycle: 1234,
+        enable: true,
+        flags: command_flags::STALE,
+        axes: 2,
+        axis: [axis0, axis1],
         ..Command::SAFE
     };
     let timing = timing::RunTiming::new(5000.0).unwrap();
@@ -207,10 +220,16 @@ fn a_core_command_maps_onto_a_cycle_record() {
     assert_eq!(c.t_s, timing.t_s(1234));
     assert_eq!(
         c.error_m,
-        cmd.position_m - cmd.ref_position_m,
+        axis0.position_m - axis0.ref_position_m,
         "metrics sign: y - x1d"
     );
-    assert_eq!(c.error_m, -cmd.err_m);
+    assert_eq!(c.error_m, -axis0.err_m);
+    assert_eq!((c.axis, c.pilot_command_v), (0, 1.25));
+    // the second axis: its own values and stale flag, the valve's enable
+    let c1 = CycleRecord::from_command_axis(&cmd, 1, &timing);
+    assert_eq!((c1.axis, c1.pilot_command_v, c1.cycle), (1, -3.0, 1234));
+    assert_eq!(c1.error_m, 0.001 - 0.002);
+    assert!(!c1.stale && c1.enabled);
     assert_eq!(
         (c.x2_hat_m_s, c.x3_hat_m_s2, c.x4_hat_m_s3),
         (0.5, -2.0, 17_000.0)
@@ -270,4 +289,38 @@ fn core_statistics_map_onto_sparse_histograms() {
     assert_eq!(rtt.total_count, 0);
     assert!(rtt.counts.is_empty());
     assert_eq!(rtt.min_ns, 0, "an empty histogram reports 0, not u64::MAX");
+}
+
+#[test]
+fn a_two_axis_run_logs_each_axis_and_reads_them_apart() {
+    let mut run = synthetic_run(1000.0, 0.2);
+    run.meta.run.axes = 2;
+    let path = temp_path("two-axes");
+    let log = RunLog::create(&path, &run.meta).expect("create");
+    // one record per axis per cycle, axis 0 first (as the daemon logs them)
+    let second = |c: &mcap_log::CycleRecord| mcap_log::CycleRecord {
+        axis: 1,
+        pilot_command_v: -c.pilot_command_v,
+        ..*c
+    };
+    for c in &run.cycles {
+        assert!(log.log_cycle(c) && log.log_cycle(&second(c)));
+    }
+    log.finish(&run.summary).expect("finish");
+    let file = read_run(&path).expect("read");
+    assert_eq!(file.metadata.as_ref().map(|m| m.run.axes), Some(2));
+    assert_eq!(file.cycles.len(), run.cycles.len());
+    assert_eq!(file.other_axes.len(), run.cycles.len());
+    for (got, want) in file.axis_cycles(1).zip(&run.cycles) {
+        assert_eq!(got.axis, 1);
+        assert_eq!(got.cycle, want.cycle);
+        assert_eq!(
+            got.pilot_command_v.to_bits(),
+            (-want.pilot_command_v).to_bits()
+        );
+    }
+    assert!(file.axis_cycles(0).all(|c| c.axis == 0));
+    // axis 0 alone is what the one-axis readers see: the metrics are axis 0's
+    assert_eq!(file.cycle_stats().logged, run.cycles.len() as u64);
+    std::fs::remove_file(&path).ok();
 }

@@ -13,7 +13,7 @@ use ipc_contract::StopReason;
 use ipc_contract::{command_flags, feedback_flags, Command, CoreStats, CycleStart, Feedback};
 use reference::RefSample;
 use rt_core::ports::CorePorts;
-use rt_core::rt::{self, LoopConfig, RunReport};
+use rt_core::rt::{self, AxisLoop, LoopConfig, RunReport};
 
 const RATE_HZ: f64 = 500.0;
 const KP: f64 = 2.0e4;
@@ -158,7 +158,7 @@ fn spawn_daemon(
                     ports
                         .send_feedback(Feedback {
                             cycle: c,
-                            position_m: valve_position(c),
+                            position_m: [valve_position(c), 0.0],
                             flags,
                             ..Feedback::default()
                         })
@@ -188,8 +188,13 @@ fn run_core(bench: &str, controller: &mut Proportional, cycles: u64, max_misses:
         ..LoopConfig::new(timing::RunTiming::new(RATE_HZ).unwrap())
     };
     let stop = AtomicBool::new(false);
-    let mut r = reference;
-    rt::run(&ports, controller, &mut r, &cfg, 0, &stop).expect("loop runs")
+    // the loop owns its axes; the test reads the controller's counts back afterwards
+    let own = std::mem::replace(controller, Proportional::new());
+    let mut axes = [AxisLoop::new(own, reference)];
+    let report = rt::run(&ports, &mut axes, &cfg, 0, &stop).expect("loop runs");
+    let [axis] = axes;
+    *controller = axis.controller;
+    report
 }
 
 fn with_daemon(
@@ -228,7 +233,7 @@ fn check_rules_from(commands: &[Command], max_misses: u32, from_start: bool) {
         0,
         "last command is FINAL"
     );
-    assert_eq!((fin[0].pilot_v, fin[0].enable), (0.0, false));
+    assert_eq!((fin[0].axis[0].pilot_v, fin[0].enable), (0.0, false));
     let mut prev: Option<&Command> = None;
     // None: unknown (sequence observed from the middle, before its first fresh command)
     let mut was_safe = from_start.then_some(false);
@@ -243,9 +248,9 @@ fn check_rules_from(commands: &[Command], max_misses: u32, from_start: bool) {
         }
         if is_fresh(c) {
             assert_eq!(c.feedback_cycle, c.cycle, "fresh command uses Feedback(k)");
-            assert_eq!(c.position_m, valve_position(c.cycle));
+            assert_eq!(c.axis[0].position_m, valve_position(c.cycle));
             let expected = KP * (reference(c.cycle).position_m - valve_position(c.cycle));
-            assert_eq!(c.pilot_v, expected, "cycle {}", c.cycle);
+            assert_eq!(c.axis[0].pilot_v, expected, "cycle {}", c.cycle);
             assert!(c.enable);
             assert_eq!(c.consecutive_missed, 0);
             if let Some(was_safe) = was_safe {
@@ -258,25 +263,35 @@ fn check_rules_from(commands: &[Command], max_misses: u32, from_start: bool) {
             }
             was_safe = Some(false);
         } else if c.flags & command_flags::CONTROLLER_FAULT != 0 {
-            assert_eq!((c.pilot_v, c.enable), (0.0, false), "fault at {}", c.cycle);
+            assert_eq!(
+                (c.axis[0].pilot_v, c.enable),
+                (0.0, false),
+                "fault at {}",
+                c.cycle
+            );
             assert_eq!(c.feedback_cycle, c.cycle);
             assert_eq!(c.consecutive_missed, 0);
         } else if c.flags & command_flags::STALE != 0 {
             match prev {
                 Some(p) => assert_eq!(
-                    (c.pilot_v, c.enable),
-                    (p.pilot_v, p.enable),
+                    (c.axis[0].pilot_v, c.enable),
+                    (p.axis[0].pilot_v, p.enable),
                     "held at {}",
                     c.cycle
                 ),
                 // the very first cycle holds the initial (safe) command
-                None if from_start => assert_eq!((c.pilot_v, c.enable), (0.0, false)),
+                None if from_start => assert_eq!((c.axis[0].pilot_v, c.enable), (0.0, false)),
                 None => {}
             }
-            assert!(c.position_m.is_nan());
+            assert!(c.axis[0].position_m.is_nan());
             assert!(c.consecutive_missed >= 1 && c.consecutive_missed < max_misses);
         } else {
-            assert_eq!((c.pilot_v, c.enable), (0.0, false), "safe at {}", c.cycle);
+            assert_eq!(
+                (c.axis[0].pilot_v, c.enable),
+                (0.0, false),
+                "safe at {}",
+                c.cycle
+            );
             assert!(c.consecutive_missed >= max_misses);
             was_safe = Some(true);
         }
@@ -475,7 +490,7 @@ fn the_core_survives_a_daemon_restart() {
                 ports
                     .send_feedback(Feedback {
                         cycle: cs.cycle,
-                        position_m: valve_position(cs.cycle),
+                        position_m: [valve_position(cs.cycle), 0.0],
                         ..Feedback::default()
                     })
                     .unwrap();
@@ -536,7 +551,7 @@ fn a_non_finite_command_is_replaced_by_the_safe_one() {
         .filter(|c| c.flags & command_flags::CONTROLLER_FAULT != 0)
         .collect();
     assert_eq!(faults.len(), 1);
-    assert!(log.commands.iter().all(|c| c.pilot_v.is_finite()));
+    assert!(log.commands.iter().all(|c| c.axis[0].pilot_v.is_finite()));
 }
 
 #[test]
@@ -611,18 +626,23 @@ fn a_controller_with_a_model_commands_its_prediction_on_a_miss_and_sees_skipped_
             seen_fresh = true;
         } else if cmd.flags & command_flags::STALE != 0 {
             assert!(
-                cmd.position_m.is_nan(),
+                cmd.axis[0].position_m.is_nan(),
                 "cycle {}: no measurement",
                 cmd.cycle
             );
             let latched = prev.is_none_or(|p| p.flags & command_flags::SAFE_STATE != 0);
             if seen_fresh && !latched {
-                assert_eq!(cmd.pilot_v, PREDICTED_V, "cycle {}", cmd.cycle);
+                assert_eq!(cmd.axis[0].pilot_v, PREDICTED_V, "cycle {}", cmd.cycle);
                 assert!(cmd.enable);
                 predicted += 1;
             } else {
-                let held = prev.map_or((0.0, false), |p| (p.pilot_v, p.enable));
-                assert_eq!((cmd.pilot_v, cmd.enable), held, "held at {}", cmd.cycle);
+                let held = prev.map_or((0.0, false), |p| (p.axis[0].pilot_v, p.enable));
+                assert_eq!(
+                    (cmd.axis[0].pilot_v, cmd.enable),
+                    held,
+                    "held at {}",
+                    cmd.cycle
+                );
             }
         }
         prev = Some(cmd);

@@ -21,7 +21,7 @@ use daemon::daemon_ports::DaemonPorts;
 use ipc_contract::{command_flags, Feedback};
 use reference::RefSample;
 use rt_core::ports::CorePorts;
-use rt_core::rt::{self, LoopConfig};
+use rt_core::rt::{self, AxisLoop, LoopConfig};
 
 struct Counting;
 
@@ -139,13 +139,14 @@ fn the_running_loop_allocates_only_iceoryx2s_one_rc_per_published_sample() {
     // Armed after cycle k's reference call: Command(k), maybe CoreStats(k), CycleStart(next).
     let armed_range = ARM_AT..DISARM_AT;
     let mut armed_cycles = 0u64;
-    let mut reference = |k: u64| {
+    let reference = |k: u64| {
         let arm = armed_range.contains(&k);
         armed_cycles += arm as u64;
         ARMED.with(|a| a.set(arm));
         RefSample::default()
     };
-    let report = rt::run(&ports, &mut Proportional, &mut reference, &cfg, 0, &stop).unwrap();
+    let mut axes = [AxisLoop::new(Proportional, reference)];
+    let report = rt::run(&ports, &mut axes, &cfg, 0, &stop).unwrap();
     ARMED.with(|a| a.set(false));
     let stats_cycles = daemon.join().unwrap();
     let armed_stats = stats_cycles

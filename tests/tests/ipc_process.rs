@@ -85,7 +85,7 @@ fn serve(
             ports
                 .send_feedback(Feedback {
                     cycle: cs.cycle,
-                    position_m: 0.0,
+                    position_m: [0.0; ipc_contract::MAX_AXES],
                     ..Feedback::default()
                 })
                 .unwrap();

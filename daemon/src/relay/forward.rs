@@ -8,7 +8,7 @@ use can_protocol::{CanFrame, ValveState};
 use ipc_contract::{command_flags, feedback_flags, Command, CycleStart, Feedback};
 use mcap_log::{CycleRecord, Direction, EventCode, EventLevel, HopStamps, TimingRecord};
 
-use super::profile::{CycleFeedback, DeviceProfile, DeviceRx, Reject, Stream};
+use super::profile::{CycleFeedback, DeviceProfile, DeviceRx, Reject, Stream, MAX_AXES};
 use super::run::{CorePhase, PendingCycle, Repeated};
 use super::supervision::Rejected;
 use super::{frame_record, slot, FeedbackSent, LogRecord, Relay, TxKind, NO_FAULT};
@@ -103,9 +103,6 @@ impl<P: DeviceProfile> Relay<P> {
                 .as_mut()
                 .is_some_and(|r| std::mem::take(&mut r.safe.reset_on_next_feedback));
             self.feedback = Some(Feedback {
-                cycle: fb.cycle,
-                // the core's payload carries one axis (issue 18 adds the second)
-                position_m: *fb.positions_m.first(),
                 load_pa: fb.aux.load_pa,
                 supply_pa: fb.aux.supply_pa,
                 oil_temp_c: fb.aux.oil_temperature_c,
@@ -118,6 +115,7 @@ impl<P: DeviceProfile> Relay<P> {
                 t_sync_tx_ns: self.trigger_tx_ns[s],
                 t_can_rx_ns: fb.t_rx_ns,
                 t_ipc_tx_ns: 0,
+                ..Feedback::measured(fb.cycle, &fb.positions_m)
             });
         } else if fb.cycle < last {
             let Some(run) = &mut self.run else { return };
@@ -255,11 +253,15 @@ impl<P: DeviceProfile> Relay<P> {
             .run
             .as_ref()
             .is_some_and(|r| r.req.run_id == cmd.run_id);
-        let finite = cmd.pilot_v.is_finite();
+        let pilots = cmd.pilots_v();
+        let finite = pilots.as_slice().iter().all(|v| v.is_finite());
         let latched = ours && self.supervise(now_ns, cmd, finite);
         let enable = cmd.enable && finite && !latched;
-        let pilot_v = if latched || !finite { 0.0 } else { cmd.pilot_v };
-        let pilot = super::profile::Axes::one(pilot_v);
+        let pilot = if latched || !finite {
+            pilots.map(|_| 0.0)
+        } else {
+            pilots
+        };
         let (frames, sent_enable) = match self.profile.command(cmd.cycle, enable, &pilot) {
             Ok(frames) => (frames, enable),
             // never clamped: the valve gets the safe command for the cycle, and it is counted
@@ -300,16 +302,31 @@ impl<P: DeviceProfile> Relay<P> {
         // the demand the valve is given: none while disabled or latched (a disabled spool
         // resting at a stop is no stuck sensor)
         let driving = cmd.enable && finite && !run.safe.latched;
-        let demand_v = if driving { cmd.pilot_v } else { 0.0 };
-        if let Some(trip) = run.safe.stuck.observe(cmd.position_m, demand_v) {
+        let axes = cmd.axes();
+        let mut trips = [None; MAX_AXES];
+        for ((stuck, a), trip) in run.safe.stuck.iter_mut().zip(axes).zip(&mut trips) {
+            let demand_v = if driving { a.pilot_v } else { 0.0 };
+            *trip = stuck.observe(a.position_m, demand_v);
+        }
+        let several = axes.len() > 1;
+        for (i, trip) in trips.into_iter().enumerate() {
+            let Some(trip) = trip else { continue };
+            let Some(run) = &mut self.run else {
+                return false;
+            };
             // latched whatever latch_safe_state says: the core cannot see this fault and would
             // never go safe by itself
             run.counts.sensor_stuck += 1;
             run.safe.latched = true;
+            let axis = if several {
+                format!("axis {i}: ")
+            } else {
+                String::new()
+            };
             let text = format!(
-                "position frozen at {:.7} m for {} cycles, {} of them with |pilot| >= {} V: stuck \
-                 sensor, or the spool held at its stop (a loop gone unstable); safe state latched \
-                 until re-armed",
+                "{axis}position frozen at {:.7} m for {} cycles, {} of them with |pilot| >= {} V: \
+                 stuck sensor, or the spool held at its stop (a loop gone unstable); safe state \
+                 latched until re-armed",
                 trip.position_m, trip.frozen_cycles, trip.demand_cycles, min_pilot_v
             );
             let code = EventCode::Other("sensor_stuck".into());
@@ -338,21 +355,26 @@ impl<P: DeviceProfile> Relay<P> {
     fn log_cycle(&mut self, now_ns: u64, cmd: &Command, sent_enable: bool) {
         let hops = self.hop_stamps(cmd, now_ns);
         let Some(run) = &mut self.run else { return };
-        let mut rec = CycleRecord::from_command(cmd, &run.req.timing);
-        // what went to the valve: a latched safe state disables the core's command
-        rec.enabled = sent_enable;
-        // the core's safe command after too many misses has no measurement either (NaN
-        // position, no feedback time) but is not flagged STALE: mark it so that it stays out
-        // of the metrics like the other cycles without feedback
-        rec.stale |= cmd.t_feedback_rx_ns == 0 && cmd.position_m.is_nan();
-        rec.push_metrics(&mut run.metrics);
+        let mut recs = [CycleRecord::default(); MAX_AXES];
+        for (i, rec) in recs.iter_mut().enumerate().take(cmd.axes().len()) {
+            *rec = CycleRecord::from_command_axis(cmd, i, &run.req.timing);
+            // what went to the valve: a latched safe state disables the core's command
+            rec.enabled = sent_enable;
+            // the core's safe command after too many misses has no measurement either (NaN
+            // position, no feedback time) but is not flagged STALE: mark it so that it stays
+            // out of the metrics like the other cycles without feedback
+            rec.stale |= cmd.t_feedback_rx_ns == 0 && rec.position_m.is_nan();
+        }
+        // the run's metrics are axis 0's (per-axis metrics come with the dual-spool reports)
+        recs[0].push_metrics(&mut run.metrics);
+        let axes = cmd.axes().len();
         let timing = TimingRecord {
             hops,
             ..TimingRecord::from_command(cmd)
         };
-        if let Some(p) = run.pending.replace(PendingCycle { rec, timing }) {
+        if let Some(p) = run.pending.replace(PendingCycle { recs, axes, timing }) {
             // its command was never reported sent: logged without the last hop
-            self.log.push_back(LogRecord::Cycle(p.rec, p.timing));
+            self.log_pending(p);
         }
         let run = self.run.as_mut().expect("checked above");
         run.counts.cycles_logged += 1;
@@ -364,11 +386,19 @@ impl<P: DeviceProfile> Relay<P> {
     /// Cycle `cycle`'s command was handed to the transport at `t_tx_ns` (0: the send failed).
     pub(super) fn cycle_sent(&mut self, cycle: u64, t_tx_ns: u64) {
         let Some(run) = &mut self.run else { return };
-        let Some(mut p) = run.pending.take_if(|p| p.rec.cycle == cycle) else {
+        let Some(mut p) = run.pending.take_if(|p| p.recs[0].cycle == cycle) else {
             return;
         };
         p.timing.hops.t_pilot_tx_ns = t_tx_ns;
-        self.log.push_back(LogRecord::Cycle(p.rec, p.timing));
+        self.log_pending(p);
+    }
+
+    /// A cycle's records into the log: axis 0 with the cycle's timing, then the other axes.
+    pub(super) fn log_pending(&mut self, p: PendingCycle) {
+        self.log.push_back(LogRecord::Cycle(p.recs[0], p.timing));
+        for rec in &p.recs[1..p.axes.min(MAX_AXES)] {
+            self.log.push_back(LogRecord::AxisCycle(*rec));
+        }
     }
 
     /// Every stamp of the cycle along the round trip: the core's (in `cmd`), the relay's of

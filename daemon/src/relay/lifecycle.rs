@@ -39,6 +39,7 @@ impl<P: DeviceProfile> Relay<P> {
         if let Some(run) = &self.run {
             return Err(StartError::Busy(run.req.name.clone()));
         }
+        self.check_axes(&req.name, req.axes)?;
         let stuck = self.supervision.stuck_params(&req.timing);
         let timing = req.timing;
         self.run = Some(RunState::new(
@@ -51,6 +52,19 @@ impl<P: DeviceProfile> Relay<P> {
         self.profile.begin_bring_up(now_ns, &timing);
         self.settle(now_ns);
         Ok(())
+    }
+
+    /// Whether run `name` with `axes` axes fits the device: its profile carries exactly as many
+    /// (a profile carrying fewer cannot drive the others; more would leave spools undriven).
+    pub fn check_axes(&self, name: &str, axes: usize) -> Result<(), StartError> {
+        let device = self.profile.axes().len();
+        if axes == device {
+            return Ok(());
+        }
+        Err(StartError::Failed(format!(
+            "run {name}: {axes} axes asked, the {} profile carries {device}",
+            self.profile.name()
+        )))
     }
 
     pub(super) fn on_bring_up(&mut self, now_ns: u64, result: Result<(), DeviceError>) {
@@ -297,7 +311,9 @@ impl<P: DeviceProfile> Relay<P> {
         run.safe.latched = false;
         run.safe.reset_on_next_feedback = true;
         // a sensor still frozen trips the check again after its window
-        run.safe.stuck.reset();
+        for s in &mut run.safe.stuck {
+            s.reset();
+        }
         let (name, cycle) = (run.req.name.clone(), run.cycle_now());
         let text = "safe state re-armed by an explicit command: the valve follows the core again \
                     (controller reset on the next feedback)"
@@ -449,7 +465,7 @@ impl<P: DeviceProfile> Relay<P> {
             return;
         };
         if let Some(p) = run.pending.take() {
-            self.log.push_back(LogRecord::Cycle(p.rec, p.timing));
+            self.log_pending(p);
         }
         self.profile.end_run(now_ns);
         let metrics = run.metrics.finish();

@@ -110,6 +110,9 @@ pub struct Transmit {
 pub enum LogRecord {
     /// One control cycle (`/control`, `/timing`): a per-cycle record, also the live views'.
     Cycle(CycleRecord, TimingRecord),
+    /// The same cycle of a further axis (1..) of a multi-axis run (`/control`), right after
+    /// axis 0's `Cycle`.
+    AxisCycle(CycleRecord),
     /// A frame received or sent (`/can/frames`): a per-cycle record.
     Frame(FrameRecord),
     /// `/events`, with the text for the daemon's own log.

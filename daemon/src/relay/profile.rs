@@ -41,76 +41,13 @@ use std::fmt;
 
 use can_protocol::{CanFrame, CanId, DecodeError, EncodeError, ValveState};
 use controllers::Actuator;
+pub use ipc_contract::{Axes, MAX_AXES};
 use timing::RunTiming;
 
-/// Most axes a cycle carries: the dual-spool valve's two main spools (issue 18); one is used
-/// today.
-pub const MAX_AXES: usize = 2;
 /// Most frames one trigger or command takes.
 pub const MAX_FRAMES: usize = 4;
 /// Most periodic frame streams (one frame per cycle each) a profile accounts for.
 pub const MAX_STREAMS: usize = 4;
-
-/// One value per axis: a fixed-capacity array, `len` of it used (allocation-free, `Copy`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Axes<T> {
-    len: u8,
-    values: [T; MAX_AXES],
-}
-
-impl<T: Copy + Default> Axes<T> {
-    /// One axis.
-    pub fn one(value: T) -> Self {
-        let mut values = [T::default(); MAX_AXES];
-        values[0] = value;
-        Self { len: 1, values }
-    }
-
-    /// `values.len()` axes (1..=`MAX_AXES`), or None.
-    pub fn from_slice(values: &[T]) -> Option<Self> {
-        if values.is_empty() || values.len() > MAX_AXES {
-            return None;
-        }
-        let mut v = [T::default(); MAX_AXES];
-        v[..values.len()].copy_from_slice(values);
-        Some(Self {
-            len: values.len() as u8,
-            values: v,
-        })
-    }
-
-    /// The same number of axes, each mapped.
-    pub fn map<U: Copy + Default>(&self, f: impl Fn(T) -> U) -> Axes<U> {
-        let mut values = [U::default(); MAX_AXES];
-        for (out, v) in values.iter_mut().zip(self.as_slice()) {
-            *out = f(*v);
-        }
-        Axes {
-            len: self.len,
-            values,
-        }
-    }
-}
-
-impl<T> Axes<T> {
-    pub fn as_slice(&self) -> &[T] {
-        &self.values[..usize::from(self.len)]
-    }
-
-    pub fn len(&self) -> usize {
-        usize::from(self.len)
-    }
-
-    /// Never: an `Axes` has at least one axis.
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
-    /// Axis 0 (every `Axes` has it): the one axis the core's payloads carry today.
-    pub fn first(&self) -> &T {
-        &self.values[0]
-    }
-}
 
 /// A position sensor as the device reports it.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
@@ -369,17 +306,6 @@ pub trait DeviceProfile {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn axes_hold_one_to_max_values() {
-        let a = Axes::one(1.5);
-        assert_eq!((a.len(), a.as_slice(), *a.first()), (1, &[1.5][..], 1.5));
-        let b = Axes::from_slice(&[1.0, 2.0]).unwrap();
-        assert_eq!(b.map(|v| v * 2.0).as_slice(), &[2.0, 4.0]);
-        assert_eq!(Axes::<f64>::from_slice(&[]), None);
-        assert_eq!(Axes::from_slice(&[0.0; MAX_AXES + 1]), None);
-        assert!(!b.is_empty());
-    }
 
     #[test]
     fn frames_keep_order_and_capacity() {

@@ -9,7 +9,7 @@ use analysis::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
 use mcap_log::{CycleRecord, TimingRecord, Verdict};
 use timing::RunTiming;
 
-use super::profile::MAX_STREAMS;
+use super::profile::{MAX_AXES, MAX_STREAMS};
 use super::supervision::{FrameGaps, StuckDetector, StuckParams};
 
 /// What a run is asked to do, as the relay needs it (built once from the validated scenario).
@@ -26,6 +26,8 @@ pub struct RunRequest {
     pub case: u8,
     pub controller: &'static str,
     pub delay_periods: f64,
+    /// Axes the run closes loops on: the device's profile must carry as many.
+    pub axes: usize,
 }
 
 /// Where the run's core is.
@@ -127,7 +129,8 @@ pub struct SafeLatch {
     pub reset_on_next_feedback: bool,
     /// The core's last command was a held one (STALE).
     pub stale: bool,
-    pub stuck: StuckDetector,
+    /// One stuck-sensor check per axis.
+    pub stuck: [StuckDetector; MAX_AXES],
 }
 
 impl SafeLatch {
@@ -137,7 +140,7 @@ impl SafeLatch {
             latched: false,
             reset_on_next_feedback: false,
             stale: false,
-            stuck: StuckDetector::new(stuck),
+            stuck: [StuckDetector::new(stuck); MAX_AXES],
         }
     }
 }
@@ -192,7 +195,9 @@ impl EventCaps {
 /// A cycle's records, waiting for its command's send time (the last hop of its timing).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PendingCycle {
-    pub rec: CycleRecord,
+    /// One record per axis, `axes` of them used (axis 0 first).
+    pub recs: [CycleRecord; MAX_AXES],
+    pub axes: usize,
     pub timing: TimingRecord,
 }
 

@@ -133,6 +133,7 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             pilot_command_v: 10.0 * rng.next_f64(),
             enabled: k > 3,
             stale,
+            axis: 0,
         };
         // The documented rule: a cycle without a measurement stays out of the metrics.
         if !(c.stale && c.position_m.is_nan()) {

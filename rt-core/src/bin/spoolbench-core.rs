@@ -1,5 +1,5 @@
 //! `spoolbench-core`: the hard-periodic core process. Started once per run (by the daemon or the
-//! CLI), it runs one controller against the bench's iceoryx2 services for `--duration`, prints
+//! CLI), it runs one controller per axis against the bench's iceoryx2 services for `--duration`, prints
 //! a JSON summary on stdout, and exits 0; SIGINT/SIGTERM end the run early, just as cleanly.
 
 use std::io::Write;
@@ -10,7 +10,7 @@ use std::time::Duration;
 use clap::Parser;
 use ipc_contract::{CoreArgs, CoreSummary, LatencySummary};
 use rt_core::ports::CorePorts;
-use rt_core::rt::{self, LoopConfig};
+use rt_core::rt::{self, AxisLoop, LoopConfig};
 use rt_setup::RtConfig;
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -46,9 +46,14 @@ fn run(args: CoreArgs) -> Result<(), String> {
     // computes it, so the two runs line up
     let plan = args.run_plan()?;
     let run = plan.timing;
-    let mut controller = plan.design.build()?;
     // the case, or a stimulus (a CSV trajectory is read here, before the loop)
     let trajectory = args.trajectory()?;
+    // t_k = k * T exactly as the offline simulation computes it (bit-for-bit comparisons)
+    let sample = |k: u64| trajectory.sample(run.t_s(k));
+    // one controller instance per axis, all built before the loop (nothing allocated in it)
+    let mut axes = (0..plan.axes)
+        .map(|_| Ok(AxisLoop::new(plan.design.build()?, sample)))
+        .collect::<Result<Vec<_>, String>>()?;
     let cfg = LoopConfig {
         run_id: args.run_id.unwrap_or_else(ipc_contract::default_run_id),
         total_cycles: Some(plan.cycles),
@@ -70,17 +75,8 @@ fn run(args: CoreArgs) -> Result<(), String> {
     });
     rt_report.warn_if_degraded("spoolbench-core");
 
-    // t_k = k * T exactly as the offline simulation computes it (bit-for-bit comparisons)
-    let mut sample = |k: u64| trajectory.sample(run.t_s(k));
-    let report = rt::run(
-        &ports,
-        &mut controller,
-        &mut sample,
-        &cfg,
-        rt_report.bits(),
-        &STOP,
-    )
-    .map_err(|e| e.to_string())?;
+    let report =
+        rt::run(&ports, &mut axes, &cfg, rt_report.bits(), &STOP).map_err(|e| e.to_string())?;
 
     let s = &report.stats;
     let summary = CoreSummary {
@@ -89,6 +85,7 @@ fn run(args: CoreArgs) -> Result<(), String> {
         controller: kind.name().to_string(),
         case: case.number(),
         rate_hz: run.rate_hz(),
+        axes: plan.axes,
         reason: report.reason,
         last_cycle: report.last_cycle,
         cycles_run: s.cycles_run,

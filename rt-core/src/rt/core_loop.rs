@@ -1,7 +1,10 @@
 //! The control loop of the core: at t_k publish CycleStart(k), wait (until a deadline inside the
-//! cycle) for Feedback(k), step the controller, publish Command(k); hold or go safe on misses.
+//! cycle) for Feedback(k), step each axis's controller, publish Command(k); hold or go safe on
+//! misses. One wake-up, one CycleStart and one Feedback/Command pair per cycle for all axes; the
+//! per-axis decision (and the valve's one enable) is `super::axes`.
 //!
-//! Policies, in one place:
+//! Policies, per axis (an axis's miss is a Feedback(k) that did not arrive, or did not measure
+//! it):
 //! - Feedback(k) is the only feedback used in cycle k. Older samples are drained and counted as
 //!   stale; samples for a later cycle are counted and dropped.
 //! - No Feedback(k) by `t_k + feedback_deadline_fraction * T`: the cycle counts a miss, flagged
@@ -18,6 +21,8 @@
 //!   (`Controller::skip_cycle`, the last command having gone on acting) before the next cycle.
 //! - A non-finite controller output is never sent: that cycle publishes the safe command
 //!   flagged `CONTROLLER_FAULT` and resets the controller.
+//! - Any axis in its safe state (misses or fault) makes the whole valve safe (one valve, one
+//!   enable): every axis 0 V, disabled, until it has left it (see `super::axes`).
 //! - Overruns: see `rt::timer` (skip to the next future grid point, count, never catch up).
 //! - At the end (duration reached or stop flag) the core publishes a final safe command flagged
 //!   `FINAL` and a final `CoreStats` with `final_sample = true`.
@@ -27,13 +32,14 @@ use core::time::Duration;
 
 use controllers::Controller;
 use ipc_contract::{
-    command_flags, default_run_id, feedback_flags, monotonic_ns, Command, CoreStats, CycleStart,
-    Feedback, LoopStats, StopReason,
+    command_flags, default_run_id, monotonic_ns, Command, CoreStats, CycleStart, Feedback,
+    LoopStats, StopReason, MAX_AXES,
 };
 use reference::RefSample;
 use timing::RunTiming;
 
 use crate::ports::CorePorts;
+use crate::rt::axes::{self, AxisLoop};
 use crate::rt::timer::PeriodicTimer;
 
 /// A reference trajectory sampled by cycle index; any `FnMut(u64) -> RefSample` is one.
@@ -159,13 +165,18 @@ fn await_feedback(ports: &CorePorts, k: u64, deadline_ns: u64, st: &mut LoopStat
 /// on the same thread.
 pub fn run<C: Controller, R: Reference>(
     ports: &CorePorts,
-    controller: &mut C,
-    reference: &mut R,
+    axes: &mut [AxisLoop<C, R>],
     cfg: &LoopConfig,
     rt_bits: u32,
     stop: &AtomicBool,
 ) -> Result<RunReport, LoopError> {
     cfg.validate()?;
+    if axes.is_empty() || axes.len() > MAX_AXES {
+        return Err(LoopError::Config {
+            field: "axes",
+            why: format!("{} axes, the loop runs 1..={MAX_AXES}", axes.len()),
+        });
+    }
     let period_ns = cfg.timing.period_ns();
     let deadline_offset_ns = (cfg.feedback_deadline_fraction * period_ns as f64) as u64;
 
@@ -180,10 +191,9 @@ pub fn run<C: Controller, R: Reference>(
     });
     let mut last_cmd = Command {
         run_id: cfg.run_id,
+        axes: axes.len() as u32,
         ..Command::SAFE
     };
-    let mut consecutive: u32 = 0;
-    let mut in_safe = false;
     let mut last_cycle: Option<u64> = None;
     let mut since_stats: u64 = 0;
     let mut skipped_past_end: u64 = 0;
@@ -212,7 +222,7 @@ pub fn run<C: Controller, R: Reference>(
         // grid points skipped since the last cycle: nothing was sent, the last command acted
         if let Some(prev) = last_cycle {
             for _ in prev + 1..k {
-                controller.skip_cycle();
+                axes::skip_cycle(axes);
             }
         }
         let st = &mut snapshot.stats;
@@ -239,93 +249,22 @@ pub fn run<C: Controller, R: Reference>(
         };
 
         let wait = await_feedback(ports, k, tick.t_sched_ns + deadline_offset_ns, st);
-        let r = reference.sample(k);
-        let mut cmd = match wait {
+        let (fb, t_feedback_rx_ns) = match wait {
             Wait::Got(f, t_rx) => {
-                consecutive = 0;
-                let mut flags = 0;
-                if in_safe || f.flags & feedback_flags::RESET_CONTROLLER != 0 {
-                    controller.reset();
-                    in_safe = false;
-                    flags |= command_flags::RECOVERED;
-                }
                 st.feedback_rtt.record(t_rx.saturating_sub(t_cs_tx));
-                let pilot_v = controller.step(f.position_m, &r);
-                let est = controller.estimates();
-                if !pilot_v.is_finite() {
-                    // a NaN/inf must never reach the valve; the observer state is poisoned
-                    st.controller_faults += 1;
-                    controller.reset();
-                    Command {
-                        run_id: cfg.run_id,
-                        flags: command_flags::SAFE_STATE | command_flags::CONTROLLER_FAULT,
-                        feedback_cycle: f.cycle,
-                        position_m: f.position_m,
-                        err_m: r.position_m - f.position_m,
-                        t_feedback_rx_ns: t_rx,
-                        ..Command::SAFE
-                    }
-                } else {
-                    Command {
-                        pilot_v,
-                        enable: true,
-                        flags,
-                        feedback_cycle: f.cycle,
-                        position_m: f.position_m,
-                        err_m: r.position_m - f.position_m,
-                        est_vel_m_s: est.vel_m_s,
-                        est_acc_m_s2: est.acc_m_s2,
-                        est_dist_m_s3: est.dist_m_s3,
-                        t_feedback_rx_ns: t_rx,
-                        ..last_cmd
-                    }
-                }
+                (Some(f), t_rx)
             }
-            Wait::Missed => {
-                st.missed_feedback += 1;
-                consecutive = consecutive.saturating_add(1);
-                if consecutive >= cfg.max_consecutive_misses {
-                    if !in_safe {
-                        in_safe = true;
-                        st.safe_state_entries += 1;
-                    }
-                    Command {
-                        run_id: cfg.run_id,
-                        ..Command::SAFE
-                    }
-                } else {
-                    // a latched safe command is held, never replaced by a prediction
-                    let predicted = (last_cmd.flags & command_flags::SAFE_STATE == 0)
-                        .then(|| controller.step_missed(&r))
-                        .flatten()
-                        .filter(|u| u.is_finite());
-                    let held = Command {
-                        flags: command_flags::STALE | (last_cmd.flags & command_flags::SAFE_STATE),
-                        position_m: f64::NAN,
-                        err_m: f64::NAN,
-                        t_feedback_rx_ns: 0,
-                        ..last_cmd
-                    };
-                    match predicted {
-                        Some(pilot_v) => {
-                            let est = controller.estimates();
-                            Command {
-                                pilot_v,
-                                est_vel_m_s: est.vel_m_s,
-                                est_acc_m_s2: est.acc_m_s2,
-                                est_dist_m_s3: est.dist_m_s3,
-                                ..held
-                            }
-                        }
-                        None => held,
-                    }
-                }
-            }
+            Wait::Missed => (None, 0),
         };
-        cmd.cycle = k;
-        cmd.ref_position_m = r.position_m;
-        cmd.ref_vel_m_s = r.vel_m_s;
-        cmd.ref_acc_m_s2 = r.acc_m_s2;
+        let mut cmd = axes::decide(
+            axes,
+            k,
+            fb.as_ref(),
+            cfg.max_consecutive_misses,
+            &last_cmd,
+            st,
+        );
+        cmd.t_feedback_rx_ns = t_feedback_rx_ns;
         cmd.t_sched_ns = tick.t_sched_ns;
         cmd.t_wake_ns = tick.t_wake_ns;
         cmd.wake_latency_ns = wake_latency_ns;
@@ -333,7 +272,6 @@ pub fn run<C: Controller, R: Reference>(
         cmd.skipped_total = st.skipped_cycles;
         cmd.missed_feedback_total = st.missed_feedback;
         cmd.stale_feedback_total = st.stale_feedback;
-        cmd.consecutive_missed = consecutive;
         cmd.exec_ns = monotonic_ns().saturating_sub(tick.t_wake_ns);
         match ports.send_command(cmd) {
             Ok(sent) => last_cmd = sent,
@@ -360,6 +298,7 @@ pub fn run<C: Controller, R: Reference>(
     // the end of the run: the daemon must put the valve in its safe state
     let fin = Command {
         run_id: cfg.run_id,
+        axes: axes.len() as u32,
         cycle: last_cycle.map_or(0, |c| c + 1),
         flags: command_flags::SAFE_STATE | command_flags::FINAL,
         overruns_total: timer.overruns(),

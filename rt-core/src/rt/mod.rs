@@ -17,8 +17,10 @@
 //! When a peer (re)connects, e.g. after a daemon restart, iceoryx2 maps its segments inside the
 //! next send/receive (`openat`, `mmap`, ...): a one-off, visible as a long cycle.
 
+pub mod axes;
 pub mod core_loop;
 pub mod timer;
 
+pub use axes::AxisLoop;
 pub use core_loop::{run, LoopConfig, LoopError, Reference, RunReport};
 pub use timer::{PeriodicTimer, Tick};

@@ -23,7 +23,7 @@ fn feedback_goes_to_the_core_and_the_command_to_the_valve() {
     h.frame(f);
     let fb = *h.fed.last().expect("feedback forwarded");
     assert_eq!(
-        (fb.cycle, fb.position_m),
+        (fb.cycle, fb.position_m[0]),
         (
             0,
             ValveFeedback::new(0, ValveState::Active, 1.25e-3)
@@ -36,7 +36,7 @@ fn feedback_goes_to_the_core_and_the_command_to_the_valve() {
         (t_sync, h.now, h.now)
     );
     assert_eq!((fb.supply_pa, fb.load_pa), (5e6, 1e6));
-    h.core_sends(&command(0, fb.position_m, -2.5));
+    h.core_sends(&command(0, fb.position_m[0], -2.5));
     let (kind, cmd) = *h.pilot_commands().last().unwrap();
     assert_eq!(kind, TxKind::Command { cycle: 0 });
     assert_eq!((cmd.enable, cmd.pilot_v(), cmd.cycle_low), (true, -2.5, 0));

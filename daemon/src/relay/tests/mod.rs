@@ -2,6 +2,7 @@
 //! (drains the outputs in the documented order, every send succeeding unless told otherwise) and
 //! the valve's encoder, so each test writes frames and samples and reads back what the relay did.
 
+mod axes;
 mod forward;
 mod lifecycle;
 
@@ -9,9 +10,12 @@ use can_protocol::{
     decode_unchecked, CanFrame, ConfigResult, CycleConfigAck, Encoder, Message, PilotCommand,
     ValveFeedback, ValvePressures, ValveState,
 };
-use ipc_contract::{command_flags, Command, CoreStats, CycleStart, Feedback, LoopStats};
+use ipc_contract::{
+    command_flags, AxisCommand, Command, CoreStats, CycleStart, Feedback, LoopStats,
+};
 use timing::RunTiming;
 
+use super::profile::DeviceProfile;
 use super::spoolbench::SpoolbenchProfile;
 use super::{Action, LogRecord, Relay, RunEnd, RunRequest, Transmit, TxKind};
 use crate::config::Supervision;
@@ -23,8 +27,8 @@ pub const REF_M: f64 = 1e-3;
 pub const T_NS: u64 = 1_000_000;
 
 /// The relay and everything it put out so far.
-pub struct Harness {
-    pub relay: Relay<SpoolbenchProfile>,
+pub struct Harness<P: DeviceProfile = SpoolbenchProfile> {
+    pub relay: Relay<P>,
     /// The valve's encoder (its alive counters).
     pub valve: Encoder,
     pub now: u64,
@@ -50,21 +54,27 @@ pub fn request(duration_s: f64) -> RunRequest {
         case: 3,
         controller: "C1",
         delay_periods: 1.0,
+        axes: 1,
     }
 }
 
 /// Command(k) of the run: fresh feedback, the given position and pilot.
 pub fn command(k: u64, position_m: f64, pilot_v: f64) -> Command {
-    Command {
-        run_id: RUN_ID,
-        cycle: k,
+    let axis = AxisCommand {
         pilot_v,
-        enable: true,
         flags: 0,
-        feedback_cycle: k,
         ref_position_m: REF_M,
         position_m,
         err_m: REF_M - position_m,
+        ..AxisCommand::SAFE
+    };
+    Command {
+        run_id: RUN_ID,
+        cycle: k,
+        enable: true,
+        flags: 0,
+        feedback_cycle: k,
+        axis: [axis; ipc_contract::MAX_AXES],
         t_sched_ns: k * T_NS,
         t_wake_ns: k * T_NS + 10,
         t_feedback_rx_ns: k * T_NS + 100,
@@ -75,19 +85,27 @@ pub fn command(k: u64, position_m: f64, pilot_v: f64) -> Command {
 
 /// The core's command of a cycle without feedback: the last one held, or its safe state.
 pub fn held(k: u64, pilot_v: f64, safe: bool, missed: u64) -> Command {
-    Command {
-        flags: if safe {
-            command_flags::SAFE_STATE
-        } else {
-            command_flags::STALE
-        },
-        enable: !safe,
+    let flags = if safe {
+        command_flags::SAFE_STATE
+    } else {
+        command_flags::STALE
+    };
+    let fresh = command(k, 0.0, 0.0);
+    let axis = AxisCommand {
+        flags,
         pilot_v: if safe { 0.0 } else { pilot_v },
         position_m: f64::NAN,
+        consecutive_missed: missed as u32,
+        ..fresh.axis[0]
+    };
+    Command {
+        flags,
+        enable: !safe,
+        axis: [axis; ipc_contract::MAX_AXES],
         t_feedback_rx_ns: 0,
         missed_feedback_total: missed,
         consecutive_missed: missed as u32,
-        ..command(k, 0.0, 0.0)
+        ..fresh
     }
 }
 
@@ -108,8 +126,15 @@ impl Harness {
     }
 
     pub fn with(supervision: Supervision) -> Self {
+        Harness::of(SpoolbenchProfile::new(), supervision)
+    }
+}
+
+impl<P: DeviceProfile> Harness<P> {
+    /// A relay driving `profile`.
+    pub fn of(profile: P, supervision: Supervision) -> Self {
         Self {
-            relay: Relay::new(SpoolbenchProfile::new(), supervision),
+            relay: Relay::new(profile, supervision),
             valve: Encoder::new(),
             now: 1_000_000_000,
             sent: Vec::new(),
@@ -155,16 +180,81 @@ impl Harness {
         }
     }
 
-    /// The valve sends `msg`.
-    pub fn valve_sends(&mut self, msg: Message) {
-        let frame = self.valve.encode(&msg).unwrap();
-        self.frame(frame);
-    }
-
     pub fn frame(&mut self, frame: CanFrame) {
         self.now += 1_000;
         self.relay.on_frame(self.now, &frame);
         self.drain();
+    }
+
+    pub fn cycle_start(&mut self, k: u64) {
+        self.now = self.now.max(k * T_NS + 1_000_000_000);
+        let cs = CycleStart {
+            run_id: RUN_ID,
+            cycle: k,
+            period_ns: T_NS,
+            ..CycleStart::default()
+        };
+        self.relay.on_cycle_start(self.now, &cs);
+        self.drain();
+    }
+
+    pub fn core_sends(&mut self, cmd: &Command) {
+        self.now += 1_000;
+        self.relay.on_command(self.now, cmd);
+        self.drain();
+    }
+
+    /// The run ends as the core ends it (FINAL, final statistics); returns the end.
+    pub fn finish(&mut self) -> RunEnd {
+        let final_cmd = Command {
+            run_id: RUN_ID,
+            flags: command_flags::FINAL,
+            ..Command::SAFE
+        };
+        self.core_sends(&final_cmd);
+        self.relay.on_stats(self.now, &stats(true));
+        self.drain();
+        self.run_end()
+    }
+
+    /// The run's end, which must have come.
+    pub fn run_end(&self) -> RunEnd {
+        self.actions
+            .iter()
+            .find_map(|a| match a {
+                Action::RunEnded(end) => Some((**end).clone()),
+                _ => None,
+            })
+            .expect("the run ended")
+    }
+
+    /// The events logged with `code`, their texts.
+    pub fn events(&self, code: &str) -> Vec<String> {
+        self.log
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Event(e) if e.code.as_str() == code => Some(e.text.clone()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    pub fn cycles_logged(&self) -> Vec<mcap_log::CycleRecord> {
+        self.log
+            .iter()
+            .filter_map(|r| match r {
+                LogRecord::Cycle(c, _) => Some(*c),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+impl Harness<SpoolbenchProfile> {
+    /// The valve sends `msg`.
+    pub fn valve_sends(&mut self, msg: Message) {
+        let frame = self.valve.encode(&msg).unwrap();
+        self.frame(frame);
     }
 
     /// Starts a run of `duration_s` whose valve accepts the rate, and its core.
@@ -205,18 +295,6 @@ impl Harness {
         self.valve_sends(Message::CycleConfigAck(ack));
     }
 
-    pub fn cycle_start(&mut self, k: u64) {
-        self.now = self.now.max(k * T_NS + 1_000_000_000);
-        let cs = CycleStart {
-            run_id: RUN_ID,
-            cycle: k,
-            period_ns: T_NS,
-            ..CycleStart::default()
-        };
-        self.relay.on_cycle_start(self.now, &cs);
-        self.drain();
-    }
-
     pub fn feedback_frame(&mut self, k: u64, position_m: f64) -> CanFrame {
         let fb = ValveFeedback::new(k as u32, ValveState::Active, position_m).unwrap();
         self.valve.encode(&Message::ValveFeedback(fb)).unwrap()
@@ -227,12 +305,6 @@ impl Harness {
         self.valve_sends(Message::ValvePressures(p));
     }
 
-    pub fn core_sends(&mut self, cmd: &Command) {
-        self.now += 1_000;
-        self.relay.on_command(self.now, cmd);
-        self.drain();
-    }
-
     /// One whole cycle: CycleStart(k), the valve's feedback, the core's command.
     pub fn full_cycle(&mut self, k: u64, position_m: f64, pilot_v: f64) {
         self.cycle_start(k);
@@ -241,57 +313,12 @@ impl Harness {
         self.core_sends(&command(k, position_m, pilot_v));
     }
 
-    /// The run ends as the core ends it (FINAL, final statistics); returns the end.
-    pub fn finish(&mut self) -> RunEnd {
-        let final_cmd = Command {
-            run_id: RUN_ID,
-            flags: command_flags::FINAL,
-            ..Command::SAFE
-        };
-        self.core_sends(&final_cmd);
-        self.relay.on_stats(self.now, &stats(true));
-        self.drain();
-        self.run_end()
-    }
-
-    /// The run's end, which must have come.
-    pub fn run_end(&self) -> RunEnd {
-        self.actions
-            .iter()
-            .find_map(|a| match a {
-                Action::RunEnded(end) => Some((**end).clone()),
-                _ => None,
-            })
-            .expect("the run ended")
-    }
-
     /// The PilotCommands sent, decoded, with their kind.
     pub fn pilot_commands(&self) -> Vec<(TxKind, PilotCommand)> {
         self.sent
             .iter()
             .filter_map(|t| match decode_unchecked(&t.frame) {
                 Ok((Message::PilotCommand(c), _)) => Some((t.kind, c)),
-                _ => None,
-            })
-            .collect()
-    }
-
-    /// The events logged with `code`, their texts.
-    pub fn events(&self, code: &str) -> Vec<String> {
-        self.log
-            .iter()
-            .filter_map(|r| match r {
-                LogRecord::Event(e) if e.code.as_str() == code => Some(e.text.clone()),
-                _ => None,
-            })
-            .collect()
-    }
-
-    pub fn cycles_logged(&self) -> Vec<mcap_log::CycleRecord> {
-        self.log
-            .iter()
-            .filter_map(|r| match r {
-                LogRecord::Cycle(c, _) => Some(*c),
                 _ => None,
             })
             .collect()
