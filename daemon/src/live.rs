@@ -367,6 +367,7 @@ mod tests {
             enabled: true,
             stale: false,
             core: None,
+            axis: 0,
         };
         feed.push_cycle(&rec, wake_ns, 1000, 0);
     }

@@ -196,6 +196,7 @@ mod tests {
             enabled: true,
             stale: false,
             core: None,
+            axis: 0,
         }
     }
 

@@ -69,6 +69,7 @@ fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
             enabled: true,
             stale: false,
             core: None,
+            axis: 0,
         };
         let pos = ((y / 1e-7) as i32).to_le_bytes();
         let alive = (k % 16) as u8;
@@ -288,6 +289,7 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
             enabled: true,
             stale: false,
             core: None,
+            axis: 0,
         });
         ok &= log.log_timing(&TimingRecord {
             t_monotonic_ns: t + 70_000,

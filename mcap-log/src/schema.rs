@@ -55,6 +55,8 @@ bool stale
 uint32 core_flags
 uint64 skipped_total
 uint32 consecutive_missed
+# The axis (main spool) of this record, 0-based: one record per axis per cycle, axis 0 first.
+uint8 axis
 ";
 
 const TIMING_BODY: &str = "\
@@ -225,11 +227,13 @@ pub(crate) fn encode_cycle(w: &mut CdrWriter, t_unix_ns: u64, r: &CycleRecord) {
         .f64(r.pilot_command_v)
         .bool(r.enabled)
         .bool(r.stale);
-    if let Some(c) = r.core {
-        w.u32(c.flags)
-            .u64(c.skipped_total)
-            .u32(c.consecutive_missed);
-    }
+    // every message carries every field of the schema (external decoders read them all); a
+    // record made outside a command sample (the live views' fixtures) has no core view: zeros
+    let c = r.core.unwrap_or_default();
+    w.u32(c.flags)
+        .u64(c.skipped_total)
+        .u32(c.consecutive_missed)
+        .u8(r.axis);
 }
 
 pub(crate) fn decode_cycle(data: &[u8]) -> Result<CycleRecord, CdrError> {
@@ -250,6 +254,12 @@ pub(crate) fn decode_cycle(data: &[u8]) -> Result<CycleRecord, CdrError> {
         enabled: r.bool("enabled")?,
         stale: r.bool("stale")?,
         core: decode_core_cycle(&mut r)?,
+        // a log written before axes has none: its one axis
+        axis: match r.u8("axis") {
+            Ok(a) => a,
+            Err(CdrError::Short { .. }) => 0,
+            Err(e) => return Err(e),
+        },
     })
 }
 

@@ -144,6 +144,7 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
                 skipped_total: k / 1000,
                 consecutive_missed: u32::from(stale),
             }),
+            axis: 0,
         };
         // The documented rule: a cycle without a measurement stays out of the metrics.
         if !(c.stale && c.position_m.is_nan()) {
