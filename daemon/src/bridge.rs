@@ -19,7 +19,7 @@ use super::daemon_ports::CoreLiveness;
 use super::ipc_side::{FromIpc, IpcSide};
 use super::launch;
 use super::live::{LiveFeed, LiveHub};
-use super::relay::spoolbench::SpoolbenchProfile;
+use super::relay::any::AnyProfile;
 use super::relay::{
     Action, CoreEvent, CoreSignal, DeviceProfile, EndReason, LogRecord, Relay, RunEnd, RunRequest,
 };
@@ -71,7 +71,7 @@ pub struct Bridge {
     transport: AnyTransport,
     ipc: IpcSide,
     ipc_batch: Vec<FromIpc>,
-    relay: Relay<SpoolbenchProfile>,
+    relay: Relay<AnyProfile>,
     run: Option<RunIo>,
     status: Arc<Mutex<Status>>,
     ctl_tx: mpsc::UnboundedSender<Ctl>,
@@ -91,12 +91,13 @@ impl Bridge {
         config_text: String,
         transport: AnyTransport,
         ipc: IpcSide,
+        profile: AnyProfile,
         status: Arc<Mutex<Status>>,
         ctl_tx: mpsc::UnboundedSender<Ctl>,
     ) -> Self {
         let live = LiveHub::new(cfg.live.max_rate_hz);
         let transport_counters = transport.counters();
-        let relay = Relay::new(SpoolbenchProfile::new(), cfg.supervision.clone());
+        let relay = Relay::new(profile, cfg.supervision.clone());
         Self {
             live,
             transport_counters,
@@ -481,6 +482,16 @@ impl Bridge {
         if mcap.exists() {
             return Err(refuse(reply, StartError::Exists(mcap)));
         }
+        if let AnyProfile::Cia408(_) = self.relay.profile() {
+            if sc.delay_periods != 1.0 {
+                let why = format!(
+                    "the cia408 profile applies each command at the next SYNC (delta = T): the \
+                     scenario's delay_periods must be 1, not {}",
+                    sc.delay_periods
+                );
+                return Err(refuse(reply, StartError::Failed(why)));
+            }
+        }
         let run_id = ipc_contract::default_run_id();
         let axes = self.relay.profile().axes();
         let core_args = launch::core_args(&self.cfg, &sc, run_id, &axes.first().actuator);
@@ -493,7 +504,14 @@ impl Bridge {
             run_id,
             profile,
         ) {
-            Ok(m) => m,
+            Ok(mut m) => {
+                if let AnyProfile::Cia408(p) = profile {
+                    let (file, sha) = p.eds();
+                    m.extra.insert("device_eds".into(), file.to_owned());
+                    m.extra.insert("device_eds_sha256".into(), sha.to_owned());
+                }
+                m
+            }
             Err(e) => return Err(refuse(reply, StartError::Failed(e))),
         };
         let log = match RunLog::create(&mcap, &meta) {

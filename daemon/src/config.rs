@@ -41,6 +41,8 @@ pub struct BenchConfig {
     pub live: LiveSettings,
     /// How the control API defends itself (credential, limits, timeouts): docs/security.md.
     pub api_guard: ApiGuardSettings,
+    /// The device's profile (`spoolbench`, `cia408`), node, EDS and scaling.
+    pub device: crate::device_settings::DeviceSettings,
 }
 
 /// The control API's defences against other local users, browser pages and bad clients
@@ -213,6 +215,7 @@ impl Default for BenchConfig {
             live: LiveSettings::default(),
             api_guard: ApiGuardSettings::default(),
             foxglove: None,
+            device: Default::default(),
         }
     }
 }
@@ -320,6 +323,7 @@ impl BenchConfig {
         if let Some(b) = self.core.binary.as_mut() {
             fix(b);
         }
+        self.device.resolve_paths(base);
         if let Some(e) = self.emulator.as_mut() {
             if let Some(c) = e.config.as_mut() {
                 fix(c);
@@ -339,6 +343,9 @@ impl BenchConfig {
         };
         ipc_contract::validate_bench_id(&self.bench_id)
             .map_err(|e| bad("bench_id", e.to_string()))?;
+        self.device
+            .validate()
+            .map_err(|e| bad(e.field, e.problem))?;
         self.transport
             .parse::<TransportConfig>()
             .map_err(|e| bad("transport", e.to_string()))?;

@@ -13,6 +13,7 @@ pub mod canopen_link;
 pub mod client;
 pub mod config;
 pub mod daemon_ports;
+pub mod device_settings;
 pub mod flood;
 pub mod foxglove_live;
 pub mod fuzz_api;

@@ -15,6 +15,7 @@ use super::bridge::{Bridge, Ctl};
 use super::config::BenchConfig;
 use super::ipc_side::IpcSide;
 use super::live::LiveHub;
+use super::relay::any::AnyProfile;
 use super::scenario::Status;
 use super::token::{Token, TokenFile};
 use std::io::IsTerminal;
@@ -179,10 +180,12 @@ fn spawn_bridge_thread(
                     let silence = Duration::from_millis(cfg.supervision.core_silence_ms);
                     let ipc = IpcSide::open(&cfg.bench_id, silence)
                         .map_err(|e| anyhow::anyhow!("iceoryx2: {e}"))?;
-                    anyhow::Ok((transport, ipc))
+                    let profile = AnyProfile::from_settings(&cfg.device)
+                        .map_err(|e| anyhow::anyhow!("bench config: {e}"))?;
+                    anyhow::Ok((transport, ipc, profile))
                 }
                 .await;
-                let (transport, ipc) = match opened {
+                let (transport, ipc, profile) = match opened {
                     Ok(x) => x,
                     Err(e) => {
                         let _ = ready.send(Err(e));
@@ -190,7 +193,7 @@ fn spawn_bridge_thread(
                     }
                 };
                 let _ = ready.send(Ok(()));
-                Bridge::new(cfg, config_text, transport, ipc, status, ctl_tx)
+                Bridge::new(cfg, config_text, transport, ipc, profile, status, ctl_tx)
                     .with_live_hub(live)
                     .serve(ctl_rx)
                     .await;

@@ -25,6 +25,8 @@
 //! allocated once; on the per-cycle path nothing allocates, locks or logs (events, whose texts
 //! allocate, are rare and capped per run).
 
+pub mod any;
+pub mod cia408;
 mod forward;
 mod lifecycle;
 pub mod profile;

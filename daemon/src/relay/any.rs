@@ -1,0 +1,88 @@
+//! The profile chosen at run time (`[device] profile`): one enum over the implementations, so
+//! the relay and the bridge stay one concrete type.
+
+use can_protocol::CanFrame;
+use timing::RunTiming;
+
+use super::cia408::Cia408Profile;
+use super::profile::{
+    Axes, AxisSpec, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames, Refusal,
+};
+use super::spoolbench::SpoolbenchProfile;
+use crate::device_settings::{DeviceSettings, DeviceSettingsError};
+
+/// One of the bench's device profiles.
+#[derive(Debug)]
+pub enum AnyProfile {
+    Spoolbench(SpoolbenchProfile),
+    Cia408(Box<Cia408Profile>),
+}
+
+impl AnyProfile {
+    /// The profile `[device]` names (its EDS loaded and checked for a CANopen one).
+    pub fn from_settings(s: &DeviceSettings) -> Result<Self, DeviceSettingsError> {
+        s.validate()?;
+        Ok(match s.profile {
+            can_protocol::profile::Profile::Spoolbench => {
+                AnyProfile::Spoolbench(SpoolbenchProfile::new())
+            }
+            _ => AnyProfile::Cia408(Box::new(Cia408Profile::new(s, s.load_eds()?)?)),
+        })
+    }
+}
+
+macro_rules! each {
+    ($self:ident, $p:ident => $e:expr) => {
+        match $self {
+            AnyProfile::Spoolbench($p) => $e,
+            AnyProfile::Cia408($p) => $e,
+        }
+    };
+}
+
+impl DeviceProfile for AnyProfile {
+    fn name(&self) -> &'static str {
+        each!(self, p => p.name())
+    }
+    fn axes(&self) -> Axes<AxisSpec> {
+        each!(self, p => p.axes())
+    }
+    fn begin_bring_up(&mut self, now_ns: u64, timing: &RunTiming) {
+        each!(self, p => p.begin_bring_up(now_ns, timing))
+    }
+    fn poll_bring_up(&mut self) -> Option<Result<(), DeviceError>> {
+        each!(self, p => p.poll_bring_up())
+    }
+    fn end_run(&mut self, now_ns: u64) {
+        each!(self, p => p.end_run(now_ns))
+    }
+    fn trigger(&mut self, cycle: u64) -> Frames {
+        each!(self, p => p.trigger(cycle))
+    }
+    fn command(
+        &mut self,
+        cycle: u64,
+        enable: bool,
+        pilot_v: &Axes<f64>,
+    ) -> Result<Frames, Refusal> {
+        each!(self, p => p.command(cycle, enable, pilot_v))
+    }
+    fn safe_command(&mut self, cycle: u64) -> Frames {
+        each!(self, p => p.safe_command(cycle))
+    }
+    fn on_frame(&mut self, t_rx_ns: u64, frame: &CanFrame) -> DeviceRx {
+        each!(self, p => p.on_frame(t_rx_ns, frame))
+    }
+    fn on_timeout(&mut self, now_ns: u64) {
+        each!(self, p => p.on_timeout(now_ns))
+    }
+    fn poll_timeout(&self) -> Option<u64> {
+        each!(self, p => p.poll_timeout())
+    }
+    fn poll_transmit(&mut self) -> Option<CanFrame> {
+        each!(self, p => p.poll_transmit())
+    }
+    fn poll_event(&mut self) -> Option<DeviceEvent> {
+        each!(self, p => p.poll_event())
+    }
+}

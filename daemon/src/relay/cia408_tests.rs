@@ -1,0 +1,308 @@
+//! The CiA 408 profile against the plant emulator's CiA 408 valve (`CanopenValve`) on a virtual
+//! clock: bring-up with its transcript, the closed loop equal to the offline simulation bit for
+//! bit, and each device fault reported as its named event.
+
+use std::path::Path;
+
+use can_protocol::profile::Profile;
+use controllers::{Controller, ControllerKind};
+use plant_emulator::canopen_valve::CanopenValve;
+use plant_emulator::emulator::EmulatorConfig;
+use reference::{Case, Reference, DEFAULT_CORNER_WIDTH_S};
+
+use super::*;
+
+const MS: u64 = 1_000_000;
+
+fn settings() -> DeviceSettings {
+    DeviceSettings {
+        profile: Profile::Cia408,
+        ..DeviceSettings::default()
+    }
+}
+
+fn profile(s: &DeviceSettings) -> Cia408Profile {
+    Cia408Profile::new(s, s.load_eds().unwrap()).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The profile and the emulated valve on one lossless bus with no transit time.
+struct Bus {
+    now: u64,
+    p: Cia408Profile,
+    valve: CanopenValve,
+    events: Vec<DeviceEvent>,
+    rx: Vec<DeviceRx>,
+}
+
+impl Bus {
+    fn new(faults: &str) -> Self {
+        let text = format!(
+            "[device]\nprofile = \"cia408\"\n{}",
+            if faults.is_empty() {
+                String::new()
+            } else {
+                format!("[faults]\n{faults}\n")
+            }
+        );
+        let cfg = EmulatorConfig::parse(&text, Path::new("plant.toml")).unwrap();
+        let mut valve = CanopenValve::new(&cfg).unwrap();
+        valve.power_on(0);
+        while valve.poll_transmit().is_some() {}
+        Self {
+            now: 0,
+            p: profile(&settings()),
+            valve,
+            events: vec![],
+            rx: vec![],
+        }
+    }
+
+    /// Delivers frames both ways until the bus is quiet.
+    fn exchange(&mut self) {
+        loop {
+            let mut moved = false;
+            while let Some(f) = self.p.poll_transmit() {
+                moved = true;
+                self.send(&f);
+            }
+            while let Some(f) = self.valve.poll_transmit() {
+                moved = true;
+                let rx = self.p.on_frame(self.now, &to_can(&f));
+                self.rx.push(rx);
+            }
+            while let Some(e) = self.p.poll_event() {
+                self.events.push(e);
+            }
+            if !moved {
+                return;
+            }
+        }
+    }
+
+    fn send(&mut self, f: &CanFrame) {
+        if let Some(f) = from_can(f) {
+            self.valve.handle_frame(self.now, &f);
+        }
+    }
+
+    /// Runs both sides' timers up to `t`.
+    fn advance(&mut self, t: u64) {
+        loop {
+            let next = [self.p.poll_timeout(), self.valve.poll_timeout()]
+                .into_iter()
+                .flatten()
+                .min()
+                .filter(|&n| n <= t);
+            let Some(n) = next else { break };
+            self.now = self.now.max(n);
+            if self.p.poll_timeout().is_some_and(|d| d <= self.now) {
+                self.p.on_timeout(self.now);
+            }
+            if self.valve.poll_timeout().is_some_and(|d| d <= self.now) {
+                self.valve.handle_timeout(self.now);
+            }
+            self.exchange();
+        }
+        self.now = self.now.max(t);
+    }
+
+    /// Bring-up at `rate_hz`; its result.
+    fn bring_up(&mut self, rate_hz: f64) -> Result<(), DeviceError> {
+        self.p
+            .begin_bring_up(self.now, &RunTiming::new(rate_hz).unwrap());
+        for _ in 0..10_000 {
+            self.exchange();
+            if let Some(r) = self.p.poll_bring_up() {
+                return r;
+            }
+            self.advance(self.now + MS);
+        }
+        panic!("bring-up never finished");
+    }
+
+    fn notes(&self) -> Vec<&str> {
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                DeviceEvent::Note(t) => Some(t.as_str()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// One cycle at `t`: SYNC, the TPDO's feedback, the command from `u(feedback)`.
+    fn cycle(&mut self, k: u64, t: u64, u: impl FnOnce(Option<CycleFeedback>) -> f64) {
+        self.advance(t);
+        let sync = self.p.trigger(k);
+        self.send(&sync.as_slice()[0]);
+        let i = self.rx.len();
+        self.exchange();
+        let fb = self.rx[i..].iter().find_map(|r| match r {
+            DeviceRx::Periodic { feedback, .. } => *feedback,
+            _ => None,
+        });
+        let v = u(fb);
+        self.advance(t + MS / 2);
+        let cmd = self.p.command(k, true, &Axes::one(v)).unwrap();
+        self.send(&cmd.as_slice()[0]);
+        self.exchange();
+    }
+}
+
+#[test]
+fn bring_up_configures_reads_back_and_starts_the_valve_disabled() {
+    let mut bus = Bus::new("");
+    bus.bring_up(1000.0).unwrap();
+    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::Operational);
+    assert_eq!(bus.valve.valve_state(), Cia408State::Disabled);
+    let notes = bus.notes();
+    assert!(
+        notes[0].starts_with("EDS canopen/eds/cia408_valve.eds"),
+        "{notes:?}"
+    );
+    assert!(notes[0].contains(&bus.p.eds().1.to_owned()));
+    // the transcript: every write read back, 0x1006 the run's period
+    let sdo: Vec<&&str> = notes.iter().filter(|n| n.starts_with("SDO 0x")).collect();
+    let steps = bus.p.plan(1000).unwrap().len();
+    assert_eq!(sdo.len(), steps, "{notes:?}");
+    let period = sdo.iter().find(|n| n.starts_with("SDO 0x1006 ")).unwrap();
+    assert!(period.contains("wrote 0x3E8, read back 0x3E8"), "{period}");
+    assert!(
+        sdo.iter().any(|n| n.starts_with("SDO 0x1A00 sub 1")),
+        "{sdo:?}"
+    );
+    assert!(notes.iter().any(|n| n.contains("(DISABLED); NMT start")));
+}
+
+#[test]
+fn the_closed_loop_through_the_profile_equals_the_offline_simulation_bit_for_bit() {
+    let kind = ControllerKind::C3;
+    let cycles = 400;
+    let device = settings().scaling();
+    let run = RunTiming::new(1000.0).unwrap();
+    let actuator = sim::profile_actuator(&device).unwrap();
+    assert_eq!(Cia408Profile::axis(&device).actuator, actuator);
+    let mut ctrl = controllers::build(
+        kind,
+        &valve_model::ValveParams::TABLE_2,
+        &actuator,
+        &run,
+        1.0,
+    )
+    .unwrap();
+    ctrl.reset();
+    let reference = Reference::with_corner_width(Case::Three, DEFAULT_CORNER_WIDTH_S).unwrap();
+    let mut bus = Bus::new("");
+    bus.bring_up(1000.0).unwrap();
+    // the relay's first command: the safe one
+    let safe = bus.p.safe_command(0);
+    bus.send(&safe.as_slice()[0]);
+    let t0 = bus.now + MS;
+    let (mut ys, mut us) = (vec![], vec![]);
+    for k in 0..cycles {
+        bus.cycle(k, t0 + k * MS, |fb| {
+            let fb = fb.expect("a TPDO per SYNC");
+            assert_eq!(fb.cycle, k);
+            let y = *fb.positions_m.first();
+            let u = ctrl.step(y, &reference.sample(run.t_s(k)));
+            ys.push(y);
+            us.push(u);
+            u
+        });
+    }
+    assert!(bus.events.iter().all(|e| matches!(e, DeviceEvent::Note(_))));
+    let cfg = sim::SimConfig {
+        case: Case::Three,
+        controller: kind,
+        rate_hz: 1000.0,
+        delay_periods: 1.0,
+        duration_s: Some(cycles as f64 / 1000.0),
+        device,
+        ..sim::SimConfig::default()
+    };
+    let out = sim::run(&cfg, 1).unwrap();
+    assert_eq!(out.trace.len(), ys.len());
+    for (k, s) in out.trace.iter().enumerate() {
+        assert_eq!(s.position_m.to_bits(), ys[k].to_bits(), "y({k})");
+        assert_eq!(s.pilot_v.to_bits(), us[k].to_bits(), "u({k})");
+    }
+    assert!(ys.iter().any(|y| y.abs() > 1e-3), "the spool followed");
+}
+
+/// Runs 800 cycles of 0 V at 1 kHz on a valve with `faults`; the profile's non-note events
+/// (800 ms: past the heartbeat timeout after a heartbeat stop at cycle 250).
+fn faulted_run(faults: &str) -> Vec<DeviceEvent> {
+    let mut bus = Bus::new(faults);
+    bus.bring_up(1000.0).unwrap();
+    let t0 = bus.now + MS;
+    for k in 0..800 {
+        bus.cycle(k, t0 + k * MS, |_| 0.0);
+    }
+    bus.events
+        .into_iter()
+        .filter(|e| !matches!(e, DeviceEvent::Note(_)))
+        .collect()
+}
+
+#[test]
+fn device_faults_are_named_events() {
+    let text = |e: &DeviceEvent| format!("{e:?}");
+    let ev = faulted_run("heartbeat_stop = { from_cycle = 250 }");
+    assert!(
+        matches!(&ev[0], DeviceEvent::Lost(t) if t.contains("heartbeat of node 32 lost")),
+        "{ev:?}"
+    );
+    let ev = faulted_run("emcy = { at_cycle = 30, code = 0x4210, register = 9 }");
+    assert!(
+        matches!(&ev[0], DeviceEvent::Fault(t) if t.contains("EMCY 0x4210")),
+        "{ev:?}"
+    );
+    let ev = faulted_run("device_reset = { at_cycle = 40 }");
+    assert!(
+        matches!(&ev[0], DeviceEvent::Lost(t) if t.contains("unexpected boot-up of node 32")),
+        "{ev:?}"
+    );
+    let ev = faulted_run("status_fault = { at_cycle = 60 }");
+    assert!(
+        ev.iter()
+            .any(|e| matches!(e, DeviceEvent::Fault(t) if t.contains("FAULT_"))),
+        "{:?}",
+        ev.iter().map(text).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn bring_up_failures_name_their_cause() {
+    let mut bus = Bus::new("no_boot = {}");
+    let e = bus.bring_up(1000.0).unwrap_err().to_string();
+    assert!(e.contains("no boot-up within 2000 ms"), "{e}");
+    let mut bus =
+        Bus::new("[faults.sdo_abort]\nindex = 0x1006\naccess = \"write\"\ncode = 0x06090030\n");
+    let e = bus.bring_up(1000.0).unwrap_err().to_string();
+    assert!(
+        e.contains("0x1006") || e.contains("Communication cycle period"),
+        "{e}"
+    );
+    // a period of no whole microsecond cannot be written to 0x1006
+    let mut bus = Bus::new("");
+    let e = bus.bring_up(3000.0).unwrap_err().to_string();
+    assert!(e.contains("whole number of microseconds"), "{e}");
+}
+
+#[test]
+fn commands_beyond_100_percent_are_refused_and_the_safe_command_disables() {
+    let mut p = profile(&settings());
+    assert!(matches!(
+        p.command(0, true, &Axes::one(10.5)),
+        Err(Refusal::Encode(_))
+    ));
+    let f = p.command(0, true, &Axes::one(-2.5)).unwrap();
+    let d = f.as_slice()[0].data().to_vec();
+    assert_eq!(u16::from_le_bytes([d[0], d[1]]), cw::D | cw::H | cw::M);
+    assert_eq!(i16::from_le_bytes([d[2], d[3]]), -4096);
+    let d = p.safe_command(0).as_slice()[0].data().to_vec();
+    assert_eq!(
+        (u16::from_le_bytes([d[0], d[1]]), &d[2..]),
+        (cw::D, &[0u8, 0][..])
+    );
+}
