@@ -13,6 +13,7 @@ use controllers::ControllerKind;
 use reference::Case;
 use sim::{self, SimConfig};
 
+use can_protocol::profile::{DeviceProfile, Profile};
 use daemon::config::EmulatorSettings;
 use daemon::orchestrate::{
     check_bus_load, create_unique_dir, loopback_bench, start_private, BenchProcesses,
@@ -44,6 +45,11 @@ pub struct Args {
     /// Run even if the planned bus load exceeds 50 % of a real bus.
     #[arg(long)]
     pub force: bool,
+    /// Device profile: spoolbench (our frames) or cia408 (the daemon as CANopen master of
+    /// the emulator's CiA 408 valve; delta = T, so `--delay 1`), compared with
+    /// `sim --profile` of the same.
+    #[arg(long, default_value = "spoolbench")]
+    pub profile: Profile,
 }
 
 /// The SocketCAN interface the demo prefers, when the kernel has it.
@@ -59,6 +65,7 @@ fn offline(
     rate_hz: f64,
     delay: f64,
     duration_s: f64,
+    device: DeviceProfile,
 ) -> anyhow::Result<RunSummary> {
     let cfg = SimConfig {
         case,
@@ -66,6 +73,7 @@ fn offline(
         rate_hz,
         delay_periods: delay,
         duration_s: Some(duration_s),
+        device,
         ..SimConfig::default()
     };
     let out = sim::run(&cfg, 0).map_err(|e| anyhow::anyhow!("offline {kind}: {e}"))?;
@@ -108,11 +116,22 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         format!("UDP on loopback, cannelloni format ({VCAN} not present)")
     };
+    cfg.device.profile = args.profile;
+    cfg.device
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--profile {}: {e}", args.profile))?;
+    if args.profile.is_canopen() && args.delay != 1.0 {
+        anyhow::bail!(
+            "--profile {}: a CANopen valve applies each command at the next SYNC: use --delay 1",
+            args.profile
+        );
+    }
+    let device = cfg.device.scaling();
     check_bus_load(&cfg.transport, args.rate, args.force)?;
     let case = Case::Three;
     println!(
-        "spoolbench demo: case 3, {} Hz, delay {} period(s), {} s per controller, transport: {}",
-        args.rate, args.delay, args.duration, transport_note
+        "spoolbench demo: case 3, {} Hz, delay {} period(s), {} s per controller, profile {}, transport: {}",
+        args.rate, args.delay, args.duration, args.profile, transport_note
     );
     println!("  three processes: spoolbench-plant-emulator, spoolbench-daemon, spoolbench-core (one per run)");
 
@@ -121,7 +140,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let sims = std::thread::spawn(move || {
         DEMO_CONTROLLERS
             .iter()
-            .map(|&k| offline(case, k, rate, delay, duration))
+            .map(|&k| offline(case, k, rate, delay, duration, device))
             .collect::<Vec<_>>()
     });
 

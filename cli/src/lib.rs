@@ -14,6 +14,7 @@ pub mod demo;
 pub mod figures;
 pub mod plots;
 pub mod report;
+pub mod report_device;
 pub mod report_html;
 pub mod run;
 pub mod sim;

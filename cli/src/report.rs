@@ -193,7 +193,7 @@ pub fn full_json(file: &RunFile) -> serde_json::Value {
         })
     });
     let differing = file.compare_with_summary().map(|c| c.differing);
-    json!({
+    let mut out = json!({
         "path": file.path.display().to_string(),
         "file_bytes": file.file_bytes,
         "complete": file.is_complete(),
@@ -229,7 +229,12 @@ pub fn full_json(file: &RunFile) -> serde_json::Value {
             "records_dropped": file.writer_records_dropped,
         },
         "warnings": warnings(file),
-    })
+    });
+    // CANopen runs only: our own profile's report is unchanged
+    if let Some(d) = crate::report_device::device_json(file) {
+        out["device"] = d;
+    }
+    out
 }
 
 fn timing_json(file: &RunFile) -> serde_json::Value {
@@ -398,6 +403,9 @@ pub fn text_report(file: &RunFile, warnings: &[String]) -> String {
     } else {
         let list: Vec<_> = events.iter().map(|(k, v)| format!("{k} {v}")).collect();
         let _ = writeln!(s, "events:    {}", list.join(", "));
+    }
+    if let Some(d) = crate::report_device::device_text(file) {
+        s.push_str(&d);
     }
     if file.unknown_messages > 0 {
         let _ = writeln!(

@@ -59,6 +59,10 @@ pub struct Args {
     /// `[faults]`; see docs/faults.md), replacing its config's `[faults]`.
     #[arg(long)]
     pub faults: Option<PathBuf>,
+    /// Device profile the daemon drives the valve with (and the emulator the run starts
+    /// speaks), replacing the bench's `[device] profile`: spoolbench or cia408.
+    #[arg(long)]
+    pub profile: Option<can_protocol::profile::Profile>,
     /// Plant mismatch of the emulator the run starts: `field=factor,...` over `ValveParams`
     /// fields (true plant = its config's parameters, Table 2 by default, x factor).
     #[arg(long)]
@@ -188,6 +192,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             BenchSource::Private,
         ),
     };
+    if let Some(p) = args.profile {
+        cfg.device.profile = p;
+        cfg.device
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--profile {p}: {e}"))?;
+    }
     // the bench's own files (config, daemon and emulator logs) are claimed under this tag, or
     // under `<tag>-2`, ... when taken (`BenchProcesses::start`)
     let tag = format!("run-{now_s}-{pid}");

@@ -283,6 +283,17 @@ impl BenchProcesses {
             if let Some(c) = &e.config {
                 cmd.arg("--config").arg(c);
             }
+            // the emulated device speaks the profile the daemon drives
+            let d = &cfg.device;
+            if d.profile.is_canopen() {
+                cmd.arg("--profile")
+                    .arg(d.profile.name())
+                    .arg("--node-id")
+                    .arg(d.node_id.to_string());
+                if let Some(eds) = &d.eds {
+                    cmd.arg("--eds").arg(std::path::absolute(eds)?);
+                }
+            }
             cmd.stdin(Stdio::null())
                 .stdout(Stdio::null())
                 .stderr(log_file(&elog)?);

@@ -440,6 +440,7 @@ impl DeviceProfile for Cia408Profile {
         self.controller = ValveController::new();
         self.status_word = 0;
         self.last_state = None;
+        self.last_sync = None;
         self.nmt = NmtMaster::new();
         let period_ns = timing.period_ns();
         let (file, sha) = self.eds.clone();
@@ -521,6 +522,12 @@ impl DeviceProfile for Cia408Profile {
     }
 
     fn safe_command(&mut self, _cycle: u64) -> Frames {
+        if self.last_sync.is_none() {
+            // before the run's first SYNC the valve is DISABLED by the bring-up's SDO write,
+            // and an RPDO now would start its event timer (the device's command watchdog)
+            // long before the core's first command: it would fault
+            return Frames::none();
+        }
         let word = self
             .controller
             .next(self.status_word, Cia408State::Disabled);

@@ -194,9 +194,9 @@ fn the_closed_loop_through_the_profile_equals_the_offline_simulation_bit_for_bit
     let reference = Reference::with_corner_width(Case::Three, DEFAULT_CORNER_WIDTH_S).unwrap();
     let mut bus = Bus::new("");
     bus.bring_up(1000.0).unwrap();
-    // the relay's first command: the safe one
-    let safe = bus.p.safe_command(0);
-    bus.send(&safe.as_slice()[0]);
+    // the relay's first command, the safe one, is none before the first SYNC (the valve is
+    // DISABLED already, and an RPDO would start its watchdog before the core's commands)
+    assert!(bus.p.safe_command(0).as_slice().is_empty());
     let t0 = bus.now + MS;
     let (mut ys, mut us) = (vec![], vec![]);
     for k in 0..cycles {
@@ -292,6 +292,7 @@ fn bring_up_failures_name_their_cause() {
 #[test]
 fn commands_beyond_100_percent_are_refused_and_the_safe_command_disables() {
     let mut p = profile(&settings());
+    let _ = p.trigger(0);
     assert!(matches!(
         p.command(0, true, &Axes::one(10.5)),
         Err(Refusal::Encode(_))
@@ -305,4 +306,20 @@ fn commands_beyond_100_percent_are_refused_and_the_safe_command_disables() {
         (u16::from_le_bytes([d[0], d[1]]), &d[2..]),
         (cw::D, &[0u8, 0][..])
     );
+}
+
+#[test]
+fn the_end_of_a_run_disables_the_valve_by_sdo() {
+    let mut bus = Bus::new("");
+    bus.bring_up(1000.0).unwrap();
+    let t0 = bus.now + MS;
+    for k in 0..20 {
+        bus.cycle(k, t0 + k * MS, |_| 1.0);
+    }
+    assert_eq!(bus.valve.valve_state(), Cia408State::Active);
+    bus.p.end_run(bus.now);
+    bus.exchange();
+    // no SYNC follows the last RPDO: the SDO write of the control word disables the valve
+    assert_eq!(bus.valve.valve_state(), Cia408State::Disabled);
+    assert_eq!(bus.p.poll_timeout(), None, "nothing left to supervise");
 }

@@ -308,7 +308,11 @@ impl<P: DeviceProfile> Relay<P> {
                 }
             }
             TxKind::Command { cycle } => self.cycle_sent(cycle, if sent { t_tx_ns } else { 0 }),
-            TxKind::Final => self.finish_run(t_tx_ns),
+            TxKind::Final => {
+                self.finish_run(t_tx_ns);
+                // what the profile sends when a run ends (e.g. a CANopen valve disabled by SDO)
+                self.settle(t_tx_ns);
+            }
             TxKind::Safe | TxKind::Device => {}
         }
     }

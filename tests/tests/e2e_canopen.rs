@@ -1,0 +1,297 @@
+//! End-to-end over CANopen: the daemon (`[device] profile = "cia408"`) and the core against
+//! `spoolbench-plant-emulator --profile cia408` on CAN-over-UDP loopback. (1) The daemon brings
+//! the valve up (NMT reset, SDO configuration read back, NMT start), closes the loop with SYNC /
+//! TPDO / RPDO, and the run's /control equals `sim --profile cia408` bit for bit up to the first
+//! disturbed cycle (all of it when none was); the EDS digest and the SDO transcript are in the
+//! log. (2) A heartbeat stop, an EMCY, a device reset and a FAULT status word each end in the
+//! safe state with their named event in the MCAP log.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+use std::time::Duration;
+
+use can_protocol::profile::{DeviceProfile, Profile};
+use controllers::ControllerKind;
+use daemon::orchestrate::{loopback_bench, BenchProcesses};
+use daemon::{BenchConfig, Scenario};
+use mcap_log::{read_run, Direction, EventCode, RunFile};
+use reference::Case;
+use sim::SimConfig;
+
+const RATE_HZ: f64 = 1000.0;
+/// CiA 408 applies an RPDO at the next SYNC: delta = T.
+const DELAY_PERIODS: f64 = 1.0;
+const NODE: u16 = 32;
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ is inside the workspace")
+        .to_owned()
+}
+
+fn release_bins() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| daemon::launch::build_release_bins(&workspace_root()).unwrap())
+}
+
+fn scratch_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("spoolbench-e2e-co-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(30)..].join("\n")
+}
+
+/// A loopback bench driving a CiA 408 valve; `faults` (the emulator's `[faults]`) if any.
+fn bench(tag: &str, dir: &Path, faults: &str) -> BenchConfig {
+    let mut cfg = loopback_bench(&format!("e2e-co-{tag}-{}", std::process::id()), dir).unwrap();
+    cfg.device.profile = Profile::Cia408;
+    if !faults.is_empty() {
+        let path = dir.join("emulator.toml");
+        let text = format!("[device]\nprofile = \"cia408\"\n[faults]\n{faults}\n");
+        std::fs::write(&path, text).unwrap();
+        cfg.emulator.as_mut().unwrap().config = Some(path);
+    }
+    cfg
+}
+
+fn scenario(name: &str, controller: &str, duration_s: f64) -> Scenario {
+    Scenario {
+        case: 3,
+        controller: controller.into(),
+        rate_hz: RATE_HZ,
+        delay_periods: DELAY_PERIODS,
+        duration_s: Some(duration_s),
+        name: Some(name.into()),
+        stimulus: None,
+    }
+}
+
+/// The first cycle k that was not one SYNC, one TPDO and one RPDO in that order before SYNC
+/// k+1 (TPDOs carry no cycle: one after the next SYNC would be taken for the next cycle's), or
+/// whose command was stale, disabled or missing. Up to it, the bench equals the offline run.
+fn first_disturbed_cycle(run: &RunFile) -> Option<u64> {
+    let mut first: Option<u64> = None;
+    let mut note = |k: u64| first = Some(first.map_or(k, |f: u64| f.min(k)));
+    let mut expected = 0u64;
+    for c in &run.cycles {
+        if c.cycle != expected {
+            note(expected);
+        }
+        if c.stale || !c.enabled || c.position_m.is_nan() {
+            note(c.cycle);
+        }
+        expected = c.cycle + 1;
+    }
+    let (tpdo, rpdo) = (0x180 + u32::from(NODE), 0x200 + u32::from(NODE));
+    let mut syncs = 0u64;
+    let (mut tpdos, mut rpdos) = (0u32, 0u32);
+    for f in &run.frames {
+        match (f.direction, f.id) {
+            (Direction::Tx, 0x080) => {
+                if syncs > 0 && (tpdos, rpdos) != (1, 1) {
+                    note(syncs - 1);
+                }
+                syncs += 1;
+                (tpdos, rpdos) = (0, 0);
+            }
+            (Direction::Rx, id) if id == tpdo && syncs > 0 => {
+                tpdos += 1;
+                if rpdos > 0 {
+                    note(syncs - 1);
+                }
+            }
+            (Direction::Tx, id) if id == rpdo && syncs > 0 => rpdos += 1,
+            _ => {}
+        }
+    }
+    first
+}
+
+fn texts(run: &RunFile) -> Vec<String> {
+    run.events
+        .iter()
+        .map(|e| format!("{}: {}", e.code.as_str(), e.text))
+        .collect()
+}
+
+#[test]
+fn a_cia408_run_brings_the_valve_up_and_equals_the_offline_simulation() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let bins = release_bins();
+    let dir = scratch_dir("bitexact");
+    let mut cfg = bench("bit", &dir, "");
+    cfg.supervision.latch_safe_state = false;
+    let duration_s = 3.0;
+    let kind = ControllerKind::C3;
+    let bench = BenchProcesses::start_from(&cfg, "bitexact", RATE_HZ, DELAY_PERIODS, Some(bins))
+        .unwrap_or_else(|e| panic!("bench did not start: {e:#}"));
+    let result = bench.api.run(
+        &scenario("co-bitexact", kind.name(), duration_s),
+        Duration::from_secs(60),
+    );
+    let daemon_log = bench.daemon_log.clone();
+    let _ = bench.stop();
+    let result = result.unwrap_or_else(|e| panic!("run failed: {e:#}\n{}", tail(&daemon_log)));
+    assert_eq!(result.end_reason, "completed", "{}", tail(&daemon_log));
+
+    let run = read_run(&result.mcap).expect("the MCAP reads back");
+    assert!(run.completeness.is_complete(), "{:?}", run.completeness);
+    let meta = run.metadata.as_ref().unwrap();
+    assert_eq!(meta.extra["device_profile"], "cia408");
+    assert!(meta.extra["device_eds"].contains("cia408_valve.eds"));
+    let sha = &meta.extra["device_eds_sha256"];
+    assert_eq!(sha.len(), 64);
+    let ev = texts(&run);
+    assert!(
+        ev.iter()
+            .any(|t| t.contains("EDS ") && t.contains(sha.as_str())),
+        "{ev:?}"
+    );
+    assert!(
+        ev.iter()
+            .any(|t| t.contains("SDO 0x1006") && t.contains("wrote 0x3E8, read back 0x3E8")),
+        "{ev:?}"
+    );
+    assert!(
+        ev.iter().any(|t| t.contains("(DISABLED); NMT start")),
+        "{ev:?}"
+    );
+    assert!(ev.iter().any(|t| t.contains("device_ready")), "{ev:?}");
+
+    let sim_cfg = SimConfig {
+        case: Case::Three,
+        controller: kind,
+        rate_hz: RATE_HZ,
+        delay_periods: DELAY_PERIODS,
+        duration_s: Some(duration_s),
+        device: DeviceProfile::of(Profile::Cia408),
+        ..SimConfig::default()
+    };
+    let sim = sim::run(&sim_cfg, 1).unwrap();
+    let disturbed = first_disturbed_cycle(&run);
+    let until = disturbed.unwrap_or(u64::MAX);
+    let mut compared = 0;
+    // a stale cycle has no measurement to compare
+    for c in run
+        .cycles
+        .iter()
+        .filter(|c| c.cycle <= until && !c.position_m.is_nan())
+    {
+        let s = &sim.trace[c.cycle as usize];
+        if c.position_m.to_bits() != s.position_m.to_bits() {
+            let k = c.cycle as usize;
+            let around: Vec<_> = (k.saturating_sub(3)..k + 2)
+                .filter_map(|i| {
+                    let b = run.cycles.iter().find(|c| c.cycle == i as u64)?;
+                    let o = sim.trace.get(i)?;
+                    Some((i, b.position_m, o.position_m, b.pilot_command_v, o.pilot_v))
+                })
+                .collect();
+            panic!(
+                "cycle {k}: bench y = {} m, offline y = {} m (first disturbed: {disturbed:?}); \
+                 (cycle, y bench, y sim, u bench, u sim) around: {around:?}",
+                c.position_m, s.position_m
+            );
+        }
+        if c.cycle < until {
+            assert_eq!(
+                c.pilot_command_v.to_bits(),
+                s.pilot_v.to_bits(),
+                "cycle {}: pilot",
+                c.cycle
+            );
+        }
+        compared += 1;
+    }
+    eprintln!(
+        "e2e cia408: {} cycles logged of {}, {} late, {} missed; first disturbed {disturbed:?}; \
+         {compared} cycles bit-identical to sim --profile cia408",
+        result.cycles_logged, result.cycles_expected, result.late_feedback, result.missed_feedback
+    );
+    assert!(
+        compared > 100,
+        "too few undisturbed cycles to compare: {compared}"
+    );
+    if disturbed.is_none() {
+        assert_eq!(compared as u64, result.cycles_expected);
+        let m = run.recompute_metrics();
+        assert_eq!(m.rms_err_pct.to_bits(), sim.metrics.rms_err_pct.to_bits());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn device_faults_put_the_valve_safe_with_their_named_event() {
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let bins = release_bins();
+    for (tag, faults, code, text) in [
+        (
+            "hb",
+            "heartbeat_stop = { from_cycle = 300 }",
+            "device_lost",
+            "heartbeat of node 32 lost",
+        ),
+        (
+            "emcy",
+            "emcy = { at_cycle = 300, code = 0x4210, register = 9 }",
+            "fault",
+            "EMCY 0x4210",
+        ),
+        (
+            "reset",
+            "device_reset = { at_cycle = 300 }",
+            "device_lost",
+            "unexpected boot-up of node 32",
+        ),
+        (
+            "status",
+            "status_fault = { at_cycle = 300 }",
+            "fault",
+            "(FAULT_",
+        ),
+    ] {
+        let dir = scratch_dir(tag);
+        let cfg = bench(tag, &dir, faults);
+        let bench = BenchProcesses::start_from(&cfg, tag, RATE_HZ, DELAY_PERIODS, Some(bins))
+            .unwrap_or_else(|e| panic!("{tag}: bench did not start: {e:#}"));
+        let result = bench.api.run(
+            &scenario(&format!("co-{tag}"), "C3", 1.5),
+            Duration::from_secs(60),
+        );
+        let daemon_log = bench.daemon_log.clone();
+        let _ = bench.stop();
+        let result =
+            result.unwrap_or_else(|e| panic!("{tag}: run failed: {e:#}\n{}", tail(&daemon_log)));
+        let run = read_run(&result.mcap).expect("the MCAP reads back");
+        assert!(
+            run.completeness.is_complete(),
+            "{tag}: {:?}",
+            run.completeness
+        );
+        let ev = texts(&run);
+        let hit = run
+            .events
+            .iter()
+            .position(|e| e.code.as_str() == code && e.text.contains(text))
+            .unwrap_or_else(|| panic!("{tag}: no {code} event with {text:?}: {ev:#?}"));
+        // the safe state follows, latched by the device's supervision
+        let latched = run
+            .events
+            .iter()
+            .skip(hit)
+            .any(|e| e.code == EventCode::SafeState && e.text.contains("device's supervision"));
+        assert!(latched, "{tag}: {ev:#?}");
+        assert!(result.safe_commands > 0, "{tag}");
+        assert_ne!(result.verdict, "pass", "{tag}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
