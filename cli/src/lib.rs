@@ -15,6 +15,7 @@ pub mod figures;
 pub mod plots;
 pub mod replay;
 pub mod report;
+pub mod report_device;
 pub mod report_html;
 pub mod run;
 pub mod sim;

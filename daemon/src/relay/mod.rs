@@ -25,6 +25,8 @@
 //! allocated once; on the per-cycle path nothing allocates, locks or logs (events, whose texts
 //! allocate, are rare and capped per run).
 
+pub mod any;
+pub mod cia408;
 mod forward;
 mod lifecycle;
 pub mod profile;
@@ -325,7 +327,11 @@ impl<P: DeviceProfile> Relay<P> {
                 }
             }
             TxKind::Command { cycle } => self.cycle_sent(cycle, if sent { t_tx_ns } else { 0 }),
-            TxKind::Final => self.finish_run(t_tx_ns),
+            TxKind::Final => {
+                self.finish_run(t_tx_ns);
+                // what the profile sends when a run ends (e.g. a CANopen valve disabled by SDO)
+                self.settle(t_tx_ns);
+            }
             TxKind::Safe | TxKind::Device => {}
         }
     }
