@@ -9,17 +9,17 @@
 //! ```no_run
 //! use std::time::Duration;
 //! use daemon::daemon_ports::{CoreLiveness, DaemonPorts};
-//! use ipc_contract::{command_flags, Feedback};
+//! use ipc_contract::{command_flags, Axes, Feedback};
 //!
 //! let mut ports = DaemonPorts::open("bench0")?;
 //! loop {
 //!     let wake = ports.wait(Duration::from_millis(20))?;
 //!     while let Some(cs) = ports.recv_cycle_start()? {
 //!         // send Sync(cs.cycle) on the bus; when ValveFeedback(cs.cycle) arrives:
-//!         ports.send_feedback(Feedback { cycle: cs.cycle, position_m: 0.0, ..Feedback::default() })?;
+//!         ports.send_feedback(Feedback::measured(cs.cycle, &Axes::one(0.0)))?;
 //!     }
 //!     while let Some(cmd) = ports.recv_command()? {
-//!         // PilotCommand(cmd.cycle) with cmd.pilot_v / cmd.enable; log it
+//!         // PilotCommand(cmd.cycle) with cmd.pilots_v() / cmd.enable; log it
 //!         if cmd.flags & command_flags::FINAL != 0 { /* run over: valve to safe state */ }
 //!     }
 //!     while let Some(_stats) = ports.recv_stats()? { /* to the MCAP log */ }
