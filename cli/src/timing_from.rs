@@ -114,6 +114,20 @@ fn logged_emulator(file: &RunFile) -> anyhow::Result<EmulatorConfig> {
 
 /// The closed loop offline with the run's recorded timing; an error says what the log lacks.
 pub fn timing_from(file: &RunFile) -> anyhow::Result<TimingFromOutcome> {
+    // the offline valve is our own emulator's state machine, which answers our protocol's
+    // frames only; a CANopen valve's rules (the RPDO acts at the next SYNC) are not modelled
+    if let Some(p) = file
+        .metadata
+        .as_ref()
+        .and_then(|m| m.extra.get("device_profile"))
+        .filter(|p| p.as_str() != "spoolbench")
+    {
+        return Err(anyhow!(
+            "metadata `spoolbench.extra` key `device_profile` is `{p}`: --timing-from reruns runs \
+             of the spoolbench profile only (its offline valve speaks our own frames); \
+             `spoolbench replay` checks this run's controller"
+        ));
+    }
     let LoggedSetup {
         mut controller,
         timing,
