@@ -33,6 +33,13 @@ host_python="$(python3 -c 'import sys; print(sys.executable)')"
 "$host_python" -c 'import canopen, can' 2>/dev/null ||
     die "python modules missing: python3 -m pip install canopen (python-can comes with it)"
 
+# the guest runs the host's python in a chroot of the host's / with tmpfs over these three, so a
+# checkout under one of them is invisible there (its scripts "not found")
+case "$(realpath "$REPO_ROOT")/" in
+    /tmp/*|/run/*|/dev/shm/*)
+        die "the checkout $REPO_ROOT is under /tmp, /run or /dev/shm, which the guest's chroot of the host hides behind a tmpfs: clone the repository elsewhere to run the CANopen VM stage" ;;
+esac
+
 t_start="$(now_s)"
 cargo_dir="${CARGO_TARGET_DIR:-$REPO_ROOT/target}"
 rel="$cargo_dir/release"
