@@ -495,12 +495,7 @@ impl DeviceProfile for Cia408Profile {
         enable: bool,
         pilot_v: &Axes<f64>,
     ) -> Result<Frames, Refusal> {
-        if pilot_v.len() != 1 {
-            return Err(Refusal::Axes {
-                got: pilot_v.len(),
-                device: 1,
-            });
-        }
+        Refusal::unless_axes(pilot_v, 1)?;
         let v = *pilot_v.first();
         // NaN fails the comparison too
         if v.is_nan() || v.abs() > self.scaling.pilot_limit_v() {

@@ -215,6 +215,20 @@ pub enum Refusal {
     Axes { got: usize, device: usize },
 }
 
+impl Refusal {
+    /// `Ok` when the command has the device's number of axes, else the refusal naming both.
+    pub fn unless_axes(pilot_v: &Axes<f64>, device: usize) -> Result<(), Refusal> {
+        if pilot_v.len() == device {
+            Ok(())
+        } else {
+            Err(Refusal::Axes {
+                got: pilot_v.len(),
+                device,
+            })
+        }
+    }
+}
+
 impl fmt::Display for Refusal {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -193,12 +193,7 @@ impl DeviceProfile for SpoolbenchProfile {
         enable: bool,
         pilot_v: &Axes<f64>,
     ) -> Result<Frames, Refusal> {
-        if pilot_v.len() != 1 {
-            return Err(Refusal::Axes {
-                got: pilot_v.len(),
-                device: 1,
-            });
-        }
+        Refusal::unless_axes(pilot_v, 1)?;
         let cmd =
             PilotCommand::new(cycle as u32, enable, *pilot_v.first()).map_err(Refusal::Encode)?;
         Ok(self.encode(Message::PilotCommand(cmd)))

@@ -72,12 +72,7 @@ impl DeviceProfile for TestAxes {
         enable: bool,
         pilot_v: &Axes<f64>,
     ) -> Result<Frames, Refusal> {
-        if pilot_v.len() != self.axes {
-            return Err(Refusal::Axes {
-                got: pilot_v.len(),
-                device: self.axes,
-            });
-        }
+        Refusal::unless_axes(pilot_v, self.axes)?;
         let mut frames = Frames::none();
         for (i, v) in pilot_v.as_slice().iter().enumerate() {
             let mut data = [u8::from(enable), 0, 0, 0, 0];
