@@ -183,15 +183,33 @@ impl Bridge {
         }
     }
 
-    /// Carries out everything the relay has to say, until it has nothing more.
+    /// Carries out everything the relay has to say, until it has nothing more; after a
+    /// Feedback went to the core, polls for its Command (`[hot_path] daemon_spin_us`).
     async fn flush(&mut self) {
+        let spin = self.cfg.hot_path.daemon_spin();
+        while self.flush_outputs().await && !spin.is_zero() {
+            let Some((cmd, t_rx)) = self.ipc.spin_for_command(spin) else {
+                break;
+            };
+            self.relay.on_command_taken(&cmd, true);
+            self.relay.on_command(t_rx, &cmd);
+        }
+        if self.relay.poll_status().is_some() {
+            self.publish_status();
+        }
+    }
+
+    /// One pass of [`Self::flush`] without the poll: true if a Feedback was published.
+    async fn flush_outputs(&mut self) -> bool {
+        let mut fed = false;
         loop {
             let mut busy = false;
             // the core is waiting for its feedback: first
             if let Some(fb) = self.relay.poll_feedback(monotonic_ns()) {
                 busy = true;
-                if let Err(e) = self.ipc.send_feedback(fb) {
-                    tracing::warn!("feedback to the core: {e}");
+                match self.ipc.send_feedback(fb) {
+                    Ok(()) => fed = true,
+                    Err(e) => tracing::warn!("feedback to the core: {e}"),
                 }
             }
             while let Some(tx) = self.relay.poll_transmit() {
@@ -223,9 +241,7 @@ impl Bridge {
                 break;
             }
         }
-        if self.relay.poll_status().is_some() {
-            self.publish_status();
-        }
+        fed
     }
 
     fn write_log(&mut self, rec: LogRecord) {
@@ -382,7 +398,10 @@ impl Bridge {
         for m in batch.drain(..) {
             match m {
                 FromIpc::CycleStart(cs, t_rx) => self.relay.on_cycle_start(t_rx, &cs),
-                FromIpc::Command(cmd, t_rx) => self.relay.on_command(t_rx, &cmd),
+                FromIpc::Command(cmd, t_rx) => {
+                    self.relay.on_command_taken(&cmd, false);
+                    self.relay.on_command(t_rx, &cmd)
+                }
                 FromIpc::Stats(st) => self.relay.on_stats(monotonic_ns(), &st),
                 FromIpc::CoreConnected => tracing::info!("a core connected"),
                 FromIpc::CoreDisconnected => tracing::info!("a core disconnected"),

@@ -43,6 +43,8 @@ pub struct BenchConfig {
     pub api_guard: ApiGuardSettings,
     /// The device's profile (`spoolbench`, `cia408`), node, EDS and scaling.
     pub device: crate::device_settings::DeviceSettings,
+    /// The polled waits of the hot path (issue 12); default: none.
+    pub hot_path: crate::hot_path::HotPathSettings,
 }
 
 /// The control API's defences against other local users, browser pages and bad clients
@@ -216,6 +218,7 @@ impl Default for BenchConfig {
             api_guard: ApiGuardSettings::default(),
             foxglove: None,
             device: Default::default(),
+            hot_path: Default::default(),
         }
     }
 }
@@ -346,6 +349,7 @@ impl BenchConfig {
         self.device
             .validate()
             .map_err(|e| bad(e.field, e.problem))?;
+        self.hot_path.validate().map_err(|(f, why)| bad(f, why))?;
         self.transport
             .parse::<TransportConfig>()
             .map_err(|e| bad("transport", e.to_string()))?;

@@ -135,6 +135,29 @@ impl IpcSide {
         }
     }
 
+    /// Polls for the core's next Command (a non-blocking receive: iceoryx2's
+    /// `Subscriber::receive`) until `budget` has passed; the Command with the time it was
+    /// taken, or None. Only Commands are taken: the rest waits for [`Self::drain`], and so do
+    /// the events (the Command's notification then wakes the ordinary wait once, for nothing).
+    pub fn spin_for_command(&mut self, budget: Duration) -> Option<(Box<Command>, u64)> {
+        let end_ns = monotonic_ns() + budget.as_nanos() as u64;
+        loop {
+            match self.ports.recv_command() {
+                Ok(Some(c)) => {
+                    self.silence_reported = false;
+                    return Some((Box::new(c), monotonic_ns()));
+                }
+                Ok(None) => {}
+                // the ordinary wait reports it
+                Err(_) => return None,
+            }
+            if monotonic_ns() >= end_ns {
+                return None;
+            }
+            std::hint::spin_loop();
+        }
+    }
+
     /// Publishes Feedback(k) to the core, with the send stamp the relay gave it.
     pub fn send_feedback(&mut self, fb: Feedback) -> Result<(), String> {
         self.ports

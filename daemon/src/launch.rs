@@ -147,6 +147,7 @@ pub fn core_args(
         cpu: c.cpu,
         feedback_deadline: c.feedback_deadline,
         max_misses: c.max_misses,
+        spin_us: cfg.hot_path.core_spin_us,
         start_lead_ms: c.start_lead_ms,
         run_id: Some(run_id),
         ..CoreArgs::new(&cfg.bench_id)

@@ -18,6 +18,7 @@ pub mod flood;
 pub mod foxglove_live;
 pub mod fuzz_api;
 pub mod guard;
+pub mod hot_path;
 pub mod ipc_side;
 pub mod launch;
 pub mod listener;

@@ -66,6 +66,10 @@ pub struct CoreArgs {
     /// Consecutive feedback misses before the safe command.
     #[arg(long, default_value_t = 10)]
     pub max_misses: u32,
+    /// Poll for Feedback(k) this many microseconds after CycleStart before blocking (0: block
+    /// at once). The bench TOML's `[hot_path] core_spin_us`.
+    #[arg(long = "spin-us", default_value_t = 0)]
+    pub spin_us: u32,
     /// Publish a CoreStats sample every this many cycles (0: only at the end).
     #[arg(long, default_value_t = 1000)]
     pub stats_every: u64,
@@ -111,6 +115,8 @@ impl CoreArgs {
             self.feedback_deadline.to_string(),
             "--max-misses".into(),
             self.max_misses.to_string(),
+            "--spin-us".into(),
+            self.spin_us.to_string(),
             "--stats-every".into(),
             self.stats_every.to_string(),
             "--start-lead-ms".into(),
@@ -293,6 +299,11 @@ pub struct CoreSummary {
     pub safe_state_entries: u64,
     pub controller_faults: u64,
     pub ipc_errors: u64,
+    /// Feedback taken while polling / after blocking (absent before issue 12: 0).
+    #[serde(default)]
+    pub feedback_spun: u64,
+    #[serde(default)]
+    pub feedback_blocked: u64,
     pub wake_latency: Option<LatencySummary>,
     pub exec: Option<LatencySummary>,
     pub feedback_rtt: Option<LatencySummary>,
@@ -318,6 +329,7 @@ mod tests {
         a.run_id = Some(42);
         a.pilot_limit_v = 5.0;
         a.pilot_lsb_v = 2.5e-4;
+        a.spin_us = 150;
         let argv = std::iter::once("spoolbench-core".to_string()).chain(a.to_args());
         assert_eq!(CoreArgs::parse_from(argv), a);
         a.stimulus = Some(StimulusSpec::Step(reference::stimulus::StepSpec::new(

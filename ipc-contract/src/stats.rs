@@ -148,6 +148,10 @@ pub struct LoopStats {
     pub ipc_errors: u64,
     /// Cycles in which the controller returned a non-finite command (replaced by the safe one).
     pub controller_faults: u64,
+    /// Feedback(k) taken while the core polled for it (`--spin-us` budget, issue 12).
+    pub feedback_spun: u64,
+    /// Feedback(k) taken after the spin budget, in the blocking wait (all of them at budget 0).
+    pub feedback_blocked: u64,
     /// t_wake - t_k.
     pub wake_latency: DurationHistogram,
     /// From wake-up to the end of the cycle's work (including the wait for feedback).
@@ -174,6 +178,8 @@ impl LoopStats {
             safe_state_entries: 0,
             ipc_errors: 0,
             controller_faults: 0,
+            feedback_spun: 0,
+            feedback_blocked: 0,
             wake_latency: DurationHistogram::new(),
             exec: DurationHistogram::new(),
             feedback_rtt: DurationHistogram::new(),

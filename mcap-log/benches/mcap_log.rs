@@ -157,6 +157,7 @@ fn run(rate_hz: f64, seconds: f64, timing_every: u64, comp: LogCompression) {
         missed_feedback_rejected: 0,
         missed_feedback_missing: 0,
         missed_at_end: 0,
+        waits: Default::default(),
     };
     let stats = log.finish(&summary).unwrap();
     let el = t0.elapsed().as_secs_f64();
@@ -361,6 +362,7 @@ fn paced(rate_hz: f64, seconds: f64, comp: LogCompression) {
         missed_feedback_rejected: 0,
         missed_feedback_missing: 0,
         missed_at_end: 0,
+        waits: Default::default(),
     };
     let stats = log.finish(&summary).unwrap();
     let wall = wall0.elapsed().as_secs_f64();

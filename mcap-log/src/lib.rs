@@ -72,8 +72,8 @@ pub use records::{
     FrameTooLong, HistogramKind, HistogramRecord, HopStamps, TimingRecord, MAX_FRAME_DATA,
 };
 pub use run_info::{
-    monotonic_now_ns, ClockAnchor, HostInfo, RunInfo, RunMetadata, RunSummary, SoftwareInfo,
-    Verdict,
+    monotonic_now_ns, ClockAnchor, HostInfo, HotPathWaits, RunInfo, RunMetadata, RunSummary,
+    SoftwareInfo, Verdict,
 };
 pub use schema::{
     cycle_time_unix_ns, Topic, MESSAGE_ENCODING, SCHEMA_CONTROL, SCHEMA_ENCODING, SCHEMA_EVENT,

@@ -11,7 +11,7 @@ use analysis::Metrics;
 use mcap::records::Metadata;
 
 use super::run_info::{
-    ClockAnchor, HostInfo, RunInfo, RunMetadata, RunSummary, SoftwareInfo, Verdict,
+    ClockAnchor, HostInfo, HotPathWaits, RunInfo, RunMetadata, RunSummary, SoftwareInfo, Verdict,
 };
 use super::LogError;
 
@@ -190,6 +190,10 @@ pub(crate) fn summary_record(s: &RunSummary, facts: WriterFacts) -> Metadata {
                 s.missed_feedback_missing.to_string(),
             ),
             ("missed.at_end", s.missed_at_end.to_string()),
+            ("waits.core_spun", s.waits.core_spun.to_string()),
+            ("waits.core_blocked", s.waits.core_blocked.to_string()),
+            ("waits.daemon_spun", s.waits.daemon_spun.to_string()),
+            ("waits.daemon_blocked", s.waits.daemon_blocked.to_string()),
             (KEY_RECORDS_WRITTEN, facts.records_written.to_string()),
             (KEY_RECORDS_DROPPED, facts.records_dropped.to_string()),
         ]),
@@ -358,6 +362,12 @@ pub(crate) fn parse_summary(
         missed_feedback_rejected: f.parse_or_zero("missed.feedback_rejected")?,
         missed_feedback_missing: f.parse_or_zero("missed.feedback_missing")?,
         missed_at_end: f.parse_or_zero("missed.at_end")?,
+        waits: HotPathWaits {
+            core_spun: f.parse_or_zero("waits.core_spun")?,
+            core_blocked: f.parse_or_zero("waits.core_blocked")?,
+            daemon_spun: f.parse_or_zero("waits.daemon_spun")?,
+            daemon_blocked: f.parse_or_zero("waits.daemon_blocked")?,
+        },
     };
     let facts = WriterFacts {
         records_written: f.parse(KEY_RECORDS_WRITTEN)?,

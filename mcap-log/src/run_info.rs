@@ -270,4 +270,18 @@ pub struct RunSummary {
     pub missed_feedback_rejected: u64,
     pub missed_feedback_missing: u64,
     pub missed_at_end: u64,
+    /// How the hot path's two polled waits ended (`[hot_path]` of the bench TOML).
+    pub waits: HotPathWaits,
+}
+
+/// How the waits of the hot path ended (issue 12), each counted where it happens: the core's
+/// wait for Feedback(k) (from its statistics) and the daemon's for Command(k). "spun": the
+/// sample came while the waiter polled for it; "blocked": after its poll budget, in the
+/// ordinary blocking wait (every one of them at budget 0). Absent in older logs: 0.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct HotPathWaits {
+    pub core_spun: u64,
+    pub core_blocked: u64,
+    pub daemon_spun: u64,
+    pub daemon_blocked: u64,
 }

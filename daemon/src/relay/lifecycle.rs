@@ -274,6 +274,8 @@ impl<P: DeviceProfile> Relay<P> {
         }
         run.counts.overruns = st.stats.overruns;
         run.counts.missed_feedback = st.stats.missed_feedback;
+        run.counts.waits.core_spun = st.stats.feedback_spun;
+        run.counts.waits.core_blocked = st.stats.feedback_blocked;
         let reason = if run.core.stop_requested {
             EndReason::Stopped
         } else {
@@ -284,6 +286,21 @@ impl<P: DeviceProfile> Relay<P> {
         }
         if st.final_sample {
             self.end_run(now_ns, reason);
+        }
+    }
+
+    /// The shell took a Command of the core while polling for it (`spun`) or in its ordinary
+    /// wait: counted for the run it belongs to (the FINAL command answers no feedback).
+    pub fn on_command_taken(&mut self, cmd: &Command, spun: bool) {
+        let Some(run) = &mut self.run else { return };
+        if cmd.run_id != run.req.run_id || cmd.flags & ipc_contract::command_flags::FINAL != 0 {
+            return;
+        }
+        let w = &mut run.counts.waits;
+        if spun {
+            w.daemon_spun += 1;
+        } else {
+            w.daemon_blocked += 1;
         }
     }
 
@@ -523,6 +540,7 @@ impl<P: DeviceProfile> Relay<P> {
             missed_feedback_rejected: c.missed.feedback_rejected,
             missed_feedback_missing: c.missed.feedback_missing(),
             missed_at_end: c.missed.unanswered_at_end(),
+            waits: c.waits,
         };
         let r = &run.req;
         let result = RunResult {

@@ -6,7 +6,7 @@
 use std::fmt;
 
 use analysis::{Metrics, MetricsAccumulator, DEFAULT_TRANSIENT_S};
-use mcap_log::{CycleRecord, TimingRecord, Verdict};
+use mcap_log::{CycleRecord, HotPathWaits, TimingRecord, Verdict};
 use timing::RunTiming;
 
 use super::profile::{MAX_AXES, MAX_STREAMS};
@@ -116,6 +116,8 @@ pub struct RunCounters {
     pub refused_commands: u64,
     /// Where each missed feedback of the core was lost (see [`MissedCauses`]).
     pub missed: MissedCauses,
+    /// How the core's and the daemon's hot-path waits ended (polled or blocked).
+    pub waits: HotPathWaits,
 }
 
 /// Why the core missed its feedback, counted where each cause is seen: every cycle the core

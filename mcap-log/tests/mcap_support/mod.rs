@@ -110,6 +110,12 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             missed_feedback_rejected: 3,
             missed_feedback_missing: 4,
             missed_at_end: 6,
+            waits: mcap_log::HotPathWaits {
+                core_spun: 7,
+                core_blocked: 8,
+                daemon_spun: 9,
+                daemon_blocked: 10,
+            },
         },
     };
     let mut wake_hist = DurationHistogram::new();

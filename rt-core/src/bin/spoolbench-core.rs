@@ -61,6 +61,7 @@ fn run(args: CoreArgs) -> Result<(), String> {
         max_consecutive_misses: args.max_misses,
         stats_every: args.stats_every,
         start_lead: Duration::from_millis(args.start_lead_ms),
+        feedback_spin: Duration::from_micros(args.spin_us.into()),
         ..LoopConfig::new(run)
     };
     cfg.validate().map_err(|e| e.to_string())?;
@@ -97,6 +98,8 @@ fn run(args: CoreArgs) -> Result<(), String> {
         safe_state_entries: s.safe_state_entries,
         controller_faults: s.controller_faults,
         ipc_errors: s.ipc_errors,
+        feedback_spun: s.feedback_spun,
+        feedback_blocked: s.feedback_blocked,
         wake_latency: LatencySummary::of(&s.wake_latency),
         exec: LatencySummary::of(&s.exec),
         feedback_rtt: LatencySummary::of(&s.feedback_rtt),

@@ -70,6 +70,10 @@ pub struct LoopConfig {
     pub stats_every: u64,
     /// Cycle 0 starts this long after `run` is called (lets the daemon see the ports first).
     pub start_lead: Duration,
+    /// After CycleStart(k) the loop polls for Feedback(k) this long, then blocks as with
+    /// `Duration::ZERO` (no polling); never past the feedback deadline. Worth it only when the
+    /// core has a CPU of its own (README, "The hot path without wake-ups").
+    pub feedback_spin: Duration,
 }
 
 impl LoopConfig {
@@ -84,6 +88,7 @@ impl LoopConfig {
             total_cycles: None,
             stats_every: 1000,
             start_lead: Duration::from_millis(10),
+            feedback_spin: Duration::ZERO,
         }
     }
 
@@ -129,20 +134,51 @@ enum Wait {
     Missed,
 }
 
+/// Takes pending feedback until Feedback(k) (older ones counted stale, later ones dropped);
+/// None when nothing more is pending.
 #[inline]
-fn await_feedback(ports: &CorePorts, k: u64, deadline_ns: u64, st: &mut LoopStats) -> Wait {
+fn take_feedback(ports: &CorePorts, k: u64, st: &mut LoopStats) -> Option<Feedback> {
     loop {
-        loop {
-            match ports.try_recv_feedback() {
-                Ok(Some(f)) if f.cycle == k => return Wait::Got(f, monotonic_ns()),
-                Ok(Some(f)) if f.cycle < k => st.stale_feedback += 1,
-                Ok(Some(_)) => st.future_feedback += 1,
-                Ok(None) => break,
-                Err(_) => {
-                    st.ipc_errors += 1;
-                    break;
-                }
+        match ports.try_recv_feedback() {
+            Ok(Some(f)) if f.cycle == k => return Some(f),
+            Ok(Some(f)) if f.cycle < k => st.stale_feedback += 1,
+            Ok(Some(_)) => st.future_feedback += 1,
+            Ok(None) => return None,
+            Err(_) => {
+                st.ipc_errors += 1;
+                return None;
             }
+        }
+    }
+}
+
+/// Waits for Feedback(k): polls the subscriber (a non-blocking receive) until `spin_end_ns`,
+/// then blocks on the daemon's notifications until `deadline_ns`. `spin_end_ns` = 0: no poll.
+#[inline]
+fn await_feedback(
+    ports: &CorePorts,
+    k: u64,
+    spin_end_ns: u64,
+    deadline_ns: u64,
+    st: &mut LoopStats,
+) -> Wait {
+    let spin_end_ns = spin_end_ns.min(deadline_ns);
+    if spin_end_ns > 0 {
+        loop {
+            if let Some(f) = take_feedback(ports, k, st) {
+                st.feedback_spun += 1;
+                return Wait::Got(f, monotonic_ns());
+            }
+            if monotonic_ns() >= spin_end_ns {
+                break;
+            }
+            core::hint::spin_loop();
+        }
+    }
+    loop {
+        if let Some(f) = take_feedback(ports, k, st) {
+            st.feedback_blocked += 1;
+            return Wait::Got(f, monotonic_ns());
         }
         let now = monotonic_ns();
         if now >= deadline_ns {
@@ -179,6 +215,7 @@ pub fn run<C: Controller, R: Reference>(
     }
     let period_ns = cfg.timing.period_ns();
     let deadline_offset_ns = (cfg.feedback_deadline_fraction * period_ns as f64) as u64;
+    let spin_ns = cfg.feedback_spin.as_nanos() as u64;
 
     // everything the loop touches exists before the first cycle
     let mut snapshot = Box::new(CoreStats {
@@ -248,7 +285,9 @@ pub fn run<C: Controller, R: Reference>(
             }
         };
 
-        let wait = await_feedback(ports, k, tick.t_sched_ns + deadline_offset_ns, st);
+        let spin_end_ns = if spin_ns > 0 { t_cs_tx + spin_ns } else { 0 };
+        let deadline_ns = tick.t_sched_ns + deadline_offset_ns;
+        let wait = await_feedback(ports, k, spin_end_ns, deadline_ns, st);
         let (fb, t_feedback_rx_ns) = match wait {
             Wait::Got(f, t_rx) => {
                 st.feedback_rtt.record(t_rx.saturating_sub(t_cs_tx));
