@@ -5,8 +5,6 @@
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
 
 use analysis::RunSummary;
 use anyhow::{bail, Context};
@@ -404,26 +402,11 @@ pub fn run_grid(jobs: &[Job], threads: usize, trace: bool) -> anyhow::Result<Vec
         )
         .expect("static template"),
     );
-    let next = AtomicUsize::new(0);
-    let slots: Mutex<Vec<Option<anyhow::Result<JobResult>>>> =
-        Mutex::new((0..jobs.len()).map(|_| None).collect());
-    std::thread::scope(|s| {
-        for _ in 0..threads.clamp(1, jobs.len().max(1)) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                let Some(job) = jobs.get(i) else { break };
-                let result = run_job(job, trace, &bar);
-                slots.lock().expect("no worker panics holding the lock")[i] = Some(result);
-            });
-        }
-    });
+    // each job is deterministic and shares nothing: the results (and so the output) are a
+    // serial run's whatever the thread count (`cli/tests/sim_parallel.rs`)
+    let results = sim::parallel::map_in_order(jobs, threads, |job| run_job(job, trace, &bar));
     bar.finish_and_clear();
-    slots
-        .into_inner()
-        .expect("workers done")
-        .into_iter()
-        .map(|r| r.expect("every job ran"))
-        .collect()
+    results.into_iter().collect()
 }
 
 fn run_job(job: &Job, trace: bool, bar: &ProgressBar) -> anyhow::Result<JobResult> {
