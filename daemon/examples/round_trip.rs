@@ -52,6 +52,12 @@ struct RunArgs {
     /// Where the run's files go (kept).
     #[arg(long, default_value = "/tmp/spoolbench-round-trip")]
     log_dir: PathBuf,
+    /// `[hot_path] core_spin_us` of the bench (0: the core blocks at once).
+    #[arg(long, default_value_t = 0)]
+    core_spin_us: u32,
+    /// `[hot_path] daemon_spin_us` of the bench (0: the daemon blocks at once).
+    #[arg(long, default_value_t = 0)]
+    daemon_spin_us: u32,
 }
 
 #[derive(Debug, Subcommand)]
@@ -132,12 +138,20 @@ fn row(name: &str, v: &mut [u64]) -> Option<u64> {
     Some(rank(v, 0.99))
 }
 
+/// p50 and p99 of the two totals, ns: the round trip at the emulator, the bench software.
+#[derive(Debug, Default)]
+struct Totals {
+    round_trip: Option<(u64, u64)>,
+    software: Option<(u64, u64)>,
+}
+
 /// The hop table of one run.
 fn analyse(
     run: &RunFile,
     emu: Option<&HashMap<u64, EmuCycle>>,
     emu_stats: Option<&serde_json::Value>,
-) {
+) -> Totals {
+    let mut totals = Totals::default();
     let rate = run.metadata.as_ref().map_or(0.0, |m| m.run.rate_hz);
     let hops: Vec<(u64, HopStamps)> = run
         .timing
@@ -237,6 +251,12 @@ fn analyse(
         }
         if let Some(p) = row(name, &mut v) {
             p99.insert(*name, p);
+            let p50_p99 = Some((rank(&v, 0.5), p));
+            if name.contains("round trip at the emulator") {
+                totals.round_trip = p50_p99;
+            } else if name.contains("bench software") {
+                totals.software = p50_p99;
+            }
         }
     }
     if let Some(s) = emu_stats.and_then(|s| s.get("round_trip")) {
@@ -301,6 +321,7 @@ fn analyse(
         t(pc_bits),
         t(fb_bits) + t(pc_bits)
     );
+    totals
 }
 
 /// User + system CPU time of `pid` (all threads), s.
@@ -324,6 +345,11 @@ struct Outcome {
     rss_kib: (Option<u64>, Option<u64>),
     /// Daemon CPU over the measured part of the run, % of one core.
     daemon_cpu_pct: Option<f64>,
+    /// The core's and the emulator's, the same way.
+    core_cpu_pct: Option<f64>,
+    emulator_cpu_pct: Option<f64>,
+    missed: u64,
+    late: u64,
     measured_s: f64,
     logged: u64,
     expected: u64,
@@ -339,6 +365,13 @@ fn run_bench(a: &RunArgs, tag: &str, per_cycle: bool) -> anyhow::Result<Outcome>
     // as in the earlier figures: a host stall must not leave the rest of the run disabled
     cfg.supervision.latch_safe_state = false;
     cfg.log.per_cycle = per_cycle;
+    cfg.hot_path = daemon::hot_path::HotPathSettings {
+        core_spin_us: a.core_spin_us,
+        daemon_spin_us: a.daemon_spin_us,
+    };
+    cfg.hot_path
+        .validate()
+        .map_err(|(f, why)| anyhow::anyhow!("{f}: {why}"))?;
     let emulator_csv = log_dir.join(format!("{id}-emulator-timestamps.csv"));
     // the emulator this process starts inherits it (its --timestamps flag)
     std::env::set_var("SPOOLBENCH_EMULATOR_TIMESTAMPS", &emulator_csv);
@@ -361,16 +394,21 @@ fn run_bench(a: &RunArgs, tag: &str, per_cycle: bool) -> anyhow::Result<Outcome>
     let deadline = Instant::now() + Duration::from_secs_f64(a.duration_s + 60.0);
     let (mut rss0, mut cpu0, mut t0) = (None, None, None);
     let pid = bench.daemon_pid();
+    let emu_pid = bench.emulator_pid();
+    let mut core_pid = None;
+    // CPU seconds of (daemon, core, emulator)
+    let cpus = |core: Option<u32>| [pid, core, emu_pid].map(|p| p.and_then(cpu_s));
     let (rss1, cpu1, t1) = loop {
         let st = bench.api.status()?;
         let c = st.cycle.unwrap_or(0);
         if t0.is_none() && c >= warm {
+            core_pid = st.core_pid;
             rss0 = pid.and_then(rss_kib);
-            cpu0 = pid.and_then(cpu_s);
+            cpu0 = Some(cpus(core_pid));
             t0 = Some(Instant::now());
         }
         if c >= end_at || st.current.is_none() || Instant::now() > deadline {
-            break (pid.and_then(rss_kib), pid.and_then(cpu_s), Instant::now());
+            break (pid.and_then(rss_kib), cpus(core_pid), Instant::now());
         }
         std::thread::sleep(Duration::from_millis(100));
     };
@@ -380,16 +418,21 @@ fn run_bench(a: &RunArgs, tag: &str, per_cycle: bool) -> anyhow::Result<Outcome>
         .context("the run's result")?;
     let emulator_stats = bench.stop();
     let measured_s = t0.map_or(0.0, |t0| (t1 - t0).as_secs_f64());
-    let daemon_cpu_pct = match (cpu0, cpu1) {
+    let pct = |i: usize| match (cpu0.and_then(|c| c[i]), cpu1[i]) {
         (Some(a), Some(b)) if measured_s > 0.0 => Some(100.0 * (b - a) / measured_s),
         _ => None,
     };
+    let (daemon_cpu_pct, core_cpu_pct, emulator_cpu_pct) = (pct(0), pct(1), pct(2));
     Ok(Outcome {
         mcap: r.mcap.clone(),
         emulator_csv,
         emulator_stats,
         rss_kib: (rss0, rss1),
         daemon_cpu_pct,
+        core_cpu_pct,
+        emulator_cpu_pct,
+        missed: r.missed_feedback,
+        late: r.late_feedback,
         measured_s,
         logged: r.cycles_logged,
         expected: r.cycles_expected,
@@ -444,7 +487,36 @@ fn main() -> anyhow::Result<()> {
             );
             let run = read_run(&o.mcap)?;
             let emu = read_emulator_csv(&o.emulator_csv).ok();
-            analyse(&run, emu.as_ref(), o.emulator_stats.as_ref());
+            let t = analyse(&run, emu.as_ref(), o.emulator_stats.as_ref());
+            let w = run.summary.as_ref().map(|s| s.waits).unwrap_or_default();
+            let pct = |c: Option<f64>| c.map_or("?".into(), |c| format!("{c:.1}"));
+            let pair = |p: Option<(u64, u64)>| {
+                p.map_or("? ?".into(), |(a, b)| format!("{} {}", us(a), us(b)))
+            };
+            // one line for scripts/bench/hot_path.sh: key=value, times in us
+            println!(
+                "# summary: rate_hz={} core_spin_us={} daemon_spin_us={} expected={} logged={} \
+                 missed={} late={} overruns={} rt_p50_p99=\"{}\" sw_p50_p99=\"{}\" \
+                 cpu_daemon={} cpu_core={} cpu_emulator={} core_spun={} core_blocked={} \
+                 daemon_spun={} daemon_blocked={}",
+                a.rate_hz,
+                a.core_spin_us,
+                a.daemon_spin_us,
+                o.expected,
+                o.logged,
+                o.missed,
+                o.late,
+                o.overruns,
+                pair(t.round_trip),
+                pair(t.software),
+                pct(o.daemon_cpu_pct),
+                pct(o.core_cpu_pct),
+                pct(o.emulator_cpu_pct),
+                w.core_spun,
+                w.core_blocked,
+                w.daemon_spun,
+                w.daemon_blocked
+            );
         }
         Cmd::Logging(a) => {
             let on = run_bench(&a, "log-on", true)?;
