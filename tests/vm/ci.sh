@@ -3,7 +3,8 @@
 # installed): the VM image, the smoke test (can-utils on vcan0, candump log checked), the
 # whole bench on vcan0 (tests/vm/bench.sh: static build, plain run + foreign-flood run, host
 # checks), then python-canopen as the master of the emulator's CiA 408 valve
-# (tests/vm/canopen.sh), inside one overall time limit.
+# (tests/vm/canopen.sh) and as the CiA 408 device of our daemon + core
+# (tests/vm/canopen-device.sh), inside one overall time limit.
 #
 # Usage: tests/vm/ci.sh [--with-selftest] [--with-probe] [--no-bench] [--no-canopen] [--static]
 #                       [--bench-arg ARG]...
@@ -11,7 +12,7 @@
 #   --with-probe     also the smoke test's static probe (its own cold build: ~2.5 min); the bench
 #                    covers SocketCAN + tokio and iceoryx2 in the guest, so CI leaves it out
 #   --no-bench       image and smoke only (and the CANopen interop unless --no-canopen)
-#   --no-canopen     without the python-canopen interop run (tests/vm/canopen.sh)
+#   --no-canopen     without the python-canopen interop runs (canopen.sh, canopen-device.sh)
 #   --static         the bench's static build (bench.sh's default) instead of --dynamic, the
 #                    ordinary release build that the test stage before this one has warmed: a
 #                    cold static build alone took more than 9.5 min on the 2-core dev host
@@ -60,4 +61,6 @@ stage smoke "$VM_HARNESS_DIR/smoke.sh" ${smoke_args[@]+"${smoke_args[@]}"}
 # canopen.sh builds the release plant emulator (a no-op after bench.sh --dynamic); python canopen
 # comes from pip
 [ "$run_canopen" -eq 0 ] || stage canopen "$VM_HARNESS_DIR/canopen.sh"
+# the same release binaries (its cargo call is a no-op by then): the daemon and core as master
+[ "$run_canopen" -eq 0 ] || stage canopen-device "$VM_HARNESS_DIR/canopen-device.sh"
 log "ci: VM stage passed in $(elapsed "$t0" "$(now_s)") s"

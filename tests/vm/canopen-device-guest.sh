@@ -1,0 +1,162 @@
+# Guest half of tests/vm/canopen-device.sh (busybox sh -eu -o pipefail, cwd /out): python-canopen,
+# the host's python chrooted (`vm-host run`), as a CiA 408 valve (checks/canopen_device.py, a
+# LocalNode from our EDS) on vcan0, our daemon ([device] profile = "cia408") and the core it
+# starts as its master, candump -l beside them. Two runs through the daemon's API: "plain", then
+# "fault" (the device raises an internal fault at SYNC FAULT_AT_SYNC of its second run).
+# shellcheck shell=sh
+# Environment (set by canopen-device.sh): REPO (the repository's path on the host = in the
+# chroot), HOST_PYTHON, NODE, RATE_HZ, DURATION_S, FAULT_DURATION_S, FAULT_AT_SYNC.
+# Leaves in /out: candump.log, device.json, device.log, daemon.log, bench.toml, plain.mcap,
+# plain-status.json, plain-start.json, fault.mcap, fault-status.json, fault-start.json,
+# exit-status.txt (device=N daemon=N).
+
+API=127.0.0.1:7878
+
+fail() {
+    echo "CANOPEN-DEVICE-GUEST ERROR: $*"
+    [ ! -f /tmp/daemon.log ] || { echo "--- daemon.log (tail)"; tail -n 40 /tmp/daemon.log; }
+    [ ! -f device.log ] || { echo "--- device.log"; cat device.log; }
+    exit 1
+}
+
+# The daemon's API token, as bench-guest.sh finds it (docs/security.md).
+api_token() {
+    uid="$(id -u)"
+    f="api-${API%:*}-${API#*:}.token"
+    for d in ${XDG_RUNTIME_DIR:+"$XDG_RUNTIME_DIR/spoolbench"} "/run/user/$uid/spoolbench" "/tmp/spoolbench-$uid"; do
+        if [ -f "$d/$f" ]; then
+            cat "$d/$f"
+            return 0
+        fi
+    done
+}
+
+# http METHOD PATH [JSON]: as bench-guest.sh's (busybox nc; stdin held open until the answer).
+http() {
+    req_body="${3:-}"
+    fifo="/tmp/.http.$$.fifo"
+    rm -f "$fifo" /tmp/.http.resp
+    mkfifo "$fifo"
+    timeout 15 nc "${API%:*}" "${API#*:}" <"$fifo" >/tmp/.http.resp &
+    nc_pid=$!
+    exec 3>"$fifo"
+    printf '%s %s HTTP/1.1\r\nHost: %s\r\nAuthorization: Bearer %s\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: %d\r\n\r\n%s' \
+        "$1" "$2" "$API" "$(api_token)" "${#req_body}" "$req_body" >&3
+    nc_rc=0
+    wait "$nc_pid" || nc_rc=$?
+    exec 3>&-
+    rm -f "$fifo"
+    [ "$nc_rc" -eq 0 ] || return 1
+    code="$(head -n 1 /tmp/.http.resp | cut -d' ' -f2)"
+    sed '1,/^\r$/d' /tmp/.http.resp
+    echo
+    case "$code" in 2??) return 0 ;; *) return 1 ;; esac
+}
+
+# stop PID NAME: SIGTERM, up to 20 s, then SIGKILL; NAME=STATUS into exit-status.txt.
+stop() {
+    kill -TERM "$1" 2>/dev/null || true
+    i=0
+    while kill -0 "$1" 2>/dev/null && [ "$i" -lt 200 ]; do
+        i=$((i + 1))
+        sleep 0.1
+    done
+    if kill -0 "$1" 2>/dev/null; then
+        kill -KILL "$1" 2>/dev/null || true
+        echo "$2=killed" >>exit-status.txt
+    fi
+    st=0
+    wait "$1" || st=$?
+    echo "$2=$st" >>exit-status.txt
+}
+
+# run NAME DURATION_S: one run through the API, its MCAP and last status kept in /out.
+run() {
+    body="{\"case\":3,\"controller\":\"C3\",\"rate_hz\":$RATE_HZ,\"delay_periods\":1,\"duration_s\":$2,\"name\":\"$1\"}"
+    echo "== $1: POST /runs $body (uptime $(cut -d' ' -f1 /proc/uptime))"
+    http POST /runs "$body" >"$1-start.json" || { cat "$1-start.json"; fail "$1: POST /runs refused"; }
+    # the run's cycles plus the bring-up (NMT reset, boot-up, ~20 SDO transfers of 7-45 ms)
+    limit=$(( ${2%.*} + 90 ))
+    i=0
+    until http GET /status >"$1-status.json" 2>/dev/null &&
+        grep -q "\"last_result\":{\"name\":\"$1\"" "$1-status.json"; do
+        i=$((i + 1))
+        kill -0 "$daemon" 2>/dev/null || fail "$1: the daemon died during the run"
+        [ "$i" -lt $((limit * 4)) ] || fail "$1: no result within $limit s ($(cat "$1-status.json"))"
+        sleep 0.25
+    done
+    echo "== $1: ended (uptime $(cut -d' ' -f1 /proc/uptime)): $(cat "$1-status.json")"
+    cp "/tmp/runs/$1.mcap" "/out/$1.mcap" || fail "$1: the daemon left no /tmp/runs/$1.mcap"
+}
+
+export NO_COLOR=1 RUST_LOG="${RUST_LOG:-info}"
+[ ! -d "$VM_BIN/lib" ] || export LD_LIBRARY_PATH="$VM_BIN/lib"
+# python-canopen's heartbeat producer is python-can's periodic send: the broadcast manager
+grep -q '^can_bcm ' /proc/modules || fail "the can_bcm module is not loaded"
+[ -x "/host$HOST_PYTHON" ] || fail "no host python at $HOST_PYTHON under /host (run.sh --host-root)"
+: >exit-status.txt
+mkdir -p /tmp/runs
+
+# The master's timeouts for a device that answers an SDO in 7-45 ms under TCG and starts in
+# seconds (daemon/src/device_settings.rs); the device does not watch its RPDO event timer, the
+# value is written and read back all the same.
+cat >bench.toml <<EOF
+bench_id = "vm-pydevice"
+transport = "socketcan:vcan0"
+log_dir = "/tmp/runs"
+api = "$API"
+bridge_priority = 70
+
+[core]
+priority = 80
+
+[supervision]
+# the core's first start under TCG on a busy host took more than the default 10 s
+start_timeout_ms = 30000
+
+[device]
+profile = "cia408"
+node_id = $NODE
+boot_timeout_ms = 5000
+sdo_timeout_ms = 2000
+heartbeat_ms = 100
+heartbeat_timeout_ms = 1000
+master_heartbeat_ms = 100
+master_heartbeat_timeout_ms = 1000
+rpdo_timeout_ms = 1000
+EOF
+
+vm-candump start vcan0 /out/candump.log
+t0="$(cut -d' ' -f1 /proc/uptime)"
+vm-host run "$HOST_PYTHON" "$REPO/tests/vm/checks/canopen_device.py" --channel vcan0 --node "$NODE" \
+    --eds "$REPO/canopen/eds/cia408_valve.eds" --fault-at-sync "$FAULT_AT_SYNC" --fault-run 2 \
+    --out /tmp/out/device.json >device.log 2>&1 &
+dev=$!
+# up once its power-on boot-up is on the bus (python's start takes seconds under TCG)
+i=0
+until grep -q "node $NODE up" device.log 2>/dev/null; do
+    i=$((i + 1))
+    kill -0 "$dev" 2>/dev/null || fail "the python device exited at start"
+    [ "$i" -lt 600 ] || fail "the python device did not start within 60 s"
+    sleep 0.1
+done
+echo "== python device up after $(awk -v a="$t0" -v b="$(cut -d' ' -f1 /proc/uptime)" 'BEGIN { printf "%.1f", b - a }') s"
+
+spoolbench-daemon --config bench.toml 2>/tmp/daemon.log &
+daemon=$!
+i=0
+until http GET /status >/dev/null 2>&1; do
+    i=$((i + 1))
+    kill -0 "$daemon" 2>/dev/null || fail "the daemon exited before its API answered"
+    [ "$i" -lt 300 ] || fail "the daemon's API did not answer within 30 s"
+    sleep 0.1
+done
+rc=0
+(run plain "$DURATION_S" && run fault "$FAULT_DURATION_S") || rc=$?
+stop "$daemon" daemon
+stop "$dev" device
+vm-candump stop vcan0
+cp /tmp/daemon.log /out/daemon.log
+cat device.log
+echo "exit statuses: $(tr '\n' ' ' <exit-status.txt)"
+[ "$rc" -eq 0 ] || fail "a run failed (see above)"

@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""The checks of check_canopen_device.py can fail: damaged copies of a passing run's outputs (one
+TPDO's actual value in the capture moved by one count, one bring-up SDO write the device never
+received, the fault run's EMCY 0xFF01 gone from the capture) must each
+fail with the matching FAIL line. Usage: test_check_canopen_device.py RUN_DIR ARGS... (the
+arguments check_canopen_device.py takes after RUN_DIR). Exit status 1 if a damaged copy passes."""
+
+import json
+import pathlib
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+
+HERE = pathlib.Path(__file__).resolve().parent
+FILES = ("device.json", "candump.log", "exit-status.txt", "plain.mcap", "plain-status.json",
+         "fault.mcap", "fault-status.json")
+
+
+def damaged(run, name, edit_capture=None, edit_device=None):
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix=f"check-canopen-device-{name}-"))
+    for f in FILES:
+        shutil.copy(run / f, tmp / f)
+    if edit_capture:
+        lines = (tmp / "candump.log").read_text().splitlines(keepends=True)
+        (tmp / "candump.log").write_text("".join(edit_capture(lines)))
+    if edit_device:
+        dev = json.loads((tmp / "device.json").read_text())
+        edit_device(dev)
+        (tmp / "device.json").write_text(json.dumps(dev))
+    return tmp
+
+
+def bump_tpdo(lines, tpdo):
+    i = next(i for i, line in enumerate(lines) if re.search(rf" {tpdo:03X}#", line))
+    head, data = lines[i].rstrip("\n").split("#")
+    b = bytearray.fromhex(data)
+    b[2] = (b[2] + 1) % 256  # the actual value's low byte
+    lines[i] = f"{head}#{b.hex().upper()}\n"
+    return lines
+
+
+def drop_sdo_write(dev):
+    # the first run's 0x1006 write (its bring-up)
+    i = next(i for i, w in enumerate(dev["sdo_writes"]) if w["run"] == 0 and w["index"] == 0x1006)
+    del dev["sdo_writes"][i]
+
+
+def main():
+    run = pathlib.Path(sys.argv[1])
+    args = sys.argv[2:]
+    node = int(args[args.index("--node") + 1]) if "--node" in args else 32
+    emcy = f"{0x80 + node:03X}"
+    cases = [
+        ("tpdo-value", dict(edit_capture=lambda lines: bump_tpdo(lines, 0x180 + node)),
+         "FAIL capture: every TPDO decodes"),
+        ("sdo-write-lost", dict(edit_device=drop_sdo_write),
+         "FAIL plain: the device received each transcript write"),
+        ("no-fault-emcy", dict(edit_capture=lambda lines: [x for x in lines if f" {emcy}#01FF" not in x]),
+         "FAIL capture: the device's EMCYs"),
+    ]
+    bad = 0
+    for name, edits, want in cases:
+        d = damaged(run, name, **edits)
+        r = subprocess.run([sys.executable, str(HERE / "check_canopen_device.py"), str(d), *args],
+                           capture_output=True, text=True)
+        ok = r.returncode == 1 and any(line.startswith(want) for line in r.stdout.splitlines())
+        print(f"{'PASS' if ok else 'FAIL'} damaged copy ({name}) is rejected with '{want}'")
+        bad += not ok
+        shutil.rmtree(d)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
