@@ -78,7 +78,7 @@ run() {
     # the run's cycles plus the bring-up (NMT reset, boot-up, ~20 SDO transfers of 7-45 ms)
     limit=$(( ${2%.*} + 90 ))
     i=0
-    until http GET /status >"$1-status.json" 2>/dev/null &&
+    until (http GET /status) >"$1-status.json" 2>/dev/null &&
         grep -q "\"last_result\":{\"name\":\"$1\"" "$1-status.json"; do
         i=$((i + 1))
         kill -0 "$daemon" 2>/dev/null || fail "$1: the daemon died during the run"
@@ -145,7 +145,9 @@ echo "== python device up after $(awk -v a="$t0" -v b="$(cut -d' ' -f1 /proc/upt
 spoolbench-daemon --config bench.toml 2>/tmp/daemon.log &
 daemon=$!
 i=0
-until http GET /status >/dev/null 2>&1; do
+# in a subshell: before the daemon listens nc exits at once and the write into its FIFO raises
+# SIGPIPE, which would end this shell (seen, status 141)
+until (http GET /status) >/dev/null 2>&1; do
     i=$((i + 1))
     kill -0 "$daemon" 2>/dev/null || fail "the daemon exited before its API answered"
     [ "$i" -lt 300 ] || fail "the daemon's API did not answer within 30 s"

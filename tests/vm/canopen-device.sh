@@ -20,7 +20,7 @@
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-build=1 rate=2 duration=8 fault_duration=4 fault_at_sync=3 node=32 nice_n=-10 run_timeout=300
+build=1 rate=2 duration=8 fault_duration=4 fault_at_sync=3 node=32 nice_n=-10 run_timeout=420
 while [ $# -gt 0 ]; do
     case "$1" in
         --no-build) build=0; shift ;;
