@@ -529,6 +529,8 @@ impl Bridge {
             Err(e) => return Err(refuse(reply, StartError::Failed(format!("{e:#}")))),
         };
         let (case, controller) = (sc.case.number(), sc.controller.name());
+        self.ipc
+            .expect_period(Duration::from_nanos(sc.timing.period_ns()));
         let live = self
             .live
             .run_started(&sc.name, controller, case, sc.timing.rate_hz());

@@ -164,7 +164,8 @@ pub struct EmulatorSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Supervision {
-    /// A core silent this long during a run is lost: safe state, run ended, ms.
+    /// A core silent this long beyond one control period during a run is lost: safe state,
+    /// run ended, ms.
     pub core_silence_ms: u64,
     /// A valve (no frame from it) silent this long during a run is reported, ms.
     pub valve_silence_ms: u64,
@@ -187,17 +188,29 @@ pub struct Supervision {
 
 impl Supervision {
     /// The stuck-sensor check's parameters for a run at `timing` (its window in cycles,
-    /// rounded up).
+    /// rounded up, never under [`MIN_STUCK_DEMAND_CYCLES`] while the check is on).
     pub fn stuck_params(
         &self,
         timing: &timing::RunTiming,
     ) -> crate::relay::supervision::StuckParams {
+        let cycles = timing.cycles_covering(self.stuck_after_ms * 1e-3) as u32;
         crate::relay::supervision::StuckParams {
-            demand_cycles: timing.cycles_covering(self.stuck_after_ms * 1e-3) as u32,
+            demand_cycles: if cycles == 0 {
+                0
+            } else {
+                cycles.max(MIN_STUCK_DEMAND_CYCLES)
+            },
             min_pilot_v: self.stuck_min_pilot_v,
         }
     }
 }
+
+/// With delta = T a command acts from the next trigger and shows in the feedback sampled at
+/// the one after (CiA 408: RPDO at the next SYNC, TPDO at each SYNC), so a working valve's
+/// position stays put for up to two demanding cycles after the first command: a shorter
+/// window (50 ms is one or two cycles up to 40 Hz) tripped on it (seen at 2 Hz and 10 Hz in
+/// tests/vm/canopen-device.sh).
+pub const MIN_STUCK_DEMAND_CYCLES: u32 = 3;
 
 impl Default for BenchConfig {
     fn default() -> Self {
@@ -580,6 +593,15 @@ mod tests {
                 .demand_cycles,
             500
         );
+        // up to 40 Hz 50 ms covers fewer than three cycles: the floor, the valve's own dead time
+        for rate_hz in [2.0, 20.0] {
+            assert_eq!(
+                s.stuck_params(&timing::RunTiming::new(rate_hz).unwrap())
+                    .demand_cycles,
+                MIN_STUCK_DEMAND_CYCLES,
+                "{rate_hz} Hz"
+            );
+        }
         let off =
             BenchConfig::parse("[supervision]\nstuck_after_ms = 0", Path::new("b.toml")).unwrap();
         assert_eq!(

@@ -39,8 +39,18 @@ pub struct IpcSide {
     // declared (so dropped) before `ports`: deregistered while the descriptor is still open
     fd: AsyncFd<RawFd>,
     ports: DaemonPorts,
+    /// `supervision.core_silence_ms` as configured.
+    silence_configured: Duration,
+    /// What the current run allows: see [`silence_limit`].
     silence_limit: Duration,
     silence_reported: bool,
+}
+
+/// How long the core may be silent in a run at `period`: the configured silence beyond the one
+/// period between two of its samples (a fixed 250 ms declared a healthy core lost between the
+/// cycles of any run below 4 Hz, a rate the bench accepts).
+pub fn silence_limit(configured: Duration, period: Duration) -> Duration {
+    configured.saturating_add(period)
 }
 
 impl IpcSide {
@@ -57,9 +67,15 @@ impl IpcSide {
         Ok(Self {
             ports,
             fd,
+            silence_configured: silence_limit,
             silence_limit,
             silence_reported: false,
         })
+    }
+
+    /// A run at `period` starts: the core's silence is measured against its sampling period.
+    pub fn expect_period(&mut self, period: Duration) {
+        self.silence_limit = silence_limit(self.silence_configured, period);
     }
 
     /// Waits until the core notified. The readiness is cleared at once: events arriving after
@@ -160,5 +176,24 @@ impl IpcSide {
             },
             Err(e) => FromIpc::Error(e.to_string()),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_silence_limit_covers_the_period_between_two_samples() {
+        let configured = Duration::from_millis(250);
+        // 1 kHz: practically the configured limit
+        assert_eq!(
+            silence_limit(configured, Duration::from_millis(1)),
+            Duration::from_millis(251)
+        );
+        // 2 Hz (500 ms between samples): a healthy core is never silent past the limit
+        let at_2_hz = Duration::from_millis(500);
+        assert!(silence_limit(configured, at_2_hz) > at_2_hz);
+        assert_eq!(silence_limit(configured, at_2_hz) - at_2_hz, configured);
     }
 }
