@@ -79,6 +79,7 @@ fn main() -> anyhow::Result<()> {
             duration_s: Some(a.duration_s),
             name: Some(format!("{id}-{i}")),
             stimulus: None,
+            axes: vec![],
         };
         let name = bench.api.start(&sc).context("starting a run")?;
         let deadline = Instant::now() + Duration::from_secs(30);

@@ -351,6 +351,7 @@ fn run_bench(a: &RunArgs, tag: &str, per_cycle: bool) -> anyhow::Result<Outcome>
         duration_s: Some(a.duration_s),
         name: Some(id.clone()),
         stimulus: None,
+        axes: vec![],
     };
     let name = bench.api.start(&sc).context("starting the run")?;
     // the run's cycle count and its timing, as the daemon computes them

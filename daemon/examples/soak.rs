@@ -89,6 +89,7 @@ fn main() -> anyhow::Result<()> {
         duration_s: Some(args.duration_s),
         name: Some(format!("soak-{}", std::process::id())),
         stimulus: None,
+        axes: vec![],
     };
     let t0 = Instant::now();
     let name = bench.api.start(&sc).context("starting the soak run")?;

@@ -216,6 +216,7 @@ mod tests {
                 duration_s: Some(1.0),
                 name: Some("../../etc/x".into()),
                 stimulus: None,
+                axes: vec![],
             };
             let e = c.start(&sc).unwrap_err().to_string();
             assert!(e.contains("400") && e.contains("name"), "{e}");

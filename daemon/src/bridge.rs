@@ -484,7 +484,11 @@ impl Bridge {
         if let Some(name) = self.relay.current_run() {
             return Err(refuse(reply, StartError::Busy(name.to_owned())));
         }
-        if let Err(e) = self.relay.check_axes(&sc.name, sc.axes) {
+        let mut sc = sc;
+        if let Err(why) = crate::axes_settings::order_for_device(&mut sc, &self.cfg.axes) {
+            return Err(refuse(reply, StartError::Failed(why)));
+        }
+        if let Err(e) = self.relay.check_axes(&sc.name, sc.axes()) {
             return Err(refuse(reply, e));
         }
         let mcap = self.cfg.log_dir.join(format!("{}.mcap", sc.name));
@@ -541,7 +545,7 @@ impl Bridge {
             case,
             controller,
             delay_periods: sc.delay_periods,
-            axes: sc.axes,
+            axes: sc.axes(),
         };
         if let Err(e) = self.relay.start_run(monotonic_ns(), req) {
             return Err(refuse(reply, e));

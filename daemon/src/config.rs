@@ -43,6 +43,10 @@ pub struct BenchConfig {
     pub api_guard: ApiGuardSettings,
     /// The device's profile (`spoolbench`, `cia408`), node, EDS and scaling.
     pub device: crate::device_settings::DeviceSettings,
+    /// The valve's axes (`[[axes]]`: name and slot in the device's frames, e.g. the paper's
+    /// valve's `hp` and `lp`); none: one axis, as a bench before axes.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub axes: Vec<crate::axes_settings::BenchAxis>,
 }
 
 /// The control API's defences against other local users, browser pages and bad clients
@@ -216,6 +220,7 @@ impl Default for BenchConfig {
             api_guard: ApiGuardSettings::default(),
             foxglove: None,
             device: Default::default(),
+            axes: vec![],
         }
     }
 }
@@ -346,6 +351,8 @@ impl BenchConfig {
         self.device
             .validate()
             .map_err(|e| bad(e.field, e.problem))?;
+        crate::axes_settings::validate_bench_axes(&self.axes)
+            .map_err(|(field, problem)| bad("axes", format!("{field}: {problem}")))?;
         self.transport
             .parse::<TransportConfig>()
             .map_err(|e| bad("transport", e.to_string()))?;
@@ -628,4 +635,25 @@ mod tests {
         );
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn the_axes_of_a_bench_are_checked_by_field() {
+        let cfg = BenchConfig::parse(
+            "[[axes]]\nname = \"hp\"\nslot = 0\n[[axes]]\nname = \"lp\"\nslot = 1\n",
+            Path::new("b.toml"),
+        )
+        .unwrap();
+        assert_eq!(cfg.axes.len(), 2);
+        let e = BenchConfig::parse(
+            "[[axes]]\nname = \"hp\"\nslot = 1\n",
+            Path::new("b.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("axes[0].slot") && e.contains("b.toml"), "{e}");
+        // written back, a bench without axes has no [[axes]]
+        let text = toml::to_string(&BenchConfig::default()).unwrap();
+        assert!(!text.contains("axes"), "{text}");
+    }
+
 }

@@ -133,12 +133,15 @@ pub fn core_args(
     actuator: &Actuator,
 ) -> CoreArgs {
     let c = &cfg.core;
+    let first = &sc.named_axes[0].args;
     CoreArgs {
         rate_hz: sc.timing.rate_hz(),
-        controller: sc.controller,
-        axes: sc.axes,
-        case: sc.case,
-        stimulus: sc.stimulus.clone(),
+        controller: first.controller,
+        axes: sc.axes(),
+        axis_specs: sc.named_axes[1..].iter().map(|a| a.args.clone()).collect(),
+        params: first.params,
+        case: first.case,
+        stimulus: first.stimulus.clone(),
         duration_s: Some(sc.duration_s),
         delay_periods: sc.delay_periods,
         pilot_limit_v: actuator.limit_v,
@@ -188,7 +191,17 @@ mod tests {
             cycles: 3000,
             name: "x".into(),
             stimulus: None,
-            axes: 1,
+            named_axes: crate::axes_settings::validate_scenario_axes(
+                &[],
+                &ipc_contract::AxisArgs {
+                    controller: controllers::ControllerKind::C1Qs,
+                    case: reference::Case::Two,
+                    stimulus: None,
+                    params: None,
+                },
+                2000.0,
+            )
+            .unwrap(),
         };
         let axis = crate::relay::spoolbench::SpoolbenchProfile::axis();
         let args = core_args(&cfg, &sc, 7, &axis.actuator);

@@ -8,6 +8,7 @@
 //! master's async shell (`canopen_link`).
 
 pub mod api;
+pub mod axes_settings;
 pub mod bridge;
 pub mod canopen_link;
 pub mod client;

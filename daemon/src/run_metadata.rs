@@ -10,6 +10,12 @@ use crate::scenario::ValidScenario;
 
 /// The `spoolbench.extra` key holding the core's argument list (a JSON array of strings).
 pub const CORE_ARGS_KEY: &str = "core_args";
+/// The `spoolbench.extra` key holding the axes' names in the core's order (a JSON array of
+/// strings; only in a run of more than one axis).
+pub const AXIS_NAMES_KEY: &str = "axis_names";
+/// The `spoolbench.extra` key holding each axis's controller design (a JSON array; only in a
+/// run of more than one axis: axis 0's is also the run's controller parameters).
+pub const AXIS_CONTROLLERS_KEY: &str = "axis_controllers";
 
 /// The run's metadata: the scenario from its one timing, the clock anchor, the bench's
 /// configuration, what the core builds its controller from, the plant, the device.
@@ -30,7 +36,7 @@ pub fn run_metadata<P: DeviceProfile>(
         sc.duration_s,
     );
     let mut meta = RunMetadata::new(RunInfo {
-        axes: sc.axes,
+        axes: sc.axes(),
         ..info
     });
     // cycle 0 comes start_lead_ms after the core opens its ports; the anchor is refined
@@ -65,6 +71,22 @@ pub fn run_metadata<P: DeviceProfile>(
         (CORE_ARGS_KEY, core_argv),
     ] {
         meta.extra.insert(key.into(), value);
+    }
+    if sc.axes() > 1 {
+        // each axis's name and controller design, in the core's (the device's slot) order
+        let names: Vec<&str> = sc.named_axes.iter().map(|a| a.name.as_str()).collect();
+        let designs = (0..sc.axes())
+            .map(|i| core_args.axis_design(i))
+            .collect::<Result<Vec<_>, String>>()
+            .map_err(|e| format!("core arguments: {e}"))?;
+        meta.extra.insert(
+            AXIS_NAMES_KEY.into(),
+            serde_json::to_string(&names).unwrap_or_default(),
+        );
+        meta.extra.insert(
+            AXIS_CONTROLLERS_KEY.into(),
+            serde_json::to_string(&designs).unwrap_or_default(),
+        );
     }
     Ok(meta)
 }

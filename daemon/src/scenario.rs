@@ -5,6 +5,11 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 use analysis::RunSummary;
+use ipc_contract::AxisArgs;
+use reference::Limits;
+
+pub use crate::axes_settings::{ScenarioAxis, ValidAxis};
+use crate::axes_settings::validate_scenario_axes;
 use controllers::ControllerKind;
 use reference::{Case, StimulusSpec};
 use serde::{Deserialize, Serialize};
@@ -38,13 +43,17 @@ pub struct Scenario {
     /// summary row and log metadata.
     #[serde(default)]
     pub stimulus: Option<StimulusSpec>,
+    /// The valve's axes this run closes loops on (`hp`, `lp`), each with its controller,
+    /// reference and nominal valve, defaulting to the fields above; none: one axis, as above.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub axes: Vec<ScenarioAxis>,
 }
 
 /// Why a scenario or name was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("scenario `{field}`: {problem}")]
 pub struct ScenarioError {
-    pub field: &'static str,
+    pub field: String,
     pub problem: String,
 }
 
@@ -62,16 +71,24 @@ pub struct ValidScenario {
     pub name: String,
     /// Checked against the nominal valve's stroke and the rate.
     pub stimulus: Option<StimulusSpec>,
-    /// Axes the run closes loops on (the device's profile must carry as many): one, until a
-    /// scenario can name its axes (the dual-spool configuration).
-    pub axes: usize,
+    /// The axes the run closes loops on, in the device's slot order once the bench has
+    /// ordered them (`axes_settings::order_for_device`); axis 0's controller, case and stimulus
+    /// are the fields above.
+    pub named_axes: Vec<ValidAxis>,
+}
+
+impl ValidScenario {
+    /// Axes the run closes loops on (the device's profile must carry as many).
+    pub fn axes(&self) -> usize {
+        self.named_axes.len()
+    }
 }
 
 /// Checks a run name: 1-64 characters of `[A-Za-z0-9_.-]`, not starting with `.`, so that
 /// `<log_dir>/<name>.mcap` can never leave the log directory.
 pub fn validate_name(name: &str) -> Result<(), ScenarioError> {
     let bad = |problem: &str| ScenarioError {
-        field: "name",
+        field: "name".into(),
         problem: format!("{name:?} {problem}"),
     };
     if name.is_empty() || name.len() > MAX_NAME_LEN {
@@ -92,7 +109,10 @@ pub fn validate_name(name: &str) -> Result<(), ScenarioError> {
 impl Scenario {
     /// Checks every field; `now_unix_s` makes the default name unique.
     pub fn validate(&self, now_unix_s: u64) -> Result<ValidScenario, ScenarioError> {
-        let bad = |field, problem: String| ScenarioError { field, problem };
+        let bad = |field: &str, problem: String| ScenarioError {
+            field: field.into(),
+            problem,
+        };
         let case =
             Case::from_str(&self.case.to_string()).map_err(|e| bad("case", e.to_string()))?;
         let controller = ControllerKind::from_str(&self.controller)
@@ -113,6 +133,27 @@ impl Scenario {
                     .map_err(|e| bad("stimulus", e.to_string()))?;
                 Some(built.duration_s())
             }
+        };
+        let base = AxisArgs {
+            controller,
+            case,
+            stimulus: self.stimulus.clone(),
+            params: None,
+        };
+        let named_axes = validate_scenario_axes(&self.axes, &base, self.rate_hz)?;
+        // the run's length and labels are axis 0's
+        let first = named_axes[0].args.clone();
+        let (case, controller) = (first.case, first.controller);
+        let stimulus_s = match (&first.stimulus, self.axes.is_empty()) {
+            (None, _) => None,
+            (Some(_), true) => stimulus_s,
+            (Some(spec), false) => spec
+                .build(&Limits {
+                    stroke_m: first.nominal_params().stroke_m,
+                    rate_hz: self.rate_hz,
+                })
+                .ok()
+                .map(|b| b.duration_s()),
         };
         let duration_s = self
             .duration_s
@@ -146,8 +187,8 @@ impl Scenario {
             duration_s,
             cycles,
             name,
-            stimulus: self.stimulus.clone(),
-            axes: 1,
+            stimulus: first.stimulus,
+            named_axes,
         })
     }
 }
@@ -248,6 +289,7 @@ mod tests {
             duration_s: Some(5.0),
             name: None,
             stimulus: None,
+            axes: vec![],
         }
     }
 
@@ -298,6 +340,53 @@ mod tests {
         let bad_json =
             r#"{"case":3,"controller":"C1","rate_hz":1000,"delay_periods":1,"path":"/"}"#;
         assert!(serde_json::from_str::<Scenario>(bad_json).is_err());
+    }
+
+    #[test]
+    fn named_axes_go_to_the_device_slots_of_the_bench_and_label_the_run() {
+        use crate::axes_settings::{order_for_device, BenchAxis};
+        // no axes: today's one axis, the scenario's own
+        let v = sc().validate(0).unwrap();
+        assert_eq!((v.axes(), v.named_axes[0].args.controller), (1, v.controller));
+        let json = r#"{"case":3,"controller":"C1-pred","rate_hz":1000,"delay_periods":1,
+            "axes":[{"name":"lp","controller":"C1","case":1},{"name":"hp"}]}"#;
+        let s: Scenario = serde_json::from_str(json).unwrap();
+        let mut v = s.validate(0).unwrap();
+        assert_eq!((v.axes(), v.controller, v.case), (2, ControllerKind::C1, Case::One));
+        let bench = [
+            BenchAxis {
+                name: "hp".into(),
+                slot: 0,
+            },
+            BenchAxis {
+                name: "lp".into(),
+                slot: 1,
+            },
+        ];
+        order_for_device(&mut v, &bench).unwrap();
+        let names: Vec<_> = v.named_axes.iter().map(|a| a.name.as_str()).collect();
+        assert_eq!(names, ["hp", "lp"]);
+        // axis 0 (hp, slot 0) now labels the run
+        assert_eq!((v.controller, v.case), (ControllerKind::C1Pred, Case::Three));
+        let mut one = sc().validate(0).unwrap();
+        let e = order_for_device(&mut one, &bench).unwrap_err();
+        assert!(e.contains("1 axes asked") && e.contains("hp, lp"), "{e}");
+        let json = r#"{"case":3,"controller":"C1","rate_hz":1000,"delay_periods":1,
+            "axes":[{"name":"hp"},{"name":"xp"}]}"#;
+        let mut v = serde_json::from_str::<Scenario>(json)
+            .unwrap()
+            .validate(0)
+            .unwrap();
+        let e = order_for_device(&mut v, &bench).unwrap_err();
+        assert!(e.contains("\"xp\""), "{e}");
+        let json = r#"{"case":3,"controller":"C1","rate_hz":1000,"delay_periods":1,
+            "axes":[{"name":"hp"},{"name":"lp","controller":"C9"}]}"#;
+        let e = serde_json::from_str::<Scenario>(json)
+            .unwrap()
+            .validate(0)
+            .unwrap_err();
+        assert_eq!(e.field, "axes[1].controller");
+        assert!(e.to_string().contains("axes[1].controller"), "{e}");
     }
 
     #[test]

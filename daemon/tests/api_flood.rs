@@ -52,6 +52,7 @@ fn a_flood_of_bad_clients_changes_nothing_in_a_run() {
         duration_s: Some(RUN_S),
         name: Some("flooded".into()),
         stimulus: None,
+        axes: vec![],
     };
     let name = bench.api.start(&sc).expect("the owner starts the run");
     // the run is under way before the flood begins

@@ -322,6 +322,7 @@ fn only_the_token_holder_changes_state() {
         duration_s: Some(1.0),
         name: Some("owner".into()),
         stimulus: None,
+        axes: vec![],
     };
     assert_eq!(c.start(&sc).unwrap(), "owner");
     c.stop().unwrap();

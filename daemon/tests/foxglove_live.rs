@@ -243,6 +243,7 @@ impl LiveBench {
             duration_s: Some(RUN_S),
             name: Some(id),
             stimulus: None,
+            axes: vec![],
         };
         Self {
             bench,

@@ -82,6 +82,7 @@ fn the_live_websocket_streams_a_2khz_run_decimated_to_1khz() {
         duration_s: Some(RUN_S),
         name: Some(name.clone()),
         stimulus: None,
+        axes: vec![],
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()

@@ -35,12 +35,14 @@
 //! in `daemon`; both open the services through [`Services::open`], so their settings match.
 
 pub mod axes;
+pub mod axis_args;
 pub mod payload;
 pub mod process;
 pub mod services;
 pub mod stats;
 
 pub use axes::{check_axis_count, Axes, MAX_AXES};
+pub use axis_args::AxisArgs;
 pub use payload::{
     command_flags, feedback_flags, AxisCommand, Command, CoreStats, CycleStart, Feedback,
 };

@@ -8,6 +8,7 @@ use timing::RunTiming;
 use valve_model::ValveParams;
 
 use crate::axes::check_axis_count;
+use crate::axis_args::AxisArgs;
 use crate::stats::LatencySummary;
 
 /// The command line of `spoolbench-core`.
@@ -27,11 +28,19 @@ pub struct CoreArgs {
     /// Controller (C1, C2, C3 or any other `ControllerKind` name).
     #[arg(long, default_value = "C1")]
     pub controller: ControllerKind,
-    /// Axes (main spools) the run closes loops on, 1..=`MAX_AXES`: each gets its own instance of
-    /// `--controller` following the same reference, all in the same cycle (per-axis controllers
-    /// and references come with the dual-spool configuration).
+    /// Axes (main spools) the run closes loops on, 1..=`MAX_AXES`, all in the same cycle, each
+    /// with its own controller instance: axis 0 from `--controller`/`--case`/`--stimulus`/
+    /// `--params`, axis k >= 1 from the k-th `--axis-spec` (or, without one, as axis 0).
     #[arg(long, default_value_t = 1)]
     pub axes: usize,
+    /// Axis k >= 1's controller, reference and nominal valve: an `AxisArgs` in JSON, e.g.
+    /// `{"controller":"C1","case":1}` (repeated, in axis order).
+    #[arg(long = "axis-spec", value_parser = crate::axis_args::parse_axis_args)]
+    pub axis_specs: Vec<AxisArgs>,
+    /// The nominal valve axis 0's controller is designed for, `ValveParams` in JSON (default:
+    /// Table 2).
+    #[arg(long, value_parser = crate::axis_args::parse_params)]
+    pub params: Option<ValveParams>,
     /// Reference case 1-4.
     #[arg(long, default_value = "3")]
     pub case: Case,
@@ -127,6 +136,18 @@ impl CoreArgs {
                 serde_json::to_string(s).unwrap_or_default(),
             ]);
         }
+        for spec in &self.axis_specs {
+            a.extend([
+                "--axis-spec".into(),
+                serde_json::to_string(spec).unwrap_or_default(),
+            ]);
+        }
+        if let Some(p) = &self.params {
+            a.extend([
+                "--params".into(),
+                serde_json::to_string(p).unwrap_or_default(),
+            ]);
+        }
         if let Some(c) = self.cpu {
             a.extend(["--cpu".into(), c.to_string()]);
         }
@@ -153,16 +174,55 @@ impl CoreArgs {
             .unwrap_or_else(|| self.trajectory().map_or(0.0, |t| t.default_duration_s()))
     }
 
-    /// The reference the core follows: `--stimulus` if given (checked against the nominal
+    /// The reference axis 0 follows: `--stimulus` if given (checked against the nominal
     /// valve's stroke and `--rate`), else `--case`; the error names the flag.
     pub fn trajectory(&self) -> Result<Trajectory, String> {
+        self.axis_trajectory(0)
+    }
+
+    /// Axis `i`'s controller, reference and nominal valve (axis 0: the plain flags; an axis
+    /// without its `--axis-spec`: as axis 0).
+    pub fn axis(&self, i: usize) -> AxisArgs {
+        match i.checked_sub(1).and_then(|k| self.axis_specs.get(k)) {
+            Some(spec) => spec.clone(),
+            None => AxisArgs {
+                controller: self.controller,
+                case: self.case,
+                stimulus: self.stimulus.clone(),
+                params: self.params,
+            },
+        }
+    }
+
+    /// Axis `i`'s reference (its stimulus checked against its nominal valve's stroke and
+    /// `--rate`); the error names the flag.
+    pub fn axis_trajectory(&self, i: usize) -> Result<Trajectory, String> {
+        let a = self.axis(i);
+        let limits = Limits {
+            stroke_m: a.nominal_params().stroke_m,
+            rate_hz: self.rate_hz,
+        };
         Trajectory::new(
-            self.case,
+            a.case,
             reference::DEFAULT_CORNER_WIDTH_S,
-            self.stimulus.as_ref(),
-            &stimulus_limits(self.rate_hz),
+            a.stimulus.as_ref(),
+            &limits,
         )
-        .map_err(|e| format!("--stimulus: {e}"))
+        .map_err(|e| match i {
+            0 => format!("--stimulus: {e}"),
+            _ => format!("--axis-spec (axis {i}): stimulus: {e}"),
+        })
+    }
+
+    /// Axis `i`'s controller design: axis 0's (`run_plan().design`) with this axis's
+    /// controller and nominal valve.
+    pub fn axis_design(&self, i: usize) -> Result<ControllerDesign, String> {
+        let a = self.axis(i);
+        Ok(ControllerDesign {
+            kind: a.controller.name(),
+            nominal_params: a.nominal_params(),
+            ..self.run_plan()?.design
+        })
     }
 
     /// The run these arguments describe, checked once: its timing (from `--rate`), its cycle
@@ -172,6 +232,12 @@ impl CoreArgs {
     pub fn run_plan(&self) -> Result<CoreRun, String> {
         let timing = self.run_timing()?;
         let axes = check_axis_count("--axes", self.axes)?;
+        if self.axis_specs.len() >= axes {
+            return Err(format!(
+                "--axis-spec: {} given for {axes} axes (one per axis after axis 0)",
+                self.axis_specs.len()
+            ));
+        }
         let cycles = timing
             .cycles(self.duration_s())
             .map_err(|e| format!("--duration: {e}"))?;
@@ -179,8 +245,8 @@ impl CoreArgs {
             .map_err(|e| format!("--pilot-limit-v/--pilot-lsb-v: {e}"))?;
         let design = ControllerDesign {
             kind: self.controller.name(),
-            // the core's controllers are designed for the paper's valve
-            nominal_params: ValveParams::TABLE_2,
+            // the core's controllers are designed for the paper's valve unless told another
+            nominal_params: self.params.unwrap_or(ValveParams::TABLE_2),
             // the paper's Table 3: logged with the design, so a replay needs no defaults
             gains: ControllerGains::default(),
             actuator,
@@ -366,6 +432,49 @@ mod tests {
         a.axes = 3;
         let e = a.run_plan().unwrap_err();
         assert!(e.contains("--axes") && e.contains("3 axes"), "{e}");
+    }
+
+    #[test]
+    fn each_axis_has_its_own_controller_reference_and_nominal_valve() {
+        let mut a = CoreArgs::new("b");
+        a.axes = 2;
+        // without a spec, axis 1 is axis 0's
+        assert_eq!(a.axis(1), a.axis(0));
+        let lp = AxisArgs {
+            controller: ControllerKind::C3,
+            case: Case::One,
+            stimulus: None,
+            params: Some(ValveParams {
+                mass_kg: 0.8,
+                ..ValveParams::TABLE_2
+            }),
+        };
+        a.axis_specs = vec![lp.clone()];
+        a.params = Some(ValveParams {
+            spring_n_m: 12_000.0,
+            ..ValveParams::TABLE_2
+        });
+        let argv = std::iter::once("spoolbench-core".to_string()).chain(a.to_args());
+        assert_eq!(CoreArgs::parse_from(argv), a);
+        let d1 = a.axis_design(1).unwrap();
+        assert_eq!((d1.kind, d1.nominal_params.mass_kg), ("C3", 0.8));
+        assert_eq!(a.axis_design(0).unwrap(), a.run_plan().unwrap().design);
+        assert_eq!(a.run_plan().unwrap().design.nominal_params.spring_n_m, 12_000.0);
+        assert_eq!(a.axis(1), lp);
+        // one spec more than the further axes: refused by name
+        a.axes = 1;
+        let e = a.run_plan().unwrap_err();
+        assert!(e.contains("--axis-spec"), "{e}");
+        // a bad axis stimulus names the axis
+        a.axes = 2;
+        a.axis_specs[0].stimulus = Some(StimulusSpec::Step(reference::stimulus::StepSpec::new(
+            7e-3, 0.0,
+        )));
+        let e = a.axis_trajectory(1).unwrap_err();
+        assert!(e.contains("axis 1") && e.contains("stroke"), "{e}");
+        let e = CoreArgs::try_parse_from(["x", "--bench", "b", "--params", "{\"mass_kg\":-1}"])
+            .unwrap_err();
+        assert!(e.to_string().contains("mass_kg"), "{e}");
     }
 
     #[test]

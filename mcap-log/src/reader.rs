@@ -158,6 +158,15 @@ impl RunFile {
         acc.finish()
     }
 
+    /// Axis `axis`'s metrics from its `/control` records alone (axis 0: [`Self::recompute_metrics`]).
+    pub fn axis_metrics(&self, axis: u8) -> Metrics {
+        let mut acc = MetricsAccumulator::new(self.transient_s());
+        for c in self.axis_cycles(axis) {
+            c.push_metrics(&mut acc);
+        }
+        acc.finish()
+    }
+
     /// The recomputed metrics next to the recorded ones; `None` without a summary.
     pub fn compare_with_summary(&self) -> Option<SummaryComparison> {
         let recorded = self.summary.as_ref()?.metrics;

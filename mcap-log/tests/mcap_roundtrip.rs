@@ -301,6 +301,7 @@ fn a_two_axis_run_logs_each_axis_and_reads_them_apart() {
     let second = |c: &mcap_log::CycleRecord| mcap_log::CycleRecord {
         axis: 1,
         pilot_command_v: -c.pilot_command_v,
+        position_m: c.ref_position_m + 2.0 * (c.position_m - c.ref_position_m),
         ..*c
     };
     for c in &run.cycles {
@@ -322,5 +323,11 @@ fn a_two_axis_run_logs_each_axis_and_reads_them_apart() {
     assert!(file.axis_cycles(0).all(|c| c.axis == 0));
     // axis 0 alone is what the one-axis readers see: the metrics are axis 0's
     assert_eq!(file.cycle_stats().logged, run.cycles.len() as u64);
+    // each axis's metrics from its own records: axis 1's error is twice axis 0's
+    let (m0, m1) = (file.axis_metrics(0), file.axis_metrics(1));
+    assert_eq!(m0, file.recompute_metrics());
+    assert_eq!(m1.samples, m0.samples);
+    assert!(m0.max_abs_err_m > 0.0);
+    assert!((m1.max_abs_err_m / m0.max_abs_err_m - 2.0).abs() < 1e-9, "{m0:?} {m1:?}");
     std::fs::remove_file(&path).ok();
 }

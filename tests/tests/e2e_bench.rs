@@ -84,6 +84,7 @@ fn scenario(name: &str, duration_s: f64) -> Scenario {
         duration_s: Some(duration_s),
         name: Some(name.into()),
         stimulus: None,
+        axes: vec![],
     }
 }
 

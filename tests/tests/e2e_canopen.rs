@@ -72,6 +72,7 @@ fn scenario(name: &str, controller: &str, duration_s: f64) -> Scenario {
         duration_s: Some(duration_s),
         name: Some(name.into()),
         stimulus: None,
+        axes: vec![],
     }
 }
 

@@ -73,6 +73,7 @@ pub fn scenario(name: &str, duration_s: f64) -> Scenario {
         duration_s: Some(duration_s),
         name: Some(name.into()),
         stimulus: None,
+        axes: vec![],
     }
 }
 

@@ -46,13 +46,19 @@ fn run(args: CoreArgs) -> Result<(), String> {
     // computes it, so the two runs line up
     let plan = args.run_plan()?;
     let run = plan.timing;
-    // the case, or a stimulus (a CSV trajectory is read here, before the loop)
-    let trajectory = args.trajectory()?;
+    // each axis's case, or stimulus (a CSV trajectory is read here, before the loop)
+    let trajectories = (0..plan.axes)
+        .map(|i| args.axis_trajectory(i))
+        .collect::<Result<Vec<_>, String>>()?;
+    // one controller instance per axis, all built before the loop (nothing allocated in it);
     // t_k = k * T exactly as the offline simulation computes it (bit-for-bit comparisons)
-    let sample = |k: u64| trajectory.sample(run.t_s(k));
-    // one controller instance per axis, all built before the loop (nothing allocated in it)
-    let mut axes = (0..plan.axes)
-        .map(|_| Ok(AxisLoop::new(plan.design.build()?, sample)))
+    let mut axes = trajectories
+        .iter()
+        .enumerate()
+        .map(|(i, trajectory)| {
+            let sample = move |k: u64| trajectory.sample(run.t_s(k));
+            Ok(AxisLoop::new(args.axis_design(i)?.build()?, sample))
+        })
         .collect::<Result<Vec<_>, String>>()?;
     let cfg = LoopConfig {
         run_id: args.run_id.unwrap_or_else(ipc_contract::default_run_id),

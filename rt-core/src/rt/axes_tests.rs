@@ -126,6 +126,32 @@ fn two_axes_give_axis_by_axis_the_commands_of_two_one_axis_runs() {
     assert_eq!(both[502].consecutive_missed, 3);
 }
 
+#[test]
+fn the_core_builds_each_axis_from_its_own_axis_spec() {
+    // what the core binary builds: axis i from `axis_design(i)` and `axis_trajectory(i)`
+    let mut a = args(ControllerKind::C1, Case::Three);
+    a.axes = 2;
+    a.axis_specs = vec![ipc_contract::AxisArgs {
+        controller: ControllerKind::C3,
+        case: Case::Four,
+        stimulus: None,
+        params: None,
+    }];
+    let timing = a.run_plan().unwrap().timing;
+    let axis = |i| {
+        let c = a.axis_design(i).unwrap().build().unwrap();
+        AxisLoop::new(c, CaseRef(a.axis_trajectory(i).unwrap(), timing))
+    };
+    let cycles = 1500;
+    let both = closed_loop(&mut [axis(0), axis(1)], cycles);
+    let only_hp = closed_loop(&mut [real_axis(ControllerKind::C1, Case::Three)], cycles);
+    let only_lp = closed_loop(&mut [real_axis(ControllerKind::C3, Case::Four)], cycles);
+    for (k, c) in both.iter().enumerate() {
+        assert_eq!(bits(&c.axis[0]), bits(&only_hp[k].axis[0]), "axis 0, cycle {k}");
+        assert_eq!(bits(&c.axis[1]), bits(&only_lp[k].axis[0]), "axis 1, cycle {k}");
+    }
+}
+
 /// u = gain * (r - y); NaN in, NaN out; counts its resets.
 struct Gain {
     gain: f64,
