@@ -245,6 +245,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             duration_s: Some(args.duration),
             name: Some(format!("demo-case3-{}-{}hz", kind.name(), args.rate)),
             stimulus: None,
+            axes: vec![],
         };
         println!("  running {} ...", kind.name());
         results.push(bench.run(&sc, Duration::from_secs(60)));

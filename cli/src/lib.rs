@@ -7,6 +7,7 @@
 //! own `Args` and `run`.
 
 pub mod app;
+pub mod axis_flag;
 pub mod can;
 pub mod characterise;
 pub mod ctl;
@@ -15,10 +16,12 @@ pub mod figures;
 pub mod plots;
 pub mod replay;
 pub mod report;
+pub mod report_axes;
 pub mod report_device;
 pub mod report_html;
 pub mod run;
 pub mod sim;
+pub mod sim_axes;
 pub mod sim_effects;
 pub mod test;
 pub mod testplan;

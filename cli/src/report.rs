@@ -230,6 +230,10 @@ pub fn full_json(file: &RunFile) -> serde_json::Value {
         },
         "warnings": warnings(file),
     });
+    // multi-axis runs only: a one-axis report is unchanged
+    if let Some(a) = crate::report_axes::axes_json(file, metrics_json) {
+        out["axes"] = a;
+    }
     // CANopen runs only: our own profile's report is unchanged
     if let Some(d) = crate::report_device::device_json(file) {
         out["device"] = d;
@@ -340,6 +344,7 @@ pub fn text_report(file: &RunFile, warnings: &[String]) -> String {
             rec.unwrap_or_else(|| "-".to_owned())
         );
     }
+    s.push_str(&crate::report_axes::axes_text(file));
     match &file.summary {
         Some(sum) => {
             let _ = writeln!(

@@ -67,6 +67,11 @@ pub struct Args {
     /// fields (true plant = its config's parameters, Table 2 by default, x factor).
     #[arg(long)]
     pub mismatch: Option<String>,
+    /// One axis of the valve (repeat per axis, e.g. `--axis hp --axis lp:controller=C1,case=1`):
+    /// its name (the bench's `[[axes]]`), controller and case, defaulting to `--controller` and
+    /// `--case`; none: one axis.
+    #[arg(long = "axis", value_parser = crate::axis_flag::parse_axis)]
+    pub axes: Vec<daemon::scenario::ScenarioAxis>,
 }
 
 /// Reads and validates a `--faults` file with the emulator's own loader; errors name the file.
@@ -214,6 +219,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         duration_s: args.duration,
         name: args.name.clone(),
         stimulus: None,
+        axes: args.axes.clone(),
     };
     if scenario.name.is_none() {
         scenario.name = Some(default_run_name(&scenario, now_s, pid));

@@ -95,6 +95,11 @@ pub struct Args {
         "mismatch", "robustness",
     ])]
     pub timing_from: Option<PathBuf>,
+    /// One axis of the valve (repeat per axis: `--axis hp --axis lp:controller=C1,case=1`),
+    /// all run in the same cycle, one row each; its controller and case default to the single
+    /// `--controller`/`--case` (`sim_axes`).
+    #[arg(long = "axis", value_parser = crate::axis_flag::parse_axis)]
+    pub axes: Vec<daemon::scenario::ScenarioAxis>,
 }
 
 /// How results are printed on stdout.
@@ -188,6 +193,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         cfg: args.effects.apply(base.cfg)?,
         ..base
     };
+    if !args.axes.is_empty() {
+        return crate::sim_axes::run(&args, &base.cfg);
+    }
     let on = crate::sim_effects::describe(&base.cfg);
     if !on.is_empty() {
         eprintln!("spoolbench sim: the true plant has: {on}");

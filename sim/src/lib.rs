@@ -21,6 +21,7 @@
 //! command goes on acting); step 3 still scores the plant's reading at t_k, which the simulation
 //! knows even when the controller did not see it. Without one, every cycle is as above.
 
+pub mod axes;
 pub mod characterise;
 pub mod loss;
 pub mod paper;

@@ -250,6 +250,7 @@ fn run_one(
         duration_s: Some(duration_s),
         name: Some(name.to_owned()),
         stimulus: Some(job.run.stimulus.clone()),
+        axes: vec![],
     };
     let valid = scenario.validate(now_s)?;
     let result = api

@@ -89,6 +89,7 @@ fn step_run(results: &[TestResult], bench: &str) -> StepRun {
     }
     StepRun {
         metrics,
+        axis_metrics: Default::default(),
         figures,
         mcap: results.iter().rev().find_map(|r| r.mcap.clone()),
         detail,

@@ -44,6 +44,8 @@ impl Comparator {
 pub struct Criterion {
     /// The text as written in the plan.
     pub text: String,
+    /// The axis the metric is of (`lp.max_err_pct`: `lp`); None: the run's (axis 0's).
+    pub axis: Option<String>,
     pub metric: String,
     pub comparator: Comparator,
     /// The threshold (`true`/`false` are 1 and 0).
@@ -78,12 +80,22 @@ impl Criterion {
             problem,
         };
         let s = text.trim();
-        let metric_len = s.find(|c: char| !is_ident_char(c)).unwrap_or(s.len());
-        let metric = &s[..metric_len];
+        // `axis.metric`: the axis's name ([a-z0-9_-]) before one dot
+        let (axis, body) = match s.split_once('.') {
+            Some((a, rest))
+                if !a.is_empty()
+                    && a.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-') =>
+            {
+                (Some(a.to_owned()), rest)
+            }
+            _ => (None, s),
+        };
+        let metric_len = body.find(|c: char| !is_ident_char(c)).unwrap_or(body.len());
+        let metric = &body[..metric_len];
         if metric.is_empty() || metric.starts_with(|c: char| c.is_ascii_digit()) {
             return Err(err("it must start with a metric name".to_owned()));
         }
-        let rest = s[metric_len..].trim_start();
+        let rest = body[metric_len..].trim_start();
         let (comparator, rest) = [
             ("<=", Comparator::Le),
             (">=", Comparator::Ge),
@@ -113,6 +125,7 @@ impl Criterion {
         };
         Ok(Self {
             text: s.to_owned(),
+            axis,
             metric: metric.to_owned(),
             comparator,
             threshold,
@@ -143,6 +156,17 @@ mod tests {
         let c = Criterion::parse("max_abs_err_m <= -1.5e-3").unwrap();
         assert_eq!((c.comparator, c.threshold), (Comparator::Le, -1.5e-3));
         assert!(c.holds(-2e-3) && !c.holds(0.0));
+    }
+
+    #[test]
+    fn a_criterion_can_name_an_axis() {
+        let c = Criterion::parse("lp.max_err_pct < 1.5").unwrap();
+        assert_eq!(
+            (c.axis.as_deref(), c.metric.as_str(), c.threshold),
+            (Some("lp"), "max_err_pct", 1.5)
+        );
+        let c = Criterion::parse("max_err_pct<6.5").unwrap();
+        assert_eq!((c.axis, c.threshold), (None, 6.5));
     }
 
     #[test]

@@ -88,7 +88,27 @@ pub fn judge(step: &Step, run: &StepRun) -> (Verdict, String, Vec<CriterionResul
                 ),
             },
             Ok(c) if is_figure(&c.metric) => judge_figure(&c, text, run),
-            Ok(c) => match run.metrics.get(c.metric.as_str()).copied().flatten() {
+            Ok(c) if c.axis.as_ref().is_some_and(|a| !run.axis_metrics.contains_key(a)) => {
+                let axes: Vec<&str> = run.axis_metrics.keys().map(String::as_str).collect();
+                CriterionResult {
+                    text: text.clone(),
+                    verdict: Verdict::Error,
+                    evidence: format!(
+                        "axis `{}` is not one of this step's axes ({})",
+                        c.axis.as_deref().unwrap_or_default(),
+                        if axes.is_empty() { "it has one, unnamed: no `axes`".to_owned() } else { axes.join(", ") }
+                    ),
+                }
+            }
+            Ok(c) => match c
+                .axis
+                .as_ref()
+                .and_then(|a| run.axis_metrics.get(a))
+                .unwrap_or(&run.metrics)
+                .get(c.metric.as_str())
+                .copied()
+                .flatten()
+            {
                 None => CriterionResult {
                     text: text.clone(),
                     verdict: Verdict::Inconclusive,

@@ -176,6 +176,11 @@ pub struct Step {
     /// Free text shown with the verdict (e.g. the paper's figure the criterion comes from).
     #[serde(default)]
     pub note: String,
+    /// The valve's axes (`kind = "case"` only): `[{ name = "hp" }, { name = "lp", controller =
+    /// "C1", case = 1 }]`, each defaulting to the step's controller and case (the API body's
+    /// `axes`); criteria name one as `lp.max_err_pct < 1` (without a name: axis 0).
+    #[serde(default)]
+    pub axes: Vec<daemon::scenario::ScenarioAxis>,
 }
 
 /// The faults of a step: the emulator's `[faults]` table inline (`faults = { silence = {..} }`
@@ -255,6 +260,9 @@ pub enum PlanError {
 impl Step {
     /// The fields a step of its kind needs, and none it cannot use.
     fn check_kind(&self) -> Result<(), String> {
+        if !self.axes.is_empty() && self.kind != StepKind::Case {
+            return Err("`axes` is for kind = \"case\" steps".into());
+        }
         match (self.kind, self.case) {
             (StepKind::Case, None) => return Err("`case` is missing (the paper's case, 1-4)".into()),
             (StepKind::Case, Some(_)) => {
@@ -409,7 +417,10 @@ pub struct AmplitudeFigures {
 /// What a run of one step produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepRun {
+    /// The run's metrics (a multi-axis step: axis 0's).
     pub metrics: StepMetrics,
+    /// A multi-axis step's metrics per axis name (empty for one axis).
+    pub axis_metrics: BTreeMap<String, StepMetrics>,
     /// A characterisation step's figures, per amplitude (empty for a case).
     pub figures: Vec<AmplitudeFigures>,
     /// The run log, when the runner wrote one.

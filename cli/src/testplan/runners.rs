@@ -9,6 +9,10 @@ use std::str::FromStr;
 use analysis::Metrics;
 use controllers::ControllerKind;
 use reference::Case;
+use daemon::axes_settings::validate_scenario_axes;
+use daemon::scenario::ScenarioAxis;
+use ipc_contract::AxisArgs;
+use sim::axes::{run_axes, AxisSim};
 use sim::SimConfig;
 use valve_model::ValveParams;
 
@@ -111,10 +115,70 @@ impl OfflineRunner {
     }
 }
 
+impl OfflineRunner {
+    /// A multi-axis step offline: every axis in one cycle (`sim::axes`), each with the step's
+    /// configuration and its own controller, case and nominal valve; the run's metrics are
+    /// axis 0's.
+    fn run_axes(step: &Step) -> Result<StepRun, String> {
+        let cfg = Self::config(step)?;
+        let base = AxisArgs {
+            controller: cfg.controller,
+            case: cfg.case,
+            stimulus: None,
+            params: None,
+        };
+        let axes = validate_scenario_axes(&step.axes, &base, step.rate_hz)
+            .map_err(|e| format!("step {:?}: {e}", step.name))?;
+        let sims: Vec<AxisSim> = axes
+            .iter()
+            .map(|a| AxisSim {
+                name: a.name.clone(),
+                cfg: SimConfig {
+                    case: a.args.case,
+                    controller: a.args.controller,
+                    stimulus: a.args.stimulus.clone(),
+                    nominal_params: a.args.nominal_params(),
+                    ..cfg.clone()
+                },
+            })
+            .collect();
+        let outcomes = run_axes(&sims, 0).map_err(|e| e.to_string())?;
+        let mut axis_metrics = BTreeMap::new();
+        let mut detail = vec![];
+        for (s, o) in sims.iter().zip(&outcomes) {
+            let mut m = control_metrics(&o.metrics);
+            m.insert("cycles_missing", Some(0.0));
+            axis_metrics.insert(s.name.clone(), m);
+            detail.push(format!(
+                "{} ({} case {}): {} of {} cycles{}",
+                s.name,
+                s.cfg.controller,
+                s.cfg.case,
+                o.cycles_run,
+                s.cfg.cycles(),
+                o.diverged
+                    .as_ref()
+                    .map(|d| format!(", stopped: {d}"))
+                    .unwrap_or_default()
+            ));
+        }
+        Ok(StepRun {
+            metrics: axis_metrics[&sims[0].name].clone(),
+            axis_metrics,
+            figures: Vec::new(),
+            mcap: None,
+            detail: format!("offline simulation, {} axes: {}", sims.len(), detail.join("; ")),
+        })
+    }
+}
+
 impl StepRunner for OfflineRunner {
     fn run(&mut self, _plan: &Plan, step: &Step) -> Result<StepRun, String> {
         if let Some(test) = step.kind.test() {
             return super::characterise::run_offline(step, test);
+        }
+        if !step.axes.is_empty() {
+            return Self::run_axes(step);
         }
         let cfg = Self::config(step)?;
         let outcome = sim::run(&cfg, 0).map_err(|e| e.to_string())?;
@@ -123,6 +187,7 @@ impl StepRunner for OfflineRunner {
         metrics.insert("cycles_missing", Some(0.0));
         Ok(StepRun {
             metrics,
+            axis_metrics: BTreeMap::new(),
             figures: Vec::new(),
             mcap: None,
             detail: format!(
@@ -346,6 +411,9 @@ impl BenchRunner {
         if !step.mismatch.is_empty() {
             cmd.args(["--mismatch", &mismatch_arg(&step.mismatch)]);
         }
+        for a in &step.axes {
+            cmd.args(["--axis", &axis_arg(step, a)?]);
+        }
         let out = cmd
             .output()
             .map_err(|e| format!("cannot start {}: {e}", self.exe.display()))?;
@@ -376,13 +444,53 @@ impl BenchRunner {
                 file.cycles.len()
             ),
         };
+        let axis_metrics = if step.axes.is_empty() {
+            BTreeMap::new()
+        } else {
+            axis_metrics_from_run(&file)
+        };
         Ok(StepRun {
             metrics: metrics_from_run(&file),
+            axis_metrics,
             figures: Vec::new(),
             mcap: Some(mcap),
             detail,
         })
     }
+}
+
+/// A step's axis as `spoolbench run --axis` takes it; an axis with a stimulus or parameters
+/// cannot go through the flag (said by name).
+fn axis_arg(step: &Step, a: &ScenarioAxis) -> Result<String, String> {
+    if a.stimulus.is_some() || a.params.is_some() {
+        return Err(format!(
+            "step {:?}: an axis's stimulus or params run offline only (`spoolbench run --axis` \
+             takes a name, controller and case)",
+            step.name
+        ));
+    }
+    let mut s = a.name.clone().unwrap_or_default();
+    let mut keys = vec![];
+    if let Some(c) = &a.controller {
+        keys.push(format!("controller={c}"));
+    }
+    if let Some(c) = a.case {
+        keys.push(format!("case={c}"));
+    }
+    if !keys.is_empty() {
+        s.push(':');
+        s.push_str(&keys.join(","));
+    }
+    Ok(s)
+}
+
+/// Each axis's control metrics from its own `/control` records, by the run's axis names.
+pub fn axis_metrics_from_run(file: &RunFile) -> BTreeMap<String, StepMetrics> {
+    crate::report_axes::axis_names(file)
+        .into_iter()
+        .enumerate()
+        .map(|(i, name)| (name, control_metrics(&file.axis_metrics(i as u8))))
+        .collect()
 }
 
 /// Where the default private bench puts its logs.

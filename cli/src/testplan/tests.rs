@@ -1,6 +1,8 @@
 //! Plans parsed and refused by name, criteria judged into verdicts.
 
 use super::*;
+use controllers::ControllerKind;
+use reference::Case;
 
 fn step(criteria: &[&str]) -> Step {
     Step {
@@ -19,12 +21,14 @@ fn step(criteria: &[&str]) -> Step {
         faults: None,
         criteria: criteria.iter().map(|s| s.to_string()).collect(),
         note: String::new(),
+        axes: Vec::new(),
     }
 }
 
 fn run(pairs: &[(&'static str, Option<f64>)]) -> StepRun {
     StepRun {
         metrics: pairs.iter().copied().collect(),
+        axis_metrics: Default::default(),
         figures: Vec::new(),
         mcap: None,
         detail: String::new(),
@@ -115,4 +119,47 @@ fn plans_parse_and_refuse_duplicates_and_unknown_keys() {
         e.contains("`rate_hz`") && e.contains("required in every [[step]]"),
         "{e}"
     );
+}
+
+#[test]
+fn a_two_axis_step_runs_offline_and_its_criteria_name_an_axis() {
+    let text = "[plan]\nname = \"p\"\n[[step]]\nname = \"both\"\ncase = 3\n\
+        controller = \"C1-pred\"\nrate_hz = 1000.0\ndelay_periods = 1.0\nduration_s = 1.0\n\
+        axes = [{ name = \"hp\" }, { name = \"lp\", controller = \"C1\", case = 1 }]\n\
+        criteria = [\"hp.stable == true\", \"lp.samples > 0\"]\n";
+    let plan = Plan::parse(text, Path::new("p.toml")).unwrap();
+    let step = &plan.steps[0];
+    let run = OfflineRunner.run(&plan, step).unwrap();
+    // each axis's metrics are its own one-axis offline run's
+    for (name, case, controller) in [
+        ("hp", Case::Three, ControllerKind::C1Pred),
+        ("lp", Case::One, ControllerKind::C1),
+    ] {
+        let cfg = sim::SimConfig {
+            case,
+            controller,
+            ..OfflineRunner::config(step).unwrap()
+        };
+        let alone = sim::run(&cfg, 0).unwrap().metrics;
+        let got = run.axis_metrics[name]["max_err_pct"].unwrap();
+        assert_eq!(got.to_bits(), alone.max_err_pct.to_bits(), "{name}");
+    }
+    // the step's own metrics are axis 0's
+    assert_eq!(
+        run.metrics["max_err_pct"].map(f64::to_bits),
+        run.axis_metrics["hp"]["max_err_pct"].map(f64::to_bits)
+    );
+    let (verdict, reason, _) = judge(step, &run);
+    assert_ne!(verdict, Verdict::Error, "{reason}");
+    // an axis the step does not have is an error naming it
+    let mut other = step.clone();
+    other.criteria = vec!["xp.max_err_pct < 1".into()];
+    let (verdict, reason, _) = judge(&other, &run);
+    assert_eq!(verdict, Verdict::Error);
+    assert!(reason.contains("`xp`") && reason.contains("hp, lp"), "{reason}");
+    // axes on a characterisation step are refused by name
+    let bad = "[plan]\nname = \"p\"\n[[step]]\nname = \"s\"\nkind = \"step_response\"\n\
+        controller = \"C1\"\nrate_hz = 1000.0\naxes = [{ name = \"hp\" }]\n";
+    let e = Plan::parse(bad, Path::new("p.toml")).unwrap_err().to_string();
+    assert!(e.contains("`axes`"), "{e}");
 }
