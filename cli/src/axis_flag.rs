@@ -44,7 +44,10 @@ mod tests {
             (Some("lp"), Some("C1"), Some(1))
         );
         let a = parse_axis("hp").unwrap();
-        assert_eq!((a.name.as_deref(), a.controller, a.case), (Some("hp"), None, None));
+        assert_eq!(
+            (a.name.as_deref(), a.controller, a.case),
+            (Some("hp"), None, None)
+        );
         assert!(parse_axis("hp:gain=2").unwrap_err().contains("gain"));
         assert!(parse_axis("hp:case=x").unwrap_err().contains("case"));
         assert!(parse_axis("hp:case").unwrap_err().contains("key=value"));

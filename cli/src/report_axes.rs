@@ -20,7 +20,10 @@ pub fn axis_names(file: &RunFile) -> Vec<String> {
 }
 
 /// `[{axis, name, metrics}]` of a multi-axis run; None for one axis.
-pub fn axes_json(file: &RunFile, metrics_json: impl Fn(&analysis::Metrics) -> serde_json::Value) -> Option<serde_json::Value> {
+pub fn axes_json(
+    file: &RunFile,
+    metrics_json: impl Fn(&analysis::Metrics) -> serde_json::Value,
+) -> Option<serde_json::Value> {
     let names = axis_names(file);
     (names.len() > 1).then(|| {
         names
@@ -44,7 +47,11 @@ pub fn axes_text(file: &RunFile) -> String {
     if names.len() < 2 {
         return s;
     }
-    let _ = writeln!(s, "axes:      {} in one cycle, each from its own /control records", names.len());
+    let _ = writeln!(
+        s,
+        "axes:      {} in one cycle, each from its own /control records",
+        names.len()
+    );
     for (i, name) in names.iter().enumerate() {
         let m = file.axis_metrics(i as u8);
         let _ = writeln!(

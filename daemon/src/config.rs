@@ -644,16 +644,12 @@ mod tests {
         )
         .unwrap();
         assert_eq!(cfg.axes.len(), 2);
-        let e = BenchConfig::parse(
-            "[[axes]]\nname = \"hp\"\nslot = 1\n",
-            Path::new("b.toml"),
-        )
-        .unwrap_err()
-        .to_string();
+        let e = BenchConfig::parse("[[axes]]\nname = \"hp\"\nslot = 1\n", Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("axes[0].slot") && e.contains("b.toml"), "{e}");
         // written back, a bench without axes has no [[axes]]
         let text = toml::to_string(&BenchConfig::default()).unwrap();
         assert!(!text.contains("axes"), "{text}");
     }
-
 }

@@ -8,8 +8,8 @@ use analysis::RunSummary;
 use ipc_contract::AxisArgs;
 use reference::Limits;
 
-pub use crate::axes_settings::{ScenarioAxis, ValidAxis};
 use crate::axes_settings::validate_scenario_axes;
+pub use crate::axes_settings::{ScenarioAxis, ValidAxis};
 use controllers::ControllerKind;
 use reference::{Case, StimulusSpec};
 use serde::{Deserialize, Serialize};
@@ -347,12 +347,18 @@ mod tests {
         use crate::axes_settings::{order_for_device, BenchAxis};
         // no axes: today's one axis, the scenario's own
         let v = sc().validate(0).unwrap();
-        assert_eq!((v.axes(), v.named_axes[0].args.controller), (1, v.controller));
+        assert_eq!(
+            (v.axes(), v.named_axes[0].args.controller),
+            (1, v.controller)
+        );
         let json = r#"{"case":3,"controller":"C1-pred","rate_hz":1000,"delay_periods":1,
             "axes":[{"name":"lp","controller":"C1","case":1},{"name":"hp"}]}"#;
         let s: Scenario = serde_json::from_str(json).unwrap();
         let mut v = s.validate(0).unwrap();
-        assert_eq!((v.axes(), v.controller, v.case), (2, ControllerKind::C1, Case::One));
+        assert_eq!(
+            (v.axes(), v.controller, v.case),
+            (2, ControllerKind::C1, Case::One)
+        );
         let bench = [
             BenchAxis {
                 name: "hp".into(),
@@ -367,7 +373,10 @@ mod tests {
         let names: Vec<_> = v.named_axes.iter().map(|a| a.name.as_str()).collect();
         assert_eq!(names, ["hp", "lp"]);
         // axis 0 (hp, slot 0) now labels the run
-        assert_eq!((v.controller, v.case), (ControllerKind::C1Pred, Case::Three));
+        assert_eq!(
+            (v.controller, v.case),
+            (ControllerKind::C1Pred, Case::Three)
+        );
         let mut one = sc().validate(0).unwrap();
         let e = order_for_device(&mut one, &bench).unwrap_err();
         assert!(e.contains("1 axes asked") && e.contains("hp, lp"), "{e}");

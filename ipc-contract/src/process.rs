@@ -459,7 +459,10 @@ mod tests {
         let d1 = a.axis_design(1).unwrap();
         assert_eq!((d1.kind, d1.nominal_params.mass_kg), ("C3", 0.8));
         assert_eq!(a.axis_design(0).unwrap(), a.run_plan().unwrap().design);
-        assert_eq!(a.run_plan().unwrap().design.nominal_params.spring_n_m, 12_000.0);
+        assert_eq!(
+            a.run_plan().unwrap().design.nominal_params.spring_n_m,
+            12_000.0
+        );
         assert_eq!(a.axis(1), lp);
         // one spec more than the further axes: refused by name
         a.axes = 1;

@@ -328,6 +328,9 @@ fn a_two_axis_run_logs_each_axis_and_reads_them_apart() {
     assert_eq!(m0, file.recompute_metrics());
     assert_eq!(m1.samples, m0.samples);
     assert!(m0.max_abs_err_m > 0.0);
-    assert!((m1.max_abs_err_m / m0.max_abs_err_m - 2.0).abs() < 1e-9, "{m0:?} {m1:?}");
+    assert!(
+        (m1.max_abs_err_m / m0.max_abs_err_m - 2.0).abs() < 1e-9,
+        "{m0:?} {m1:?}"
+    );
     std::fs::remove_file(&path).ok();
 }

@@ -50,7 +50,11 @@ pub fn run_axes(axes: &[AxisSim], trace_every: u64) -> Result<Vec<SimOutcome>, A
         };
         for (field, value, first) in [
             ("rate_hz", a.cfg.rate_hz, first.cfg.rate_hz),
-            ("delay_periods", a.cfg.delay_periods, first.cfg.delay_periods),
+            (
+                "delay_periods",
+                a.cfg.delay_periods,
+                first.cfg.delay_periods,
+            ),
             ("duration_s", a.cfg.duration_s(), first.cfg.duration_s()),
         ] {
             if value.to_bits() != first.to_bits() {

@@ -84,7 +84,9 @@ impl Criterion {
         let (axis, body) = match s.split_once('.') {
             Some((a, rest))
                 if !a.is_empty()
-                    && a.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-') =>
+                    && a.chars().all(|c| {
+                        c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-'
+                    }) =>
             {
                 (Some(a.to_owned()), rest)
             }

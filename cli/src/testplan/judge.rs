@@ -88,7 +88,11 @@ pub fn judge(step: &Step, run: &StepRun) -> (Verdict, String, Vec<CriterionResul
                 ),
             },
             Ok(c) if is_figure(&c.metric) => judge_figure(&c, text, run),
-            Ok(c) if c.axis.as_ref().is_some_and(|a| !run.axis_metrics.contains_key(a)) => {
+            Ok(c)
+                if c.axis
+                    .as_ref()
+                    .is_some_and(|a| !run.axis_metrics.contains_key(a)) =>
+            {
                 let axes: Vec<&str> = run.axis_metrics.keys().map(String::as_str).collect();
                 CriterionResult {
                     text: text.clone(),
@@ -96,7 +100,11 @@ pub fn judge(step: &Step, run: &StepRun) -> (Verdict, String, Vec<CriterionResul
                     evidence: format!(
                         "axis `{}` is not one of this step's axes ({})",
                         c.axis.as_deref().unwrap_or_default(),
-                        if axes.is_empty() { "it has one, unnamed: no `axes`".to_owned() } else { axes.join(", ") }
+                        if axes.is_empty() {
+                            "it has one, unnamed: no `axes`".to_owned()
+                        } else {
+                            axes.join(", ")
+                        }
                     ),
                 }
             }

@@ -8,10 +8,10 @@ use std::str::FromStr;
 
 use analysis::Metrics;
 use controllers::ControllerKind;
-use reference::Case;
 use daemon::axes_settings::validate_scenario_axes;
 use daemon::scenario::ScenarioAxis;
 use ipc_contract::AxisArgs;
+use reference::Case;
 use sim::axes::{run_axes, AxisSim};
 use sim::SimConfig;
 use valve_model::ValveParams;
@@ -167,7 +167,11 @@ impl OfflineRunner {
             axis_metrics,
             figures: Vec::new(),
             mcap: None,
-            detail: format!("offline simulation, {} axes: {}", sims.len(), detail.join("; ")),
+            detail: format!(
+                "offline simulation, {} axes: {}",
+                sims.len(),
+                detail.join("; ")
+            ),
         })
     }
 }

@@ -156,10 +156,15 @@ fn a_two_axis_step_runs_offline_and_its_criteria_name_an_axis() {
     other.criteria = vec!["xp.max_err_pct < 1".into()];
     let (verdict, reason, _) = judge(&other, &run);
     assert_eq!(verdict, Verdict::Error);
-    assert!(reason.contains("`xp`") && reason.contains("hp, lp"), "{reason}");
+    assert!(
+        reason.contains("`xp`") && reason.contains("hp, lp"),
+        "{reason}"
+    );
     // axes on a characterisation step are refused by name
     let bad = "[plan]\nname = \"p\"\n[[step]]\nname = \"s\"\nkind = \"step_response\"\n\
         controller = \"C1\"\nrate_hz = 1000.0\naxes = [{ name = \"hp\" }]\n";
-    let e = Plan::parse(bad, Path::new("p.toml")).unwrap_err().to_string();
+    let e = Plan::parse(bad, Path::new("p.toml"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("`axes`"), "{e}");
 }

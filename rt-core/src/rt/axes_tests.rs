@@ -147,8 +147,16 @@ fn the_core_builds_each_axis_from_its_own_axis_spec() {
     let only_hp = closed_loop(&mut [real_axis(ControllerKind::C1, Case::Three)], cycles);
     let only_lp = closed_loop(&mut [real_axis(ControllerKind::C3, Case::Four)], cycles);
     for (k, c) in both.iter().enumerate() {
-        assert_eq!(bits(&c.axis[0]), bits(&only_hp[k].axis[0]), "axis 0, cycle {k}");
-        assert_eq!(bits(&c.axis[1]), bits(&only_lp[k].axis[0]), "axis 1, cycle {k}");
+        assert_eq!(
+            bits(&c.axis[0]),
+            bits(&only_hp[k].axis[0]),
+            "axis 0, cycle {k}"
+        );
+        assert_eq!(
+            bits(&c.axis[1]),
+            bits(&only_lp[k].axis[0]),
+            "axis 1, cycle {k}"
+        );
     }
 }
 
