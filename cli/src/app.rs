@@ -19,7 +19,7 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Offline closed-loop simulation of the paper's four cases, faster than real time.
-    Sim(crate::sim::Args),
+    Sim(Box<crate::sim::Args>),
     /// CAN bus tools: bus-load budget per profile, DBC, dump, CANopen scan and SDO.
     Can(crate::can::Args),
     /// Report on a run log: metrics recomputed from the MCAP alone, frame statistics, summary.
@@ -55,7 +55,7 @@ pub fn main() -> std::process::ExitCode {
     restore_sigpipe();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Sim(args) => crate::sim::run(args),
+        Command::Sim(args) => crate::sim::run(*args),
         Command::Can(args) => crate::can::run(args),
         Command::Report(args) => crate::report::run(args),
         Command::Test(args) => crate::test::run(args),
