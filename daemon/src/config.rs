@@ -45,6 +45,10 @@ pub struct BenchConfig {
     pub device: crate::device_settings::DeviceSettings,
     /// The polled waits of the hot path (issue 12); default: none.
     pub hot_path: crate::hot_path::HotPathSettings,
+    /// The valve's axes (`[[axes]]`: name and slot in the device's frames, e.g. the paper's
+    /// valve's `hp` and `lp`); none: one axis, as a bench before axes.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub axes: Vec<crate::axes_settings::BenchAxis>,
 }
 
 /// The control API's defences against other local users, browser pages and bad clients
@@ -232,6 +236,7 @@ impl Default for BenchConfig {
             foxglove: None,
             device: Default::default(),
             hot_path: Default::default(),
+            axes: vec![],
         }
     }
 }
@@ -363,6 +368,8 @@ impl BenchConfig {
             .validate()
             .map_err(|e| bad(e.field, e.problem))?;
         self.hot_path.validate().map_err(|(f, why)| bad(f, why))?;
+        crate::axes_settings::validate_bench_axes(&self.axes)
+            .map_err(|(field, problem)| bad("axes", format!("{field}: {problem}")))?;
         self.transport
             .parse::<TransportConfig>()
             .map_err(|e| bad("transport", e.to_string()))?;
@@ -653,5 +660,22 @@ mod tests {
             PathBuf::from("runs")
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_axes_of_a_bench_are_checked_by_field() {
+        let cfg = BenchConfig::parse(
+            "[[axes]]\nname = \"hp\"\nslot = 0\n[[axes]]\nname = \"lp\"\nslot = 1\n",
+            Path::new("b.toml"),
+        )
+        .unwrap();
+        assert_eq!(cfg.axes.len(), 2);
+        let e = BenchConfig::parse("[[axes]]\nname = \"hp\"\nslot = 1\n", Path::new("b.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("axes[0].slot") && e.contains("b.toml"), "{e}");
+        // written back, a bench without axes has no [[axes]]
+        let text = toml::to_string(&BenchConfig::default()).unwrap();
+        assert!(!text.contains("axes"), "{text}");
     }
 }
