@@ -23,6 +23,21 @@ pub struct FeedbackSample {
     pub alive_lost: u8,
 }
 
+/// `ValveFeedback2` (both spools, a 2-axis run) in physical units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Feedback2Sample {
+    /// The cycle it answers: the last Sync sent (the frame carries no cycle; None before the
+    /// first Sync).
+    pub cycle: Option<u64>,
+    /// Received, CLOCK_MONOTONIC ns.
+    pub t_rx_ns: u64,
+    /// Each spool's position (axis 0, axis 1), m (the bus values: 0.1 um steps).
+    pub positions_m: [f64; 2],
+    pub state: ValveState,
+    /// Frames of this message the alive counter says were lost before this one (mod 16).
+    pub alive_lost: u8,
+}
+
 /// `ValvePressures(k)` in physical units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PressureSample {
@@ -48,6 +63,7 @@ pub struct StatusSample {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FromValve {
     Feedback(FeedbackSample),
+    Feedback2(Feedback2Sample),
     Pressures(PressureSample),
     Status(StatusSample),
     /// The answer to the run's `CycleConfig`.
@@ -131,6 +147,13 @@ impl BenchReceiver {
                 state: fb.state,
                 alive_lost,
             }),
+            Message::ValveFeedback2(fb) => FromValve::Feedback2(Feedback2Sample {
+                cycle: self.last_sync,
+                t_rx_ns,
+                positions_m: fb.positions_m(),
+                state: fb.state,
+                alive_lost,
+            }),
             Message::ValvePressures(p) => FromValve::Pressures(PressureSample {
                 cycle: cycle(p.cycle_low),
                 t_rx_ns,
@@ -146,9 +169,10 @@ impl BenchReceiver {
                 alive_lost,
             }),
             Message::CycleConfigAck(ack) => FromValve::ConfigAck { ack, t_rx_ns },
-            Message::Sync(_) | Message::PilotCommand(_) | Message::CycleConfig(_) => {
-                FromValve::Foreign
-            }
+            Message::Sync(_)
+            | Message::PilotCommand(_)
+            | Message::PilotCommand2(_)
+            | Message::CycleConfig(_) => FromValve::Foreign,
         }
     }
 }
@@ -156,7 +180,10 @@ impl BenchReceiver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::codec::{ConfigResult, Encoder, PilotCommand, ValveFeedback, ValvePressures};
+    use crate::codec::{
+        ConfigResult, Encoder, PilotCommand, PilotCommand2, ValveFeedback, ValveFeedback2,
+        ValvePressures,
+    };
     use crate::frame::CanId;
 
     fn feedback(enc: &mut Encoder, cycle: u32, position_m: f64) -> CanFrame {
@@ -209,6 +236,31 @@ mod tests {
             (p.supply_pa, p.load_pa, p.oil_temperature_c),
             (5e6, -1e6, 45.0)
         );
+    }
+
+    #[test]
+    fn the_two_axis_feedback_answers_the_last_sync_sent() {
+        let mut enc = Encoder::new();
+        let mut rx = BenchReceiver::new();
+        let fb = ValveFeedback2::new(ValveState::Hold, [1.5e-3, -4e-3]).unwrap();
+        let f = enc.encode(&Message::ValveFeedback2(fb)).unwrap();
+        let FromValve::Feedback2(s) = rx.receive(&f, 3) else {
+            panic!()
+        };
+        assert_eq!((s.cycle, s.state), (None, ValveState::Hold));
+        rx.sync_sent(41);
+        // one frame lost on the way: counted, the next one used
+        let _ = enc.encode(&Message::ValveFeedback2(fb)).unwrap();
+        let f = enc.encode(&Message::ValveFeedback2(fb)).unwrap();
+        let FromValve::Feedback2(s) = rx.receive(&f, 4) else {
+            panic!()
+        };
+        assert_eq!((s.cycle, s.t_rx_ns, s.alive_lost), (Some(41), 4, 1));
+        assert_eq!(s.positions_m, fb.positions_m());
+        // the bench's own 2-axis command, sent by another node
+        let cmd = PilotCommand2::new(41, true, [1.0, -1.0]).unwrap();
+        let f = enc.encode(&Message::PilotCommand2(cmd)).unwrap();
+        assert_eq!(rx.receive(&f, 5), FromValve::Foreign);
     }
 
     #[test]

@@ -69,8 +69,9 @@ impl TrafficPlan {
 
 /// The frame set of a profile: which frames a cycle carries.
 ///
-/// - spoolbench: Sync, ValveFeedback, PilotCommand every cycle, ValvePressures every
-///   `pressures_every` cycles, ValveStatus at the heartbeat rate (one valve).
+/// - spoolbench: Sync, ValveFeedback, PilotCommand every cycle (2 axes: ValveFeedback2 and
+///   PilotCommand2, 8 bytes each, instead), ValvePressures every `pressures_every` cycles,
+///   ValveStatus at the heartbeat rate (one valve).
 /// - CiA 408: SYNC (0 bytes, 1 with the counter) every cycle; per valve (one node each) one
 ///   RPDO (control word + set-point, 4 bytes) and one TPDO (status word + actual value, 4
 ///   bytes) every cycle, and its heartbeat (1 byte).
@@ -84,7 +85,7 @@ impl TrafficPlan {
 pub struct ProfileFrames {
     /// The profile.
     pub profile: Profile,
-    /// Valves (axes) on the bus: one for the spoolbench profile.
+    /// Valves (axes) on the bus: the spoolbench profile's valve has 1 or 2 (spools).
     pub axes: u8,
     /// Node id of the first device (CiA 408: the others follow), for the identifiers shown.
     pub first_node: u8,
@@ -213,17 +214,18 @@ fn frame_set(f: &ProfileFrames, plan: &TrafficPlan) -> Result<Vec<Entry>, PlanEr
         per_cycle: None,
     };
     if f.profile == Profile::Spoolbench {
-        if f.axes != 1 {
+        if !(1..=2).contains(&f.axes) {
             return Err(PlanError::Axes {
                 profile: f.profile,
                 axes: f.axes,
-                need: "one valve",
+                need: "1 or 2 (one valve's spools)",
             });
         }
         return Ok(spec::MESSAGES
             .iter()
-            // the run's configuration is sent once per run: no share of the cyclic load
-            .filter(|m| spec::is_periodic(m))
+            // the run's configuration is sent once per run: no share of the cyclic load; a
+            // 2-axis run sends ValveFeedback2/PilotCommand2 instead of the 1-axis pair
+            .filter(|m| spec::is_periodic(m) && spec::carried_with_axes(m, f.axes))
             .map(|m| Entry {
                 name: m.name.to_owned(),
                 id: m.id,
@@ -493,7 +495,11 @@ mod tests {
         let b = BusBudget::of(TrafficPlan::at_rate(1000.0)).unwrap();
         let per_cycle: u32 = spec::MESSAGES
             .iter()
-            .filter(|m| m.id != spec::VALVE_STATUS_ID && spec::is_periodic(m))
+            .filter(|m| {
+                m.id != spec::VALVE_STATUS_ID
+                    && spec::is_periodic(m)
+                    && spec::carried_with_axes(m, 1)
+            })
             .map(|m| 55 + 10 * u32::from(m.dlc))
             .sum();
         let heartbeat = 55 + 10 * u32::from(spec::VALVE_STATUS.dlc);
@@ -576,13 +582,48 @@ mod tests {
             Err(PlanError::Axes { .. })
         ));
         let mut sb = ProfileFrames::of(Profile::Spoolbench);
-        sb.axes = 2;
-        assert!(BusBudget::for_profile(&sb, plan).is_err());
+        for axes in [0, 3] {
+            sb.axes = axes;
+            assert!(matches!(
+                BusBudget::for_profile(&sb, plan),
+                Err(PlanError::Axes { axes: a, .. }) if a == axes
+            ));
+        }
         // the spoolbench frame set through the profile function is the old budget
         assert_eq!(
             BusBudget::for_profile(&ProfileFrames::of(Profile::Spoolbench), plan).unwrap(),
             BusBudget::of(plan).unwrap()
         );
+    }
+
+    #[test]
+    fn two_spools_swap_the_feedback_and_command_for_their_8_byte_forms() {
+        let plan = TrafficPlan::at_rate(1000.0);
+        let mut two = ProfileFrames::of(Profile::Spoolbench);
+        two.axes = 2;
+        let b2 = BusBudget::for_profile(&two, plan).unwrap();
+        let b1 = BusBudget::of(plan).unwrap();
+        let ids = |b: &BusBudget| b.lines.iter().map(|l| l.id).collect::<Vec<_>>();
+        assert_eq!(
+            ids(&b2),
+            [
+                spec::SYNC_ID,
+                spec::VALVE_FEEDBACK2_ID,
+                spec::PILOT_COMMAND2_ID,
+                spec::VALVE_PRESSURES_ID,
+                spec::VALVE_STATUS_ID
+            ]
+        );
+        assert_eq!(ids(&b1).len(), ids(&b2).len());
+        // two 6-byte frames became 8-byte ones: 2 x 20 bits more a cycle
+        let extra = 2.0 * f64::from(frame_bits(false, 8) - frame_bits(false, 6));
+        assert!((b2.bits_per_cycle() - b1.bits_per_cycle() - extra).abs() < 1e-9);
+        assert!(b2.max_rate_hz(MAX_PLANNED_LOAD) < b1.max_rate_hz(MAX_PLANNED_LOAD));
+        // above 50 % at 1 kHz unless ValvePressures goes every other cycle
+        assert!(b2.load > MAX_PLANNED_LOAD);
+        let mut sparse = plan;
+        sparse.pressures_every = 2;
+        assert!(BusBudget::for_profile(&two, sparse).unwrap().load < MAX_PLANNED_LOAD);
     }
 
     #[test]

@@ -14,9 +14,10 @@ pub mod scale;
 pub mod spec;
 
 pub use codec::{
-    decode_unchecked, unwrap_cycle, unwrap_cycle64, ConfigResult, CycleConfig, CycleConfigAck,
-    DecodeError, Decoder, EncodeError, Encoder, FaultCode, Message, MessageKind, PilotCommand,
-    RangeError, Sync, ValveFeedback, ValvePressures, ValveState, ValveStatus,
+    decode_unchecked, unwrap_cycle, unwrap_cycle64, unwrap_cycle64_mod8, ConfigResult, CycleConfig,
+    CycleConfigAck, DecodeError, Decoder, EncodeError, Encoder, FaultCode, Message, MessageKind,
+    PilotCommand, PilotCommand2, RangeError, Sync, ValveFeedback, ValveFeedback2, ValvePressures,
+    ValveState, ValveStatus,
 };
 pub use frame::{CanFrame, CanId, FrameError, FrameKind};
 pub mod transport;

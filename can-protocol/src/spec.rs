@@ -144,6 +144,10 @@ pub struct MessageSpec {
     pub cycle_time_ms: u16,
     /// The signals, CRC first, alive counter second.
     pub signals: &'static [SignalSpec],
+    /// The axis count of the runs that carry it (`None`: runs of any axis count): the 1-axis
+    /// frames `ValveFeedback`/`PilotCommand` or their 2-axis forms `ValveFeedback2`/
+    /// `PilotCommand2`, never both.
+    pub axes: Option<u8>,
 }
 
 impl MessageSpec {
@@ -171,6 +175,12 @@ pub const RATE_RAW_MAX: u32 = timing::MAX_RATE_MHZ;
 /// Largest raw `CycleConfigAck.Result` (the value table's last entry, `Unsupported`).
 pub const CONFIG_RESULT_RAW_MAX: i64 = 2;
 
+/// Largest raw `PilotCommand2.Cycle`: its 3 bits (k mod 8).
+pub const CYCLE3_RAW_MAX: i64 = 7;
+
+/// [`MessageSpec::axes`] of a message every run carries.
+const AXES_ANY: Option<u8> = None;
+
 const CRC: SignalSpec = SignalSpec::plain("CRC", 0, 8, 255);
 const ALIVE: SignalSpec = SignalSpec::plain("AliveCounter", 8, 4, 15);
 
@@ -182,6 +192,11 @@ pub const VALVE_FEEDBACK_ID: u16 = 0x181;
 pub const VALVE_PRESSURES_ID: u16 = 0x281;
 /// Identifier of `PilotCommand` (CANopen RPDO1 of node 1).
 pub const PILOT_COMMAND_ID: u16 = 0x201;
+/// Identifier of `ValveFeedback2` (the 2-axis feedback; ValveFeedback's neighbour, same
+/// priority against the command).
+pub const VALVE_FEEDBACK2_ID: u16 = 0x182;
+/// Identifier of `PilotCommand2` (the 2-axis command; PilotCommand's neighbour).
+pub const PILOT_COMMAND2_ID: u16 = 0x202;
 /// Identifier of `ValveStatus` (CANopen heartbeat COB-ID of node 1; not a CANopen heartbeat).
 pub const VALVE_STATUS_ID: u16 = 0x701;
 /// Identifier of `CycleConfig` (CANopen SDO request COB-ID of node 1: the write of 0x1006).
@@ -197,6 +212,7 @@ pub const SYNC: MessageSpec = MessageSpec {
     data_id: 0x5B01,
     sender: Node::Bench,
     cycle_time_ms: 1,
+    axes: AXES_ANY,
     signals: &[
         CRC,
         ALIVE,
@@ -212,22 +228,13 @@ pub const VALVE_FEEDBACK: MessageSpec = MessageSpec {
     data_id: 0x5B02,
     sender: Node::Valve,
     cycle_time_ms: 1,
+    axes: Some(1),
     signals: &[
         CRC,
         ALIVE,
         SignalSpec::plain("ValveState", 12, 4, 4),
         SignalSpec::plain("Cycle", 16, 8, 255),
-        SignalSpec {
-            name: "Position",
-            start_bit: 24,
-            len: 24,
-            signed: true,
-            factor: crate::scale::POSITION_LSB_M,
-            offset: 0.0,
-            raw_min: -(POSITION_RAW_MAX as i64),
-            raw_max: POSITION_RAW_MAX as i64,
-            unit: "m",
-        },
+        position_signal("Position", 24),
     ],
 };
 
@@ -239,6 +246,7 @@ pub const VALVE_PRESSURES: MessageSpec = MessageSpec {
     data_id: 0x5B03,
     sender: Node::Valve,
     cycle_time_ms: 1,
+    axes: AXES_ANY,
     signals: &[
         CRC,
         ALIVE,
@@ -287,22 +295,86 @@ pub const PILOT_COMMAND: MessageSpec = MessageSpec {
     data_id: 0x5B04,
     sender: Node::Bench,
     cycle_time_ms: 1,
+    axes: Some(1),
     signals: &[
         CRC,
         ALIVE,
         SignalSpec::plain("Enable", 12, 1, 1),
         SignalSpec::plain("Cycle", 16, 8, 255),
-        SignalSpec {
-            name: "PilotVoltage",
-            start_bit: 24,
-            len: 24,
-            signed: true,
-            factor: crate::scale::PILOT_LSB_V,
-            offset: 0.0,
-            raw_min: -(PILOT_RAW_MAX as i64),
-            raw_max: PILOT_RAW_MAX as i64,
-            unit: "V",
-        },
+        pilot_signal("PilotVoltage", 24),
+    ],
+};
+
+/// The valve's position signal of one axis (`ValveFeedback.Position`, `ValveFeedback2.Position0`
+/// and `.Position1`): 24 bits, 0.1 um, +-25 mm.
+const fn position_signal(name: &'static str, start_bit: u8) -> SignalSpec {
+    SignalSpec {
+        name,
+        start_bit,
+        len: 24,
+        signed: true,
+        factor: crate::scale::POSITION_LSB_M,
+        offset: 0.0,
+        raw_min: -(POSITION_RAW_MAX as i64),
+        raw_max: POSITION_RAW_MAX as i64,
+        unit: "m",
+    }
+}
+
+/// The pilot signal of one axis (`PilotCommand.PilotVoltage`, `PilotCommand2.PilotVoltage0`
+/// and `.PilotVoltage1`): 24 bits, 10 uV, +-10 V.
+const fn pilot_signal(name: &'static str, start_bit: u8) -> SignalSpec {
+    SignalSpec {
+        name,
+        start_bit,
+        len: 24,
+        signed: true,
+        factor: crate::scale::PILOT_LSB_V,
+        offset: 0.0,
+        raw_min: -(PILOT_RAW_MAX as i64),
+        raw_max: PILOT_RAW_MAX as i64,
+        unit: "V",
+    }
+}
+
+/// `ValveFeedback2`: both spools' positions and the valve state sampled at Sync(k), in a 2-axis
+/// run (instead of `ValveFeedback`). Two 24-bit positions, CRC, counter and state fill the 8
+/// bytes: no cycle field; the frame answers the last Sync (as a SYNC-synchronous TPDO does).
+pub const VALVE_FEEDBACK2: MessageSpec = MessageSpec {
+    name: "ValveFeedback2",
+    id: VALVE_FEEDBACK2_ID,
+    dlc: 8,
+    data_id: 0x5B08,
+    sender: Node::Valve,
+    cycle_time_ms: 1,
+    axes: Some(2),
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("ValveState", 12, 4, 4),
+        position_signal("Position0", 16),
+        position_signal("Position1", 40),
+    ],
+};
+
+/// `PilotCommand2`: both pilot voltages computed from ValveFeedback2(k), in a 2-axis run
+/// (instead of `PilotCommand`). The cycle is its low 3 bits (k mod 8): what is left of the 8
+/// bytes beside the two 24-bit voltages, CRC, counter and Enable.
+pub const PILOT_COMMAND2: MessageSpec = MessageSpec {
+    name: "PilotCommand2",
+    id: PILOT_COMMAND2_ID,
+    dlc: 8,
+    data_id: 0x5B09,
+    sender: Node::Bench,
+    cycle_time_ms: 1,
+    axes: Some(2),
+    signals: &[
+        CRC,
+        ALIVE,
+        SignalSpec::plain("Enable", 12, 1, 1),
+        SignalSpec::plain("Cycle", 13, 3, CYCLE3_RAW_MAX),
+        pilot_signal("PilotVoltage0", 16),
+        pilot_signal("PilotVoltage1", 40),
     ],
 };
 
@@ -314,6 +386,7 @@ pub const VALVE_STATUS: MessageSpec = MessageSpec {
     data_id: 0x5B05,
     sender: Node::Valve,
     cycle_time_ms: 100,
+    axes: AXES_ANY,
     signals: &[
         CRC,
         ALIVE,
@@ -334,6 +407,7 @@ pub const CYCLE_CONFIG: MessageSpec = MessageSpec {
     data_id: 0x5B06,
     sender: Node::Bench,
     cycle_time_ms: 0,
+    axes: AXES_ANY,
     signals: &[
         CRC,
         ALIVE,
@@ -351,6 +425,7 @@ pub const CYCLE_CONFIG_ACK: MessageSpec = MessageSpec {
     data_id: 0x5B07,
     sender: Node::Valve,
     cycle_time_ms: 0,
+    axes: AXES_ANY,
     signals: &[
         CRC,
         ALIVE,
@@ -377,10 +452,12 @@ const RATE_SIGNAL_CONFIG: SignalSpec = SignalSpec {
 };
 
 /// Every message of the bus, in identifier order.
-pub const MESSAGES: [&MessageSpec; 7] = [
+pub const MESSAGES: [&MessageSpec; 9] = [
     &SYNC,
     &VALVE_FEEDBACK,
+    &VALVE_FEEDBACK2,
     &PILOT_COMMAND,
+    &PILOT_COMMAND2,
     &VALVE_PRESSURES,
     &CYCLE_CONFIG_ACK,
     &CYCLE_CONFIG,
@@ -391,6 +468,12 @@ pub const MESSAGES: [&MessageSpec; 7] = [
 /// event such as a run start.
 pub fn is_periodic(m: &MessageSpec) -> bool {
     m.cycle_time_ms > 0
+}
+
+/// Whether a run with `axes` axes carries message `m` (every message but the other axis count's
+/// feedback and command).
+pub fn carried_with_axes(m: &MessageSpec, axes: u8) -> bool {
+    m.axes.is_none_or(|a| a == axes)
 }
 
 /// The message with identifier `id`.

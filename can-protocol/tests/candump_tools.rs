@@ -4,8 +4,8 @@
 
 use can_protocol::candump::{Direction, Interface, Precision, Reader, Record, Writer};
 use can_protocol::codec::{
-    ConfigResult, CycleConfig, CycleConfigAck, Encoder, FaultCode, Message, PilotCommand, Sync,
-    ValveFeedback, ValvePressures, ValveState, ValveStatus,
+    ConfigResult, CycleConfig, CycleConfigAck, Encoder, FaultCode, Message, PilotCommand,
+    PilotCommand2, Sync, ValveFeedback, ValveFeedback2, ValvePressures, ValveState, ValveStatus,
 };
 use can_protocol::frame::{CanFrame, CanId};
 use std::path::PathBuf;
@@ -179,6 +179,18 @@ fn cantools_decodes_our_logs_with_the_dbc() {
             PilotCommand::new(k, k % 2 == 0, -9.999 + 0.65 * f64::from(k)).unwrap(),
         ));
     }
+    // a 2-axis run's feedback and command: both spools, over the whole range
+    for k in 0..30u32 {
+        let x = f64::from(k);
+        messages.push(Message::ValveFeedback2(
+            ValveFeedback2::new(ValveState::Hold, [-0.025 + 0.0017 * x, 0.025 - 0.0013 * x])
+                .unwrap(),
+        ));
+        messages.push(Message::PilotCommand2(
+            PilotCommand2::new(u64::from(k), k % 3 != 0, [10.0 - 0.68 * x, -10.0 + 0.5 * x])
+                .unwrap(),
+        ));
+    }
     messages.push(Message::ValveStatus(ValveStatus {
         state: ValveState::Fault,
         fault: FaultCode::CommandWatchdog,
@@ -252,6 +264,13 @@ with open(sys.argv[2]) as f:
                 (Message::CycleConfigAck(m), "Result") => f64::from(m.result as u8),
                 (Message::CycleConfigAck(m), "Sequence") => f64::from(m.sequence),
                 (Message::CycleConfigAck(m), "Rate") => f64::from(m.rate_mhz) * 1e-3,
+                (Message::ValveFeedback2(m), "ValveState") => f64::from(m.state as u8),
+                (Message::ValveFeedback2(m), "Position0") => m.positions_m()[0],
+                (Message::ValveFeedback2(m), "Position1") => m.positions_m()[1],
+                (Message::PilotCommand2(m), "Enable") => f64::from(u8::from(m.enable)),
+                (Message::PilotCommand2(m), "Cycle") => f64::from(m.cycle_mod8),
+                (Message::PilotCommand2(m), "PilotVoltage0") => m.pilot_v()[0],
+                (Message::PilotCommand2(m), "PilotVoltage1") => m.pilot_v()[1],
                 _ => panic!("unexpected signal {key} in {line}"),
             };
             // Both sides compute raw * factor + offset in f64; allow for Python's order of ops.

@@ -108,6 +108,13 @@ fn typed_value(msg: &Message, signal: &str) -> f64 {
         (Message::CycleConfigAck(m), "Result") => f64::from(m.result as u8),
         (Message::CycleConfigAck(m), "Sequence") => f64::from(m.sequence),
         (Message::CycleConfigAck(m), "Rate") => f64::from(m.rate_mhz) * 0.001,
+        (Message::ValveFeedback2(m), "ValveState") => f64::from(m.state as u8),
+        (Message::ValveFeedback2(m), "Position0") => m.positions_m()[0],
+        (Message::ValveFeedback2(m), "Position1") => m.positions_m()[1],
+        (Message::PilotCommand2(m), "Enable") => f64::from(u8::from(m.enable)),
+        (Message::PilotCommand2(m), "Cycle") => f64::from(m.cycle_mod8),
+        (Message::PilotCommand2(m), "PilotVoltage0") => m.pilot_v()[0],
+        (Message::PilotCommand2(m), "PilotVoltage1") => m.pilot_v()[1],
         _ => panic!("no typed field for {signal} in {msg:?}"),
     }
 }
@@ -176,6 +183,7 @@ fn value_tables_equal_the_enums() {
     let dbc = dbc();
     for (id, sig) in [
         (spec::VALVE_FEEDBACK_ID, "ValveState"),
+        (spec::VALVE_FEEDBACK2_ID, "ValveState"),
         (spec::VALVE_STATUS_ID, "ValveState"),
     ] {
         let table = dbc

@@ -62,7 +62,8 @@ struct BudgetArgs {
     /// (SYNC, analog output RPDO, analog input TPDO, heartbeats).
     #[arg(long, default_value = "spoolbench")]
     profile: Profile,
-    /// Valves (axes) on the bus: CiA 408 one node each, CiA 401 one module's channels.
+    /// Valves (axes) on the bus: spoolbench 1 or 2 spools (2: ValveFeedback2/PilotCommand2),
+    /// CiA 408 one node each, CiA 401 one module's channels.
     #[arg(long, default_value_t = 1)]
     axes: u8,
     /// CANopen: the SYNC carries its 1-byte counter (0x1019 > 0).

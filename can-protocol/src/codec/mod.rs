@@ -8,11 +8,13 @@ use crate::spec::{self, MessageSpec};
 use thiserror::Error;
 
 mod messages;
+mod messages2;
 #[cfg(test)]
 mod tests;
 
 pub use messages::*;
 use messages::{signals, MAX_SIGNALS};
+pub use messages2::*;
 
 /// One message type with its DBC definition as compile-time constants. The codec's encode and
 /// decode are generic over it, so each message gets its own code with the spec's bit layout,
@@ -68,6 +70,17 @@ wire!(ValveFeedback, spec::VALVE_FEEDBACK, |raw| ValveFeedback {
     state: ValveState::from_raw(raw[2]).unwrap_or_default(),
     cycle_low: raw[3] as u8,
     position_raw: raw[4] as i32,
+});
+wire!(ValveFeedback2, spec::VALVE_FEEDBACK2, |raw| {
+    ValveFeedback2 {
+        state: ValveState::from_raw(raw[2]).unwrap_or_default(),
+        position_raw: [raw[3] as i32, raw[4] as i32],
+    }
+});
+wire!(PilotCommand2, spec::PILOT_COMMAND2, |raw| PilotCommand2 {
+    enable: raw[2] != 0,
+    cycle_mod8: raw[3] as u8,
+    pilot_raw: [raw[4] as i32, raw[5] as i32],
 });
 wire!(ValvePressures, spec::VALVE_PRESSURES, |raw| {
     ValvePressures {
@@ -230,6 +243,10 @@ pub enum Message {
     CycleConfig(CycleConfig),
     /// See [`CycleConfigAck`].
     CycleConfigAck(CycleConfigAck),
+    /// See [`ValveFeedback2`].
+    ValveFeedback2(ValveFeedback2),
+    /// See [`PilotCommand2`].
+    PilotCommand2(PilotCommand2),
 }
 
 /// Which message, as a small index (for per-message tables).
@@ -249,13 +266,17 @@ pub enum MessageKind {
     CycleConfig = 5,
     /// `CycleConfigAck`.
     CycleConfigAck = 6,
+    /// `ValveFeedback2`.
+    ValveFeedback2 = 7,
+    /// `PilotCommand2`.
+    PilotCommand2 = 8,
 }
 
 impl MessageKind {
     /// Number of kinds.
-    pub const COUNT: usize = 7;
+    pub const COUNT: usize = 9;
     /// Every kind.
-    pub const ALL: [MessageKind; 7] = [
+    pub const ALL: [MessageKind; 9] = [
         MessageKind::Sync,
         MessageKind::ValveFeedback,
         MessageKind::ValvePressures,
@@ -263,6 +284,8 @@ impl MessageKind {
         MessageKind::ValveStatus,
         MessageKind::CycleConfig,
         MessageKind::CycleConfigAck,
+        MessageKind::ValveFeedback2,
+        MessageKind::PilotCommand2,
     ];
 
     /// The DBC definition.
@@ -275,6 +298,8 @@ impl MessageKind {
             MessageKind::ValveStatus => &spec::VALVE_STATUS,
             MessageKind::CycleConfig => &spec::CYCLE_CONFIG,
             MessageKind::CycleConfigAck => &spec::CYCLE_CONFIG_ACK,
+            MessageKind::ValveFeedback2 => &spec::VALVE_FEEDBACK2,
+            MessageKind::PilotCommand2 => &spec::PILOT_COMMAND2,
         }
     }
 
@@ -293,6 +318,8 @@ impl MessageKind {
             spec::VALVE_STATUS_ID => Some(MessageKind::ValveStatus),
             spec::CYCLE_CONFIG_ID => Some(MessageKind::CycleConfig),
             spec::CYCLE_CONFIG_ACK_ID => Some(MessageKind::CycleConfigAck),
+            spec::VALVE_FEEDBACK2_ID => Some(MessageKind::ValveFeedback2),
+            spec::PILOT_COMMAND2_ID => Some(MessageKind::PilotCommand2),
             _ => None,
         }
     }
@@ -309,11 +336,14 @@ impl Message {
             Message::ValveStatus(_) => MessageKind::ValveStatus,
             Message::CycleConfig(_) => MessageKind::CycleConfig,
             Message::CycleConfigAck(_) => MessageKind::CycleConfigAck,
+            Message::ValveFeedback2(_) => MessageKind::ValveFeedback2,
+            Message::PilotCommand2(_) => MessageKind::PilotCommand2,
         }
     }
 
     /// The low 8 bits of the cycle the message belongs to (all 32 bits for Sync, truncated; 0
-    /// for the run's configuration, which belongs to no cycle).
+    /// for the run's configuration, which belongs to no cycle, and for `ValveFeedback2`, which
+    /// carries none; `PilotCommand2` carries only k mod 8).
     pub fn cycle_low(&self) -> u8 {
         match self {
             Message::Sync(m) => m.cycle as u8,
@@ -321,7 +351,8 @@ impl Message {
             Message::ValvePressures(m) => m.cycle_low,
             Message::PilotCommand(m) => m.cycle_low,
             Message::ValveStatus(m) => m.cycle_low,
-            Message::CycleConfig(_) | Message::CycleConfigAck(_) => 0,
+            Message::PilotCommand2(m) => m.cycle_mod8,
+            Message::CycleConfig(_) | Message::CycleConfigAck(_) | Message::ValveFeedback2(_) => 0,
         }
     }
 
@@ -336,6 +367,8 @@ impl Message {
             Message::ValveStatus(m) => encode_typed(m, alive),
             Message::CycleConfig(m) => encode_typed(m, alive),
             Message::CycleConfigAck(m) => encode_typed(m, alive),
+            Message::ValveFeedback2(m) => encode_typed(m, alive),
+            Message::PilotCommand2(m) => encode_typed(m, alive),
         }
     }
 }
@@ -495,6 +528,8 @@ pub fn decode_unchecked(frame: &CanFrame) -> Result<(Message, u8), DecodeError> 
         MessageKind::ValveStatus => typed::<ValveStatus>(frame),
         MessageKind::CycleConfig => typed::<CycleConfig>(frame),
         MessageKind::CycleConfigAck => typed::<CycleConfigAck>(frame),
+        MessageKind::ValveFeedback2 => typed::<ValveFeedback2>(frame),
+        MessageKind::PilotCommand2 => typed::<PilotCommand2>(frame),
     }
 }
 
@@ -548,6 +583,8 @@ impl Decoder {
             MessageKind::ValveStatus => self.decode_typed::<ValveStatus>(frame),
             MessageKind::CycleConfig => self.decode_typed::<CycleConfig>(frame),
             MessageKind::CycleConfigAck => self.decode_typed::<CycleConfigAck>(frame),
+            MessageKind::ValveFeedback2 => self.decode_typed::<ValveFeedback2>(frame),
+            MessageKind::PilotCommand2 => self.decode_typed::<PilotCommand2>(frame),
         }
     }
 
@@ -602,4 +639,12 @@ pub fn unwrap_cycle(reference: u32, low: u8) -> u32 {
 pub fn unwrap_cycle64(reference: u64, low: u8) -> u64 {
     let delta = low.wrapping_sub(reference as u8) as i8;
     reference.wrapping_add_signed(i64::from(delta))
+}
+
+/// The full cycle number whose low 3 bits are `mod8` (`PilotCommand2.Cycle`), nearest to
+/// `reference` (the last Sync's cycle): within -4..=+3 cycles of it.
+pub fn unwrap_cycle64_mod8(reference: u64, mod8: u8) -> u64 {
+    // the 3-bit difference, sign-extended from bit 2
+    let d = i64::from(mod8.wrapping_sub(reference as u8) & 7);
+    reference.wrapping_add_signed(if d >= 4 { d - 8 } else { d })
 }

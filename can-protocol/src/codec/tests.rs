@@ -23,6 +23,10 @@ fn sample_messages() -> Vec<Message> {
             result: ConfigResult::FixedRate,
             rate_mhz: 1_000_000,
         }),
+        Message::ValveFeedback2(
+            ValveFeedback2::new(ValveState::Active, [-0.0012345, 0.0249]).unwrap(),
+        ),
+        Message::PilotCommand2(PilotCommand2::new(303, true, [-3.21, 9.99999]).unwrap()),
     ]
 }
 
@@ -252,6 +256,8 @@ fn fast_encoder_equals_the_slice_codec() {
                 Message::ValveStatus(m) => Wire::raw(&m),
                 Message::CycleConfig(m) => Wire::raw(&m),
                 Message::CycleConfigAck(m) => Wire::raw(&m),
+                Message::ValveFeedback2(m) => Wire::raw(&m),
+                Message::PilotCommand2(m) => Wire::raw(&m),
             };
             for (signal, value) in spec.signals.iter().zip(raw).skip(2) {
                 signal.insert(payload, value);
@@ -287,5 +293,167 @@ fn cycle_unwrapping() {
                 reference.wrapping_add_signed(i64::from(c32.wrapping_sub(reference as u32) as i32));
             assert_eq!(by_hand, c);
         }
+    }
+}
+
+#[test]
+fn two_axis_frames_carry_both_axes_at_the_one_axis_scaling() {
+    let fb = ValveFeedback2::new(ValveState::Hold, [0.006, -0.0123456]).unwrap();
+    assert_eq!(fb.position_raw, [60_000, -123_456]);
+    // each axis equals the 1-axis frame's value, bit for bit
+    let one = |y| {
+        ValveFeedback::new(0, ValveState::Hold, y)
+            .unwrap()
+            .position_m()
+    };
+    assert_eq!(fb.positions_m(), [one(0.006), one(-0.0123456)]);
+    let cmd = PilotCommand2::new(1003, true, [9.999_94, -0.000_04]).unwrap();
+    assert_eq!(
+        (cmd.cycle_mod8, cmd.pilot_raw),
+        ((1003u64 % 8) as u8, [999_994, -4])
+    );
+    let one = |u| PilotCommand::new(0, true, u).unwrap().pilot_v();
+    assert_eq!(cmd.pilot_v(), [one(9.999_94), one(-0.000_04)]);
+    // both 8 bytes, each on its own identifier
+    for (msg, id) in [
+        (Message::ValveFeedback2(fb), spec::VALVE_FEEDBACK2_ID),
+        (Message::PilotCommand2(cmd), spec::PILOT_COMMAND2_ID),
+    ] {
+        let frame = msg.encode_with_alive(9).unwrap();
+        assert_eq!((frame.id(), frame.len()), (CanId::Standard(id), 8));
+        assert_eq!(decode_unchecked(&frame).unwrap(), (msg, 9));
+    }
+    let (sat, flags) = ValveFeedback2::new_saturating(ValveState::Active, [0.1, f64::NAN]);
+    assert_eq!(flags, [true, true]);
+    assert_eq!(sat.position_raw, [ValveFeedback::POSITION_RAW_MAX, 0]);
+    assert_eq!(
+        PilotCommand2::disabled(13),
+        PilotCommand2 {
+            cycle_mod8: 5,
+            enable: false,
+            pilot_raw: [0, 0]
+        }
+    );
+}
+
+#[test]
+fn two_axis_values_out_of_range_are_refused_naming_the_axis() {
+    assert_eq!(
+        PilotCommand2::new(0, true, [1.0, -10.5]).unwrap_err(),
+        EncodeError::OutOfRange(RangeError {
+            message: "PilotCommand2",
+            signal: "PilotVoltage1",
+            raw: -1_050_000,
+            min: -1_000_000,
+            max: 1_000_000
+        })
+    );
+    assert!(matches!(
+        PilotCommand2::new(0, true, [f64::INFINITY, 0.0]),
+        Err(EncodeError::NotRepresentable {
+            signal: "PilotVoltage0",
+            ..
+        })
+    ));
+    assert!(matches!(
+        ValveFeedback2::new(ValveState::Active, [0.0, 0.03]),
+        Err(EncodeError::OutOfRange(RangeError {
+            signal: "Position1",
+            ..
+        }))
+    ));
+    assert!(matches!(
+        ValveFeedback2::new(ValveState::Active, [f64::NAN, 0.0]),
+        Err(EncodeError::NotRepresentable {
+            signal: "Position0",
+            ..
+        })
+    ));
+}
+
+#[test]
+fn two_axis_frames_fail_crc_counter_and_length_checks_by_name() {
+    let mut enc = Encoder::new();
+    let mut dec = Decoder::new();
+    let fb =
+        Message::ValveFeedback2(ValveFeedback2::new(ValveState::Active, [1e-3, 2e-3]).unwrap());
+    let cmd = Message::PilotCommand2(PilotCommand2::new(7, true, [1.0, 2.0]).unwrap());
+    for msg in [fb, cmd] {
+        let name = msg.kind().spec().name;
+        let frame = enc.encode(&msg).unwrap();
+        assert_eq!(dec.decode(&frame).unwrap(), msg);
+        assert_eq!(
+            dec.decode(&frame),
+            Err(DecodeError::RepeatedCounter {
+                message: name,
+                counter: 0
+            })
+        );
+        let _lost = enc.encode(&msg).unwrap();
+        let next = enc.encode(&msg).unwrap();
+        assert!(matches!(
+            dec.decode(&next),
+            Err(DecodeError::SkippedCounter { message, lost: 1, value, .. })
+                if message == name && value == msg
+        ));
+        // every single-bit flip of the second spool's bytes is caught by the CRC
+        for bit in 40..64 {
+            let mut data = next.data().to_vec();
+            data[bit / 8] ^= 1 << (bit % 8);
+            let flipped = CanFrame::new_data(next.id(), &data).unwrap();
+            assert!(
+                matches!(decode_unchecked(&flipped), Err(DecodeError::BadCrc { message, .. }) if message == name),
+                "{name} bit {bit}"
+            );
+        }
+        for len in [6, 7] {
+            let short = CanFrame::new_data(next.id(), &next.data()[..len]).unwrap();
+            assert_eq!(
+                decode_unchecked(&short),
+                Err(DecodeError::WrongDlc {
+                    message: name,
+                    expected: 8,
+                    got: len as u8
+                })
+            );
+        }
+    }
+    // a 2-axis frame moved onto its 1-axis neighbour's identifier (and back) fails
+    let f = fb.encode_with_alive(0).unwrap();
+    let moved = CanFrame::new_data(CanId::Standard(spec::VALVE_PRESSURES_ID), f.data()).unwrap();
+    assert!(matches!(
+        decode_unchecked(&moved),
+        Err(DecodeError::BadCrc { .. })
+    ));
+    let one_axis = sample_messages()[3].encode_with_alive(0).unwrap();
+    let moved =
+        CanFrame::new_data(CanId::Standard(spec::PILOT_COMMAND2_ID), one_axis.data()).unwrap();
+    assert_eq!(
+        decode_unchecked(&moved),
+        Err(DecodeError::WrongDlc {
+            message: "PilotCommand2",
+            expected: 8,
+            got: 6
+        })
+    );
+}
+
+#[test]
+fn the_three_bit_cycle_unwraps_within_minus_four_to_plus_three() {
+    for reference in [0u64, 3, 7, 8, 255, 256, 70_000, (1 << 32) + 5] {
+        for d in -4i64..=3 {
+            let c = reference.wrapping_add_signed(d);
+            assert_eq!(
+                unwrap_cycle64_mod8(reference, (c % 8) as u8),
+                c,
+                "{reference} {d}"
+            );
+        }
+        // four cycles ahead reads as four behind: the 3 bits' limit
+        let ahead = reference + 4;
+        assert_eq!(
+            unwrap_cycle64_mod8(reference, (ahead % 8) as u8),
+            reference.wrapping_sub(4)
+        );
     }
 }
