@@ -1,10 +1,12 @@
 //! Our own protocol (`spoolbench.dbc`: CRC and alive counter on every frame) as a device
 //! profile: Sync(k) triggers cycle k, ValveFeedback(k) is its feedback (ValvePressures(k) its
 //! auxiliary values), PilotCommand(k) its command, ValveStatus the heartbeat; the bring-up is
-//! CycleConfig (the run's rate) answered by CycleConfigAck. Decoding is can-protocol's
+//! CycleConfig (the run's rate) answered by CycleConfigAck. With two axes (both spools of the
+//! valve) ValveFeedback2/PilotCommand2 take the 1-axis pair's place. Decoding is can-protocol's
 //! [`BenchReceiver`]; this file only maps its output onto the profile's vocabulary.
 
 use can_protocol::bench_rx::{BenchReceiver, FromValve};
+use can_protocol::codec::PilotCommand2;
 use can_protocol::scale::{PILOT_LSB_V, POSITION_LSB_M};
 use can_protocol::{
     spec, CanFrame, ConfigResult, CycleConfig, CycleConfigAck, Encoder, Message, MessageKind,
@@ -26,6 +28,10 @@ pub const PRESSURES: Stream = Stream(1);
 pub const CONFIG_ANSWER_TIMEOUT_NS: u64 = 200_000_000;
 /// CycleConfig requests sent before the bring-up fails (1 s in all).
 pub const CONFIG_ATTEMPTS: u32 = 5;
+/// Most axes our frames carry (`ValveFeedback2`/`PilotCommand2`: both spools of the valve).
+pub const MAX_SPOOLBENCH_AXES: usize = 2;
+/// Names of the axes of a 2-axis run as the frames number them (signal `Position0`, ...).
+const AXIS_NAMES: [&str; MAX_SPOOLBENCH_AXES] = ["spool0", "spool1"];
 
 /// Where the bring-up stands.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,6 +51,8 @@ enum BringUp {
 /// The spoolbench protocol's device side, as the bench drives it.
 #[derive(Debug)]
 pub struct SpoolbenchProfile {
+    /// 1 (ValveFeedback/PilotCommand) or 2 (ValveFeedback2/PilotCommand2).
+    axes: usize,
     encoder: Encoder,
     rx: BenchReceiver,
     /// The last ValvePressures, carried with the next feedback.
@@ -71,8 +79,10 @@ fn rate_text(rate_mhz: u32) -> String {
 }
 
 impl SpoolbenchProfile {
+    /// One axis (the 1-axis frames).
     pub fn new() -> Self {
         Self {
+            axes: 1,
             encoder: Encoder::new(),
             rx: BenchReceiver::new(),
             aux: ValveAux::UNKNOWN,
@@ -83,8 +93,22 @@ impl SpoolbenchProfile {
         }
     }
 
-    /// The one axis of our valve: the PilotCommand signal's range and step, the
-    /// ValveFeedback.Position signal's.
+    /// Our valve with `axes` spools: 1 or 2, else the error naming what the frames carry.
+    pub fn with_axes(axes: usize) -> Result<Self, DeviceError> {
+        if !(1..=MAX_SPOOLBENCH_AXES).contains(&axes) {
+            return Err(DeviceError(format!(
+                "the spoolbench profile carries 1 or {MAX_SPOOLBENCH_AXES} axes (ValveFeedback2/\
+                 PilotCommand2 for both spools), not {axes}"
+            )));
+        }
+        Ok(Self {
+            axes,
+            ..Self::new()
+        })
+    }
+
+    /// One axis of our valve: the PilotCommand signal's range and step, the
+    /// ValveFeedback.Position signal's (the 2-axis frames' signals have the same).
     pub fn axis() -> AxisSpec {
         AxisSpec {
             name: "spool",
@@ -145,13 +169,30 @@ impl SpoolbenchProfile {
     }
 }
 
+/// A valid feedback frame of the other axis count: never used (its counter was checked).
+fn axis_mismatch(why: &'static str) -> DeviceRx {
+    DeviceRx::Rejected {
+        stream: Some(FEEDBACK),
+        counter_seen: true,
+        why: Reject::Malformed(why),
+    }
+}
+
 impl DeviceProfile for SpoolbenchProfile {
     fn name(&self) -> &'static str {
         "spoolbench"
     }
 
     fn axes(&self) -> Axes<AxisSpec> {
-        Axes::one(Self::axis())
+        if self.axes == 1 {
+            return Axes::one(Self::axis());
+        }
+        let named = AXIS_NAMES.map(|name| AxisSpec {
+            name,
+            ..Self::axis()
+        });
+        // `with_axes` admits 1 or 2 only
+        Axes::from_slice(&named[..self.axes]).unwrap_or_else(|| Axes::one(Self::axis()))
     }
 
     fn begin_bring_up(&mut self, now_ns: u64, timing: &RunTiming) {
@@ -193,13 +234,23 @@ impl DeviceProfile for SpoolbenchProfile {
         enable: bool,
         pilot_v: &Axes<f64>,
     ) -> Result<Frames, Refusal> {
-        Refusal::unless_axes(pilot_v, 1)?;
-        let cmd =
-            PilotCommand::new(cycle as u32, enable, *pilot_v.first()).map_err(Refusal::Encode)?;
-        Ok(self.encode(Message::PilotCommand(cmd)))
+        Refusal::unless_axes(pilot_v, self.axes)?;
+        let msg = match *pilot_v.as_slice() {
+            [u0, u1] => Message::PilotCommand2(
+                PilotCommand2::new(cycle, enable, [u0, u1]).map_err(Refusal::Encode)?,
+            ),
+            _ => Message::PilotCommand(
+                PilotCommand::new(cycle as u32, enable, *pilot_v.first())
+                    .map_err(Refusal::Encode)?,
+            ),
+        };
+        Ok(self.encode(msg))
     }
 
     fn safe_command(&mut self, cycle: u64) -> Frames {
+        if self.axes == 2 {
+            return self.encode(Message::PilotCommand2(PilotCommand2::disabled(cycle)));
+        }
         self.encode(Message::PilotCommand(PilotCommand {
             cycle_low: cycle as u8,
             enable: false,
@@ -209,6 +260,26 @@ impl DeviceProfile for SpoolbenchProfile {
 
     fn on_frame(&mut self, t_rx_ns: u64, frame: &CanFrame) -> DeviceRx {
         match self.rx.receive(frame, t_rx_ns) {
+            // a valve answering with the other axis count's frame: configured differently
+            FromValve::Feedback(_) if self.axes != 1 => axis_mismatch(
+                "ValveFeedback (1 axis) in a 2-axis run: the valve is configured for one spool",
+            ),
+            FromValve::Feedback2(_) if self.axes != 2 => axis_mismatch(
+                "ValveFeedback2 (2 axes) in a 1-axis run: the valve is configured for two spools",
+            ),
+            FromValve::Feedback2(s) => DeviceRx::Periodic {
+                stream: FEEDBACK,
+                cycle: s.cycle,
+                alive_lost: Some(s.alive_lost),
+                feedback: s.cycle.map(|cycle| CycleFeedback {
+                    cycle,
+                    t_rx_ns: s.t_rx_ns,
+                    positions_m: Axes::from_slice(&s.positions_m)
+                        .unwrap_or_else(|| Axes::one(s.positions_m[0])),
+                    state: s.state,
+                    aux: self.aux,
+                }),
+            },
             FromValve::Feedback(s) => DeviceRx::Periodic {
                 stream: FEEDBACK,
                 cycle: s.cycle,
@@ -249,7 +320,7 @@ impl DeviceProfile for SpoolbenchProfile {
                 error,
             } => DeviceRx::Rejected {
                 stream: match kind {
-                    MessageKind::ValveFeedback => Some(FEEDBACK),
+                    MessageKind::ValveFeedback | MessageKind::ValveFeedback2 => Some(FEEDBACK),
                     MessageKind::ValvePressures => Some(PRESSURES),
                     _ => None,
                 },

@@ -222,8 +222,7 @@ fn a_non_finite_pilot_on_one_axis_sends_the_safe_command_on_both() {
 
 #[test]
 fn a_run_whose_axes_the_profile_does_not_carry_is_refused_by_name() {
-    // our own protocol carries one axis (both spools in one frame come with the dual-spool
-    // profile)
+    // our own protocol's profile as built for one spool (`SpoolbenchProfile::new`)
     let mut h = Harness::new();
     let req = RunRequest {
         axes: 2,

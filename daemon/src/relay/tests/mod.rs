@@ -5,6 +5,7 @@
 mod axes;
 mod forward;
 mod lifecycle;
+mod spoolbench_axes;
 
 use can_protocol::{
     decode_unchecked, CanFrame, ConfigResult, CycleConfigAck, Encoder, Message, PilotCommand,
