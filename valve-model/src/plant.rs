@@ -192,6 +192,12 @@ impl ValvePlant {
         self.state
     }
 
+    /// The supply pressure P_s the next cycles integrate with, Pa (an emulator's shared supply
+    /// drooping under the spools' flows); `reset` does not restore it, the caller owns it.
+    pub fn set_supply_pa(&mut self, supply_pa: f64) {
+        self.cfg.params.supply_pa = supply_pa;
+    }
+
     /// Overwrites the continuous state (tests, or an emulator resuming from a snapshot).
     pub fn set_state(&mut self, state: PlantState) {
         self.state = state;

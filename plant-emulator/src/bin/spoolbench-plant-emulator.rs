@@ -14,14 +14,14 @@ use anyhow::Context;
 use can_protocol::codec::{DecodeError, Decoder, Encoder, Message};
 use can_protocol::profile::Profile;
 use can_protocol::transport::CounterSnapshot;
-use can_protocol::{AnyTransport, CanFrame, CanTransport, Received};
+use can_protocol::{unwrap_cycle64_mod8, AnyTransport, CanFrame, CanTransport, Received};
 use clap::Parser;
 use plant_emulator::canopen_valve::{CanopenCounters, CanopenFaultStats, CanopenValve, ValveEvent};
 use plant_emulator::emulator::timing::{
     monotonic_ns, RoundTripSummary, RoundTripTimer, DEFAULT_CAPACITY_CYCLES,
 };
 use plant_emulator::emulator::{
-    CommandOutcome, Emulator, EmulatorConfig, EmulatorCounters, SyncError,
+    CommandOutcome, Emulator, EmulatorConfig, EmulatorCounters, SupplyStats, SyncError,
 };
 use plant_emulator::faults::{
     crash_now, FaultPlan, FaultStats, FaultyTransport, ValveFaultStats, ValveFaults,
@@ -50,6 +50,10 @@ struct Args {
     /// Override the config's actuation delay, periods.
     #[arg(long)]
     delay: Option<f64>,
+    /// Spools of the valve, 1 or 2 (replacing the config's `axes`): 2 answers with
+    /// ValveFeedback2 and takes PilotCommand2 (spoolbench profile only).
+    #[arg(long)]
+    axes: Option<usize>,
     /// Device profile, replacing the config's `[device] profile`: spoolbench (our frames),
     /// cia408 (a CANopen CiA 408 valve) or cia401 (a CANopen CiA 401 I/O module).
     #[arg(long)]
@@ -111,6 +115,9 @@ struct ExitStats<'a> {
     faults: FaultStats,
     valve_faults: ValveFaultStats,
     round_trip: RoundTripSummary,
+    axes: usize,
+    /// The shared supply of a coupled valve (null: not coupled).
+    supply_coupling: Option<SupplyStats>,
 }
 
 fn init_logging(format: LogFormat) {
@@ -136,6 +143,9 @@ fn load_config(args: &Args) -> anyhow::Result<EmulatorConfig> {
         .config
         .clone()
         .unwrap_or_else(|| PathBuf::from("<command line>"));
+    if let Some(a) = args.axes {
+        cfg.axes = a;
+    }
     if let Some(r) = args.rate {
         cfg.rate_hz = Some(r);
     }
@@ -216,12 +226,20 @@ impl Valve {
                         crash_now(c.mode);
                     }
                     let mut feedback = reply.feedback;
+                    // a 2-spool valve's valve-side faults act on axis 0 (`feedback`'s)
                     self.valve_faults
                         .apply_feedback(u64::from(s.cycle), &mut feedback);
+                    let msg = match reply.feedback2 {
+                        Some(mut both) => {
+                            both.position_raw[0] = feedback.position_raw;
+                            Message::ValveFeedback2(both)
+                        }
+                        None => Message::ValveFeedback(feedback),
+                    };
                     // stamped before the send: a receiver of higher priority on the same CPU
                     // (the daemon on loopback) runs before the send call returns
                     self.timing.on_feedback_sent(monotonic_ns());
-                    self.send(Message::ValveFeedback(feedback)).await;
+                    self.send(msg).await;
                     self.send(Message::ValvePressures(reply.pressures)).await;
                 }
                 Err(SyncError::NoRate) => {
@@ -245,10 +263,34 @@ impl Valve {
                 );
                 self.send(Message::CycleConfigAck(ack)).await;
             }
-            Message::PilotCommand(c) => {
-                self.timing.on_command(c.cycle_low, t_rx_ns);
+            Message::PilotCommand(_) | Message::PilotCommand2(_) => {
                 let before = (self.emu.state(), self.emu.fault());
-                let outcome = self.emu.on_command(&c);
+                let outcome = match msg {
+                    Message::PilotCommand2(c) => {
+                        // the round-trip timer pairs commands by 8-bit cycle: the last Sync's
+                        let cycle_low = self
+                            .emu
+                            .last_sync()
+                            .map_or(0, |k| unwrap_cycle64_mod8(k, c.cycle_mod8) as u8);
+                        self.timing.on_command(cycle_low, t_rx_ns);
+                        self.emu.on_command2(&c)
+                    }
+                    Message::PilotCommand(c) => {
+                        self.timing.on_command(c.cycle_low, t_rx_ns);
+                        self.emu.on_command(&c)
+                    }
+                    _ => return,
+                };
+                if outcome == CommandOutcome::WrongAxes
+                    && self.emu.counters().commands_wrong_axes == 1
+                {
+                    tracing::warn!(
+                        "{} for a valve of {} spool(s): refused (the bench and the emulator \
+                         disagree on the axes; see --axes)",
+                        msg.kind().spec().name,
+                        self.emu.axes()
+                    );
+                }
                 if matches!(outcome, CommandOutcome::OnTime | CommandOutcome::Disabled) {
                     self.last_valid_command = Instant::now();
                 }
@@ -264,6 +306,7 @@ impl Valve {
             }
             // a frame of ours, from another node: not for us
             Message::ValveFeedback(_)
+            | Message::ValveFeedback2(_)
             | Message::ValvePressures(_)
             | Message::ValveStatus(_)
             | Message::CycleConfigAck(_) => {
@@ -294,6 +337,20 @@ async fn serve(
         tracing::warn!(
             "unmodelled effects in the plant: {}",
             cfg.plant.unmodelled.describe().join(", ")
+        );
+    }
+    if cfg.axes > 1 {
+        tracing::info!(
+            "{} spools, each its own plant (ValveFeedback2 / PilotCommand2)",
+            cfg.axes
+        );
+    }
+    if cfg.supply_coupling.is_on() {
+        tracing::warn!(
+            "shared supply: P_s = {} Pa - {} Pa s/m^3 x the spools' total flow (the bench's \
+             assumption, not the paper's model; off by default)",
+            cfg.plant.params.supply_pa,
+            cfg.supply_coupling.resistance_pa_s_m3
         );
     }
     let mut valve = Valve {
@@ -604,6 +661,8 @@ fn main() -> ExitCode {
             faults,
             valve_faults,
             round_trip: timing.summary(),
+            axes: emu.axes(),
+            supply_coupling: emu.supply_stats(),
         };
         let json = serde_json::to_string_pretty(&stats)?;
         match &args.stats {

@@ -91,6 +91,36 @@ pub struct EmulatorConfig {
     pub faults: FaultPlan,
     /// The device profile (`[device]`): spoolbench by default.
     pub device: DeviceSection,
+    /// Spools of the valve, 1 or 2 (the paper's dual-spool valve, HP and LP core): each its own
+    /// instance of Eq. 1-3 with `plant`'s parameters, disturbance and noise, its own pilot and
+    /// state; 2 answers with ValveFeedback2 and takes PilotCommand2 (spoolbench profile only).
+    pub axes: usize,
+    /// A supply shared by the spools (`[supply_coupling]`); off by default.
+    pub supply_coupling: SupplyCoupling,
+}
+
+/// Most spools the emulator models (what our 2-axis frames carry).
+pub const MAX_EMULATOR_AXES: usize = 2;
+
+/// `[supply_coupling]`: the spools draw on one supply whose pressure drops with their total
+/// flow. The paper models one spool on an ideal supply (P_s constant, Table 2) and the two
+/// cores as independent; this coupling is the bench's assumption, not the paper's: a linear
+/// supply line (pump droop plus line loss) of resistance R_s, so both spools integrate cycle k
+/// with P_s,k = P_s - R_s (|Q_0| + |Q_1|), Q_i the pilot-stage flow of Eq. 3 of spool i at
+/// the start of cycle k at the nominal P_s (explicit: one cycle behind, no algebraic loop),
+/// floored at the return pressure.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupplyCoupling {
+    /// R_s, Pa per m^3/s; 0 (the default): off, every spool sees the constant P_s.
+    pub resistance_pa_s_m3: f64,
+}
+
+impl SupplyCoupling {
+    /// Whether the supply is coupled at all.
+    pub fn is_on(&self) -> bool {
+        self.resistance_pa_s_m3 > 0.0
+    }
 }
 
 impl Default for EmulatorConfig {
@@ -107,6 +137,8 @@ impl Default for EmulatorConfig {
             plant: PlantConfig::default(),
             faults: FaultPlan::default(),
             device: DeviceSection::default(),
+            axes: 1,
+            supply_coupling: SupplyCoupling::default(),
         }
     }
 }
@@ -216,6 +248,29 @@ impl EmulatorConfig {
                 "oil_temperature_c",
                 self.oil_temperature_c,
                 "within [-40, 150] (the bus range)",
+            ));
+        }
+        if !(1..=MAX_EMULATOR_AXES).contains(&self.axes) {
+            return Err(bad(
+                "axes",
+                self.axes as f64,
+                "1 or 2 (the spools our frames carry)",
+            ));
+        }
+        if self.axes > 1 && self.device.profile.is_canopen() {
+            return Err(ConfigError::Profile {
+                path: origin.to_owned(),
+                field: "axes",
+                profile: self.device.profile,
+                why: "the emulator's CANopen devices have one axis; 2 spools speak spoolbench",
+            });
+        }
+        let r = self.supply_coupling.resistance_pa_s_m3;
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(bad(
+                "supply_coupling.resistance_pa_s_m3",
+                r,
+                "finite and >= 0 (0: off)",
             ));
         }
         if !(1..=127).contains(&self.device.node_id) {

@@ -33,16 +33,29 @@
 //! - A Sync whose cycle is not after the previous one (0 included) starts a new run: the plant
 //!   is reset to its initial state, the command in force becomes 0, `Active`/`Hold` become
 //!   `Disabled`; `Fault` stays.
+//!
+//! # Two spools (`axes = 2`)
+//!
+//! Each spool is its own [`ValvePlant`] (its own state, pilot, disturbance and noise stream;
+//! same parameters), integrated with the same timing; one state machine, one Enable and one
+//! watchdog for the valve. Sync(k) is answered with `ValveFeedback2` (both positions) and
+//! `ValvePressures` (axis 0's load pressure); `PilotCommand2` carries both pilots. Without
+//! [`SupplyCoupling`] the spools are independent: each axis equals a 1-axis emulator bit for
+//! bit. With it, both integrate cycle k at the drooped supply pressure it defines (reported in
+//! `ValvePressures` and [`Emulator::supply_stats`]).
 
 pub mod config;
 pub mod timing;
 
 use ::timing::RunTiming;
 use can_protocol::codec::{FaultCode, PilotCommand, ValveFeedback, ValvePressures, ValveState};
-use can_protocol::{unwrap_cycle64, ConfigResult, CycleConfig, CycleConfigAck, ValveStatus};
+use can_protocol::{
+    unwrap_cycle64, unwrap_cycle64_mod8, ConfigResult, CycleConfig, CycleConfigAck, ValveStatus,
+};
 use serde::Serialize;
 
-pub use config::{ConfigError, EmulatorConfig};
+use can_protocol::codec::{PilotCommand2, ValveFeedback2};
+pub use config::{ConfigError, EmulatorConfig, SupplyCoupling, MAX_EMULATOR_AXES};
 use valve_model::{PlantError, ValvePlant};
 
 /// Raw bus limit of `ValveFeedback.Position` (the spec's range).
@@ -83,6 +96,9 @@ pub struct EmulatorCounters {
     pub commands_missing: u64,
     /// PilotCommands for a cycle after the last Sync (refused).
     pub commands_future: u64,
+    /// Commands for another axis count (PilotCommand to a 2-spool valve, PilotCommand2 to a
+    /// 1-spool one): refused, the configurations disagree.
+    pub commands_wrong_axes: u64,
     /// Second PilotCommand for the same cycle (the first one counts).
     pub commands_duplicate: u64,
     /// Enabled commands refused in `Fault` (re-enable rule) or before any Sync.
@@ -101,11 +117,29 @@ pub struct EmulatorCounters {
     pub transport_errors: u64,
 }
 
-/// The two frames answering Sync(k).
+/// The frames answering Sync(k): `feedback` (axis 0's, the one a 1-spool valve sends) or, for
+/// two spools, `feedback2`; and `pressures`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SyncReply {
     pub feedback: ValveFeedback,
+    /// Both spools (Some for a 2-spool valve: it sends this instead of `feedback`).
+    pub feedback2: Option<ValveFeedback2>,
     pub pressures: ValvePressures,
+}
+
+/// The shared supply of a coupled valve (see [`SupplyCoupling`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SupplyStats {
+    /// R_s, Pa per m^3/s.
+    pub resistance_pa_s_m3: f64,
+    /// The nominal P_s, Pa.
+    pub nominal_pa: f64,
+    /// P_s of the last cycle integrated, Pa.
+    pub last_pa: f64,
+    /// The lowest P_s of any cycle integrated, Pa.
+    pub min_pa: f64,
+    /// Cycles integrated at a drooped supply.
+    pub cycles: u64,
 }
 
 /// What became of a PilotCommand.
@@ -117,6 +151,8 @@ pub enum CommandOutcome {
     Duplicate,
     Refused,
     Disabled,
+    /// A command for another axis count than the valve's.
+    WrongAxes,
 }
 
 /// Why a Sync got no answer.
@@ -134,18 +170,21 @@ pub enum SyncError {
 #[derive(Debug)]
 pub struct Emulator {
     cfg: EmulatorConfig,
-    plant: ValvePlant,
+    /// One plant per spool (`cfg.axes`), axis 0 first.
+    plants: Vec<ValvePlant>,
     /// The run's timing: the fixed rate's, or the one the bench announced (None: none yet).
     timing: Option<RunTiming>,
     delay_s: f64,
     state: ValveState,
     fault: FaultCode,
     last_sync: Option<u64>,
-    /// The command in force at the end of the last integrated cycle, V (as the bus delivered
-    /// it, already quantised; the plant saturates it at the valve's range).
-    u_prev_v: f64,
-    /// The on-time command of cycle `last_sync`, V (0 for a disable).
-    pending_v: Option<f64>,
+    /// The command in force at the end of the last integrated cycle per spool, V (as the bus
+    /// delivered it, already quantised; the plant saturates it at the valve's range).
+    u_prev_v: [f64; MAX_EMULATOR_AXES],
+    /// The on-time command of cycle `last_sync` per spool, V (0 for a disable).
+    pending_v: Option<[f64; MAX_EMULATOR_AXES]>,
+    /// The shared supply (None: not coupled).
+    supply: Option<SupplyStats>,
     cycles_without_command: u32,
     counters: EmulatorCounters,
 }
@@ -155,15 +194,27 @@ impl Emulator {
     /// counts as none).
     pub fn new(cfg: EmulatorConfig) -> Result<Self, PlantError> {
         let timing = cfg.timing().ok().flatten();
+        let plants = (0..cfg.axes.clamp(1, MAX_EMULATOR_AXES))
+            .map(|_| ValvePlant::new(cfg.plant))
+            .collect::<Result<Vec<_>, _>>()?;
+        let p_s = cfg.plant.params.supply_pa;
+        let supply = cfg.supply_coupling.is_on().then_some(SupplyStats {
+            resistance_pa_s_m3: cfg.supply_coupling.resistance_pa_s_m3,
+            nominal_pa: p_s,
+            last_pa: p_s,
+            min_pa: p_s,
+            cycles: 0,
+        });
         Ok(Self {
-            plant: ValvePlant::new(cfg.plant)?,
+            plants,
+            supply,
             delay_s: timing.map_or(0.0, |t| t.delay_s(cfg.delay_periods)),
             timing,
             cfg,
             state: ValveState::Init,
             fault: FaultCode::None,
             last_sync: None,
-            u_prev_v: 0.0,
+            u_prev_v: [0.0; MAX_EMULATOR_AXES],
             pending_v: None,
             cycles_without_command: 0,
             counters: EmulatorCounters::default(),
@@ -174,8 +225,24 @@ impl Emulator {
         &self.cfg
     }
 
+    /// Axis 0's plant (the one spool of a 1-spool valve).
     pub fn plant(&self) -> &ValvePlant {
-        &self.plant
+        &self.plants[0]
+    }
+
+    /// Spool `axis`'s plant (None beyond the valve's spools).
+    pub fn plant_of(&self, axis: usize) -> Option<&ValvePlant> {
+        self.plants.get(axis)
+    }
+
+    /// The valve's spools.
+    pub fn axes(&self) -> usize {
+        self.plants.len()
+    }
+
+    /// The shared supply's record (None: not coupled).
+    pub fn supply_stats(&self) -> Option<SupplyStats> {
+        self.supply
     }
 
     /// The timing the valve integrates at (None: no rate yet).
@@ -252,14 +319,16 @@ impl Emulator {
     fn trip_watchdog(&mut self) {
         self.state = ValveState::Fault;
         self.fault = FaultCode::CommandWatchdog;
-        self.u_prev_v = 0.0;
+        self.u_prev_v = [0.0; MAX_EMULATOR_AXES];
         self.pending_v = None;
         self.counters.watchdog_faults += 1;
     }
 
     fn start_run(&mut self) {
-        self.plant.reset();
-        self.u_prev_v = 0.0;
+        for plant in &mut self.plants {
+            plant.reset();
+        }
+        self.u_prev_v = [0.0; MAX_EMULATOR_AXES];
         self.pending_v = None;
         self.cycles_without_command = 0;
         if self.state != ValveState::Fault {
@@ -308,13 +377,16 @@ impl Emulator {
             Some(prev) => {
                 for c in prev..k {
                     let u_new_v = self.command_for_cycle(c == prev);
-                    self.plant.advance_cycle(
-                        timing.t_s(c),
-                        timing.period_s(),
-                        self.delay_s,
-                        self.u_prev_v,
-                        u_new_v,
-                    )?;
+                    self.couple_supply();
+                    for (i, plant) in self.plants.iter_mut().enumerate() {
+                        plant.advance_cycle(
+                            timing.t_s(c),
+                            timing.period_s(),
+                            self.delay_s,
+                            self.u_prev_v[i],
+                            u_new_v[i],
+                        )?;
+                    }
                     self.u_prev_v = u_new_v;
                     self.counters.cycles_integrated += 1;
                     if c != prev {
@@ -328,9 +400,35 @@ impl Emulator {
         Ok(self.reply(cycle))
     }
 
+    /// A coupled supply: every spool's P_s for the next cycle from their flows now.
+    fn couple_supply(&mut self) {
+        let Some(supply) = &mut self.supply else {
+            return;
+        };
+        let nominal = &self.cfg.plant.params;
+        let total_flow_m3_s: f64 = self
+            .plants
+            .iter()
+            .map(|p| {
+                nominal
+                    .load_flow_m3_s(p.state().load_pressure_pa, p.pilot_acting_v())
+                    .abs()
+            })
+            .sum();
+        let p_s = (supply.nominal_pa - supply.resistance_pa_s_m3 * total_flow_m3_s)
+            .max(nominal.return_pa);
+        for plant in &mut self.plants {
+            plant.set_supply_pa(p_s);
+        }
+        supply.last_pa = p_s;
+        supply.min_pa = supply.min_pa.min(p_s);
+        supply.cycles += 1;
+    }
+
     /// The command acting from t_c + delta in cycle c (`own_sync`: c had a Sync, so its
     /// command may have come); runs the hold/watchdog logic.
-    fn command_for_cycle(&mut self, own_sync: bool) -> f64 {
+    fn command_for_cycle(&mut self, own_sync: bool) -> [f64; MAX_EMULATOR_AXES] {
+        let off = [0.0; MAX_EMULATOR_AXES];
         let commanded = if own_sync {
             self.pending_v.take()
         } else {
@@ -338,10 +436,10 @@ impl Emulator {
         };
         if let Some(u) = commanded {
             self.cycles_without_command = 0;
-            return if self.enabled() { u } else { 0.0 };
+            return if self.enabled() { u } else { off };
         }
         if !self.enabled() {
-            return 0.0;
+            return off;
         }
         if !own_sync {
             // no Sync, so no command was due: the bench skipped the cycle (an overrun); a
@@ -353,15 +451,16 @@ impl Emulator {
         self.cycles_without_command = self.cycles_without_command.saturating_add(1);
         if self.cycles_without_command >= self.cfg.watchdog_cycles {
             self.trip_watchdog();
-            return 0.0;
+            return off;
         }
         self.state = ValveState::Hold;
         self.u_prev_v
     }
 
-    fn reply(&mut self, cycle: u32) -> SyncReply {
+    /// Spool `axis`'s LVDT as the bus carries it (0.1 um), counted when saturated.
+    fn position_raw(&mut self, axis: usize) -> i32 {
         // the LVDT signal quantises the reading here, on the bus side (0.1 um)
-        let y = self.plant.lvdt_position_m();
+        let y = self.plants[axis].lvdt_position_m();
         let raw = can_protocol::scale::position_to_raw(y).unwrap_or(if y > 0.0 {
             i32::MAX
         } else {
@@ -370,13 +469,22 @@ impl Emulator {
         if raw.abs() > POSITION_RAW_LIMIT {
             self.counters.position_saturated += 1;
         }
+        raw.clamp(-POSITION_RAW_LIMIT, POSITION_RAW_LIMIT)
+    }
+
+    fn reply(&mut self, cycle: u32) -> SyncReply {
         let feedback = ValveFeedback {
             cycle_low: cycle as u8,
             state: self.state,
-            position_raw: raw.clamp(-POSITION_RAW_LIMIT, POSITION_RAW_LIMIT),
+            position_raw: self.position_raw(0),
         };
-        let p = self.plant.config().params;
-        let load_pa = self.plant.state().load_pressure_pa;
+        let feedback2 = (self.plants.len() == 2).then(|| ValveFeedback2 {
+            state: self.state,
+            position_raw: [feedback.position_raw, self.position_raw(1)],
+        });
+        // what the supply sensor reads: the drooped P_s of a coupled supply
+        let p = self.plants[0].config().params;
+        let load_pa = self.plants[0].state().load_pressure_pa;
         let load_pa = if load_pa.is_finite() {
             load_pa.clamp(-32e6, 32e6)
         } else {
@@ -397,29 +505,61 @@ impl Emulator {
         });
         SyncReply {
             feedback,
+            feedback2,
             pressures,
         }
     }
 
-    /// A valid (decoded, E2E-checked) PilotCommand arrived.
+    /// A valid (decoded, E2E-checked) PilotCommand arrived (a 1-spool valve's command).
     pub fn on_command(&mut self, cmd: &PilotCommand) -> CommandOutcome {
-        let Some(prev) = self.last_sync else {
-            if !cmd.enable {
+        if self.plants.len() != 1 {
+            return self.wrong_axes();
+        }
+        let cycle = self
+            .last_sync
+            .map(|prev| unwrap_cycle64(prev, cmd.cycle_low));
+        self.take_command(cycle, cmd.enable, [cmd.pilot_v(), 0.0])
+    }
+
+    /// A valid PilotCommand2 arrived (a 2-spool valve's command).
+    pub fn on_command2(&mut self, cmd: &PilotCommand2) -> CommandOutcome {
+        if self.plants.len() != 2 {
+            return self.wrong_axes();
+        }
+        let cycle = self
+            .last_sync
+            .map(|prev| unwrap_cycle64_mod8(prev, cmd.cycle_mod8));
+        self.take_command(cycle, cmd.enable, cmd.pilot_v())
+    }
+
+    fn wrong_axes(&mut self) -> CommandOutcome {
+        self.counters.commands_wrong_axes += 1;
+        CommandOutcome::WrongAxes
+    }
+
+    /// A command for full cycle `cycle` (None: no Sync yet) with each spool's pilot.
+    fn take_command(
+        &mut self,
+        cycle: Option<u64>,
+        enable: bool,
+        pilot_v: [f64; MAX_EMULATOR_AXES],
+    ) -> CommandOutcome {
+        let (Some(prev), Some(c)) = (self.last_sync, cycle) else {
+            if !enable {
                 self.state = ValveState::Disabled;
                 return CommandOutcome::Disabled;
             }
             self.counters.commands_refused += 1;
             return CommandOutcome::Refused;
         };
-        let c = unwrap_cycle64(prev, cmd.cycle_low);
         let on_time = c == prev;
-        if !cmd.enable {
+        if !enable {
             // disabling is always obeyed, even late; it acknowledges a fault
             self.state = ValveState::Disabled;
             self.fault = FaultCode::None;
             self.cycles_without_command = 0;
             if on_time {
-                self.pending_v = Some(0.0);
+                self.pending_v = Some([0.0; MAX_EMULATOR_AXES]);
             } else if c < prev {
                 self.counters.commands_late += 1;
             }
@@ -442,7 +582,7 @@ impl Emulator {
             return CommandOutcome::Refused;
         }
         self.state = ValveState::Active;
-        self.pending_v = Some(cmd.pilot_v());
+        self.pending_v = Some(pilot_v);
         self.counters.commands_on_time += 1;
         CommandOutcome::OnTime
     }
@@ -461,3 +601,5 @@ impl Emulator {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_axes;
