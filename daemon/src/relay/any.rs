@@ -13,6 +13,9 @@ use crate::device_settings::{DeviceSettings, DeviceSettingsError};
 
 /// One of the bench's device profiles.
 #[derive(Debug)]
+// one value per daemon, driven in place (never moved per cycle): boxing our profile would only
+// add an indirection to every frame
+#[allow(clippy::large_enum_variant)]
 pub enum AnyProfile {
     Spoolbench(SpoolbenchProfile),
     Cia408(Box<Cia408Profile>),
