@@ -47,8 +47,8 @@ pub struct Args {
     /// Run even if the planned bus load exceeds 50 % of a real bus.
     #[arg(long)]
     pub force: bool,
-    /// Device profile: spoolbench (our frames) or cia408 (the daemon as CANopen master of
-    /// the emulator's CiA 408 valve; delta = T, so `--delay 1`), compared with
+    /// Device profile: spoolbench (our frames), cia408 or cia401 (the daemon as CANopen master
+    /// of the emulator's CiA 408 valve or CiA 401 module; delta = T, so `--delay 1`), compared with
     /// `sim --profile` of the same.
     #[arg(long, default_value = "spoolbench")]
     pub profile: Profile,

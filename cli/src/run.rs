@@ -60,7 +60,7 @@ pub struct Args {
     #[arg(long)]
     pub faults: Option<PathBuf>,
     /// Device profile the daemon drives the valve with (and the emulator the run starts
-    /// speaks), replacing the bench's `[device] profile`: spoolbench or cia408.
+    /// speaks), replacing the bench's `[device] profile`: spoolbench, cia408 or cia401.
     #[arg(long)]
     pub profile: Option<can_protocol::profile::Profile>,
     /// Plant mismatch of the emulator the run starts: `field=factor,...` over `ValveParams`

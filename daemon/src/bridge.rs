@@ -491,15 +491,14 @@ impl Bridge {
         if mcap.exists() {
             return Err(refuse(reply, StartError::Exists(mcap)));
         }
-        if let AnyProfile::Cia408(_) = self.relay.profile() {
-            if sc.delay_periods != 1.0 {
-                let why = format!(
-                    "the cia408 profile applies each command at the next SYNC (delta = T): the \
-                     scenario's delay_periods must be 1, not {}",
-                    sc.delay_periods
-                );
-                return Err(refuse(reply, StartError::Failed(why)));
-            }
+        if self.relay.profile().canopen_eds().is_some() && sc.delay_periods != 1.0 {
+            let why = format!(
+                "the {} profile applies each command at the next SYNC (delta = T): the \
+                 scenario's delay_periods must be 1, not {}",
+                self.relay.profile().name(),
+                sc.delay_periods
+            );
+            return Err(refuse(reply, StartError::Failed(why)));
         }
         let run_id = ipc_contract::default_run_id();
         let axes = self.relay.profile().axes();
@@ -514,8 +513,7 @@ impl Bridge {
             profile,
         ) {
             Ok(mut m) => {
-                if let AnyProfile::Cia408(p) = profile {
-                    let (file, sha) = p.eds();
+                if let Some((file, sha)) = profile.canopen_eds() {
                     m.extra.insert("device_eds".into(), file.to_owned());
                     m.extra.insert("device_eds_sha256".into(), sha.to_owned());
                 }

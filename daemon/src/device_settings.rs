@@ -1,5 +1,5 @@
 //! `[device]` of the bench TOML: which profile the daemon drives the valve with (our own
-//! frames, a CiA 408 valve), the CANopen node, its EDS, the scaling of 100 % and the master's
+//! frames, a CiA 408 valve, a CiA 401 I/O module), the CANopen node, its EDS, the scaling of 100 % and the master's
 //! timeouts; validated once at load with errors naming the field, and turned into the
 //! relay's profile (`crate::relay::any::AnyProfile`).
 
@@ -13,16 +13,16 @@ use sha2::{Digest, Sha256};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DeviceSettings {
-    /// `spoolbench` (default), `cia408` (`cia401` is not driven by the daemon yet: refused).
+    /// `spoolbench` (default), `cia408` or `cia401`.
     pub profile: Profile,
     /// CANopen node id of the device, 1..=127 (the plant emulator's default, 32).
     pub node_id: u8,
     /// The device's EDS (CiA 306); relative to the bench file's directory. Absent: the shipped
-    /// `canopen/eds/cia408_valve.eds` (the emulator's).
+    /// `canopen/eds/cia408_valve.eds` or `cia401_io.eds` (the emulator's).
     pub eds: Option<PathBuf>,
     /// What 100 % of the CiA 408 set-point and actual value is (pilot volts, metres).
     pub cia408: Cia408Scaling,
-    /// CiA 401 channels (for the emulator and the simulation; the daemon refuses cia401).
+    /// CiA 401 channels and their calibrations (raw -> volts -> metres).
     pub cia401: Cia401Scaling,
     /// How long the device has to send its boot-up after the NMT reset, ms.
     pub boot_timeout_ms: u32,
@@ -102,13 +102,6 @@ impl DeviceSettings {
         if self.profile == Profile::Spoolbench {
             return Ok(());
         }
-        if self.profile == Profile::Cia401 {
-            return Err(bad(
-                "device.profile",
-                "cia401 is not driven by the daemon yet (the emulator and the simulation have \
-                 it): use cia408 or spoolbench",
-            ));
-        }
         self.scaling()
             .validate()
             .map_err(|e| bad(e.field, format!("{} must be {}", e.value, e.need)))?;
@@ -165,7 +158,8 @@ impl DeviceSettings {
         }
     }
 
-    /// The EDS `eds` names, or the shipped CiA 408 valve's; errors name the field and file.
+    /// The EDS `eds` names, or the shipped one of the profile (the CiA 408 valve's, the CiA 401
+    /// module's); errors name the field and file.
     pub fn load_eds(&self) -> Result<LoadedEds, DeviceSettingsError> {
         let (file, text) = match &self.eds {
             Some(path) => {
@@ -175,7 +169,10 @@ impl DeviceSettings {
                 (path.display().to_string(), text)
             }
             None => {
-                let s = canopen::shipped::CIA408_VALVE;
+                let s = match self.profile {
+                    Profile::Cia401 => canopen::shipped::CIA401_IO,
+                    _ => canopen::shipped::CIA408_VALVE,
+                };
                 (
                     format!("canopen/eds/{} (shipped)", s.file),
                     s.text.to_owned(),
@@ -215,6 +212,17 @@ mod tests {
         cia408.validate().unwrap();
         let cases: [(&str, DeviceSettings); 5] = [
             (
+                "device.cia401.input_channel",
+                DeviceSettings {
+                    profile: Profile::Cia401,
+                    cia401: can_protocol::profile::Cia401Scaling {
+                        input_channel: 0,
+                        ..Default::default()
+                    },
+                    ..cia408.clone()
+                },
+            ),
+            (
                 "device.node_id",
                 DeviceSettings {
                     node_id: 0,
@@ -242,13 +250,6 @@ mod tests {
                     ..cia408.clone()
                 },
             ),
-            (
-                "device.profile",
-                DeviceSettings {
-                    profile: Profile::Cia401,
-                    ..cia408.clone()
-                },
-            ),
         ];
         for (field, s) in cases {
             let e = s.validate().unwrap_err();
@@ -273,6 +274,11 @@ mod tests {
         let want = Sha256::digest(canopen::shipped::CIA408_VALVE.text.as_bytes());
         assert_eq!(shipped.sha256_hex.len(), 64);
         assert!(shipped.sha256_hex.starts_with(&format!("{:02x}", want[0])));
+        let module = DeviceSettings {
+            profile: Profile::Cia401,
+            ..DeviceSettings::default()
+        };
+        assert!(module.load_eds().unwrap().file.contains("cia401_io.eds"));
         let missing = DeviceSettings {
             eds: Some(PathBuf::from("/nonexistent/valve.eds")),
             ..DeviceSettings::default()

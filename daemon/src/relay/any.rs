@@ -4,6 +4,7 @@
 use can_protocol::CanFrame;
 use timing::RunTiming;
 
+use super::cia401::Cia401Profile;
 use super::cia408::Cia408Profile;
 use super::profile::{
     Axes, AxisSpec, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames, Refusal,
@@ -16,18 +17,28 @@ use crate::device_settings::{DeviceSettings, DeviceSettingsError};
 pub enum AnyProfile {
     Spoolbench(SpoolbenchProfile),
     Cia408(Box<Cia408Profile>),
+    Cia401(Box<Cia401Profile>),
 }
 
 impl AnyProfile {
     /// The profile `[device]` names (its EDS loaded and checked for a CANopen one).
     pub fn from_settings(s: &DeviceSettings) -> Result<Self, DeviceSettingsError> {
         s.validate()?;
+        use can_protocol::profile::Profile;
         Ok(match s.profile {
-            can_protocol::profile::Profile::Spoolbench => {
-                AnyProfile::Spoolbench(SpoolbenchProfile::new())
-            }
-            _ => AnyProfile::Cia408(Box::new(Cia408Profile::new(s, s.load_eds()?)?)),
+            Profile::Spoolbench => AnyProfile::Spoolbench(SpoolbenchProfile::new()),
+            Profile::Cia408 => AnyProfile::Cia408(Box::new(Cia408Profile::new(s, s.load_eds()?)?)),
+            Profile::Cia401 => AnyProfile::Cia401(Box::new(Cia401Profile::new(s, s.load_eds()?)?)),
         })
+    }
+
+    /// A CANopen profile's EDS file and SHA-256 (for the run log); None for ours.
+    pub fn canopen_eds(&self) -> Option<(&str, &str)> {
+        match self {
+            AnyProfile::Spoolbench(_) => None,
+            AnyProfile::Cia408(p) => Some(p.eds()),
+            AnyProfile::Cia401(p) => Some(p.eds()),
+        }
     }
 }
 
@@ -36,6 +47,7 @@ macro_rules! each {
         match $self {
             AnyProfile::Spoolbench($p) => $e,
             AnyProfile::Cia408($p) => $e,
+            AnyProfile::Cia401($p) => $e,
         }
     };
 }

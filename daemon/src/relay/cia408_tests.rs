@@ -2,17 +2,12 @@
 //! clock: bring-up with its transcript, the closed loop equal to the offline simulation bit for
 //! bit, and each device fault reported as its named event.
 
-use std::path::Path;
-
 use can_protocol::profile::Profile;
 use controllers::{Controller, ControllerKind};
-use plant_emulator::canopen_valve::CanopenValve;
-use plant_emulator::emulator::EmulatorConfig;
 use reference::{Case, Reference, DEFAULT_CORNER_WIDTH_S};
 
+use super::super::canopen_test_bus::MS;
 use super::*;
-
-const MS: u64 = 1_000_000;
 
 fn settings() -> DeviceSettings {
     DeviceSettings {
@@ -25,133 +20,19 @@ fn profile(s: &DeviceSettings) -> Cia408Profile {
     Cia408Profile::new(s, s.load_eds().unwrap()).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// The profile and the emulated valve on one lossless bus with no transit time.
-struct Bus {
-    now: u64,
-    p: Cia408Profile,
-    valve: CanopenValve,
-    events: Vec<DeviceEvent>,
-    rx: Vec<DeviceRx>,
-}
+type Bus = super::super::canopen_test_bus::Bus<Cia408Profile>;
 
-impl Bus {
-    fn new(faults: &str) -> Self {
-        let text = format!(
-            "[device]\nprofile = \"cia408\"\n{}",
-            if faults.is_empty() {
-                String::new()
-            } else {
-                format!("[faults]\n{faults}\n")
-            }
-        );
-        let cfg = EmulatorConfig::parse(&text, Path::new("plant.toml")).unwrap();
-        let mut valve = CanopenValve::new(&cfg).unwrap();
-        valve.power_on(0);
-        while valve.poll_transmit().is_some() {}
-        Self {
-            now: 0,
-            p: profile(&settings()),
-            valve,
-            events: vec![],
-            rx: vec![],
-        }
-    }
-
-    /// Delivers frames both ways until the bus is quiet.
-    fn exchange(&mut self) {
-        loop {
-            let mut moved = false;
-            while let Some(f) = self.p.poll_transmit() {
-                moved = true;
-                self.send(&f);
-            }
-            while let Some(f) = self.valve.poll_transmit() {
-                moved = true;
-                let rx = self.p.on_frame(self.now, &to_can(&f));
-                self.rx.push(rx);
-            }
-            while let Some(e) = self.p.poll_event() {
-                self.events.push(e);
-            }
-            if !moved {
-                return;
-            }
-        }
-    }
-
-    fn send(&mut self, f: &CanFrame) {
-        if let Some(f) = from_can(f) {
-            self.valve.handle_frame(self.now, &f);
-        }
-    }
-
-    /// Runs both sides' timers up to `t`.
-    fn advance(&mut self, t: u64) {
-        loop {
-            let next = [self.p.poll_timeout(), self.valve.poll_timeout()]
-                .into_iter()
-                .flatten()
-                .min()
-                .filter(|&n| n <= t);
-            let Some(n) = next else { break };
-            self.now = self.now.max(n);
-            if self.p.poll_timeout().is_some_and(|d| d <= self.now) {
-                self.p.on_timeout(self.now);
-            }
-            if self.valve.poll_timeout().is_some_and(|d| d <= self.now) {
-                self.valve.handle_timeout(self.now);
-            }
-            self.exchange();
-        }
-        self.now = self.now.max(t);
-    }
-
-    /// Bring-up at `rate_hz`; its result.
-    fn bring_up(&mut self, rate_hz: f64) -> Result<(), DeviceError> {
-        self.p
-            .begin_bring_up(self.now, &RunTiming::new(rate_hz).unwrap());
-        for _ in 0..10_000 {
-            self.exchange();
-            if let Some(r) = self.p.poll_bring_up() {
-                return r;
-            }
-            self.advance(self.now + MS);
-        }
-        panic!("bring-up never finished");
-    }
-
-    fn notes(&self) -> Vec<&str> {
-        self.events
-            .iter()
-            .filter_map(|e| match e {
-                DeviceEvent::Note(t) => Some(t.as_str()),
-                _ => None,
-            })
-            .collect()
-    }
-
-    /// One cycle at `t`: SYNC, the TPDO's feedback, the command from `u(feedback)`.
-    fn cycle(&mut self, k: u64, t: u64, u: impl FnOnce(Option<CycleFeedback>) -> f64) {
-        self.advance(t);
-        let sync = self.p.trigger(k);
-        self.send(&sync.as_slice()[0]);
-        let i = self.rx.len();
-        self.exchange();
-        let fb = self.rx[i..].iter().find_map(|r| match r {
-            DeviceRx::Periodic { feedback, .. } => *feedback,
-            _ => None,
-        });
-        let v = u(fb);
-        self.advance(t + MS / 2);
-        let cmd = self.p.command(k, true, &Axes::one(v)).unwrap();
-        self.send(&cmd.as_slice()[0]);
-        self.exchange();
-    }
+fn new_bus(faults: &str) -> Bus {
+    Bus::new(
+        "[device]\nprofile = \"cia408\"",
+        faults,
+        profile(&settings()),
+    )
 }
 
 #[test]
 fn bring_up_configures_reads_back_and_starts_the_valve_disabled() {
-    let mut bus = Bus::new("");
+    let mut bus = new_bus("");
     bus.bring_up(1000.0).unwrap();
     assert_eq!(bus.valve.nmt_state(), canopen::NmtState::Operational);
     assert_eq!(bus.valve.valve_state(), Cia408State::Disabled);
@@ -192,7 +73,7 @@ fn the_closed_loop_through_the_profile_equals_the_offline_simulation_bit_for_bit
     .unwrap();
     ctrl.reset();
     let reference = Reference::with_corner_width(Case::Three, DEFAULT_CORNER_WIDTH_S).unwrap();
-    let mut bus = Bus::new("");
+    let mut bus = new_bus("");
     bus.bring_up(1000.0).unwrap();
     // the relay's first command, the safe one, is none before the first SYNC (the valve is
     // DISABLED already, and an RPDO would start its watchdog before the core's commands)
@@ -232,7 +113,7 @@ fn the_closed_loop_through_the_profile_equals_the_offline_simulation_bit_for_bit
 /// Runs 800 cycles of 0 V at 1 kHz on a valve with `faults`; the profile's non-note events
 /// (800 ms: past the heartbeat timeout after a heartbeat stop at cycle 250).
 fn faulted_run(faults: &str) -> Vec<DeviceEvent> {
-    let mut bus = Bus::new(faults);
+    let mut bus = new_bus(faults);
     bus.bring_up(1000.0).unwrap();
     let t0 = bus.now + MS;
     for k in 0..800 {
@@ -273,18 +154,18 @@ fn device_faults_are_named_events() {
 
 #[test]
 fn bring_up_failures_name_their_cause() {
-    let mut bus = Bus::new("no_boot = {}");
+    let mut bus = new_bus("no_boot = {}");
     let e = bus.bring_up(1000.0).unwrap_err().to_string();
     assert!(e.contains("no boot-up within 2000 ms"), "{e}");
     let mut bus =
-        Bus::new("[faults.sdo_abort]\nindex = 0x1006\naccess = \"write\"\ncode = 0x06090030\n");
+        new_bus("[faults.sdo_abort]\nindex = 0x1006\naccess = \"write\"\ncode = 0x06090030\n");
     let e = bus.bring_up(1000.0).unwrap_err().to_string();
     assert!(
         e.contains("0x1006") || e.contains("Communication cycle period"),
         "{e}"
     );
     // a period of no whole microsecond cannot be written to 0x1006
-    let mut bus = Bus::new("");
+    let mut bus = new_bus("");
     let e = bus.bring_up(3000.0).unwrap_err().to_string();
     assert!(e.contains("whole number of microseconds"), "{e}");
 }
@@ -310,7 +191,7 @@ fn commands_beyond_100_percent_are_refused_and_the_safe_command_disables() {
 
 #[test]
 fn the_end_of_a_run_disables_the_valve_by_sdo() {
-    let mut bus = Bus::new("");
+    let mut bus = new_bus("");
     bus.bring_up(1000.0).unwrap();
     let t0 = bus.now + MS;
     for k in 0..20 {
@@ -321,5 +202,22 @@ fn the_end_of_a_run_disables_the_valve_by_sdo() {
     bus.exchange();
     // no SYNC follows the last RPDO: the SDO write of the control word disables the valve
     assert_eq!(bus.valve.valve_state(), Cia408State::Disabled);
+    // then the valve stops watching our heartbeat, and goes pre-operational
+    assert_eq!(bus.valve.store().get_u64(0x1016, 1), 0);
+    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::PreOperational);
     assert_eq!(bus.p.poll_timeout(), None, "nothing left to supervise");
+    // well past the RPDO event timer and the heartbeat consumer time: no EMCY, no FAULT
+    let before = *bus.valve.counters();
+    bus.advance(bus.now + 3_000 * MS);
+    assert_eq!(bus.valve.counters().rpdo_timeouts, before.rpdo_timeouts);
+    assert_eq!(
+        bus.valve.counters().heartbeat_losses,
+        before.heartbeat_losses
+    );
+    assert_eq!(bus.valve.valve_state(), Cia408State::Disabled);
+    assert!(
+        !bus.notes().iter().any(|n| n.contains("EMCY")),
+        "{:?}",
+        bus.notes()
+    );
 }

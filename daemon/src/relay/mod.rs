@@ -26,6 +26,10 @@
 //! allocate, are rare and capped per run).
 
 pub mod any;
+#[cfg(test)]
+mod canopen_test_bus;
+pub mod cia301;
+pub mod cia401;
 pub mod cia408;
 mod forward;
 mod lifecycle;

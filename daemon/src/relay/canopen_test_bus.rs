@@ -1,0 +1,140 @@
+//! A CANopen run profile and the plant emulator's CANopen device (`CanopenValve`) on one
+//! lossless virtual-clock bus, for the profiles' tests (CiA 408, CiA 401).
+
+use std::path::Path;
+
+use can_protocol::CanFrame;
+use plant_emulator::canopen_valve::CanopenValve;
+use plant_emulator::emulator::EmulatorConfig;
+use timing::RunTiming;
+
+use super::profile::{Axes, CycleFeedback, DeviceError, DeviceEvent, DeviceProfile, DeviceRx};
+use crate::canopen_link::{from_can, to_can};
+
+pub const MS: u64 = 1_000_000;
+
+/// The profile and the emulated valve on one lossless bus with no transit time.
+pub struct Bus<P: DeviceProfile> {
+    pub now: u64,
+    pub p: P,
+    pub valve: CanopenValve,
+    pub events: Vec<DeviceEvent>,
+    pub rx: Vec<DeviceRx>,
+}
+
+impl<P: DeviceProfile> Bus<P> {
+    /// The emulator configured by `device` (its `[device]` tables) with `faults` (its
+    /// `[faults]` lines), and `p`.
+    pub fn new(device: &str, faults: &str, p: P) -> Self {
+        let text = format!(
+            "{device}\n{}",
+            if faults.is_empty() {
+                String::new()
+            } else {
+                format!("[faults]\n{faults}\n")
+            }
+        );
+        let cfg = EmulatorConfig::parse(&text, Path::new("plant.toml")).unwrap();
+        let mut valve = CanopenValve::new(&cfg).unwrap();
+        valve.power_on(0);
+        while valve.poll_transmit().is_some() {}
+        Self {
+            now: 0,
+            p,
+            valve,
+            events: vec![],
+            rx: vec![],
+        }
+    }
+
+    /// Delivers frames both ways until the bus is quiet.
+    pub fn exchange(&mut self) {
+        loop {
+            let mut moved = false;
+            while let Some(f) = self.p.poll_transmit() {
+                moved = true;
+                self.send(&f);
+            }
+            while let Some(f) = self.valve.poll_transmit() {
+                moved = true;
+                let rx = self.p.on_frame(self.now, &to_can(&f));
+                self.rx.push(rx);
+            }
+            while let Some(e) = self.p.poll_event() {
+                self.events.push(e);
+            }
+            if !moved {
+                return;
+            }
+        }
+    }
+
+    pub fn send(&mut self, f: &CanFrame) {
+        if let Some(f) = from_can(f) {
+            self.valve.handle_frame(self.now, &f);
+        }
+    }
+
+    /// Runs both sides' timers up to `t`.
+    pub fn advance(&mut self, t: u64) {
+        loop {
+            let next = [self.p.poll_timeout(), self.valve.poll_timeout()]
+                .into_iter()
+                .flatten()
+                .min()
+                .filter(|&n| n <= t);
+            let Some(n) = next else { break };
+            self.now = self.now.max(n);
+            if self.p.poll_timeout().is_some_and(|d| d <= self.now) {
+                self.p.on_timeout(self.now);
+            }
+            if self.valve.poll_timeout().is_some_and(|d| d <= self.now) {
+                self.valve.handle_timeout(self.now);
+            }
+            self.exchange();
+        }
+        self.now = self.now.max(t);
+    }
+
+    /// Bring-up at `rate_hz`; its result.
+    pub fn bring_up(&mut self, rate_hz: f64) -> Result<(), DeviceError> {
+        self.p
+            .begin_bring_up(self.now, &RunTiming::new(rate_hz).unwrap());
+        for _ in 0..10_000 {
+            self.exchange();
+            if let Some(r) = self.p.poll_bring_up() {
+                return r;
+            }
+            self.advance(self.now + MS);
+        }
+        panic!("bring-up never finished");
+    }
+
+    pub fn notes(&self) -> Vec<&str> {
+        self.events
+            .iter()
+            .filter_map(|e| match e {
+                DeviceEvent::Note(t) => Some(t.as_str()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// One cycle at `t`: SYNC, the TPDO's feedback, the command from `u(feedback)`.
+    pub fn cycle(&mut self, k: u64, t: u64, u: impl FnOnce(Option<CycleFeedback>) -> f64) {
+        self.advance(t);
+        let sync = self.p.trigger(k);
+        self.send(&sync.as_slice()[0]);
+        let i = self.rx.len();
+        self.exchange();
+        let fb = self.rx[i..].iter().find_map(|r| match r {
+            DeviceRx::Periodic { feedback, .. } => *feedback,
+            _ => None,
+        });
+        let v = u(fb);
+        self.advance(t + MS / 2);
+        let cmd = self.p.command(k, true, &Axes::one(v)).unwrap();
+        self.send(&cmd.as_slice()[0]);
+        self.exchange();
+    }
+}
