@@ -205,7 +205,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if own_emulator {
         configure_emulator(&mut cfg, &tag, faults, mismatch.as_ref())?;
     }
-    check_bus_load(&cfg.transport, args.rate, args.force)?;
+    check_bus_load(&cfg.transport, &cfg.device, args.rate, args.force)?;
     let mut scenario = Scenario {
         case: args.case,
         controller: args.controller.clone(),

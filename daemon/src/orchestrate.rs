@@ -23,27 +23,68 @@ use super::config::BenchConfig;
 use super::launch::{self, DAEMON_BIN, EMULATOR_BIN};
 use super::scenario::RunResult;
 
-/// The 50 % bus-load rule for a run at `rate_hz` on `transport`: refused on a real bus unless
-/// `force`, a warning on vcan/UDP (printed on stderr).
-pub fn check_bus_load(transport: &str, rate_hz: f64, force: bool) -> anyhow::Result<()> {
-    use can_protocol::budget::{self, BusBudget, LoadVerdict, TrafficPlan};
+/// The frame set of a run with `device` at `rate_hz`: the profile's (our frames; SYNC, the
+/// node's PDOs and heartbeat, the master's heartbeat for CiA 408 / CiA 401), the heartbeats at
+/// the faster of the device's and the master's periods.
+pub fn run_budget(
+    device: &crate::device_settings::DeviceSettings,
+    rate_hz: f64,
+) -> anyhow::Result<can_protocol::budget::BusBudget> {
+    use can_protocol::budget::{BusBudget, ProfileFrames, TrafficPlan};
+    let mut plan = TrafficPlan::at_rate(rate_hz);
+    let mut frames = ProfileFrames::of(device.profile);
+    if device.profile.is_canopen() {
+        frames.first_node = device.node_id;
+        frames.master_node = device.master_node_id;
+        // the master's SYNC carries no counter (0x1019 is not written)
+        frames.sync_counter = false;
+        frames.master_heartbeat = device.master_heartbeat_ms > 0;
+        let fastest_ms = [device.heartbeat_ms, device.master_heartbeat_ms]
+            .into_iter()
+            .filter(|&ms| ms > 0)
+            .min();
+        if let Some(ms) = fastest_ms {
+            plan.heartbeat_hz = 1000.0 / f64::from(ms);
+        }
+    }
+    BusBudget::for_profile(&frames, plan).map_err(|e| {
+        anyhow::anyhow!(
+            "bus-load budget of profile {} at {rate_hz} Hz: {e}",
+            device.profile
+        )
+    })
+}
+
+/// The 50 % bus-load rule for a run at `rate_hz` with `device`'s profile ([`run_budget`]) on
+/// `transport`: refused on a real bus unless `force`, a warning on vcan/UDP (on stderr).
+pub fn check_bus_load(
+    transport: &str,
+    device: &crate::device_settings::DeviceSettings,
+    rate_hz: f64,
+    force: bool,
+) -> anyhow::Result<()> {
+    use can_protocol::budget::{self, LoadVerdict};
     let config: can_protocol::TransportConfig = transport.parse()?;
-    let b = BusBudget::of(TrafficPlan::at_rate(rate_hz))
-        .map_err(|e| anyhow::anyhow!("bus-load budget at {rate_hz} Hz: {e}"))?;
+    let b = run_budget(device, rate_hz)?;
     match budget::check_planned_load(&b, config.has_bit_timing(), force) {
         Ok(LoadVerdict::Ok) => {}
         Ok(LoadVerdict::WarnNoBitTiming { load, over_limit }) => {
             if over_limit {
                 eprintln!(
-                    "note: planned bus load {:.1} % at {rate_hz} Hz would exceed {:.0} % on a real \
-                     1 Mbit/s bus; {transport} has no bit timing, so the budget is advisory",
+                    "note: planned bus load {:.1} % (profile {}) at {rate_hz} Hz would exceed \
+                     {:.0} % on a real 1 Mbit/s bus; {transport} has no bit timing, so the \
+                     budget is advisory",
                     load * 100.0,
+                    device.profile,
                     budget::MAX_PLANNED_LOAD * 100.0
                 );
             }
         }
         Ok(LoadVerdict::Forced(e)) => eprintln!("warning: --force: {e}"),
-        Err(e) => bail!("{e} (use --force to run anyway)"),
+        Err(e) => bail!(
+            "profile {}: {e} (use --force to run anyway)",
+            device.profile
+        ),
     }
     Ok(())
 }
@@ -458,4 +499,63 @@ fn stop_child(mut child: Child, grace: Duration) {
     }
     let _ = child.kill();
     let _ = child.wait();
+}
+
+#[cfg(test)]
+mod budget_tests {
+    use super::*;
+    use crate::device_settings::DeviceSettings;
+    use can_protocol::budget::MAX_PLANNED_LOAD;
+    use can_protocol::profile::Profile;
+
+    fn device(profile: Profile) -> DeviceSettings {
+        DeviceSettings {
+            profile,
+            ..DeviceSettings::default()
+        }
+    }
+
+    #[test]
+    fn a_run_is_budgeted_with_its_profiles_frame_set_and_enforced_on_a_real_bus() {
+        let limit = |p| {
+            run_budget(&device(p), 1000.0)
+                .unwrap()
+                .max_rate_hz(MAX_PLANNED_LOAD)
+        };
+        let (ours, cia408, cia401) = (
+            limit(Profile::Spoolbench),
+            limit(Profile::Cia408),
+            limit(Profile::Cia401),
+        );
+        // SYNC and two small PDOs need less than our 6/8-byte frames
+        assert!(ours < cia408 && cia408 < cia401, "{ours} {cia408} {cia401}");
+        // the node and the master's node the bench TOML names are the frames budgeted
+        let b = run_budget(&device(Profile::Cia401), 1000.0).unwrap();
+        let ids: Vec<u16> = b.lines.iter().map(|l| l.id).collect();
+        assert!(
+            ids.contains(&(0x180 + 32)) && ids.contains(&(0x700 + 127)),
+            "{ids:?}"
+        );
+        // between our limit and CiA 408's: refused for ours on can0, accepted for CANopen
+        let rate = (ours + cia408) / 2.0;
+        let e = check_bus_load("socketcan:can0", &device(Profile::Spoolbench), rate, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("profile spoolbench"), "{e}");
+        check_bus_load("socketcan:can0", &device(Profile::Cia408), rate, false).unwrap();
+        check_bus_load("socketcan:can0", &device(Profile::Cia401), rate, false).unwrap();
+        // beyond CiA 401's own limit it is refused too, by profile; on UDP only advised
+        let over = cia401 * 1.1;
+        let e = check_bus_load("socketcan:can0", &device(Profile::Cia401), over, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("profile cia401"), "{e}");
+        check_bus_load(
+            "udp://127.0.0.1:20000?remote=127.0.0.1:20001",
+            &device(Profile::Cia401),
+            over,
+            false,
+        )
+        .unwrap();
+    }
 }
