@@ -1,10 +1,11 @@
-//! End-to-end over CANopen: the daemon (`[device] profile = "cia408"`) and the core against
-//! `spoolbench-plant-emulator --profile cia408` on CAN-over-UDP loopback. (1) The daemon brings
-//! the valve up (NMT reset, SDO configuration read back, NMT start), closes the loop with SYNC /
-//! TPDO / RPDO, and the run's /control equals `sim --profile cia408` bit for bit up to the first
-//! disturbed cycle (all of it when none was); the EDS digest and the SDO transcript are in the
-//! log. (2) A heartbeat stop, an EMCY, a device reset and a FAULT status word each end in the
-//! safe state with their named event in the MCAP log.
+//! End-to-end over CANopen: the daemon (`[device] profile = "cia408"` / `"cia401"`) and the
+//! core against `spoolbench-plant-emulator --profile cia408` / `cia401` on CAN-over-UDP
+//! loopback. (1) The daemon brings the valve (the I/O module) up (NMT reset, SDO configuration
+//! read back, NMT start), closes the loop with SYNC / TPDO / RPDO, and the run's /control equals
+//! `sim --profile` bit for bit up to the first disturbed cycle (all of it when none was); the
+//! EDS digest and the SDO transcript are in the log; after the run the device is
+//! pre-operational and sent no EMCY. (2) A heartbeat stop, an EMCY, a device reset and a FAULT
+//! status word each end in the safe state with their named event in the MCAP log.
 
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, OnceLock};
@@ -52,11 +53,16 @@ fn tail(path: &Path) -> String {
 
 /// A loopback bench driving a CiA 408 valve; `faults` (the emulator's `[faults]`) if any.
 fn bench(tag: &str, dir: &Path, faults: &str) -> BenchConfig {
+    bench_of(Profile::Cia408, tag, dir, faults)
+}
+
+/// A loopback bench driving a `profile` device; `faults` (the emulator's `[faults]`) if any.
+fn bench_of(profile: Profile, tag: &str, dir: &Path, faults: &str) -> BenchConfig {
     let mut cfg = loopback_bench(&format!("e2e-co-{tag}-{}", std::process::id()), dir).unwrap();
-    cfg.device.profile = Profile::Cia408;
+    cfg.device.profile = profile;
     if !faults.is_empty() {
         let path = dir.join("emulator.toml");
-        let text = format!("[device]\nprofile = \"cia408\"\n[faults]\n{faults}\n");
+        let text = format!("[device]\nprofile = \"{profile}\"\n[faults]\n{faults}\n");
         std::fs::write(&path, text).unwrap();
         cfg.emulator.as_mut().unwrap().config = Some(path);
     }
@@ -125,29 +131,58 @@ fn texts(run: &RunFile) -> Vec<String> {
 
 #[test]
 fn a_cia408_run_brings_the_valve_up_and_equals_the_offline_simulation() {
+    bit_exact_run(
+        Profile::Cia408,
+        ControllerKind::C3,
+        "cia408_valve.eds",
+        "(DISABLED); NMT start",
+    );
+}
+
+#[test]
+fn a_cia401_run_brings_the_module_up_and_equals_the_offline_simulation() {
+    bit_exact_run(
+        Profile::Cia401,
+        ControllerKind::C1,
+        "cia401_io.eds",
+        "configured; NMT start",
+    );
+}
+
+/// The run at the heart of both profiles' bit-exact tests: `kind` on a `profile` device whose
+/// shipped EDS is `eds`, `started` the note the bring-up ends with.
+fn bit_exact_run(profile: Profile, kind: ControllerKind, eds: &str, started: &str) {
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let bins = release_bins();
-    let dir = scratch_dir("bitexact");
-    let mut cfg = bench("bit", &dir, "");
+    let tag = format!("bitexact-{profile}");
+    let dir = scratch_dir(&tag);
+    let mut cfg = bench_of(profile, &tag, &dir, "");
     cfg.supervision.latch_safe_state = false;
     let duration_s = 3.0;
-    let kind = ControllerKind::C3;
-    let bench = BenchProcesses::start_from(&cfg, "bitexact", RATE_HZ, DELAY_PERIODS, Some(bins))
+    let bench = BenchProcesses::start_from(&cfg, &tag, RATE_HZ, DELAY_PERIODS, Some(bins))
         .unwrap_or_else(|e| panic!("bench did not start: {e:#}"));
     let result = bench.api.run(
-        &scenario("co-bitexact", kind.name(), duration_s),
+        &scenario(&format!("co-{tag}"), kind.name(), duration_s),
         Duration::from_secs(60),
     );
+    // the end of the run (outputs safe, 0x1016 off, NMT pre-operational) is a few SDO frames;
+    // this wait outlasts the RPDO event timer (100 ms) and the device's consumer time of our
+    // heartbeat (1000 ms), which the device would have answered with an EMCY before the fix
+    std::thread::sleep(Duration::from_millis(2500));
     let daemon_log = bench.daemon_log.clone();
-    let _ = bench.stop();
+    let emu = bench.stop();
     let result = result.unwrap_or_else(|e| panic!("run failed: {e:#}\n{}", tail(&daemon_log)));
     assert_eq!(result.end_reason, "completed", "{}", tail(&daemon_log));
+    let emu = emu.expect("the emulator's exit counters");
+    assert_eq!(emu["final_nmt_state"], "pre-operational", "{emu:#}");
+    assert_eq!(emu["counters"]["rpdo_timeouts"], 0, "{emu:#}");
+    assert_eq!(emu["counters"]["heartbeat_losses"], 0, "{emu:#}");
 
     let run = read_run(&result.mcap).expect("the MCAP reads back");
     assert!(run.completeness.is_complete(), "{:?}", run.completeness);
     let meta = run.metadata.as_ref().unwrap();
-    assert_eq!(meta.extra["device_profile"], "cia408");
-    assert!(meta.extra["device_eds"].contains("cia408_valve.eds"));
+    assert_eq!(meta.extra["device_profile"], profile.name());
+    assert!(meta.extra["device_eds"].contains(eds));
     let sha = &meta.extra["device_eds_sha256"];
     assert_eq!(sha.len(), 64);
     let ev = texts(&run);
@@ -161,10 +196,7 @@ fn a_cia408_run_brings_the_valve_up_and_equals_the_offline_simulation() {
             .any(|t| t.contains("SDO 0x1006") && t.contains("wrote 0x3E8, read back 0x3E8")),
         "{ev:?}"
     );
-    assert!(
-        ev.iter().any(|t| t.contains("(DISABLED); NMT start")),
-        "{ev:?}"
-    );
+    assert!(ev.iter().any(|t| t.contains(started)), "{ev:?}");
     assert!(ev.iter().any(|t| t.contains("device_ready")), "{ev:?}");
 
     let sim_cfg = SimConfig {
@@ -173,7 +205,7 @@ fn a_cia408_run_brings_the_valve_up_and_equals_the_offline_simulation() {
         rate_hz: RATE_HZ,
         delay_periods: DELAY_PERIODS,
         duration_s: Some(duration_s),
-        device: DeviceProfile::of(Profile::Cia408),
+        device: DeviceProfile::of(profile),
         ..SimConfig::default()
     };
     let sim = sim::run(&sim_cfg, 1).unwrap();
@@ -213,8 +245,8 @@ fn a_cia408_run_brings_the_valve_up_and_equals_the_offline_simulation() {
         compared += 1;
     }
     eprintln!(
-        "e2e cia408: {} cycles logged of {}, {} late, {} missed; first disturbed {disturbed:?}; \
-         {compared} cycles bit-identical to sim --profile cia408",
+        "e2e {profile}: {} cycles logged of {}, {} late, {} missed; first disturbed \
+         {disturbed:?}; {compared} cycles bit-identical to sim --profile {profile}",
         result.cycles_logged, result.cycles_expected, result.late_feedback, result.missed_feedback
     );
     assert!(
