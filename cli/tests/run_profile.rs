@@ -39,9 +39,9 @@ fn run_with_a_canopen_profile_completes_and_logs_the_profile() {
                 "--profile",
                 profile,
                 "--controller",
-                "C1",
+                "C3",
                 "--rate",
-                "500",
+                "1000",
             ])
             .args(["--delay", "1", "--duration", "1", "--name", "co"])
             .output()

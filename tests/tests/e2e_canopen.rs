@@ -143,7 +143,7 @@ fn a_cia408_run_brings_the_valve_up_and_equals_the_offline_simulation() {
 fn a_cia401_run_brings_the_module_up_and_equals_the_offline_simulation() {
     bit_exact_run(
         Profile::Cia401,
-        ControllerKind::C1,
+        ControllerKind::C3,
         "cia401_io.eds",
         "configured; NMT start",
     );

@@ -63,7 +63,7 @@ fn bring_up_configures_both_channels_and_reads_every_write_back() {
 
 #[test]
 fn the_closed_loop_through_the_module_equals_the_offline_simulation_bit_for_bit() {
-    let kind = ControllerKind::C1;
+    let kind = ControllerKind::C3;
     let cycles = 400;
     let device = settings().scaling();
     let run = RunTiming::new(1000.0).unwrap();
