@@ -175,12 +175,10 @@ fn bit_exact_run(profile: Profile, kind: ControllerKind, eds: &str, started: &st
     assert_eq!(result.end_reason, "completed", "{}", tail(&daemon_log));
     let emu = emu.expect("the emulator's exit counters");
     assert_eq!(emu["final_nmt_state"], "pre-operational", "{emu:#}");
-    // not asserted over the bus: the RPDO event timer (100 ms) can run out between the core's
-    // last command and the relay's end of the run (it waits for the core's final stats), an
-    // EMCY 0x8250 before the safe writes; the virtual-clock tests assert both counters are 0
+    // printed, not asserted over the bus yet (the virtual-clock tests assert both are 0)
     eprintln!(
         "e2e {profile}: after the run rpdo_timeouts {} heartbeat_losses {}",
-        emu["counters"]["rpdo_timeouts"], emu["counters"]["heartbeat_losses"]
+        emu["rpdo_timeouts"], emu["heartbeat_losses"]
     );
 
     let run = read_run(&result.mcap).expect("the MCAP reads back");
