@@ -173,6 +173,7 @@ pub(crate) fn summary_record(s: &RunSummary, facts: WriterFacts) -> Metadata {
             ("cycles_logged", s.cycles_logged.to_string()),
             ("foreign_frames", s.foreign_frames.to_string()),
             ("sensor_stuck", s.sensor_stuck.to_string()),
+            ("sensor_saturated", s.sensor_saturated.to_string()),
             ("alive_mismatches", s.alive_mismatches.to_string()),
             ("refused_commands", s.refused_commands.to_string()),
             ("triggers_sent", s.triggers_sent.to_string()),
@@ -350,6 +351,7 @@ pub(crate) fn parse_summary(
         // absent in logs written before these counts existed: 0
         foreign_frames: f.parse_or_zero("foreign_frames")?,
         sensor_stuck: f.parse_or_zero("sensor_stuck")?,
+        sensor_saturated: f.parse_or_zero("sensor_saturated")?,
         alive_mismatches: f.parse_or_zero("alive_mismatches")?,
         refused_commands: f.parse_or_zero("refused_commands")?,
         triggers_sent: f.parse_or_zero("triggers_sent")?,

@@ -250,8 +250,12 @@ pub struct RunSummary {
     /// Frames on the bus that are not ours (unknown identifiers, another node's Sync or
     /// PilotCommand), counted during the run.
     pub foreign_frames: u64,
-    /// Trips of the stuck-sensor check (`[supervision] stuck_*`).
+    /// Trips of the stuck-sensor check (`[supervision] stuck_*`) with the frozen position
+    /// within the sensor's range.
     pub sensor_stuck: u64,
+    /// Trips of the same check with the frozen position at the sensor's full scale: the spool
+    /// beyond the sensor's range (a loop gone unstable), not a stuck sensor.
+    pub sensor_saturated: u64,
     /// Valve frames whose alive counter disagrees with the cycle they answer (E2E check).
     pub alive_mismatches: u64,
     /// Commands of the core that did not fit the bus's pilot range, refused by the daemon (the

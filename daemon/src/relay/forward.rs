@@ -347,28 +347,53 @@ impl<P: DeviceProfile> Relay<P> {
             *trip = stuck.observe(a.position_m, demand_v);
         }
         let several = axes.len() > 1;
+        let sensors = self.profile.axes().map(|a| a.sensor);
         for (i, trip) in trips.into_iter().enumerate() {
             let Some(trip) = trip else { continue };
+            let at_full_scale = sensors
+                .as_slice()
+                .get(i)
+                .is_some_and(|s| s.at_full_scale(trip.position_m));
             let Some(run) = &mut self.run else {
                 return false;
             };
             // latched whatever latch_safe_state says: the core cannot see this fault and would
             // never go safe by itself
-            run.counts.sensor_stuck += 1;
             run.safe.latched = true;
             let axis = if several {
                 format!("axis {i}: ")
             } else {
                 String::new()
             };
-            let text = format!(
-                "{axis}position frozen at {:.7} m for {} cycles, {} of them with |pilot| >= {} V: \
-                 stuck sensor, or the spool held at its stop (a loop gone unstable); safe state \
-                 latched until re-armed",
+            let frozen = format!(
+                "{axis}position frozen at {:.7} m for {} cycles, {} of them with |pilot| >= {} V",
                 trip.position_m, trip.frozen_cycles, trip.demand_cycles, min_pilot_v
             );
-            let code = EventCode::Other("sensor_stuck".into());
-            self.event(now_ns, cmd.cycle, EventLevel::Error, code, text);
+            // a reading at the sensor's full scale is what a spool beyond its range reads (a
+            // loop gone unstable, e.g. starved of feedback): not the frozen sensor the check
+            // is for, so it is counted and logged under its own cause
+            let (code, text) = if at_full_scale {
+                run.counts.sensor_saturated += 1;
+                let text = format!(
+                    "{frozen}, at the sensor's full scale: the spool beyond the sensor's range (a \
+                     loop gone unstable); safe state latched until re-armed"
+                );
+                ("sensor_saturated", text)
+            } else {
+                run.counts.sensor_stuck += 1;
+                let text = format!(
+                    "{frozen}, within the sensor's range: stuck sensor (or a jammed spool); safe \
+                     state latched until re-armed"
+                );
+                ("sensor_stuck", text)
+            };
+            self.event(
+                now_ns,
+                cmd.cycle,
+                EventLevel::Error,
+                EventCode::Other(code.into()),
+                text,
+            );
         }
         let Some(run) = &mut self.run else {
             return false;

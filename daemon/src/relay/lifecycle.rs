@@ -515,6 +515,7 @@ impl<P: DeviceProfile> Relay<P> {
             cycles_logged: c.cycles_logged,
             foreign_frames: c.foreign,
             sensor_stuck: c.sensor_stuck,
+            sensor_saturated: c.sensor_saturated,
             alive_mismatches: c.alive_mismatches,
             refused_commands: c.refused_commands,
             triggers_sent: c.missed.triggers_sent,

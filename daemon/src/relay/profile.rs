@@ -58,6 +58,14 @@ pub struct SensorSpec {
     pub resolution_m: f64,
 }
 
+impl SensorSpec {
+    /// Whether `position_m` is the largest reading the sensor reports (within half a step):
+    /// a spool beyond the range reads there, saturated.
+    pub fn at_full_scale(&self, position_m: f64) -> bool {
+        self.limit_m > 0.0 && position_m.abs() >= self.limit_m - 0.5 * self.resolution_m
+    }
+}
+
 /// What one axis is to the controller: the command path it drives and the sensor it reads.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct AxisSpec {

@@ -105,7 +105,11 @@ pub struct RunCounters {
     pub foreign: u64,
     /// UDP datagrams from strangers since the run started (the transport's count).
     pub foreign_datagrams: u64,
+    /// Trips of the stuck-sensor check with the position within the sensor's range.
     pub sensor_stuck: u64,
+    /// Trips of the same check with the position at the sensor's full scale (the spool beyond
+    /// its range, not a frozen sensor).
+    pub sensor_saturated: u64,
     pub alive_mismatches: u64,
     /// The core's SAFE_STATE commands plus the relay's own safe commands.
     pub safe_commands: u64,

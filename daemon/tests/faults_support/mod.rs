@@ -321,3 +321,39 @@ pub fn pilot_commands_sent_timed(log: &RunFile) -> Vec<(u64, can_protocol::Pilot
         })
         .collect()
 }
+
+/// Every feedback the core missed has exactly one cause, each counted where it is seen (the
+/// core's own count on one side, the relay's causes on the other): no timing tolerance.
+pub fn assert_missed_explained(tag: &str, log: &RunFile) {
+    let s = log.summary.as_ref().unwrap();
+    assert_eq!(
+        s.missed_feedback,
+        s.missed_triggers_unsent
+            + s.missed_core_late
+            + s.late_frames
+            + s.missed_feedback_rejected
+            + s.missed_feedback_missing
+            + s.missed_at_end,
+        "{tag}: the core's misses and their causes disagree"
+    );
+    assert_eq!(event_count(log, "missed_unexplained"), 0, "{tag}");
+}
+
+/// The cycle of the first "the core commands the safe state" event at or after `from`.
+pub fn first_core_safe_state(log: &RunFile, from: u64) -> Option<u64> {
+    log.events
+        .iter()
+        .filter(|e| e.cycle >= from && e.code.as_str() == "safe_state")
+        .find(|e| e.text.contains("the core commands the safe state"))
+        .map(|e| e.cycle)
+}
+
+/// The cycle of the first trip of the frozen-position check (either cause) at or after
+/// `from`: the relay's latch from then on, whatever the core commands.
+pub fn first_sensor_trip(log: &RunFile, from: u64) -> Option<u64> {
+    log.events
+        .iter()
+        .filter(|e| e.cycle >= from)
+        .find(|e| matches!(e.code.as_str(), "sensor_stuck" | "sensor_saturated"))
+        .map(|e| e.cycle)
+}

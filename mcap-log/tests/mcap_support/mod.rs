@@ -102,6 +102,7 @@ pub fn synthetic_run(rate_hz: f64, duration_s: f64) -> SyntheticRun {
             cycles_logged: n,
             foreign_frames: 3,
             sensor_stuck: 1,
+            sensor_saturated: 2,
             alive_mismatches: 2,
             refused_commands: 1,
             triggers_sent: 5,

@@ -294,6 +294,33 @@ fn a_position_frozen_under_demand_trips_the_stuck_sensor_check_once() {
     assert!(!cmd.enable, "latched");
     let end = h.finish();
     assert_eq!(end.summary.sensor_stuck, 1);
+    assert_eq!(end.summary.sensor_saturated, 0);
+}
+
+/// The same freeze at the sensor's full scale is a spool beyond the range (a loop gone
+/// unstable), not a stuck sensor: its own count and event, the same latch.
+#[test]
+fn a_position_frozen_at_full_scale_is_counted_saturated_not_stuck() {
+    let mut h = Harness::new();
+    h.start(1.0);
+    let window = Supervision::default().stuck_params(&timing()).demand_cycles as u64;
+    let full_scale_m = crate::relay::spoolbench::SpoolbenchProfile::axis()
+        .sensor
+        .limit_m;
+    for k in 0..=window + 20 {
+        h.full_cycle(k, full_scale_m, 2.0);
+    }
+    let trips = h.events("sensor_saturated");
+    assert_eq!(trips.len(), 1, "{trips:?}");
+    assert!(trips[0].contains("full scale"), "{}", trips[0]);
+    assert!(h.events("sensor_stuck").is_empty());
+    let (_, cmd) = *h.pilot_commands().last().unwrap();
+    assert!(!cmd.enable, "latched");
+    let end = h.finish();
+    assert_eq!(
+        (end.summary.sensor_stuck, end.summary.sensor_saturated),
+        (0, 1)
+    );
 }
 
 #[test]
