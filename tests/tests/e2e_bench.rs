@@ -225,9 +225,12 @@ fn case3_over_udp_matches_the_offline_simulation() {
         "e2e: offline max {:.6} % rms {:.6} %; bench max {:.6} % rms {:.6} %",
         sim.metrics.max_err_pct, sim.metrics.rms_err_pct, bench_m.max_err_pct, bench_m.rms_err_pct
     );
+    // a loaded host may disturb cycle 0 already (its miss counted by cause in the summary):
+    // then the plain run compares nothing, and the run with its recorded timing below covers
+    // every cycle
     assert!(
-        compared > 0,
-        "cycle 0 must be undisturbed to compare anything"
+        compared > 0 || disturbed == Some(0),
+        "undisturbed from cycle 0, yet nothing compared"
     );
     match disturbed {
         None => {

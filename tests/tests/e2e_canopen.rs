@@ -217,10 +217,28 @@ fn a_cia408_run_brings_the_valve_up_and_equals_the_offline_simulation() {
          {compared} cycles bit-identical to sim --profile cia408",
         result.cycles_logged, result.cycles_expected, result.late_feedback, result.missed_feedback
     );
-    assert!(
-        compared > 0,
-        "cycle 0 must be undisturbed to compare anything"
-    );
+    if compared == 0 {
+        // a loaded host disturbed cycle 0 already (its miss counted by cause in the summary):
+        // the plain offline run compares nothing, so the controller's behaviour is checked
+        // from the log instead (sim --timing-from refuses a CiA 408 run by name)
+        assert_eq!(
+            disturbed,
+            Some(0),
+            "undisturbed from cycle 0, yet nothing compared"
+        );
+        let out = std::process::Command::new(bins.join("spoolbench"))
+            .arg("replay")
+            .arg(&result.mcap)
+            .output()
+            .expect("spoolbench starts");
+        let text = String::from_utf8_lossy(&out.stdout).into_owned()
+            + &String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "spoolbench replay: {text}");
+        eprintln!(
+            "e2e cia408: cycle 0 disturbed; spoolbench replay: {}",
+            text.trim()
+        );
+    }
     if disturbed.is_none() {
         assert_eq!(compared as u64, result.cycles_expected);
         let m = run.recompute_metrics();
