@@ -208,7 +208,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
     let device = cfg.device.scaling();
-    check_bus_load(&cfg.transport, &cfg.device, args.rate, args.force)?;
+    check_bus_load(
+        &cfg.transport,
+        &cfg.device,
+        cfg.axis_count(),
+        args.rate,
+        args.force,
+    )?;
     let case = Case::Three;
     println!(
         "spoolbench demo: case 3, {} Hz, delay {} period(s), {} s per controller, profile {}, transport: {}",

@@ -168,6 +168,20 @@ pub fn run_on_bench(
     Ok((r?, emu))
 }
 
+/// A bench's `[[axes]]` for `axes` in their order (slot i for the i-th), named as asked or
+/// `axis<i>` (the scenario's default name).
+pub fn bench_axes(
+    axes: &[daemon::scenario::ScenarioAxis],
+) -> Vec<daemon::axes_settings::BenchAxis> {
+    axes.iter()
+        .enumerate()
+        .map(|(slot, a)| daemon::axes_settings::BenchAxis {
+            name: a.name.clone().unwrap_or_else(|| format!("axis{slot}")),
+            slot,
+        })
+        .collect()
+}
+
 /// The run's name when `--name` is not given: the scenario, the time and this process's id, so
 /// that runs started in the same second into one log directory never share a log.
 pub fn default_run_name(sc: &Scenario, now_unix_s: u64, pid: u32) -> String {
@@ -197,6 +211,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             BenchSource::Private,
         ),
     };
+    if matches!(source, BenchSource::Private) && args.axes.len() > 1 {
+        // the bench this run starts has the axes the run asks for, in the order given
+        cfg.axes = bench_axes(&args.axes);
+    }
     if let Some(p) = args.profile {
         cfg.device.profile = p;
         cfg.device
@@ -210,7 +228,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if own_emulator {
         configure_emulator(&mut cfg, &tag, faults, mismatch.as_ref())?;
     }
-    check_bus_load(&cfg.transport, &cfg.device, args.rate, args.force)?;
+    check_bus_load(
+        &cfg.transport,
+        &cfg.device,
+        cfg.axis_count(),
+        args.rate,
+        args.force,
+    )?;
     let mut scenario = Scenario {
         case: args.case,
         controller: args.controller.clone(),
@@ -221,6 +245,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         stimulus: None,
         axes: args.axes.clone(),
     };
+    if let Some(first) = args.axes.first() {
+        // the run is labelled with its first axis (the daemon does the same, in slot order)
+        scenario.controller = first.controller.clone().unwrap_or(scenario.controller);
+        scenario.case = first.case.unwrap_or(scenario.case);
+    }
     if scenario.name.is_none() {
         scenario.name = Some(default_run_name(&scenario, now_s, pid));
     }

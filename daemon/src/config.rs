@@ -303,6 +303,11 @@ pub enum BenchConfigError {
 }
 
 impl BenchConfig {
+    /// The valve's axes on this bench: `[[axes]]`'s count, 1 without it.
+    pub fn axis_count(&self) -> usize {
+        self.axes.len().max(1)
+    }
+
     /// Reads, parses and validates `path`; relative paths inside become relative to its
     /// directory. Returns the config and its text (recorded in every run log).
     pub fn load(path: &Path) -> Result<(Self, String), BenchConfigError> {

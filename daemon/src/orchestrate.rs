@@ -28,11 +28,13 @@ use super::scenario::RunResult;
 /// the faster of the device's and the master's periods.
 pub fn run_budget(
     device: &crate::device_settings::DeviceSettings,
+    axes: usize,
     rate_hz: f64,
 ) -> anyhow::Result<can_protocol::budget::BusBudget> {
     use can_protocol::budget::{BusBudget, ProfileFrames, TrafficPlan};
     let mut plan = TrafficPlan::at_rate(rate_hz);
     let mut frames = ProfileFrames::of(device.profile);
+    frames.axes = u8::try_from(axes).map_err(|_| anyhow::anyhow!("{axes} axes"))?;
     if device.profile.is_canopen() {
         frames.first_node = device.node_id;
         frames.master_node = device.master_node_id;
@@ -60,12 +62,13 @@ pub fn run_budget(
 pub fn check_bus_load(
     transport: &str,
     device: &crate::device_settings::DeviceSettings,
+    axes: usize,
     rate_hz: f64,
     force: bool,
 ) -> anyhow::Result<()> {
     use can_protocol::budget::{self, LoadVerdict};
     let config: can_protocol::TransportConfig = transport.parse()?;
-    let b = run_budget(device, rate_hz)?;
+    let b = run_budget(device, axes, rate_hz)?;
     match budget::check_planned_load(&b, config.has_bit_timing(), force) {
         Ok(LoadVerdict::Ok) => {}
         Ok(LoadVerdict::WarnNoBitTiming { load, over_limit }) => {
@@ -324,6 +327,9 @@ impl BenchProcesses {
             if let Some(c) = &e.config {
                 cmd.arg("--config").arg(c);
             }
+            if cfg.axis_count() > 1 {
+                cmd.arg("--axes").arg(cfg.axis_count().to_string());
+            }
             // the emulated device speaks the profile the daemon drives
             let d = &cfg.device;
             if d.profile.is_canopen() {
@@ -518,7 +524,7 @@ mod budget_tests {
     #[test]
     fn a_run_is_budgeted_with_its_profiles_frame_set_and_enforced_on_a_real_bus() {
         let limit = |p| {
-            run_budget(&device(p), 1000.0)
+            run_budget(&device(p), 1, 1000.0)
                 .unwrap()
                 .max_rate_hz(MAX_PLANNED_LOAD)
         };
@@ -530,7 +536,7 @@ mod budget_tests {
         // SYNC and two small PDOs need less than our 6/8-byte frames
         assert!(ours < cia408 && cia408 < cia401, "{ours} {cia408} {cia401}");
         // the node and the master's node the bench TOML names are the frames budgeted
-        let b = run_budget(&device(Profile::Cia401), 1000.0).unwrap();
+        let b = run_budget(&device(Profile::Cia401), 1, 1000.0).unwrap();
         let ids: Vec<u16> = b.lines.iter().map(|l| l.id).collect();
         assert!(
             ids.contains(&(0x180 + 32)) && ids.contains(&(0x700 + 127)),
@@ -538,24 +544,51 @@ mod budget_tests {
         );
         // between our limit and CiA 408's: refused for ours on can0, accepted for CANopen
         let rate = (ours + cia408) / 2.0;
-        let e = check_bus_load("socketcan:can0", &device(Profile::Spoolbench), rate, false)
-            .unwrap_err()
-            .to_string();
+        let e = check_bus_load(
+            "socketcan:can0",
+            &device(Profile::Spoolbench),
+            1,
+            rate,
+            false,
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("profile spoolbench"), "{e}");
-        check_bus_load("socketcan:can0", &device(Profile::Cia408), rate, false).unwrap();
-        check_bus_load("socketcan:can0", &device(Profile::Cia401), rate, false).unwrap();
+        check_bus_load("socketcan:can0", &device(Profile::Cia408), 1, rate, false).unwrap();
+        check_bus_load("socketcan:can0", &device(Profile::Cia401), 1, rate, false).unwrap();
         // beyond CiA 401's own limit it is refused too, by profile; on UDP only advised
         let over = cia401 * 1.1;
-        let e = check_bus_load("socketcan:can0", &device(Profile::Cia401), over, false)
+        let e = check_bus_load("socketcan:can0", &device(Profile::Cia401), 1, over, false)
             .unwrap_err()
             .to_string();
         assert!(e.contains("profile cia401"), "{e}");
         check_bus_load(
             "udp://127.0.0.1:20000?remote=127.0.0.1:20001",
             &device(Profile::Cia401),
+            1,
             over,
             false,
         )
         .unwrap();
+    }
+
+    #[test]
+    fn two_spools_on_our_profile_need_their_own_budget() {
+        use can_protocol::profile::Profile;
+        let one = run_budget(&device(Profile::Spoolbench), 1, 1000.0).unwrap();
+        let two = run_budget(&device(Profile::Spoolbench), 2, 1000.0).unwrap();
+        let (one_hz, two_hz) = (
+            one.max_rate_hz(MAX_PLANNED_LOAD),
+            two.max_rate_hz(MAX_PLANNED_LOAD),
+        );
+        assert!(two_hz < one_hz, "2 axes {two_hz} Hz, 1 axis {one_hz} Hz");
+        // between the two limits: a 1-axis run is accepted on can0, a 2-axis run refused
+        let rate = (one_hz + two_hz) / 2.0;
+        let d = device(Profile::Spoolbench);
+        check_bus_load("socketcan:can0", &d, 1, rate, false).unwrap();
+        let e = check_bus_load("socketcan:can0", &d, 2, rate, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("profile spoolbench"), "{e}");
     }
 }

@@ -180,7 +180,7 @@ fn spawn_bridge_thread(
                     let silence = Duration::from_millis(cfg.supervision.core_silence_ms);
                     let ipc = IpcSide::open(&cfg.bench_id, silence)
                         .map_err(|e| anyhow::anyhow!("iceoryx2: {e}"))?;
-                    let profile = AnyProfile::from_settings(&cfg.device)
+                    let profile = AnyProfile::from_settings(&cfg.device, cfg.axis_count())
                         .map_err(|e| anyhow::anyhow!("bench config: {e}"))?;
                     anyhow::Ok((transport, ipc, profile))
                 }

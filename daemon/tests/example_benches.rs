@@ -39,7 +39,8 @@ fn the_walk_throughs_bench_files_load_and_the_readme_shows_them_verbatim() {
             cfg.emulator.is_none(),
             "{file}: a real device has no emulator"
         );
-        let p = AnyProfile::from_settings(&cfg.device).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let p = AnyProfile::from_settings(&cfg.device, cfg.axis_count())
+            .unwrap_or_else(|e| panic!("{file}: {e}"));
         assert_eq!(p.name(), profile.name());
         assert_eq!(p.axes().len(), 1);
         let section = readme

@@ -180,7 +180,13 @@ pub fn run_jobs(jobs: &[Job], target: &BenchTarget) -> anyhow::Result<Vec<TestRe
         let (rate_hz, delay) = (f64::from_bits(rate_bits), f64::from_bits(delay_bits));
         let tag = format!("char-{now_s}-{}-{g}", std::process::id());
         let cfg = bench_config(target, &tag)?;
-        check_bus_load(&cfg.transport, &cfg.device, rate_hz, target.force)?;
+        check_bus_load(
+            &cfg.transport,
+            &cfg.device,
+            cfg.axis_count(),
+            rate_hz,
+            target.force,
+        )?;
         let existing = daemon::client::ApiClient::new(cfg.api);
         let bench = if existing.status().is_ok() {
             if target.faults.is_some() || !target.mismatch.is_empty() {

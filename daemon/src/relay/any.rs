@@ -25,11 +25,28 @@ pub enum AnyProfile {
 
 impl AnyProfile {
     /// The profile `[device]` names (its EDS loaded and checked for a CANopen one).
-    pub fn from_settings(s: &DeviceSettings) -> Result<Self, DeviceSettingsError> {
+    pub fn from_settings(s: &DeviceSettings, axes: usize) -> Result<Self, DeviceSettingsError> {
         s.validate()?;
         use can_protocol::profile::Profile;
+        if s.profile.is_canopen() && axes != 1 {
+            // one object per axis (issue 18) is not mapped yet: refused at start, not at a run
+            return Err(DeviceSettingsError {
+                field: "axes",
+                problem: format!(
+                    "the bench names {axes} axes; the {} profile drives one axis so far",
+                    s.profile
+                ),
+            });
+        }
         Ok(match s.profile {
-            Profile::Spoolbench => AnyProfile::Spoolbench(SpoolbenchProfile::new()),
+            Profile::Spoolbench => {
+                AnyProfile::Spoolbench(SpoolbenchProfile::with_axes(axes).map_err(|e| {
+                    DeviceSettingsError {
+                        field: "axes",
+                        problem: e.to_string(),
+                    }
+                })?)
+            }
             Profile::Cia408 => AnyProfile::Cia408(Box::new(Cia408Profile::new(s, s.load_eds()?)?)),
             Profile::Cia401 => AnyProfile::Cia401(Box::new(Cia401Profile::new(s, s.load_eds()?)?)),
         })
