@@ -18,8 +18,9 @@
 #                    cold static build alone took more than 9.5 min on the 2-core dev host
 #   --bench-arg ARG  passed on to bench.sh (repeatable), e.g. --bench-arg --rate --bench-arg 200
 #   (--skip-selftest and --no-probe, the former opt-outs, are accepted and are the default now)
-#   environment: SPOOLBENCH_VM_CI_LIMIT_S (default 600: the whole stage, cold static build
-#   included, must fit in 10 minutes)
+#   environment: SPOOLBENCH_VM_CI_LIMIT_S (default 900: the whole stage, cold static build
+#   included, must fit in 15 minutes; python canopen's start under TCG alone took ~2 min of
+#   canopen-device.sh on a loaded host)
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
@@ -40,7 +41,7 @@ while [ $# -gt 0 ]; do
 done
 [ "$with_probe" -eq 1 ] || smoke_args+=(--no-probe)
 [ "$static" -eq 1 ] || bench_args=(--dynamic ${bench_args[@]+"${bench_args[@]}"})
-limit_s="${SPOOLBENCH_VM_CI_LIMIT_S:-600}"
+limit_s="${SPOOLBENCH_VM_CI_LIMIT_S:-900}"
 t0="$(now_s)"
 deadline=$(($(date +%s) + limit_s))
 
