@@ -262,7 +262,12 @@ mod tests {
         let b = BusBudget::of(TrafficPlan::at_rate(1000.0)).unwrap();
         let text = render_budget(&b);
         // the cyclic frames (the run's configuration is sent once per run, not budgeted)
+        // one axis: the 2-axis frames are not in it
         for m in spec::MESSAGES.iter().filter(|m| spec::is_periodic(m)) {
+            if !spec::carried_with_axes(m, 1) {
+                assert!(!text.contains(m.name), "{}: {text}", m.name);
+                continue;
+            }
             assert!(text.contains(m.name), "{text}");
             assert!(text.contains(&format!("0x{:03X}", m.id)), "{text}");
         }

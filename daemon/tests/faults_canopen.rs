@@ -5,8 +5,8 @@
 //!
 //! | Fault (emulator TOML)            | Expected reaction                                         | Evidence asserted |
 //! |----------------------------------|-----------------------------------------------------------|-------------------|
-//! | `no_boot`                        | bring-up fails by name, no cycle runs                     | end reason and `device_not_ready` name the missing boot-up; nothing enabled; log complete |
-//! | `sdo_abort` on the 0x1006 write  | bring-up fails naming the object and the abort            | end reason and event name 0x1006; the emulator counted the abort |
+//! | `no_boot`                        | bring-up fails by name, no cycle runs                     | the API's refusal and `device_not_ready` name the missing boot-up; nothing enabled; log complete |
+//! | `sdo_abort` on the 0x1006 write  | bring-up fails naming the object and the abort            | the API's refusal and event name 0x1006; the emulator counted the abort |
 //! | `device_reset` at cycle 1000     | `device_lost` (unexpected boot-up), safe state latched    | the event; the latch by the device's supervision; nothing enabled after it |
 //! | `heartbeat_stop` from cycle 1000 | `device_lost` (heartbeat lost), safe state latched        | as above |
 //! | `emcy` at cycle 1000             | `fault` (the EMCY decoded), safe state latched            | as above |
@@ -40,7 +40,22 @@ fn run_canopen(profile: Profile, tag: &str, faults: &str) -> Outcome {
     // no --rate: a CANopen device takes its period from 0x1006 as the master writes it
     let mut emu = bench.emulator_at(&tag, &toml, None);
     let daemon = bench.daemon(&tag);
-    let (r, log) = run(&daemon, &scenario(&tag, RUN_S));
+    let sc = scenario(&tag, RUN_S);
+    let (end_reason, safe_commands, log) =
+        match daemon.api.run(&sc, std::time::Duration::from_secs(60)) {
+            Ok(r) => {
+                let log = mcap_log::read_run(&r.mcap).expect("the run log is readable");
+                (r.end_reason, r.safe_commands, log)
+            }
+            // a start that failed (the bring-up): the API answers why, and the attempt's log
+            // stays, with the reason
+            Err(e) => {
+                let mcap = bench.cfg.log_dir.join(format!("{tag}.mcap"));
+                let log = mcap_log::read_run(&mcap)
+                    .unwrap_or_else(|l| panic!("{tag}: the failed start's log {mcap:?}: {l:#}"));
+                (format!("{e:#}"), 0, log)
+            }
+        };
     let daemon_log = daemon.daemon_log.clone();
     drop(daemon);
     let (status, stats) = emu.stop();
@@ -53,8 +68,7 @@ fn run_canopen(profile: Profile, tag: &str, faults: &str) -> Outcome {
         log.completeness
     );
     eprintln!(
-        "{tag}: end {}; events {:?}",
-        r.end_reason,
+        "{tag}: end {end_reason}; events {:?}",
         log.events
             .iter()
             .filter(|e| e.code.as_str() != "device")
@@ -65,8 +79,8 @@ fn run_canopen(profile: Profile, tag: &str, faults: &str) -> Outcome {
         let _ = std::fs::remove_dir_all(&bench.dir);
     }
     Outcome {
-        end_reason: r.end_reason,
-        safe_commands: r.safe_commands,
+        end_reason,
+        safe_commands,
         log,
         stats,
     }
@@ -80,11 +94,11 @@ fn event_texts(log: &RunFile, code: &str) -> Vec<String> {
         .collect()
 }
 
-/// A bring-up that failed: the end reason and the `device_not_ready` event both say `why`, and
-/// no cycle was commanded enabled.
+/// A bring-up that failed: the API's refusal of the run and the `device_not_ready` event in the
+/// attempt's log both say `why`, and no cycle was commanded enabled.
 fn assert_not_ready(o: &Outcome, why: &str) {
     assert!(
-        o.end_reason.starts_with("error: the device is not ready") && o.end_reason.contains(why),
+        o.end_reason.contains("the device is not ready") && o.end_reason.contains(why),
         "{}",
         o.end_reason
     );

@@ -181,6 +181,11 @@ pub struct Step {
     /// `axes`); criteria name one as `lp.max_err_pct < 1` (without a name: axis 0).
     #[serde(default)]
     pub axes: Vec<daemon::scenario::ScenarioAxis>,
+    /// The device profile (`spoolbench`, `cia408`, `cia401`): a bench step's `spoolbench run
+    /// --profile` (the private bench's emulator then speaks it), an offline step's quantisation
+    /// (`sim --profile`); default: the bench's own (ours offline).
+    #[serde(default)]
+    pub profile: Option<can_protocol::profile::Profile>,
 }
 
 /// The faults of a step: the emulator's `[faults]` table inline (`faults = { silence = {..} }`

@@ -7,6 +7,7 @@ use std::process::Command;
 use std::str::FromStr;
 
 use analysis::Metrics;
+use can_protocol::profile::DeviceProfile;
 use controllers::ControllerKind;
 use daemon::axes_settings::validate_scenario_axes;
 use daemon::scenario::ScenarioAxis;
@@ -108,6 +109,9 @@ impl OfflineRunner {
             delay_periods: step.delay_periods,
             duration_s: step.duration_s,
             true_params: apply_mismatch(ValveParams::TABLE_2, &step.mismatch)?,
+            device: step
+                .profile
+                .map_or_else(|| SimConfig::paper(case).device, DeviceProfile::of),
             ..SimConfig::paper(case)
         };
         cfg.validate().map_err(|e| e.to_string())?;
@@ -417,6 +421,9 @@ impl BenchRunner {
         }
         for a in &step.axes {
             cmd.args(["--axis", &axis_arg(step, a)?]);
+        }
+        if let Some(p) = step.profile {
+            cmd.args(["--profile", p.name()]);
         }
         let out = cmd
             .output()

@@ -22,6 +22,7 @@ fn step(criteria: &[&str]) -> Step {
         criteria: criteria.iter().map(|s| s.to_string()).collect(),
         note: String::new(),
         axes: Vec::new(),
+        profile: None,
     }
 }
 
@@ -167,4 +168,42 @@ fn a_two_axis_step_runs_offline_and_its_criteria_name_an_axis() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("`axes`"), "{e}");
+}
+
+#[test]
+fn a_step_names_its_device_profile_and_runs_offline_quantised_as_it() {
+    use can_protocol::profile::{DeviceProfile, Profile};
+    let text = "[plan]\nname = \"p\"\n[[step]]\nname = \"valve\"\ncase = 3\n\
+        controller = \"C3\"\nrate_hz = 1000.0\ndelay_periods = 1.0\nduration_s = 1.0\n\
+        profile = \"cia408\"\ncriteria = [\"samples > 0\"]\n";
+    let plan = Plan::parse(text, Path::new("p.toml")).unwrap();
+    let step = &plan.steps[0];
+    assert_eq!(step.profile, Some(Profile::Cia408));
+    let cfg = OfflineRunner::config(step).unwrap();
+    assert_eq!(cfg.device, DeviceProfile::of(Profile::Cia408));
+    // the step's metrics are `sim --profile cia408`'s, not our profile's
+    let got = OfflineRunner.run(&plan, step).unwrap().metrics["max_err_pct"].unwrap();
+    let cia408 = sim::run(&cfg, 0).unwrap().metrics.max_err_pct;
+    let ours = sim::run(
+        &sim::SimConfig {
+            device: DeviceProfile::of(Profile::Spoolbench),
+            ..cfg.clone()
+        },
+        0,
+    )
+    .unwrap()
+    .metrics
+    .max_err_pct;
+    assert_eq!(got.to_bits(), cia408.to_bits());
+    assert_ne!(
+        got.to_bits(),
+        ours.to_bits(),
+        "the profile's quantisation shows"
+    );
+    // a profile that does not exist is refused by name
+    let bad = text.replace("cia408", "cia999");
+    let e = Plan::parse(&bad, Path::new("p.toml"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cia999"), "{e}");
 }
