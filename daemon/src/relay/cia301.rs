@@ -5,7 +5,7 @@
 
 use std::collections::VecDeque;
 
-use can_protocol::CanFrame;
+use can_protocol::{CanFrame, EncodeError};
 use canopen::config::{ConfigEvent, Configurator, DeviceConfig, PdoConfig, PlanError};
 use canopen::{
     cob, emcy, MappingEntry, NmtCommand, NmtEvent, NmtMaster, NmtState, NodeId, ObjectDictionary,
@@ -13,7 +13,7 @@ use canopen::{
 };
 use timing::RunTiming;
 
-use super::profile::{DeviceError, DeviceEvent, Frames};
+use super::profile::{Axes, DeviceError, DeviceEvent, Frames, Refusal};
 use crate::canopen_link::{from_can, to_can};
 use crate::device_settings::{DeviceSettings, DeviceSettingsError, LoadedEds};
 
@@ -553,4 +553,24 @@ impl Cia301Link {
     pub fn poll_event(&mut self) -> Option<DeviceEvent> {
         self.events.pop_front()
     }
+}
+
+/// The one axis's pilot voltage a CANopen profile's RPDO1 carries, refused (NaN included) beyond
+/// `limit_v`, naming `signal`: the check both CiA profiles make before they encode.
+pub(super) fn rpdo1_pilot_v(
+    pilot_v: &Axes<f64>,
+    limit_v: f64,
+    signal: &'static str,
+) -> Result<f64, Refusal> {
+    Refusal::unless_axes(pilot_v, 1)?;
+    let v = *pilot_v.first();
+    // NaN fails the comparison too
+    if v.is_nan() || v.abs() > limit_v {
+        return Err(Refusal::Encode(EncodeError::NotRepresentable {
+            message: "RPDO1",
+            signal,
+            value: v,
+        }));
+    }
+    Ok(v)
 }

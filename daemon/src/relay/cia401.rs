@@ -4,12 +4,12 @@
 //! bring-up, SYNC and supervision are `cia301.rs`'s.
 
 use can_protocol::profile::DeviceProfile as Scaling;
-use can_protocol::{CanFrame, EncodeError, ValveState};
+use can_protocol::{CanFrame, ValveState};
 use canopen::cia401::AnalogChannel;
 use canopen::cia401::Calibration;
 use timing::RunTiming;
 
-use super::cia301::{Cia301Link, ProfileObjects};
+use super::cia301::{rpdo1_pilot_v, Cia301Link, ProfileObjects};
 use super::cia408::Cia408Profile;
 use super::profile::{
     Axes, AxisSpec, CycleFeedback, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames,
@@ -158,16 +158,11 @@ impl DeviceProfile for Cia401Profile {
         enable: bool,
         pilot_v: &Axes<f64>,
     ) -> Result<Frames, Refusal> {
-        Refusal::unless_axes(pilot_v, 1)?;
-        let v = *pilot_v.first();
-        // NaN fails the comparison too
-        if v.is_nan() || v.abs() > self.scaling.pilot_limit_v() {
-            return Err(Refusal::Encode(EncodeError::NotRepresentable {
-                message: "RPDO1",
-                signal: "analog output 0x6411 (beyond its range)",
-                value: v,
-            }));
-        }
+        let v = rpdo1_pilot_v(
+            pilot_v,
+            self.scaling.pilot_limit_v(),
+            "analog output 0x6411 (beyond its range)",
+        )?;
         self.enabled = enable;
         let pilot = self.scaling.pilot();
         // within the limit the INT16 holds it: no saturation

@@ -5,13 +5,13 @@
 //! an unexpected boot-up, leaving Operational or a FAULT status word are device events.
 
 use can_protocol::profile::DeviceProfile as Scaling;
-use can_protocol::{CanFrame, EncodeError};
+use can_protocol::CanFrame;
 use canopen::cia408::{self, cw, ValveController, ValveState as Cia408State};
 use canopen::Value;
 use controllers::Actuator;
 use timing::RunTiming;
 
-use super::cia301::{Cia301Link, ProfileObjects};
+use super::cia301::{rpdo1_pilot_v, Cia301Link, ProfileObjects};
 use super::profile::{
     Axes, AxisSpec, CycleFeedback, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames,
     Refusal, Reject, SensorSpec, Stream, ValveAux,
@@ -234,16 +234,11 @@ impl DeviceProfile for Cia408Profile {
         enable: bool,
         pilot_v: &Axes<f64>,
     ) -> Result<Frames, Refusal> {
-        Refusal::unless_axes(pilot_v, 1)?;
-        let v = *pilot_v.first();
-        // NaN fails the comparison too
-        if v.is_nan() || v.abs() > self.scaling.pilot_limit_v() {
-            return Err(Refusal::Encode(EncodeError::NotRepresentable {
-                message: "RPDO1",
-                signal: "set-point 0x6300:1 (beyond 100 %)",
-                value: v,
-            }));
-        }
+        let v = rpdo1_pilot_v(
+            pilot_v,
+            self.scaling.pilot_limit_v(),
+            "set-point 0x6300:1 (beyond 100 %)",
+        )?;
         // within 100 %, the INT16 holds it: no saturation
         let raw = self.scaling.pilot().to_raw(v) as i16;
         let want = if enable {
