@@ -19,39 +19,8 @@ fail() {
     exit 1
 }
 
-# The daemon's API token, as bench-guest.sh finds it (docs/security.md).
-api_token() {
-    uid="$(id -u)"
-    f="api-${API%:*}-${API#*:}.token"
-    for d in ${XDG_RUNTIME_DIR:+"$XDG_RUNTIME_DIR/spoolbench"} "/run/user/$uid/spoolbench" "/tmp/spoolbench-$uid"; do
-        if [ -f "$d/$f" ]; then
-            cat "$d/$f"
-            return 0
-        fi
-    done
-}
-
-# http METHOD PATH [JSON]: as bench-guest.sh's (busybox nc; stdin held open until the answer).
-http() {
-    req_body="${3:-}"
-    fifo="/tmp/.http.$$.fifo"
-    rm -f "$fifo" /tmp/.http.resp
-    mkfifo "$fifo"
-    timeout 15 nc "${API%:*}" "${API#*:}" <"$fifo" >/tmp/.http.resp &
-    nc_pid=$!
-    exec 3>"$fifo"
-    printf '%s %s HTTP/1.1\r\nHost: %s\r\nAuthorization: Bearer %s\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: %d\r\n\r\n%s' \
-        "$1" "$2" "$API" "$(api_token)" "${#req_body}" "$req_body" >&3
-    nc_rc=0
-    wait "$nc_pid" || nc_rc=$?
-    exec 3>&-
-    rm -f "$fifo"
-    [ "$nc_rc" -eq 0 ] || return 1
-    code="$(head -n 1 /tmp/.http.resp | cut -d' ' -f2)"
-    sed '1,/^\r$/d' /tmp/.http.resp
-    echo
-    case "$code" in 2??) return 0 ;; *) return 1 ;; esac
-}
+# api_token, http: the control API's client, staged by run.sh (as bench-guest.sh's)
+. /guest/api.sh
 
 # stop PID NAME: SIGTERM, up to 20 s, then SIGKILL; NAME=STATUS into exit-status.txt.
 stop() {

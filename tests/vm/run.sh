@@ -91,6 +91,8 @@ trap cleanup EXIT
 stage="$run_dir/stage"
 mkdir -p "$stage/guest" "$stage/opt/spoolbench/bin"
 cp "$script" "$stage/guest/script.sh"
+# the control API's client the guest scripts source (api_token, http)
+cp "$VM_HARNESS_DIR/guest-api.sh" "$stage/guest/api.sh"
 : >"$stage/guest/env"
 # The guest stops the script a little before the host kills the VM, so its status and files survive.
 guest_limit=$((run_timeout > 40 ? run_timeout - 20 : run_timeout / 2 + 1))
