@@ -29,12 +29,16 @@
 //!
 //! # CiA 401
 //!
-//! The pilot is analog output 0x6411 sub `output_channel` through its calibration; the LVDT is
-//! analog input 0x6401 sub `input_channel`. RPDO timeout or the master's heartbeat lost: the
-//! output goes to 0 V until the RPDOs (heartbeat) come back.
+//! Axis i (the emulator's `axes`, 1 or 2: one spool each, its own instance of Eq. 1-3) has its
+//! pilot on analog output 0x6411 sub `output_channel + i` through the output's calibration and
+//! its LVDT on analog input 0x6401 sub `input_channel + i` (the master maps them in axis order
+//! into one RPDO and one TPDO). RPDO timeout or the master's heartbeat lost: every output goes
+//! to 0 V until the RPDOs (heartbeat) come back.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
+
+use crate::emulator::config::MAX_EMULATOR_AXES;
 
 use can_protocol::profile::{DeviceProfile, Profile, CIA408_REFERENCE_RAW};
 use canopen::cia408::{self, FaultReaction, ValveDevice, ValveState};
@@ -44,141 +48,14 @@ use canopen::{
     DataType, Device, DeviceEvent, DeviceSettings, Frame, NmtCommand, NmtState, NodeId,
     ObjectDictionary, ResetKind, Service, Value, WriteSource,
 };
-use serde::Serialize;
 use timing::RunTiming;
 use valve_model::ValvePlant;
 
 use crate::emulator::EmulatorConfig;
 use crate::faults::{FaultPlan, SdoAccess};
 
-/// EMCY codes the emulated device raises itself, beyond `canopen::device::emcy_code`.
-pub mod emcy_code {
-    /// 0x6300 "data set": a parameter the device cannot run with (0x1006, 0x6042, 0x6043).
-    pub const PARAMETER: u16 = 0x6300;
-    /// 0x5000 "device hardware": the injected internal fault.
-    pub const INTERNAL: u16 = 0x5000;
-}
-
-/// Why the device cannot be built.
-#[derive(Debug, thiserror::Error)]
-pub enum CanopenError {
-    #[error("[device] profile {0} is not a CANopen profile")]
-    NotCanopen(Profile),
-    #[error("[device] node_id {0} is not within 1..=127")]
-    Node(u8),
-    #[error("[device] eds: {0}")]
-    Eds(#[from] canopen::EdsError),
-    #[error("[device] eds {file}: {what} is needed by the {profile} profile: {why}")]
-    Object {
-        file: String,
-        what: String,
-        profile: Profile,
-        why: String,
-    },
-    #[error("[device] {0}")]
-    Scaling(#[from] can_protocol::profile::ProfileError),
-    #[error("plant: {0}")]
-    Plant(#[from] valve_model::PlantError),
-}
-
-/// What the emulator process counts (printed at exit).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct CanopenCounters {
-    /// Frames handed to the device.
-    pub frames_received: u64,
-    /// SYNCs the device took (in Pre-operational and Operational).
-    pub syncs: u64,
-    /// SYNCs outside a run (not Operational, or the period refused): nothing integrated.
-    pub syncs_outside_run: u64,
-    /// Runs started (Operational with a usable 0x1006).
-    pub runs: u64,
-    /// Entries into Operational refused for 0x1006.
-    pub period_refusals: u64,
-    /// Cycles integrated (SYNC gaps included).
-    pub cycles_integrated: u64,
-    /// Cycles whose SYNC never came (by the SYNC counter).
-    pub syncs_skipped: u64,
-    /// SYNCs repeating the previous counter value (taken as the next cycle).
-    pub sync_counter_repeats: u64,
-    /// SYNCs at which an RPDO was applied.
-    pub rpdo_cycles: u64,
-    /// SYNCs of a run with no RPDO since the previous one (after the first RPDO of the run).
-    pub cycles_without_rpdo: u64,
-    /// RPDO event-timer deadlines missed (the command watchdog).
-    pub rpdo_timeouts: u64,
-    /// RPDOs shorter than their mapping (refused).
-    pub rpdo_length_errors: u64,
-    /// The master's heartbeat lost.
-    pub heartbeat_losses: u64,
-    /// No SYNC for 1.5 periods.
-    pub sync_timeouts: u64,
-    /// CiA 408: ACTIVE refused for 0x6042 / 0x6043.
-    pub mode_refusals: u64,
-    /// Resets carried out (NMT or injected).
-    pub resets: u64,
-    /// Positions outside the raw range (sent saturated).
-    pub position_saturated: u64,
-    /// TPDOs sent.
-    pub tpdos_sent: u64,
-    /// Heartbeats sent (boot-ups not counted).
-    pub heartbeats_sent: u64,
-    /// Boot-up messages sent.
-    pub boot_ups_sent: u64,
-    /// EMCY frames sent.
-    pub emcys_sent: u64,
-    /// Cycles the plant refused to integrate (non-finite state): the run stops.
-    pub plant_errors: u64,
-}
-
-/// What the injected CANopen faults did.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
-pub struct CanopenFaultStats {
-    /// Frames ignored by the node that never boots.
-    pub ignored_unbooted: u64,
-    /// SDO requests answered with the injected abort.
-    pub sdo_aborts: u64,
-    /// Injected resets.
-    pub device_resets: u64,
-    /// Heartbeats not sent.
-    pub heartbeats_suppressed: u64,
-    /// Injected EMCYs.
-    pub emcys_injected: u64,
-    /// Injected internal faults (CiA 408 status word to FAULT).
-    pub status_faults: u64,
-    /// TPDOs not sent.
-    pub tpdos_suppressed: u64,
-}
-
-/// What happened, for the process's log and the tests.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ValveEvent {
-    /// The NMT state changed.
-    Nmt(NmtState),
-    /// A reset was carried out.
-    Reset(ResetKind),
-    /// Operational with this period: a run starts (the plant at its initial state).
-    RunStarted { period_us: u32 },
-    /// Operational refused: 0x1006 is 0 or outside the bench's range of rates.
-    PeriodRefused { period_us: u32 },
-    /// CiA 408 state change.
-    ValveState { from: ValveState, to: ValveState },
-    /// CiA 408: ACTIVE asked with a device or control mode the emulator cannot run.
-    ModeRefused { device_mode: i64, control_mode: i64 },
-    /// RPDO `n` missed its event-timer deadline: fault reaction.
-    RpdoTimeout(u16),
-    /// RPDO `n` is back.
-    RpdoResumed(u16),
-    /// The master's heartbeat stopped: fault reaction.
-    HeartbeatLost(NodeId),
-    /// It came back.
-    HeartbeatResumed(NodeId),
-    /// No SYNC for 1.5 periods.
-    SyncTimeout,
-    /// An injected fault acted (its TOML name and the cycle).
-    FaultInjected { fault: &'static str, cycle: u64 },
-    /// The plant refused a cycle; the run stopped.
-    PlantRefused(String),
-}
+mod reports;
+pub use reports::{emcy_code, CanopenCounters, CanopenError, CanopenFaultStats, ValveEvent};
 
 /// Fault causes of the CiA 408 state machine (the fault stays present while any is).
 mod cause {
@@ -204,8 +81,16 @@ enum Run {
 /// The profile's process objects.
 #[derive(Debug, Clone, Copy)]
 enum Objects {
-    Cia408 { hold: bool, modes: bool },
-    Cia401 { input: u8, output: u8 },
+    Cia408 {
+        hold: bool,
+        modes: bool,
+    },
+    /// Axis i on input `input + i`, output `output + i`.
+    Cia401 {
+        input: u8,
+        output: u8,
+        axes: u8,
+    },
 }
 
 /// The CANopen device with the valve behind it. Inputs: [`Self::power_on`],
@@ -216,14 +101,16 @@ pub struct CanopenValve {
     scaling: DeviceProfile,
     node: NodeId,
     dev: Device,
-    plant: ValvePlant,
+    /// One spool per axis (CiA 408: one).
+    plants: Vec<ValvePlant>,
     objects: Objects,
     valve: ValveDevice,
     causes: u8,
     reaction_pending: bool,
     output_fault: bool,
     run: Run,
-    u_in_force_v: f64,
+    /// Each axis's pilot voltage in force, V.
+    u_in_force_v: [f64; MAX_EMULATOR_AXES],
     rpdo_since_sync: bool,
     rpdo_seen_in_run: bool,
     faults: FaultPlan,
@@ -326,11 +213,46 @@ impl CanopenValve {
             }
             _ => {
                 let (input, output) = (scaling.cia401.input_channel, scaling.cia401.output_channel);
-                need_var(&od, profile, cia401_input(), input, &int16)?;
-                need_var(&od, profile, cia401_output(), output, &int16)?;
-                Objects::Cia401 { input, output }
+                let axes = cfg.axes.clamp(1, MAX_EMULATOR_AXES) as u8;
+                for i in 0..axes {
+                    for (index, first) in [(cia401_input(), input), (cia401_output(), output)] {
+                        let sub = first.checked_add(i).ok_or_else(|| CanopenError::Object {
+                            file: od.source.clone(),
+                            what: format!("0x{index:04X} sub {first} + {i}"),
+                            profile,
+                            why: format!("axis {i}'s channel is beyond sub-index 255"),
+                        })?;
+                        need_var(&od, profile, index, sub, &int16).map_err(|e| match e {
+                            CanopenError::Object {
+                                file,
+                                what,
+                                profile,
+                                why,
+                            } => CanopenError::Object {
+                                file,
+                                what,
+                                profile,
+                                why: format!("{why} (axis {i}'s channel)"),
+                            },
+                            e => e,
+                        })?;
+                    }
+                }
+                Objects::Cia401 {
+                    input,
+                    output,
+                    axes,
+                }
             }
         };
+        let axes = match objects {
+            Objects::Cia401 { axes, .. } => usize::from(axes),
+            Objects::Cia408 { .. } if cfg.axes > 1 => return Err(CanopenError::Axes(cfg.axes)),
+            Objects::Cia408 { .. } => 1,
+        };
+        let plants = (0..axes)
+            .map(|_| ValvePlant::new(cfg.plant))
+            .collect::<Result<Vec<_>, _>>()?;
         let dev = Device::new(
             od,
             node,
@@ -343,14 +265,14 @@ impl CanopenValve {
             scaling,
             node,
             dev,
-            plant: ValvePlant::new(cfg.plant)?,
+            plants,
             objects,
             valve: ValveDevice::new(FaultReaction::Disable),
             causes: 0,
             reaction_pending: false,
             output_fault: false,
             run: Run::Idle,
-            u_in_force_v: 0.0,
+            u_in_force_v: [0.0; MAX_EMULATOR_AXES],
             rpdo_since_sync: false,
             rpdo_seen_in_run: false,
             faults: cfg.faults,
@@ -390,9 +312,19 @@ impl CanopenValve {
         self.dev.store()
     }
 
-    /// The plant.
+    /// The plant (axis 0's).
     pub fn plant(&self) -> &ValvePlant {
-        &self.plant
+        &self.plants[0]
+    }
+
+    /// Axis `axis`'s plant, if the device has it.
+    pub fn plant_of(&self, axis: usize) -> Option<&ValvePlant> {
+        self.plants.get(axis)
+    }
+
+    /// The spools behind the device (CiA 408: 1; CiA 401: the emulator's `axes`).
+    pub fn axes(&self) -> usize {
+        self.plants.len()
     }
 
     /// The cycle of the last SYNC of the current run.
@@ -403,9 +335,14 @@ impl CanopenValve {
         }
     }
 
-    /// The pilot voltage in force now (from the last SYNC on), V.
+    /// The pilot voltage in force now (from the last SYNC on), V (axis 0's).
     pub fn pilot_in_force_v(&self) -> f64 {
-        self.u_in_force_v
+        self.u_in_force_v[0]
+    }
+
+    /// Axis `axis`'s pilot voltage in force now, V.
+    pub fn pilot_in_force_of(&self, axis: usize) -> Option<f64> {
+        self.u_in_force_v[..self.plants.len()].get(axis).copied()
     }
 
     /// The counters.
@@ -604,7 +541,7 @@ impl CanopenValve {
                     self.causes = 0;
                     self.reaction_pending = false;
                     self.output_fault = false;
-                    self.u_in_force_v = 0.0;
+                    self.u_in_force_v = [0.0; MAX_EMULATOR_AXES];
                     self.note_state(before);
                 }
                 self.write_status();
@@ -758,8 +695,10 @@ impl CanopenValve {
             self.dev.handle_frame(now_ns, &back);
             return;
         };
-        self.plant.reset();
-        self.u_in_force_v = 0.0;
+        for plant in &mut self.plants {
+            plant.reset();
+        }
+        self.u_in_force_v = [0.0; MAX_EMULATOR_AXES];
         self.rpdo_since_sync = false;
         self.rpdo_seen_in_run = false;
         self.run = Run::Running {
@@ -801,14 +740,14 @@ impl CanopenValve {
         if let Some(p) = prev {
             let period_s = timing.period_s();
             for c in p..k {
-                // delta = T: the command in force acts over the whole cycle
-                if let Err(e) = self.plant.advance_cycle(
-                    timing.t_s(c),
-                    period_s,
-                    period_s,
-                    self.u_in_force_v,
-                    self.u_in_force_v,
-                ) {
+                // delta = T: the command in force acts over the whole cycle, on each spool
+                let mut refused = None;
+                for (plant, &u) in self.plants.iter_mut().zip(&self.u_in_force_v) {
+                    if let Err(e) = plant.advance_cycle(timing.t_s(c), period_s, period_s, u, u) {
+                        refused.get_or_insert(e);
+                    }
+                }
+                if let Some(e) = refused {
                     self.counters.plant_errors += 1;
                     self.events
                         .push_back(ValveEvent::PlantRefused(e.to_string()));
@@ -846,8 +785,10 @@ impl CanopenValve {
         if self.inject_at(now_ns, k) {
             return;
         }
-        self.u_in_force_v = self.command_v();
-        self.sample();
+        for axis in 0..self.plants.len() {
+            self.u_in_force_v[axis] = self.command_v(axis);
+            self.sample(axis);
+        }
         self.dev.send_sync_tpdos();
     }
 
@@ -901,8 +842,8 @@ impl CanopenValve {
         false
     }
 
-    /// The pilot voltage in force from this SYNC on.
-    fn command_v(&self) -> f64 {
+    /// Axis `axis`'s pilot voltage in force from this SYNC on.
+    fn command_v(&self, axis: usize) -> f64 {
         let s = self.dev.store();
         let raw = match self.objects {
             Objects::Cia408 { hold, .. } => {
@@ -911,24 +852,24 @@ impl CanopenValve {
                 self.valve.effective_set_point(bus, hold)
             }
             Objects::Cia401 { output, .. } => {
-                (!self.output_fault).then(|| s.get_i64(cia401_output(), output) as i16)
+                (!self.output_fault).then(|| s.get_i64(cia401_output(), output + axis as u8) as i16)
             }
         };
         raw.map_or(0.0, |r| self.scaling.pilot().to_physical(i32::from(r)))
     }
 
-    /// The position at this SYNC into the actual value / analog input, quantised as the
-    /// profile says.
-    fn sample(&mut self) {
+    /// Axis `axis`'s position at this SYNC into the actual value / its analog input,
+    /// quantised as the profile says.
+    fn sample(&mut self, axis: usize) {
         let pos = self.scaling.position();
-        let y = self.plant.lvdt_position_m();
+        let y = self.plants[axis].lvdt_position_m();
         let raw = pos.to_raw(y);
         if raw == pos.raw_min || raw == pos.raw_max {
             self.counters.position_saturated += 1;
         }
         let (index, sub) = match self.objects {
             Objects::Cia408 { .. } => cia408::objects::ACTUAL_VALUE,
-            Objects::Cia401 { input, .. } => (cia401_input(), input),
+            Objects::Cia401 { input, .. } => (cia401_input(), input + axis as u8),
         };
         let _ = self
             .dev

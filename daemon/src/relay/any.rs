@@ -28,13 +28,16 @@ impl AnyProfile {
     pub fn from_settings(s: &DeviceSettings, axes: usize) -> Result<Self, DeviceSettingsError> {
         s.validate()?;
         use can_protocol::profile::Profile;
-        if s.profile.is_canopen() && axes != 1 {
-            // one object per axis (issue 18) is not mapped yet: refused at start, not at a run
+        if s.profile == Profile::Cia408 && axes != 1 {
+            // refused at start, not at a run
             return Err(DeviceSettingsError {
                 field: "axes",
                 problem: format!(
-                    "the bench names {axes} axes; the {} profile drives one axis so far",
-                    s.profile
+                    "the bench names {axes} axes; the cia408 profile drives one valve (one node, \
+                     `device.node_id`) with one axis: a node id per axis in `[device]` (one CiA \
+                     408 device per axis) or a valve's own multi-axis objects from its EDS are \
+                     not implemented; 2 axes run on profile cia401 (one channel pair per axis) \
+                     or spoolbench"
                 ),
             });
         }
@@ -48,7 +51,9 @@ impl AnyProfile {
                 })?)
             }
             Profile::Cia408 => AnyProfile::Cia408(Box::new(Cia408Profile::new(s, s.load_eds()?)?)),
-            Profile::Cia401 => AnyProfile::Cia401(Box::new(Cia401Profile::new(s, s.load_eds()?)?)),
+            Profile::Cia401 => {
+                AnyProfile::Cia401(Box::new(Cia401Profile::new(s, s.load_eds()?, axes)?))
+            }
         })
     }
 
@@ -116,5 +121,39 @@ impl DeviceProfile for AnyProfile {
     }
     fn poll_event(&mut self) -> Option<DeviceEvent> {
         each!(self, p => p.poll_event())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use can_protocol::profile::Profile;
+
+    fn of(profile: Profile) -> DeviceSettings {
+        DeviceSettings {
+            profile,
+            ..DeviceSettings::default()
+        }
+    }
+
+    #[test]
+    fn two_axes_run_on_cia401_and_ours_and_cia408_says_what_is_missing() {
+        for profile in [Profile::Spoolbench, Profile::Cia401] {
+            let p = AnyProfile::from_settings(&of(profile), 2).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(p.axes().len(), 2, "{profile}");
+        }
+        let e = AnyProfile::from_settings(&of(Profile::Cia408), 2).unwrap_err();
+        assert_eq!(e.field, "axes");
+        assert!(
+            e.problem.contains("a node id per axis") && e.problem.contains("not implemented"),
+            "{e}"
+        );
+        assert_eq!(
+            AnyProfile::from_settings(&of(Profile::Cia408), 1)
+                .unwrap()
+                .axes()
+                .len(),
+            1
+        );
     }
 }

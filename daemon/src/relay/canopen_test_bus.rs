@@ -122,6 +122,16 @@ impl<P: DeviceProfile> Bus<P> {
 
     /// One cycle at `t`: SYNC, the TPDO's feedback, the command from `u(feedback)`.
     pub fn cycle(&mut self, k: u64, t: u64, u: impl FnOnce(Option<CycleFeedback>) -> f64) {
+        self.cycle_axes(k, t, |fb| Axes::one(u(fb)));
+    }
+
+    /// As [`Self::cycle`], with one command per axis.
+    pub fn cycle_axes(
+        &mut self,
+        k: u64,
+        t: u64,
+        u: impl FnOnce(Option<CycleFeedback>) -> Axes<f64>,
+    ) {
         self.advance(t);
         let sync = self.p.trigger(k);
         self.send(&sync.as_slice()[0]);
@@ -133,7 +143,7 @@ impl<P: DeviceProfile> Bus<P> {
         });
         let v = u(fb);
         self.advance(t + MS / 2);
-        let cmd = self.p.command(k, true, &Axes::one(v)).unwrap();
+        let cmd = self.p.command(k, true, &v).unwrap();
         self.send(&cmd.as_slice()[0]);
         self.exchange();
     }

@@ -562,15 +562,29 @@ pub(super) fn rpdo1_pilot_v(
     limit_v: f64,
     signal: &'static str,
 ) -> Result<f64, Refusal> {
-    Refusal::unless_axes(pilot_v, 1)?;
-    let v = *pilot_v.first();
+    rpdo1_pilots_v(pilot_v, 1, limit_v, signal).map(|v| *v.first())
+}
+
+/// Each of the device's `axes` pilot voltages RPDO1 carries, checked as [`rpdo1_pilot_v`]: a
+/// command with another number of axes, or any axis beyond `limit_v`, is refused whole.
+pub(super) fn rpdo1_pilots_v(
+    pilot_v: &Axes<f64>,
+    axes: usize,
+    limit_v: f64,
+    signal: &'static str,
+) -> Result<Axes<f64>, Refusal> {
+    Refusal::unless_axes(pilot_v, axes)?;
     // NaN fails the comparison too
-    if v.is_nan() || v.abs() > limit_v {
+    if let Some(&v) = pilot_v
+        .as_slice()
+        .iter()
+        .find(|v| v.is_nan() || v.abs() > limit_v)
+    {
         return Err(Refusal::Encode(EncodeError::NotRepresentable {
             message: "RPDO1",
             signal,
             value: v,
         }));
     }
-    Ok(v)
+    Ok(*pilot_v)
 }

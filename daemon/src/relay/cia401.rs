@@ -1,7 +1,9 @@
-//! A CiA 401 I/O module (CANopen) as a device profile: the LVDT conditioner's voltage on an
-//! analog input (0x6401 sub n, TPDO1), the pilot amplifier's input on an analog output
-//! (0x6411 sub n, RPDO1), each through its calibration (can-protocol's profile); the CiA 301
-//! bring-up, SYNC and supervision are `cia301.rs`'s.
+//! A CiA 401 I/O module (CANopen) as a device profile: per axis (slot i of the bench's
+//! `[[axes]]`), the LVDT conditioner's voltage on analog input 0x6401 sub `input_channel + i`
+//! and the pilot amplifier's input on analog output 0x6411 sub `output_channel + i`, all axes'
+//! inputs in TPDO1 and outputs in RPDO1 (INTEGER16 each: two axes fill 4 bytes), each through
+//! its calibration (can-protocol's profile); the CiA 301 bring-up, SYNC and supervision are
+//! `cia301.rs`'s.
 
 use can_protocol::profile::DeviceProfile as Scaling;
 use can_protocol::{CanFrame, ValveState};
@@ -9,59 +11,133 @@ use canopen::cia401::AnalogChannel;
 use canopen::cia401::Calibration;
 use timing::RunTiming;
 
-use super::cia301::{rpdo1_pilot_v, Cia301Link, ProfileObjects};
+use super::cia301::{rpdo1_pilots_v, Cia301Link, ProfileObjects};
 use super::cia408::Cia408Profile;
 use super::profile::{
     Axes, AxisSpec, CycleFeedback, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames,
-    Refusal, Reject, Stream, ValveAux,
+    Refusal, Reject, Stream, ValveAux, MAX_AXES,
 };
 use crate::device_settings::{DeviceSettings, DeviceSettingsError, LoadedEds};
 
-/// TPDO1's frames (the analog input), one per SYNC.
+/// TPDO1's frames (the analog inputs), one per SYNC.
 pub const FEEDBACK: Stream = Stream(0);
+
+/// The axes' names when the module carries more than one (one axis keeps CiA 408's `spool`).
+const AXIS_NAMES: [&str; MAX_AXES] = ["spool0", "spool1"];
+
+/// One axis's channels: the LVDT's analog input, the pilot's analog output.
+#[derive(Debug, Clone, Copy)]
+struct AxisChannels {
+    input: AnalogChannel,
+    output: AnalogChannel,
+}
 
 /// The CiA 401 module as the bench drives it (master side, I/O-free).
 #[derive(Debug)]
 pub struct Cia401Profile {
     link: Cia301Link,
     scaling: Scaling,
-    input: AnalogChannel,
-    output: AnalogChannel,
-    /// The last command enabled the output: a module has no device state of its own, so the
+    /// Axis i's channels (slot i), in PDO order.
+    channels: Vec<AxisChannels>,
+    /// The last command enabled the outputs: a module has no device state of its own, so the
     /// state the bench reports is what it commands (ACTIVE, or DISABLED = 0 V).
     enabled: bool,
 }
 
-/// The channels `[device.cia401]` names; their calibrations are can-protocol's (one
-/// definition, shared with the emulator and the simulation).
-fn channels(scaling: &Scaling) -> (AnalogChannel, AnalogChannel) {
+/// The channels of `axes` axes from `[device.cia401]`'s first ones (slot i: the first + i);
+/// their calibrations are can-protocol's (one definition, shared with the emulator and the
+/// simulation). Each must exist in `eds` (refused naming the axis's slot and the object).
+fn channels(
+    scaling: &Scaling,
+    axes: usize,
+    eds: &LoadedEds,
+) -> Result<Vec<AxisChannels>, DeviceSettingsError> {
+    if !(1..=MAX_AXES).contains(&axes) {
+        return Err(DeviceSettingsError {
+            field: "axes",
+            problem: format!("{axes} axes; the CiA 401 profile carries 1..={MAX_AXES}"),
+        });
+    }
     let cal = |l: can_protocol::profile::Linear| Calibration::new(l.step, l.offset);
-    (
-        AnalogChannel::input(scaling.cia401.input_channel, cal(scaling.position())),
-        AnalogChannel::output(scaling.cia401.output_channel, cal(scaling.pilot())),
-    )
+    let c = &scaling.cia401;
+    (0..axes)
+        .map(|slot| {
+            let sub = |first: u8, what: &str| {
+                u8::try_from(usize::from(first) + slot)
+                    .ok()
+                    .filter(|&s| s <= 254)
+                    .ok_or_else(|| DeviceSettingsError {
+                        field: "axes",
+                        problem: format!(
+                            "axis slot {slot}: {what} channel {first} + {slot} is beyond \
+                             sub-index 254"
+                        ),
+                    })
+            };
+            let ch = AxisChannels {
+                input: AnalogChannel::input(
+                    sub(c.input_channel, "input")?,
+                    cal(scaling.position()),
+                ),
+                output: AnalogChannel::output(
+                    sub(c.output_channel, "output")?,
+                    cal(scaling.pilot()),
+                ),
+            };
+            for (what, a) in [
+                ("the LVDT's analog input", ch.input),
+                ("the pilot's analog output", ch.output),
+            ] {
+                if eds.od.variable(a.index(), a.sub).is_none() {
+                    return Err(DeviceSettingsError {
+                        field: "device.eds",
+                        problem: format!(
+                            "{}: axis slot {slot}: {what} {} is missing (the first channel + \
+                             the slot: [device.cia401] and [[axes]] slot)",
+                            eds.file,
+                            eds.od.describe(a.index(), a.sub)
+                        ),
+                    });
+                }
+            }
+            Ok(ch)
+        })
+        .collect()
 }
 
 impl Cia401Profile {
-    /// The profile `settings` (validated) describe, with the module's `eds`: both channels
-    /// must exist as PDO-mappable INTEGER16 objects, refused by index and name otherwise.
-    pub fn new(settings: &DeviceSettings, eds: LoadedEds) -> Result<Self, DeviceSettingsError> {
+    /// The profile `settings` (validated) describe for `axes` axes, with the module's `eds`:
+    /// every axis's channels must exist as PDO-mappable INTEGER16 objects, refused by slot,
+    /// index and name otherwise.
+    pub fn new(
+        settings: &DeviceSettings,
+        eds: LoadedEds,
+        axes: usize,
+    ) -> Result<Self, DeviceSettingsError> {
         let scaling = settings.scaling();
-        let (input, output) = channels(&scaling);
+        let channels = channels(&scaling, axes, &eds)?;
         let zero_v = scaling.pilot().to_raw(0.0) as i16;
         let objects = ProfileObjects {
-            rpdo: vec![output.mapping_entry()],
-            tpdo: vec![input.mapping_entry()],
+            rpdo: channels.iter().map(|c| c.output.mapping_entry()).collect(),
+            tpdo: channels.iter().map(|c| c.input.mapping_entry()).collect(),
             writes: vec![],
             check: None,
-            // the output to 0 V (the last RPDO acts only at a SYNC, and none follows)
-            safe_writes: vec![(output.index(), output.sub, zero_v.to_le_bytes().to_vec())],
+            // the outputs to 0 V (the last RPDO acts only at a SYNC, and none follows)
+            safe_writes: channels
+                .iter()
+                .map(|c| {
+                    (
+                        c.output.index(),
+                        c.output.sub,
+                        zero_v.to_le_bytes().to_vec(),
+                    )
+                })
+                .collect(),
         };
         Ok(Self {
             link: Cia301Link::new(settings, eds, objects)?,
             scaling,
-            input,
-            output,
+            channels,
             enabled: false,
         })
     }
@@ -71,8 +147,8 @@ impl Cia401Profile {
         self.link.eds()
     }
 
-    /// The one axis: the output's range and step, the input's (from can-protocol's profile;
-    /// the same construction as CiA 408's).
+    /// One axis: the output's range and step, the input's (from can-protocol's profile; the
+    /// same construction as CiA 408's). Every axis of the module has the same.
     pub fn axis(scaling: &Scaling) -> AxisSpec {
         Cia408Profile::axis(scaling)
     }
@@ -82,15 +158,31 @@ impl Cia401Profile {
         self.link.plan(period_us)
     }
 
+    /// RPDO1 with each axis's raw output.
+    fn rpdo(&self, raw: impl Iterator<Item = i16>) -> Frames {
+        let data: Vec<u8> = raw.flat_map(i16::to_le_bytes).collect();
+        self.link.rpdo(&data)
+    }
+
     fn on_tpdo(&mut self, t_rx_ns: u64, data: &[u8]) -> DeviceRx {
-        let [a0, a1] = *data else {
+        if data.len() != 2 * self.channels.len() {
             return DeviceRx::Rejected {
                 stream: Some(FEEDBACK),
                 counter_seen: false,
-                why: Reject::Malformed("TPDO1 is not 2 bytes (analog input 0x6401)"),
+                why: Reject::Malformed(if self.channels.len() == 1 {
+                    "TPDO1 is not 2 bytes (analog input 0x6401)"
+                } else {
+                    "TPDO1 is not 2 bytes per axis (analog inputs 0x6401)"
+                }),
             };
-        };
-        let raw = i16::from_le_bytes([a0, a1]);
+        }
+        // the Linear the simulation quantises with (bit for bit), not the channels'
+        // Calibration: the same gain and offset, one evaluation order
+        let position = self.scaling.position();
+        let positions: Vec<f64> = data
+            .chunks_exact(2)
+            .map(|b| position.to_physical(i32::from(i16::from_le_bytes([b[0], b[1]]))))
+            .collect();
         let last_sync = self.link.last_sync();
         let state = if self.enabled {
             ValveState::Active
@@ -104,9 +196,9 @@ impl Cia401Profile {
             feedback: last_sync.map(|cycle| CycleFeedback {
                 cycle,
                 t_rx_ns,
-                // the Linear the simulation quantises with (bit for bit), not `input`'s
-                // Calibration: the same gain and offset, one evaluation order
-                positions_m: Axes::one(self.scaling.position().to_physical(i32::from(raw))),
+                // 1..=MAX_AXES channels (checked at construction)
+                positions_m: Axes::from_slice(&positions)
+                    .unwrap_or_else(|| Axes::one(positions[0])),
                 state,
                 aux: ValveAux::UNKNOWN,
             }),
@@ -120,22 +212,38 @@ impl DeviceProfile for Cia401Profile {
     }
 
     fn axes(&self) -> Axes<AxisSpec> {
-        Axes::one(Self::axis(&self.scaling))
+        let spec = Self::axis(&self.scaling);
+        if self.channels.len() == 1 {
+            return Axes::one(spec);
+        }
+        let named: Vec<AxisSpec> = AXIS_NAMES[..self.channels.len()]
+            .iter()
+            .map(|&name| AxisSpec { name, ..spec })
+            .collect();
+        Axes::from_slice(&named).unwrap_or_else(|| Axes::one(spec))
     }
 
     fn begin_bring_up(&mut self, now_ns: u64, timing: &RunTiming) {
         self.enabled = false;
-        self.link.note(format!(
-            "CiA 401: LVDT on analog input 0x{:04X} sub {} ({} m/count, {} m at 0), pilot on \
-             analog output 0x{:04X} sub {} ({} V/count)",
-            self.input.index(),
-            self.input.sub,
-            self.input.calibration.gain,
-            self.input.calibration.offset,
-            self.output.index(),
-            self.output.sub,
-            self.output.calibration.gain,
-        ));
+        let many = self.channels.len() > 1;
+        for (slot, c) in self.channels.clone().iter().enumerate() {
+            let axis = if many {
+                format!(" axis {} (slot {slot})", AXIS_NAMES[slot])
+            } else {
+                String::new()
+            };
+            self.link.note(format!(
+                "CiA 401{axis}: LVDT on analog input 0x{:04X} sub {} ({} m/count, {} m at 0), \
+                 pilot on analog output 0x{:04X} sub {} ({} V/count)",
+                c.input.index(),
+                c.input.sub,
+                c.input.calibration.gain,
+                c.input.calibration.offset,
+                c.output.index(),
+                c.output.sub,
+                c.output.calibration.gain,
+            ));
+        }
         self.link.begin_bring_up(now_ns, timing);
     }
 
@@ -158,16 +266,20 @@ impl DeviceProfile for Cia401Profile {
         enable: bool,
         pilot_v: &Axes<f64>,
     ) -> Result<Frames, Refusal> {
-        let v = rpdo1_pilot_v(
+        let v = rpdo1_pilots_v(
             pilot_v,
+            self.channels.len(),
             self.scaling.pilot_limit_v(),
             "analog output 0x6411 (beyond its range)",
         )?;
         self.enabled = enable;
         let pilot = self.scaling.pilot();
         // within the limit the INT16 holds it: no saturation
-        let raw = pilot.to_raw(if enable { v } else { 0.0 }) as i16;
-        Ok(self.link.rpdo(&raw.to_le_bytes()))
+        let raw = v
+            .as_slice()
+            .iter()
+            .map(|&v| pilot.to_raw(if enable { v } else { 0.0 }) as i16);
+        Ok(self.rpdo(raw))
     }
 
     fn safe_command(&mut self, _cycle: u64) -> Frames {
@@ -178,7 +290,7 @@ impl DeviceProfile for Cia401Profile {
             return Frames::none();
         }
         let raw = self.scaling.pilot().to_raw(0.0) as i16;
-        self.link.rpdo(&raw.to_le_bytes())
+        self.rpdo(self.channels.iter().map(|_| raw))
     }
 
     fn on_frame(&mut self, t_rx_ns: u64, frame: &CanFrame) -> DeviceRx {

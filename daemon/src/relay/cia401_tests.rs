@@ -35,7 +35,7 @@ fn emulator_scaling() -> String {
 
 fn new_bus(faults: &str) -> Bus {
     let s = settings();
-    let p = Cia401Profile::new(&s, s.load_eds().unwrap()).unwrap_or_else(|e| panic!("{e}"));
+    let p = Cia401Profile::new(&s, s.load_eds().unwrap(), 1).unwrap_or_else(|e| panic!("{e}"));
     let device = format!("[device]\nprofile = \"cia401\"\n{}", emulator_scaling());
     Bus::new(&device, faults, p)
 }
@@ -204,7 +204,7 @@ fn module_faults_are_named_events_and_bring_up_failures_name_their_cause() {
 #[test]
 fn commands_beyond_the_output_range_are_refused_and_disabled_is_0_v() {
     let s = settings();
-    let mut p = Cia401Profile::new(&s, s.load_eds().unwrap()).unwrap();
+    let mut p = Cia401Profile::new(&s, s.load_eds().unwrap(), 1).unwrap();
     let _ = p.trigger(0);
     assert!(matches!(
         p.command(0, true, &Axes::one(10.5)),
@@ -223,7 +223,200 @@ fn commands_beyond_the_output_range_are_refused_and_disabled_is_0_v() {
 fn an_eds_without_the_channel_is_refused_by_index() {
     let mut s = settings();
     s.cia401.input_channel = 200;
-    let e = Cia401Profile::new(&s, s.load_eds().unwrap()).unwrap_err();
+    let e = Cia401Profile::new(&s, s.load_eds().unwrap(), 1).unwrap_err();
     assert_eq!(e.field, "device.eds", "{e}");
     assert!(e.problem.contains("0x6401"), "{e}");
+}
+
+/// The 2-axis profile and a 2-spool emulated module (`axes = 2`), both on [`settings`].
+fn new_bus2(faults: &str) -> Bus {
+    let s = settings();
+    let p = Cia401Profile::new(&s, s.load_eds().unwrap(), 2).unwrap_or_else(|e| panic!("{e}"));
+    let device = format!(
+        "axes = 2\n[device]\nprofile = \"cia401\"\n{}",
+        emulator_scaling()
+    );
+    Bus::new(&device, faults, p)
+}
+
+#[test]
+fn two_axes_map_both_inputs_into_tpdo1_and_both_outputs_into_rpdo1() {
+    let mut bus = new_bus2("");
+    assert_eq!(bus.p.axes().len(), 2);
+    assert_eq!(bus.p.axes().as_slice()[1].name, "spool1");
+    bus.bring_up(1000.0).unwrap();
+    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::Operational);
+    let notes = bus.notes();
+    let sdo: Vec<&&str> = notes.iter().filter(|n| n.starts_with("SDO 0x")).collect();
+    assert_eq!(sdo.len(), bus.p.plan(1000).unwrap().len(), "{notes:?}");
+    for entry in ["0x64110110", "0x64110210", "0x64010110", "0x64010210"] {
+        assert!(sdo.iter().any(|n| n.contains(entry)), "{entry}: {sdo:?}");
+    }
+    assert!(
+        notes
+            .iter()
+            .any(|n| n.starts_with("CiA 401 axis spool1 (slot 1)") && n.contains("0x6411 sub 2")),
+        "{notes:?}"
+    );
+}
+
+#[test]
+fn both_axes_through_the_module_equal_their_offline_simulations_bit_for_bit() {
+    let axes = [
+        (ControllerKind::C3, Case::Three),
+        (ControllerKind::C1Qs, Case::Two),
+    ];
+    let cycles = 400;
+    let device = settings().scaling();
+    let run = RunTiming::new(1000.0).unwrap();
+    let actuator = sim::profile_actuator(&device).unwrap();
+    let mut ctrls: Vec<_> = axes
+        .iter()
+        .map(|(kind, _)| {
+            let mut c = controllers::build(
+                *kind,
+                &valve_model::ValveParams::TABLE_2,
+                &actuator,
+                &run,
+                1.0,
+            )
+            .unwrap();
+            c.reset();
+            c
+        })
+        .collect();
+    let refs: Vec<Reference> = axes
+        .iter()
+        .map(|(_, case)| Reference::with_corner_width(*case, DEFAULT_CORNER_WIDTH_S).unwrap())
+        .collect();
+    let mut bus = new_bus2("");
+    bus.bring_up(1000.0).unwrap();
+    let t0 = bus.now + MS;
+    let (mut ys, mut us) = (vec![vec![]; 2], vec![vec![]; 2]);
+    for k in 0..cycles {
+        bus.cycle_axes(k, t0 + k * MS, |fb| {
+            let fb = fb.expect("a TPDO per SYNC");
+            assert_eq!(fb.cycle, k);
+            assert_eq!(fb.positions_m.len(), 2);
+            let u: Vec<f64> = ctrls
+                .iter_mut()
+                .zip(&refs)
+                .enumerate()
+                .map(|(a, (c, r))| {
+                    let y = fb.positions_m.as_slice()[a];
+                    let u = c.step(y, &r.sample(run.t_s(k)));
+                    ys[a].push(y);
+                    us[a].push(u);
+                    u
+                })
+                .collect();
+            Axes::from_slice(&u).unwrap()
+        });
+    }
+    assert!(bus.events.iter().all(|e| matches!(e, DeviceEvent::Note(_))));
+    for (a, (kind, case)) in axes.iter().enumerate() {
+        let cfg = sim::SimConfig {
+            case: *case,
+            controller: *kind,
+            rate_hz: 1000.0,
+            delay_periods: 1.0,
+            duration_s: Some(cycles as f64 / 1000.0),
+            device,
+            ..sim::SimConfig::default()
+        };
+        let out = sim::run(&cfg, 1).unwrap();
+        assert_eq!(out.trace.len(), ys[a].len());
+        for (k, s) in out.trace.iter().enumerate() {
+            assert_eq!(
+                s.position_m.to_bits(),
+                ys[a][k].to_bits(),
+                "axis {a}: y({k})"
+            );
+            assert_eq!(s.pilot_v.to_bits(), us[a][k].to_bits(), "axis {a}: u({k})");
+        }
+        assert!(ys[a].iter().any(|y| y.abs() > 2e-4), "axis {a} followed");
+    }
+    // the axes are independent: their own references, their own spools
+    assert_ne!(ys[0], ys[1]);
+}
+
+#[test]
+fn the_end_of_a_two_axis_run_zeroes_both_outputs() {
+    let mut bus = new_bus2("");
+    bus.bring_up(1000.0).unwrap();
+    let t0 = bus.now + MS;
+    for k in 0..20 {
+        bus.cycle_axes(k, t0 + k * MS, |_| Axes::from_slice(&[2.0, -1.5]).unwrap());
+    }
+    let out = canopen::cia401::ANALOG_OUTPUT_16;
+    let want = |v: f64| i64::from(settings().scaling().pilot().to_raw(v));
+    assert_eq!(bus.valve.store().get_i64(out, 1), want(2.0));
+    assert_eq!(bus.valve.store().get_i64(out, 2), want(-1.5));
+    bus.p.end_run(bus.now);
+    bus.exchange();
+    assert_eq!(bus.valve.store().get_i64(out, 1), 0, "output 1 at 0 V");
+    assert_eq!(bus.valve.store().get_i64(out, 2), 0, "output 2 at 0 V");
+    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::PreOperational);
+    let notes = bus.notes();
+    for sub in [1, 2] {
+        let done = format!("end of run: SDO write 0x6411 sub {sub}: done");
+        assert!(notes.iter().any(|n| n.contains(&done)), "{notes:?}");
+    }
+    // a heartbeat loss takes both outputs to 0 V on the module
+    let mut bus = new_bus2("heartbeat_stop = { from_cycle = 250 }");
+    bus.bring_up(1000.0).unwrap();
+    let t0 = bus.now + MS;
+    for k in 0..800 {
+        bus.cycle_axes(k, t0 + k * MS, |_| Axes::from_slice(&[1.0, 1.0]).unwrap());
+    }
+    assert!(
+        bus.events
+            .iter()
+            .any(|e| matches!(e, DeviceEvent::Lost(t) if t.contains("heartbeat of node 32"))),
+        "{:?}",
+        bus.events
+    );
+}
+
+#[test]
+fn two_axis_commands_are_checked_whole_and_a_missing_slot_is_named() {
+    let s = settings();
+    let mut p = Cia401Profile::new(&s, s.load_eds().unwrap(), 2).unwrap();
+    let _ = p.trigger(0);
+    assert!(matches!(
+        p.command(0, true, &Axes::one(1.0)),
+        Err(Refusal::Axes { got: 1, device: 2 })
+    ));
+    assert!(matches!(
+        p.command(0, true, &Axes::from_slice(&[1.0, f64::NAN]).unwrap()),
+        Err(Refusal::Encode(_))
+    ));
+    let f = p
+        .command(0, true, &Axes::from_slice(&[-2.5, 3.0]).unwrap())
+        .unwrap();
+    let d = f.as_slice()[0].data().to_vec();
+    let pilot = s.scaling().pilot();
+    assert_eq!(d.len(), 4);
+    assert_eq!(i16::from_le_bytes([d[0], d[1]]), pilot.to_raw(-2.5) as i16);
+    assert_eq!(i16::from_le_bytes([d[2], d[3]]), pilot.to_raw(3.0) as i16);
+    assert_eq!(p.safe_command(0).as_slice()[0].data(), &[0, 0, 0, 0]);
+    // a 2-byte TPDO on a 2-axis module is refused as malformed
+    assert!(matches!(
+        p.on_tpdo(0, &[0, 0]),
+        DeviceRx::Rejected {
+            why: Reject::Malformed(_),
+            ..
+        }
+    ));
+    // the shipped module has analog outputs 0x6411 sub 1..=2: slot 1 from output 2 needs sub 3
+    let mut s = settings();
+    s.cia401.output_channel = 2;
+    let e = Cia401Profile::new(&s, s.load_eds().unwrap(), 2).unwrap_err();
+    assert_eq!(e.field, "device.eds", "{e}");
+    assert!(
+        e.problem.contains("axis slot 1") && e.problem.contains("0x6411 sub 3"),
+        "{e}"
+    );
+    let e = Cia401Profile::new(&settings(), settings().load_eds().unwrap(), 3).unwrap_err();
+    assert_eq!(e.field, "axes", "{e}");
 }

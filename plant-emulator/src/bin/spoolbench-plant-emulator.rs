@@ -425,6 +425,8 @@ struct CanopenExitStats<'a> {
     transport: &'a str,
     profile: Profile,
     node_id: u8,
+    /// Spools behind the device (CiA 401: one channel pair each).
+    axes: usize,
     final_nmt_state: &'static str,
     final_valve_state: &'static str,
     #[serde(flatten)]
@@ -519,11 +521,12 @@ async fn canopen_main(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<()> {
         );
     }
     tracing::info!(
-        "plant emulator on {}: CANopen {} node {} ({}), {}",
+        "plant emulator on {}: CANopen {} node {} ({}), {} spool(s), {}",
         args.transport,
         cfg.device.profile,
         valve.node(),
         valve.store().od().source,
+        valve.axes(),
         if cfg.faults.no_boot.is_some() {
             "never booting (fault plan)"
         } else {
@@ -581,6 +584,7 @@ async fn canopen_main(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<()> {
         transport: &args.transport,
         profile: cfg.device.profile,
         node_id: cfg.device.node_id,
+        axes: valve.axes(),
         final_nmt_state: nmt_name(valve.nmt_state()),
         final_valve_state: valve.valve_state().name(),
         counters: *valve.counters(),

@@ -257,12 +257,22 @@ impl EmulatorConfig {
                 "1 or 2 (the spools our frames carry)",
             ));
         }
-        if self.axes > 1 && self.device.profile.is_canopen() {
+        if self.axes > 1 && self.device.profile == Profile::Cia408 {
             return Err(ConfigError::Profile {
                 path: origin.to_owned(),
                 field: "axes",
                 profile: self.device.profile,
-                why: "the emulator's CANopen devices have one axis; 2 spools speak spoolbench",
+                why: "the emulated CiA 408 valve is one node with one axis (one device per \
+                      axis is not emulated); 2 spools speak spoolbench or cia401",
+            });
+        }
+        if self.axes > 1 && self.device.profile.is_canopen() && self.supply_coupling.is_on() {
+            return Err(ConfigError::Profile {
+                path: origin.to_owned(),
+                field: "supply_coupling",
+                profile: self.device.profile,
+                why: "the CANopen module's spools are not coupled (the shared supply is our \
+                      profile's emulator only)",
             });
         }
         let r = self.supply_coupling.resistance_pa_s_m3;
