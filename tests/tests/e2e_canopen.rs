@@ -4,7 +4,9 @@
 //! read back, NMT start), closes the loop with SYNC / TPDO / RPDO, and the run's /control equals
 //! `sim --profile` bit for bit up to the first disturbed cycle (all of it when none was); the
 //! EDS digest and the SDO transcript are in the log; after the run the device is
-//! pre-operational and sent no EMCY. (2) A heartbeat stop, an EMCY, a device reset and a FAULT
+//! pre-operational and sent no EMCY. The CiA 401 module also carries two spools (`hp`, `lp`:
+//! one analog input and one analog output each, all in one TPDO and one RPDO), each axis equal to
+//! its own offline run. (2) A heartbeat stop, an EMCY, a device reset and a FAULT
 //! status word each end in the safe state with their named event in the MCAP log.
 
 use std::path::{Path, PathBuf};
@@ -86,17 +88,24 @@ fn scenario(name: &str, controller: &str, duration_s: f64) -> Scenario {
 /// k+1 (TPDOs carry no cycle: one after the next SYNC would be taken for the next cycle's), or
 /// whose command was stale, disabled or missing. Up to it, the bench equals the offline run.
 fn first_disturbed_cycle(run: &RunFile) -> Option<u64> {
+    first_disturbed_of(run, 1)
+}
+
+/// [`first_disturbed_cycle`] over `axes` axes' records (one TPDO and one RPDO carry them all).
+fn first_disturbed_of(run: &RunFile, axes: u8) -> Option<u64> {
     let mut first: Option<u64> = None;
     let mut note = |k: u64| first = Some(first.map_or(k, |f: u64| f.min(k)));
-    let mut expected = 0u64;
-    for c in &run.cycles {
-        if c.cycle != expected {
-            note(expected);
+    for axis in 0..axes {
+        let mut expected = 0u64;
+        for c in run.axis_cycles(axis) {
+            if c.cycle != expected {
+                note(expected);
+            }
+            if c.stale || !c.enabled || c.position_m.is_nan() {
+                note(c.cycle);
+            }
+            expected = c.cycle + 1;
         }
-        if c.stale || !c.enabled || c.position_m.is_nan() {
-            note(c.cycle);
-        }
-        expected = c.cycle + 1;
     }
     let (tpdo, rpdo) = (0x180 + u32::from(NODE), 0x200 + u32::from(NODE));
     let mut syncs = 0u64;
@@ -349,4 +358,125 @@ fn device_faults_put_the_valve_safe_with_their_named_event() {
         assert_ne!(result.verdict, "pass", "{tag}");
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+#[test]
+fn a_two_axis_cia401_run_carries_both_spools_and_each_equals_its_offline_simulation() {
+    use daemon::axes_settings::BenchAxis;
+    use daemon::scenario::ScenarioAxis;
+    const AXES: [(&str, ControllerKind, Case); 2] = [
+        ("hp", ControllerKind::C3, Case::Three),
+        ("lp", ControllerKind::C1Qs, Case::Two),
+    ];
+    let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
+    let bins = release_bins();
+    let tag = "cia401-2ax";
+    let dir = scratch_dir(tag);
+    let mut cfg = bench_of(Profile::Cia401, tag, &dir, "");
+    cfg.supervision.latch_safe_state = false;
+    cfg.axes = AXES
+        .iter()
+        .enumerate()
+        .map(|(slot, (name, ..))| BenchAxis {
+            name: (*name).into(),
+            slot,
+        })
+        .collect();
+    let duration_s = 3.0;
+    let mut sc = scenario("co-cia401-2ax", "C3", duration_s);
+    sc.axes = AXES
+        .iter()
+        .map(|(name, controller, case)| ScenarioAxis {
+            name: Some((*name).into()),
+            controller: Some(controller.name().into()),
+            case: Some(case.number()),
+            ..ScenarioAxis::default()
+        })
+        .collect();
+    let bench = BenchProcesses::start_from(&cfg, tag, RATE_HZ, DELAY_PERIODS, Some(bins))
+        .unwrap_or_else(|e| panic!("bench did not start: {e:#}"));
+    let result = bench.api.run(&sc, Duration::from_secs(60));
+    // the end of the run (both outputs to 0 V by SDO, 0x1016 off, NMT pre-operational) is
+    // a few SDO frames; the emulator's final NMT state shows it was done
+    std::thread::sleep(Duration::from_millis(1500));
+    let daemon_log = bench.daemon_log.clone();
+    let emu = bench.stop();
+    let result = result.unwrap_or_else(|e| panic!("run failed: {e:#}\n{}", tail(&daemon_log)));
+    assert_eq!(result.end_reason, "completed", "{}", tail(&daemon_log));
+    let emu = emu.expect("the emulator's exit counters");
+    assert_eq!(emu["axes"], 2, "the module drove two spools: {emu:#}");
+    assert_eq!(emu["final_nmt_state"], "pre-operational", "{emu:#}");
+    assert_eq!(emu["rpdo_length_errors"], 0, "{emu:#}");
+
+    let run = read_run(&result.mcap).expect("the MCAP reads back");
+    assert!(run.completeness.is_complete(), "{:?}", run.completeness);
+    assert_eq!(run.metadata.as_ref().unwrap().run.axes, 2, "RunInfo.axes");
+    let ev = texts(&run);
+    for entry in ["0x64010110", "0x64010210", "0x64110110", "0x64110210"] {
+        assert!(
+            ev.iter()
+                .any(|t| t.contains("SDO 0x1") && t.contains(entry)),
+            "{entry} mapped: {ev:?}"
+        );
+    }
+    // one TPDO of 4 bytes (both inputs), one RPDO of 4 bytes (both outputs) per cycle
+    let (tpdo, rpdo) = (0x180 + u32::from(NODE), 0x200 + u32::from(NODE));
+    for f in run.frames.iter().filter(|f| f.id == tpdo || f.id == rpdo) {
+        assert_eq!(f.data().len(), 4, "PDO 0x{:03X}", f.id);
+    }
+
+    let disturbed = first_disturbed_of(&run, 2);
+    let until = disturbed.unwrap_or(u64::MAX);
+    for (axis, (name, controller, case)) in AXES.iter().enumerate() {
+        let sim_cfg = SimConfig {
+            case: *case,
+            controller: *controller,
+            rate_hz: RATE_HZ,
+            delay_periods: DELAY_PERIODS,
+            duration_s: Some(duration_s),
+            device: DeviceProfile::of(Profile::Cia401),
+            ..SimConfig::default()
+        };
+        let sim = sim::run(&sim_cfg, 1).unwrap();
+        let mut compared = 0u64;
+        for c in run
+            .axis_cycles(axis as u8)
+            .filter(|c| c.cycle <= until && !c.position_m.is_nan())
+        {
+            let s = &sim.trace[c.cycle as usize];
+            assert_eq!(
+                c.position_m.to_bits(),
+                s.position_m.to_bits(),
+                "axis {name}, cycle {}: bench y = {} m, offline y = {} m (first disturbed: \
+                 {disturbed:?})",
+                c.cycle,
+                c.position_m,
+                s.position_m
+            );
+            if c.cycle < until {
+                assert_eq!(
+                    c.pilot_command_v.to_bits(),
+                    s.pilot_v.to_bits(),
+                    "axis {name}, cycle {}: pilot",
+                    c.cycle
+                );
+            }
+            compared += 1;
+        }
+        eprintln!(
+            "e2e cia401 2 axes: axis {name} ({controller:?}, case {}): {compared} cycles \
+             bit-identical to sim --profile cia401; first disturbed {disturbed:?}",
+            case.number()
+        );
+        assert!(
+            compared > 0 || disturbed == Some(0),
+            "axis {name}: undisturbed from cycle 0, yet nothing compared"
+        );
+        if disturbed.is_none() {
+            assert_eq!(compared, result.cycles_expected, "axis {name}");
+            let m = run.axis_metrics(axis as u8);
+            assert_eq!(m.rms_err_pct.to_bits(), sim.metrics.rms_err_pct.to_bits());
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
