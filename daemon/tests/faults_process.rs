@@ -1,6 +1,7 @@
 //! Process faults on the real three-process bench: SIGINT and SIGTERM of the daemon finish the
 //! run's MCAP with its summary; after SIGKILL of the daemon the MCAP is readable up to its last
-//! flush, `spoolbench report` says INCOMPLETE, the valve's command watchdog trips, and a new
+//! flush, `spoolbench report` says INCOMPLETE, the valve's command watchdog trips if the valve
+//! was enabled (the emulator's exit report lists each silence and the state it found), and a new
 //! daemon runs on the same bench (the stale iceoryx2 services and the orphaned core do not block
 //! it); a core killed mid-run is detected by the daemon (safe command, run ended, log complete)
 //! and the next run starts a new core.
@@ -151,7 +152,7 @@ fn sigkill_of_the_daemon_leaves_a_readable_incomplete_log_and_a_restartable_benc
             "the core {c} outlived its daemon by more than its run"
         );
     }
-    // the valve saw its commands stop: watchdog, pilot 0, Fault
+    // the valve sees its commands stop (its watchdog timeout, 100 ms)
     std::thread::sleep(Duration::from_millis(300));
 
     // a new daemon on the same bench: the killed one's iceoryx2 services must not block it
@@ -163,10 +164,22 @@ fn sigkill_of_the_daemon_leaves_a_readable_incomplete_log_and_a_restartable_benc
     assert_clean_exit("emulator", status);
     assert_no_panic(&[&daemon_log, &daemon2_log, &emu.log]);
     let stats = stats.expect("emulator stats");
-    assert!(
-        stat(&stats, &["watchdog_faults"]) >= 1,
-        "the valve's watchdog did not trip when the daemon died: {stats}"
+    // the valve saw its commands stop (the first silence after a command: the kill, or a
+    // host stall before it); its watchdog trips exactly when the valve was enabled then (a
+    // loaded host can drive the loop unstable and latch the safe state before the kill)
+    let silence = &stats["command_silences"][0];
+    let enabled = matches!(silence["state"].as_str(), Some("Active" | "Hold"));
+    assert_eq!(
+        silence["tripped"].as_bool(),
+        Some(enabled),
+        "the valve's watchdog {} when its commands stopped: {stats}",
+        if enabled { "did not trip" } else { "tripped on a disabled valve" }
     );
+    if enabled {
+        assert!(stat(&stats, &["watchdog_faults"]) >= 1, "{stats}");
+    } else {
+        eprintln!("sigkill: the valve was {silence} when its commands stopped: nothing to trip");
+    }
     assert!(log2.completeness.is_complete());
     assert!(!r2.end_reason.starts_with("error"), "{}", r2.end_reason);
     // the new daemon runs the bench: feedback is used and the valve enabled from the start

@@ -262,14 +262,15 @@ pub fn metrics_from_run(file: &RunFile) -> StepMetrics {
 /// From the run's events (the daemon's texts in `daemon::bridge`): how often the core entered
 /// its safe state (its hold limit exceeded; not the daemon's safe command, which every run
 /// ends with, nor the "latched" note, nor "left the safe state"), and whether the run ended
-/// with the safe state latched (a latch, or a stuck-sensor trip, not followed by a `rearm`).
+/// with the safe state latched (a latch, or a stuck or saturated sensor's trip, not followed by a
+/// `rearm`).
 fn safe_state_of(file: &RunFile) -> (u64, bool) {
     let (mut entries, mut latched) = (0, false);
     for e in &file.events {
         match e.code.as_str() {
             "safe_state" if e.text.starts_with("safe state latched") => latched = true,
             "safe_state" if e.text.starts_with("the core commands the safe state") => entries += 1,
-            "sensor_stuck" => latched = true,
+            "sensor_stuck" | "sensor_saturated" => latched = true,
             "rearm" => latched = false,
             _ => {}
         }

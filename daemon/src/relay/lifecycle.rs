@@ -124,15 +124,19 @@ impl<P: DeviceProfile> Relay<P> {
 
     /// The device's own supervision found it gone or faulted: the valve stays disabled until
     /// re-armed, as after the core's safe state.
+    /// A latch already in force (a stuck sensor's, the core's) is kept and said so: the log
+    /// shows the device's reaction either way.
     fn latch(&mut self, now_ns: u64) {
         let Some(run) = &mut self.run else { return };
-        if !std::mem::replace(&mut run.safe.latched, true) {
-            let text = "safe state latched by the device's supervision: the valve stays disabled \
-                        until re-armed or the next run"
-                .to_owned();
-            let cycle = run.cycle_now();
-            self.event(now_ns, cycle, EventLevel::Error, EventCode::SafeState, text);
-        }
+        let text = if std::mem::replace(&mut run.safe.latched, true) {
+            "safe state latched by the device's supervision, as it already was: the valve stays \
+             disabled until re-armed or the next run"
+        } else {
+            "safe state latched by the device's supervision: the valve stays disabled until \
+             re-armed or the next run"
+        };
+        let cycle = run.cycle_now();
+        self.event(now_ns, cycle, EventLevel::Error, EventCode::SafeState, text.to_owned());
     }
 
     /// The shell started the run's core at `now_ns`.

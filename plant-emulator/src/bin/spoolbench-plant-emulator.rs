@@ -21,7 +21,8 @@ use plant_emulator::emulator::timing::{
     monotonic_ns, RoundTripSummary, RoundTripTimer, DEFAULT_CAPACITY_CYCLES,
 };
 use plant_emulator::emulator::{
-    CommandOutcome, Emulator, EmulatorConfig, EmulatorCounters, SupplyStats, SyncError,
+    CommandOutcome, CommandSilence, Emulator, EmulatorConfig, EmulatorCounters, SupplyStats,
+    SyncError,
 };
 use plant_emulator::faults::{
     crash_now, FaultPlan, FaultStats, FaultyTransport, ValveFaultStats, ValveFaults,
@@ -118,6 +119,8 @@ struct ExitStats<'a> {
     axes: usize,
     /// The shared supply of a coupled valve (null: not coupled).
     supply_coupling: Option<SupplyStats>,
+    /// Each time the bench's commands stopped: the valve's state and whether it tripped.
+    command_silences: Vec<CommandSilence>,
 }
 
 fn init_logging(format: LogFormat) {
@@ -178,6 +181,9 @@ struct Valve {
     encoder: Encoder,
     decoder: Decoder,
     last_valid_command: Instant,
+    /// The current silence (no valid command for the watchdog's timeout) was handed to the
+    /// emulator; true until the first command, so a valve waiting for its bench has none.
+    silence_noted: bool,
     timing: RoundTripTimer,
 }
 
@@ -293,6 +299,7 @@ impl Valve {
                 }
                 if matches!(outcome, CommandOutcome::OnTime | CommandOutcome::Disabled) {
                     self.last_valid_command = Instant::now();
+                    self.silence_noted = false;
                 }
                 if (self.emu.state(), self.emu.fault()) != before {
                     tracing::info!(
@@ -360,6 +367,7 @@ async fn serve(
         encoder: Encoder::new(),
         decoder: Decoder::new(),
         last_valid_command: Instant::now(),
+        silence_noted: true,
         timing: RoundTripTimer::new(args.timing_capacity, args.timestamps.is_some()),
     };
     tracing::info!(
@@ -397,11 +405,16 @@ async fn serve(
                 }
             },
             now = tick.tick() => {
-                if now.duration_since(valve.last_valid_command) >= watchdog_timeout
-                    && valve.emu.on_command_timeout()
+                if !valve.silence_noted
+                    && now.duration_since(valve.last_valid_command) >= watchdog_timeout
                 {
-                    tracing::warn!("command watchdog: no valid command for {watchdog_timeout:?}, pilot 0, Fault");
-                    valve.send(Message::ValveStatus(valve.emu.status())).await;
+                    valve.silence_noted = true;
+                    if valve.emu.on_command_timeout() {
+                        tracing::warn!("command watchdog: no valid command for {watchdog_timeout:?}, pilot 0, Fault");
+                        valve.send(Message::ValveStatus(valve.emu.status())).await;
+                    } else {
+                        tracing::info!("no valid command for {watchdog_timeout:?}; the valve is {}: nothing to trip", valve.emu.state().name());
+                    }
                 }
                 if now >= next_status {
                     next_status = now + status_every;
@@ -663,6 +676,7 @@ fn main() -> ExitCode {
             round_trip: timing.summary(),
             axes: emu.axes(),
             supply_coupling: emu.supply_stats(),
+            command_silences: emu.command_silences().to_vec(),
         };
         let json = serde_json::to_string_pretty(&stats)?;
         match &args.stats {

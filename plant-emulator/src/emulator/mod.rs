@@ -45,6 +45,7 @@
 //! `ValvePressures` and [`Emulator::supply_stats`]).
 
 pub mod config;
+pub mod silence;
 pub mod timing;
 
 use ::timing::RunTiming;
@@ -56,6 +57,7 @@ use serde::Serialize;
 
 use can_protocol::codec::{PilotCommand2, ValveFeedback2};
 pub use config::{ConfigError, EmulatorConfig, SupplyCoupling, MAX_EMULATOR_AXES};
+pub use silence::CommandSilence;
 use valve_model::{PlantError, ValvePlant};
 
 /// Raw bus limit of `ValveFeedback.Position` (the spec's range).
@@ -111,6 +113,9 @@ pub struct EmulatorCounters {
     pub foreign_frames: u64,
     /// Watchdog trips.
     pub watchdog_faults: u64,
+    /// Times the bench's commands stopped for `watchdog_timeout_ms` (each listed, up to a
+    /// limit, in the exit report's `command_silences`).
+    pub command_silences: u64,
     /// Feedback positions outside the bus range (sent saturated).
     pub position_saturated: u64,
     /// Transport receive errors.
@@ -187,6 +192,8 @@ pub struct Emulator {
     supply: Option<SupplyStats>,
     cycles_without_command: u32,
     counters: EmulatorCounters,
+    /// Each time the bench's commands stopped (the first [`silence::MAX_SILENCES_KEPT`]).
+    silences: Vec<CommandSilence>,
 }
 
 impl Emulator {
@@ -218,6 +225,7 @@ impl Emulator {
             pending_v: None,
             cycles_without_command: 0,
             counters: EmulatorCounters::default(),
+            silences: Vec::new(),
         })
     }
 
@@ -587,15 +595,29 @@ impl Emulator {
         CommandOutcome::OnTime
     }
 
-    /// Wall-clock watchdog: call when no valid command came for `watchdog_timeout_ms`. Returns
-    /// true if the valve went to `Fault`.
+    /// Wall-clock watchdog: call once per silence, when no valid command came for
+    /// `watchdog_timeout_ms` after one had come. Returns true if the valve went to `Fault`; the
+    /// silence is recorded either way, so a bench that died while the valve was already
+    /// disabled is told apart from a watchdog that failed to trip.
     pub fn on_command_timeout(&mut self) -> bool {
-        if self.enabled() {
-            self.trip_watchdog();
-            true
-        } else {
-            false
+        let tripped = self.enabled();
+        self.counters.command_silences += 1;
+        if self.silences.len() < silence::MAX_SILENCES_KEPT {
+            self.silences.push(CommandSilence {
+                after_sync: self.last_sync,
+                state: self.state.name(),
+                tripped,
+            });
         }
+        if tripped {
+            self.trip_watchdog();
+        }
+        tripped
+    }
+
+    /// The silences found so far, in order (see [`Self::on_command_timeout`]).
+    pub fn command_silences(&self) -> &[CommandSilence] {
+        &self.silences
     }
 }
 

@@ -150,10 +150,17 @@ fn watchdog_faults_and_only_an_explicit_disable_re_enables() {
 fn wall_clock_watchdog_trips_only_when_enabled() {
     let mut emu = Emulator::new(cfg(1.0)).unwrap();
     emu.on_sync(0).unwrap();
+    let waiting = emu.state();
     assert!(!emu.on_command_timeout());
     emu.on_command(&cmd(0, true, 1.0));
     assert!(emu.on_command_timeout());
     assert_eq!(emu.state(), ValveState::Fault);
+    // both silences recorded, with the state that decided whether to trip
+    let s = emu.command_silences();
+    assert_eq!(emu.counters().command_silences, 2);
+    assert_eq!((s[0].state, s[0].tripped), (waiting.name(), false));
+    assert_eq!((s[1].state, s[1].tripped, s[1].after_sync), ("Active", true, Some(0)));
+    assert_eq!(emu.counters().watchdog_faults, 1);
 }
 
 #[test]
