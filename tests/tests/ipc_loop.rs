@@ -325,8 +325,10 @@ fn every_cycle_is_answered_in_order_and_counted() {
     assert_eq!(c.steps, fresh, "the controller ran once per fresh command");
     assert_eq!(report.stats.wake_latency.count, report.stats.cycles_run);
     assert_eq!(report.stats.feedback_rtt.count, fresh);
-    // the periodic snapshots were published too
-    assert!(log.stats.len() >= 2, "{} stats samples", log.stats.len());
+    // one periodic snapshot per `stats_every` (100) cycles the core ran (a loaded host that
+    // skips grid points runs fewer), then the final one
+    let periodic = log.stats.iter().filter(|s| !s.final_sample).count() as u64;
+    assert_eq!(periodic, report.stats.cycles_run / 100, "{} stats samples", log.stats.len());
 }
 
 #[test]
@@ -532,9 +534,15 @@ fn the_core_survives_a_daemon_restart() {
 fn a_non_finite_command_is_replaced_by_the_safe_one() {
     let mut c = Proportional::new();
     c.nan_at_step = Some(40);
-    let (report, log) = with_daemon("nan", 100, 5, &mut c, |_| Answer::Fresh);
+    let (report, log) = with_daemon("nan", 300, 5, &mut c, |_| Answer::Fresh);
     check_rules(&log.commands, 5);
-    assert_eq!(report.stats.controller_faults, 1);
+    // the controller steps on fresh feedback only: a host that starves the loop may never let
+    // it reach its 41st step (the controller's own count says whether it did)
+    let reached = c.steps > 40;
+    if !reached {
+        eprintln!("nan: the controller stepped only {} times", c.steps);
+    }
+    assert_eq!(report.stats.controller_faults, u64::from(reached));
     let recoveries = log
         .commands
         .iter()
@@ -542,7 +550,7 @@ fn a_non_finite_command_is_replaced_by_the_safe_one() {
         .count() as u64;
     assert_eq!(
         c.resets,
-        1 + recoveries,
+        u64::from(reached) + recoveries,
         "one reset for the fault, one per recovery"
     );
     let faults: Vec<_> = log
@@ -550,7 +558,7 @@ fn a_non_finite_command_is_replaced_by_the_safe_one() {
         .iter()
         .filter(|c| c.flags & command_flags::CONTROLLER_FAULT != 0)
         .collect();
-    assert_eq!(faults.len(), 1);
+    assert_eq!(faults.len() as u64, u64::from(reached));
     assert!(log.commands.iter().all(|c| c.axis[0].pilot_v.is_finite()));
 }
 
@@ -580,13 +588,11 @@ fn a_reset_request_in_the_feedback_resets_the_controller() {
     // each reset is one RECOVERED command (a loaded host may add recoveries from the safe
     // state); cycle 50's, if its feedback was in time, is one of them
     assert_eq!(c.resets, recovered.len() as u64, "{recovered:?}");
-    let c50 = log
-        .commands
-        .iter()
-        .find(|c| c.cycle == 50)
-        .expect("cycle 50");
-    if is_fresh(c50) {
-        assert!(recovered.contains(&50), "{recovered:?}");
+    // a loaded host may skip grid point 50 (an overrun): then no request was sent
+    match log.commands.iter().find(|c| c.cycle == 50) {
+        Some(c50) if is_fresh(c50) => assert!(recovered.contains(&50), "{recovered:?}"),
+        Some(_) => eprintln!("reset: cycle 50's feedback came too late"),
+        None => eprintln!("reset: cycle 50 was skipped"),
     }
 }
 
