@@ -173,7 +173,11 @@ fn sigkill_of_the_daemon_leaves_a_readable_incomplete_log_and_a_restartable_benc
         silence["tripped"].as_bool(),
         Some(enabled),
         "the valve's watchdog {} when its commands stopped: {stats}",
-        if enabled { "did not trip" } else { "tripped on a disabled valve" }
+        if enabled {
+            "did not trip"
+        } else {
+            "tripped on a disabled valve"
+        }
     );
     if enabled {
         assert!(stat(&stats, &["watchdog_faults"]) >= 1, "{stats}");

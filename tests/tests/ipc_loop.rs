@@ -328,7 +328,12 @@ fn every_cycle_is_answered_in_order_and_counted() {
     // one periodic snapshot per `stats_every` (100) cycles the core ran (a loaded host that
     // skips grid points runs fewer), then the final one
     let periodic = log.stats.iter().filter(|s| !s.final_sample).count() as u64;
-    assert_eq!(periodic, report.stats.cycles_run / 100, "{} stats samples", log.stats.len());
+    assert_eq!(
+        periodic,
+        report.stats.cycles_run / 100,
+        "{} stats samples",
+        log.stats.len()
+    );
 }
 
 #[test]

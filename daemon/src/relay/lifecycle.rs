@@ -136,7 +136,13 @@ impl<P: DeviceProfile> Relay<P> {
              re-armed or the next run"
         };
         let cycle = run.cycle_now();
-        self.event(now_ns, cycle, EventLevel::Error, EventCode::SafeState, text.to_owned());
+        self.event(
+            now_ns,
+            cycle,
+            EventLevel::Error,
+            EventCode::SafeState,
+            text.to_owned(),
+        );
     }
 
     /// The shell started the run's core at `now_ns`.

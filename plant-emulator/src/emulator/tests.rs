@@ -159,7 +159,10 @@ fn wall_clock_watchdog_trips_only_when_enabled() {
     let s = emu.command_silences();
     assert_eq!(emu.counters().command_silences, 2);
     assert_eq!((s[0].state, s[0].tripped), (waiting.name(), false));
-    assert_eq!((s[1].state, s[1].tripped, s[1].after_sync), ("Active", true, Some(0)));
+    assert_eq!(
+        (s[1].state, s[1].tripped, s[1].after_sync),
+        ("Active", true, Some(0))
+    );
     assert_eq!(emu.counters().watchdog_faults, 1);
 }
 
