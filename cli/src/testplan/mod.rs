@@ -347,7 +347,7 @@ impl Plan {
 
 /// Every metric a criterion may name, with what it is. A runner reports `None` for one it
 /// does not measure (the offline simulation has no bus and no real-time loop).
-pub const METRICS: [(&str, &str); 22] = [
+pub const METRICS: [(&str, &str); 24] = [
     (
         "max_err_pct",
         "largest |y - x1d| after the transient, % of max |x1d|",
@@ -405,6 +405,16 @@ pub const METRICS: [(&str, &str); 22] = [
     (
         "safe_latched",
         "1 when the run ended with the safe state latched (not re-armed), else 0",
+    ),
+    (
+        "device_lost",
+        "times the device's supervision found a CANopen device gone (heartbeat lost, unexpected \
+         boot-up), from the run's events",
+    ),
+    (
+        "fault_events",
+        "fault events in the run's log (a CANopen device's EMCY or FAULT status word, the \
+         valve's fault state)",
     ),
 ];
 
