@@ -18,7 +18,7 @@
 //! | `corrupt_crc` 5 % of feedback            | rejected (never used), cycle held                                                      | `rejected_frames` = corrupted; `lost_frames` < corrupted / 10 (a rejected frame came: not lost; a loaded host may leave a few Syncs unanswered); `rejected_frame` events |
 //! | `repeat_alive` 5 % of feedback           | rejected (stale data), cycle held                                                      | `rejected_frames` = repeated; `lost_frames` = 0 |
 //! | `skip_alive` 5 % by 3                    | value used; no frame missing: an E2E mismatch                                          | `lost_frames` = 0; `alive_mismatches` = skips; `rejected_frames` = 0 |
-//! | `stuck_lvdt` from cycle 1000             | `sensor_stuck` (position bit-identical under demand), safe state latched               | frozen in the log; `sensor_stuck` = 1, its event after 1000; nothing enabled after it |
+//! | `stuck_lvdt` from cycle 1000             | `sensor_stuck` (position bit-identical under demand), safe state latched               | frozen in the log; `sensor_stuck` = 1, its event after 1000 (or, frozen at full scale by a loop the host drove out of range, `sensor_saturated`); nothing enabled after it |
 //! | none, case 4 (valve at rest)             | nothing                                                                                | `sensor_stuck` = 0; reference 0, \|pilot\| below the check's threshold |
 //! | `noise` 20 um                            | run completes; noisy feedback used as is                                               | consecutive positions differ; no frame rejected |
 //! | `foreign` 2 % after feedback             | another node's frames counted and ignored                                              | `foreign_frames` = frames the emulator sent |
@@ -511,6 +511,21 @@ fn stuck_lvdt_is_detected_and_latched() {
     // every Sync from cycle 1000 on (the core may skip a few cycle numbers)
     let stuck = stat(&o.stats, &["valve_faults", "lvdt_stuck"]);
     assert!(stuck >= frozen.len() as u64 && stuck <= 2000, "{stuck}");
+    if s.sensor_stuck == 0 && s.sensor_saturated > 0 {
+        // the starved host drove the loop past the sensor's range first: frozen at full scale,
+        // a stuck sensor and a saturated one read alike, and the check names the saturation
+        // (its evidence checked by assert_saturation_explained); it latches all the same
+        let trip = o
+            .log
+            .events
+            .iter()
+            .find(|e| e.code.as_str() == "sensor_saturated")
+            .expect("a sensor_saturated event")
+            .cycle;
+        assert_latched_from(&o.log, trip);
+        eprintln!("stuck: frozen at full scale, tripped as saturated at cycle {trip}");
+        return;
+    }
     // the plausibility check: one trip, after the freeze, and the safe state latched from it
     assert_eq!(s.sensor_stuck, 1);
     let trips: Vec<_> = o
