@@ -42,6 +42,14 @@ pub struct DeviceSettings {
     /// The RPDO's event timer (0x1400 sub 5): the device's own watchdog on the master's
     /// commands, ms; 0: off.
     pub rpdo_timeout_ms: u16,
+    /// Our profile: the valve sends ValvePressures on every this many Syncs only (cycles
+    /// k % N == 0), 1..=1000; 1 (the default): every cycle. The pressures are auxiliary (the
+    /// controllers use the position only): N = 2 brings a 2-axis run at 1 kHz from 52 % to
+    /// 45 % of a real 1 Mbit/s bus (`spoolbench can budget --axes 2 --pressures-every 2`).
+    /// The emulator a bench starts is told the same (`--pressures-every`), the run-start bus
+    /// budget counts it, the relay expects a frame on those cycles only, and the run log
+    /// records it (`pressures_every`).
+    pub pressures_every: u32,
 }
 
 impl Default for DeviceSettings {
@@ -60,6 +68,7 @@ impl Default for DeviceSettings {
             master_heartbeat_timeout_ms: 1_000,
             master_node_id: 127,
             rpdo_timeout_ms: 100,
+            pressures_every: 1,
         }
     }
 }
@@ -99,8 +108,27 @@ impl DeviceSettings {
 
     /// Checks every field the chosen profile uses (the EDS is read by [`Self::load_eds`]).
     pub fn validate(&self) -> Result<(), DeviceSettingsError> {
+        use plant_emulator::emulator::config::MAX_PRESSURES_EVERY;
+        if !(1..=MAX_PRESSURES_EVERY).contains(&self.pressures_every) {
+            return Err(bad(
+                "device.pressures_every",
+                format!(
+                    "{} is not within 1..={MAX_PRESSURES_EVERY} (Syncs per ValvePressures)",
+                    self.pressures_every
+                ),
+            ));
+        }
         if self.profile == Profile::Spoolbench {
             return Ok(());
+        }
+        if self.pressures_every != 1 {
+            return Err(bad(
+                "device.pressures_every",
+                format!(
+                    "{}: ValvePressures is a frame of the spoolbench profile, not of {}",
+                    self.pressures_every, self.profile
+                ),
+            ));
         }
         self.scaling()
             .validate()
@@ -261,6 +289,53 @@ mod tests {
             s.validate().unwrap_err().field,
             "device.cia408.set_point_100pct_v"
         );
+    }
+
+    #[test]
+    fn pressures_every_is_checked_by_field_and_ours_only() {
+        for n in [1, 2, plant_emulator::emulator::config::MAX_PRESSURES_EVERY] {
+            let s = DeviceSettings {
+                pressures_every: n,
+                ..DeviceSettings::default()
+            };
+            s.validate().unwrap();
+        }
+        for (profile, n) in [
+            (Profile::Spoolbench, 0),
+            (Profile::Spoolbench, 1001),
+            (Profile::Spoolbench, u32::MAX),
+            (Profile::Cia408, 2),
+            (Profile::Cia401, 2),
+        ] {
+            let s = DeviceSettings {
+                profile,
+                pressures_every: n,
+                ..DeviceSettings::default()
+            };
+            let e = s.validate().unwrap_err();
+            assert_eq!(e.field, "device.pressures_every", "{profile} {n}: {e}");
+            assert!(e.problem.contains(&n.to_string()), "{e}");
+        }
+    }
+
+    #[test]
+    fn pressures_every_lightens_the_run_start_budget() {
+        use crate::orchestrate::{check_bus_load, run_budget};
+        let every = |n| DeviceSettings {
+            pressures_every: n,
+            ..DeviceSettings::default()
+        };
+        let (one, two) = (
+            run_budget(&every(1), 2, 1000.0).unwrap(),
+            run_budget(&every(2), 2, 1000.0).unwrap(),
+        );
+        assert!(two.load < one.load);
+        let limit = can_protocol::budget::MAX_PLANNED_LOAD;
+        assert!(one.load > limit && two.load < limit);
+        // both spools at 1 kHz on a real bus: refused with every cycle's pressures, accepted
+        // with every 2nd
+        check_bus_load("socketcan:can0", &every(1), 2, 1000.0, false).unwrap_err();
+        check_bus_load("socketcan:can0", &every(2), 2, 1000.0, false).unwrap();
     }
 
     #[test]

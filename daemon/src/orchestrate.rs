@@ -33,6 +33,7 @@ pub fn run_budget(
 ) -> anyhow::Result<can_protocol::budget::BusBudget> {
     use can_protocol::budget::{BusBudget, ProfileFrames, TrafficPlan};
     let mut plan = TrafficPlan::at_rate(rate_hz);
+    plan.pressures_every = device.pressures_every;
     let mut frames = ProfileFrames::of(device.profile);
     frames.axes = u8::try_from(axes).map_err(|_| anyhow::anyhow!("{axes} axes"))?;
     if device.profile.is_canopen() {
@@ -332,6 +333,10 @@ impl BenchProcesses {
             }
             // the emulated device speaks the profile the daemon drives
             let d = &cfg.device;
+            if !d.profile.is_canopen() {
+                cmd.arg("--pressures-every")
+                    .arg(d.pressures_every.to_string());
+            }
             if d.profile.is_canopen() {
                 cmd.arg("--profile")
                     .arg(d.profile.name())

@@ -13,6 +13,9 @@ pub const CORE_ARGS_KEY: &str = "core_args";
 /// The `spoolbench.extra` key holding the axes' names in the core's order (a JSON array of
 /// strings; only in a run of more than one axis).
 pub const AXIS_NAMES_KEY: &str = "axis_names";
+/// The `spoolbench.extra` key holding the Syncs per ValvePressures of our profile's run
+/// (`[device] pressures_every`; 1: every cycle).
+pub const PRESSURES_EVERY_KEY: &str = "pressures_every";
 /// The `spoolbench.extra` key holding each axis's controller design (a JSON array; only in a
 /// run of more than one axis: axis 0's is also the run's controller parameters).
 pub const AXIS_CONTROLLERS_KEY: &str = "axis_controllers";
@@ -71,6 +74,12 @@ pub fn run_metadata<P: DeviceProfile>(
         (CORE_ARGS_KEY, core_argv),
     ] {
         meta.extra.insert(key.into(), value);
+    }
+    if cfg.device.profile == can_protocol::profile::Profile::Spoolbench {
+        meta.extra.insert(
+            PRESSURES_EVERY_KEY.into(),
+            cfg.device.pressures_every.to_string(),
+        );
     }
     if sc.axes() > 1 {
         // each axis's name and controller design, in the core's (the device's slot) order

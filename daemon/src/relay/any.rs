@@ -7,7 +7,7 @@ use timing::RunTiming;
 use super::cia401::Cia401Profile;
 use super::cia408::Cia408Profile;
 use super::profile::{
-    Axes, AxisSpec, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames, Refusal,
+    Axes, AxisSpec, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames, Refusal, Stream,
 };
 use super::spoolbench::SpoolbenchProfile;
 use crate::device_settings::{DeviceSettings, DeviceSettingsError};
@@ -40,12 +40,11 @@ impl AnyProfile {
         }
         Ok(match s.profile {
             Profile::Spoolbench => {
-                AnyProfile::Spoolbench(SpoolbenchProfile::with_axes(axes).map_err(|e| {
-                    DeviceSettingsError {
-                        field: "axes",
-                        problem: e.to_string(),
-                    }
-                })?)
+                let p = SpoolbenchProfile::with_axes(axes).map_err(|e| DeviceSettingsError {
+                    field: "axes",
+                    problem: e.to_string(),
+                })?;
+                AnyProfile::Spoolbench(p.with_pressures_every(s.pressures_every))
             }
             Profile::Cia408 => AnyProfile::Cia408(Box::new(Cia408Profile::new(s, s.load_eds()?)?)),
             Profile::Cia401 => AnyProfile::Cia401(Box::new(Cia401Profile::new(s, s.load_eds()?)?)),
@@ -116,5 +115,8 @@ impl DeviceProfile for AnyProfile {
     }
     fn poll_event(&mut self) -> Option<DeviceEvent> {
         each!(self, p => p.poll_event())
+    }
+    fn stream_every(&self, stream: Stream) -> u64 {
+        each!(self, p => p.stream_every(stream))
     }
 }

@@ -150,6 +150,11 @@ impl<P: DeviceProfile> Relay<P> {
         let Some(seq) = self.ledger.seq_of(cycle) else {
             return;
         };
+        // a stream on every N-th Sync is counted on its own grid (a frame off it: the device
+        // and the bench disagree on N, and the gap is not counted)
+        let Some(stream_seq) = self.ledger.seq_in(usize::from(stream.0), cycle) else {
+            return;
+        };
         let Some(run) = &mut self.run else { return };
         let Some(gaps) = run.valve.gaps.get_mut(usize::from(stream.0)) else {
             return;
@@ -158,12 +163,12 @@ impl<P: DeviceProfile> Relay<P> {
             .valve
             .first_trigger_seq
             .is_some_and(|first| seq >= first);
-        if of_run && self.feedback_stream == Some(stream) && gaps.is_new(seq) {
+        if of_run && self.feedback_stream == Some(stream) && gaps.is_new(stream_seq) {
             run.counts.missed.feedback_accepted += 1;
             run.counts.missed.last_feedback_seq = Some(seq);
             run.counts.missed.rejected_since_feedback = 0;
         }
-        let gap = gaps.accepted(seq, alive_lost);
+        let gap = gaps.accepted(stream_seq, alive_lost);
         run.counts.lost += gap.lost;
         if gap.alive_mismatch {
             run.counts.alive_mismatches += 1;

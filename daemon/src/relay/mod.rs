@@ -240,12 +240,13 @@ fn frame_record(t_ns: u64, dir: Direction, frame: &CanFrame) -> Option<FrameReco
 impl<P: DeviceProfile> Relay<P> {
     /// An idle relay driving devices through `profile`, supervising runs as `supervision` says.
     pub fn new(profile: P, supervision: Supervision) -> Self {
+        let strides = std::array::from_fn(|i| profile.stream_every(profile::Stream(i as u8)));
         Self {
+            ledger: SyncLedger::with_strides(strides),
             profile,
             supervision,
             run: None,
             last_trigger: None,
-            ledger: SyncLedger::default(),
             trigger_tx_ns: Box::new([0; SLOTS]),
             forwarded: Box::new([u64::MAX; SLOTS]),
             fed: Box::new([FeedbackSent::default(); SLOTS]),

@@ -323,6 +323,12 @@ pub trait DeviceProfile {
     /// What the profile's own supervision found.
     #[must_use]
     fn poll_event(&mut self) -> Option<DeviceEvent>;
+
+    /// Syncs per frame of `stream`: 1 (every cycle, the default), or N for a stream the
+    /// device sends on cycles k % N == 0 only (lost frames are counted on that grid).
+    fn stream_every(&self, _stream: Stream) -> u64 {
+        1
+    }
 }
 
 #[cfg(test)]

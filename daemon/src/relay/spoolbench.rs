@@ -22,7 +22,7 @@ use super::profile::{
 
 /// ValveFeedback's frames, one per Sync.
 pub const FEEDBACK: Stream = Stream(0);
-/// ValvePressures' frames, one per Sync.
+/// ValvePressures' frames, one per Sync (or per N-th: `[device] pressures_every`).
 pub const PRESSURES: Stream = Stream(1);
 /// How long the valve has to answer one CycleConfig before it is sent again, ns.
 pub const CONFIG_ANSWER_TIMEOUT_NS: u64 = 200_000_000;
@@ -57,6 +57,8 @@ pub struct SpoolbenchProfile {
     rx: BenchReceiver,
     /// The last ValvePressures, carried with the next feedback.
     aux: ValveAux,
+    /// Syncs per ValvePressures (cycles k % N == 0 carry one).
+    pressures_every: u64,
     bring_up: BringUp,
     sequence: u8,
     /// The one bring-up frame waiting to be sent.
@@ -86,6 +88,7 @@ impl SpoolbenchProfile {
             encoder: Encoder::new(),
             rx: BenchReceiver::new(),
             aux: ValveAux::UNKNOWN,
+            pressures_every: 1,
             bring_up: BringUp::Idle,
             sequence: 0,
             tx: None,
@@ -105,6 +108,15 @@ impl SpoolbenchProfile {
             axes,
             ..Self::new()
         })
+    }
+
+    /// The valve sends ValvePressures on every `n`-th Sync only (0 is taken as 1); the
+    /// feedback between carries the last pressures.
+    pub fn with_pressures_every(self, n: u32) -> Self {
+        Self {
+            pressures_every: u64::from(n.max(1)),
+            ..self
+        }
     }
 
     /// One axis of our valve: the PilotCommand signal's range and step, the
@@ -375,6 +387,14 @@ impl DeviceProfile for SpoolbenchProfile {
 
     fn poll_event(&mut self) -> Option<DeviceEvent> {
         self.event.take()
+    }
+
+    fn stream_every(&self, stream: Stream) -> u64 {
+        if stream == PRESSURES {
+            self.pressures_every
+        } else {
+            1
+        }
     }
 }
 

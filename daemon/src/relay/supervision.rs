@@ -2,30 +2,60 @@
 //! frame answers (an alive counter, where the protocol has one, as the E2E cross-check), and
 //! the stuck-sensor check.
 
+use super::profile::MAX_STREAMS;
+
 /// Which Sync each cycle slot last carried, numbered in send order: the cycle field of a
 /// valve frame maps back to "the n-th Sync sent", so a gap between two frames is an exact
 /// count of Syncs whose answer never came, however long (cycles the core skipped had no Sync
-/// and are not counted). Slots are the cycle's low 8 bits, as on the bus.
+/// and are not counted). Slots are the cycle's low 8 bits, as on the bus. A stream sent on
+/// every N-th Sync only (cycles k % N == 0) is numbered on its own grid ([`Self::seq_in`]), so
+/// the Syncs between its frames are no gap.
 #[derive(Debug, Clone)]
 pub struct SyncLedger {
     sent: u64,
     slots: Box<[(u64, u64); 256]>,
+    /// Per stream: Syncs per frame, and the Syncs on its grid sent so far.
+    grids: [(u64, u64); MAX_STREAMS],
+    /// Per slot: each stream's grid number of that Sync.
+    grid_seq: Box<[[u64; MAX_STREAMS]; 256]>,
 }
 
 impl Default for SyncLedger {
     fn default() -> Self {
-        Self {
-            sent: 0,
-            slots: Box::new([(u64::MAX, 0); 256]),
-        }
+        Self::with_strides([1; MAX_STREAMS])
     }
 }
 
 impl SyncLedger {
+    /// A ledger whose stream `i` has a frame on every `every[i]`-th Sync (0 is taken as 1).
+    pub fn with_strides(every: [u64; MAX_STREAMS]) -> Self {
+        Self {
+            sent: 0,
+            slots: Box::new([(u64::MAX, 0); 256]),
+            grids: every.map(|n| (n.max(1), 0)),
+            grid_seq: Box::new([[0; MAX_STREAMS]; 256]),
+        }
+    }
+
     /// Sync(`cycle`) went on the bus.
     pub fn sent(&mut self, cycle: u64) {
         self.sent += 1;
-        self.slots[(cycle % 256) as usize] = (cycle, self.sent);
+        let slot = (cycle % 256) as usize;
+        self.slots[slot] = (cycle, self.sent);
+        for (i, (every, on_grid)) in self.grids.iter_mut().enumerate() {
+            if cycle % *every == 0 {
+                *on_grid += 1;
+            }
+            self.grid_seq[slot][i] = *on_grid;
+        }
+    }
+
+    /// The number of Sync(`cycle`) among the Syncs on `stream`'s grid, if it is on the grid
+    /// and still in the ledger; for a stream of one frame per Sync, [`Self::seq_of`].
+    pub fn seq_in(&self, stream: usize, cycle: u64) -> Option<u64> {
+        let &(every, _) = self.grids.get(stream)?;
+        let slot = (cycle % 256) as usize;
+        (self.slots[slot].0 == cycle && cycle % every == 0).then(|| self.grid_seq[slot][stream])
     }
 
     /// Syncs sent so far (the send number of the last one).
@@ -261,6 +291,33 @@ mod tests {
             gap,
             Gap {
                 lost: 2,
+                alive_mismatch: false
+            }
+        );
+    }
+
+    #[test]
+    fn a_stream_on_every_nth_sync_counts_its_own_grid_only() {
+        // stream 1 on every 3rd Sync; the core skipped cycles 7 and 8 (no Sync)
+        let mut every = [1; MAX_STREAMS];
+        every[1] = 3;
+        let mut l = SyncLedger::with_strides(every);
+        for c in (0..7).chain(9..20) {
+            l.sent(c);
+        }
+        assert_eq!(l.seq_in(0, 12), l.seq_of(12));
+        assert_eq!(l.seq_in(1, 4), None, "off the grid");
+        assert_eq!(l.seq_in(1, 7), None, "never sent");
+        let mut g = FrameGaps::default();
+        g.accepted(l.seq_in(1, 3).unwrap(), Some(0));
+        // 6 and 9 are the next on the grid: no gap, though Syncs came between
+        assert_eq!(g.accepted(l.seq_in(1, 6).unwrap(), Some(0)), Gap::default());
+        assert_eq!(g.accepted(l.seq_in(1, 9).unwrap(), Some(0)), Gap::default());
+        // 12 lost: 15 shows it, and the alive counter agrees (one frame it did not see)
+        assert_eq!(
+            g.accepted(l.seq_in(1, 15).unwrap(), Some(1)),
+            Gap {
+                lost: 1,
                 alive_mismatch: false
             }
         );

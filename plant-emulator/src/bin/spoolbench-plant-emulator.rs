@@ -54,6 +54,10 @@ struct Args {
     /// ValveFeedback2 and takes PilotCommand2 (spoolbench profile only).
     #[arg(long)]
     axes: Option<usize>,
+    /// ValvePressures on every N-th Sync only (k % N == 0), replacing the config's
+    /// `pressures_every` (1: every Sync).
+    #[arg(long)]
+    pressures_every: Option<u32>,
     /// Device profile, replacing the config's `[device] profile`: spoolbench (our frames),
     /// cia408 (a CANopen CiA 408 valve) or cia401 (a CANopen CiA 401 I/O module).
     #[arg(long)]
@@ -116,6 +120,8 @@ struct ExitStats<'a> {
     valve_faults: ValveFaultStats,
     round_trip: RoundTripSummary,
     axes: usize,
+    /// ValvePressures on every this many Syncs.
+    pressures_every: u32,
     /// The shared supply of a coupled valve (null: not coupled).
     supply_coupling: Option<SupplyStats>,
 }
@@ -145,6 +151,9 @@ fn load_config(args: &Args) -> anyhow::Result<EmulatorConfig> {
         .unwrap_or_else(|| PathBuf::from("<command line>"));
     if let Some(a) = args.axes {
         cfg.axes = a;
+    }
+    if let Some(n) = args.pressures_every {
+        cfg.pressures_every = n;
     }
     if let Some(r) = args.rate {
         cfg.rate_hz = Some(r);
@@ -179,6 +188,8 @@ struct Valve {
     decoder: Decoder,
     last_valid_command: Instant,
     timing: RoundTripTimer,
+    /// ValvePressures on Syncs whose full cycle is a multiple of this.
+    pressures_every: u64,
 }
 
 impl Valve {
@@ -240,7 +251,12 @@ impl Valve {
                     // (the daemon on loopback) runs before the send call returns
                     self.timing.on_feedback_sent(monotonic_ns());
                     self.send(msg).await;
-                    self.send(Message::ValvePressures(reply.pressures)).await;
+                    // the full cycle (the bus carries its low 32 bits): the grid stays put
+                    // across the wrap, as the bench counts it
+                    let k = self.emu.last_sync().unwrap_or(u64::from(s.cycle));
+                    if k % self.pressures_every == 0 {
+                        self.send(Message::ValvePressures(reply.pressures)).await;
+                    }
                 }
                 Err(SyncError::NoRate) => {
                     if self.emu.counters().syncs_without_rate == 1 {
@@ -345,6 +361,13 @@ async fn serve(
             cfg.axes
         );
     }
+    if cfg.pressures_every > 1 {
+        tracing::info!(
+            "ValvePressures on every {}th Sync only (k % {} == 0)",
+            cfg.pressures_every,
+            cfg.pressures_every
+        );
+    }
     if cfg.supply_coupling.is_on() {
         tracing::warn!(
             "shared supply: P_s = {} Pa - {} Pa s/m^3 x the spools' total flow (the bench's \
@@ -361,6 +384,7 @@ async fn serve(
         decoder: Decoder::new(),
         last_valid_command: Instant::now(),
         timing: RoundTripTimer::new(args.timing_capacity, args.timestamps.is_some()),
+        pressures_every: u64::from(cfg.pressures_every),
     };
     tracing::info!(
         "plant emulator on {} at {}, delay {} periods, watchdog {} cycles / {} ms",
@@ -662,6 +686,7 @@ fn main() -> ExitCode {
             valve_faults,
             round_trip: timing.summary(),
             axes: emu.axes(),
+            pressures_every: cfg.pressures_every,
             supply_coupling: emu.supply_stats(),
         };
         let json = serde_json::to_string_pretty(&stats)?;

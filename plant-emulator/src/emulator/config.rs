@@ -97,7 +97,17 @@ pub struct EmulatorConfig {
     pub axes: usize,
     /// A supply shared by the spools (`[supply_coupling]`); off by default.
     pub supply_coupling: SupplyCoupling,
+    /// ValvePressures on every this many Syncs, 1..=[`MAX_PRESSURES_EVERY`]: on Sync(k) with
+    /// k % N == 0 only (spoolbench profile). 1 (the default): every cycle. The pressures are
+    /// auxiliary (the controllers use the position only), so a slower rate frees the bus for
+    /// both spools (`spoolbench can budget --axes 2 --pressures-every 2`); the bench's
+    /// `[device] pressures_every` must say the same.
+    pub pressures_every: u32,
 }
+
+/// Largest `pressures_every`: one ValvePressures in 1000 cycles (1 s at 1 kHz) is the
+/// slowest that still tells a pressure's trend within a run.
+pub const MAX_PRESSURES_EVERY: u32 = 1000;
 
 /// Most spools the emulator models (what our 2-axis frames carry).
 pub const MAX_EMULATOR_AXES: usize = 2;
@@ -139,6 +149,7 @@ impl Default for EmulatorConfig {
             device: DeviceSection::default(),
             axes: 1,
             supply_coupling: SupplyCoupling::default(),
+            pressures_every: 1,
         }
     }
 }
@@ -265,6 +276,21 @@ impl EmulatorConfig {
                 why: "the emulator's CANopen devices have one axis; 2 spools speak spoolbench",
             });
         }
+        if !(1..=MAX_PRESSURES_EVERY).contains(&self.pressures_every) {
+            return Err(bad(
+                "pressures_every",
+                f64::from(self.pressures_every),
+                "within 1..=1000 (Syncs per ValvePressures)",
+            ));
+        }
+        if self.pressures_every != 1 && self.device.profile.is_canopen() {
+            return Err(ConfigError::Profile {
+                path: origin.to_owned(),
+                field: "pressures_every",
+                profile: self.device.profile,
+                why: "ValvePressures is a frame of the spoolbench profile",
+            });
+        }
         let r = self.supply_coupling.resistance_pa_s_m3;
         if !(r.is_finite() && r >= 0.0) {
             return Err(bad(
@@ -374,6 +400,27 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("max_step_s"), "{err}");
+    }
+
+    #[test]
+    fn pressures_every_is_checked_and_ours_only() {
+        let cfg = EmulatorConfig::parse("pressures_every = 2", Path::new("p.toml")).unwrap();
+        assert_eq!(cfg.pressures_every, 2);
+        assert_eq!(EmulatorConfig::default().pressures_every, 1);
+        for text in [
+            "pressures_every = 0".to_owned(),
+            format!("pressures_every = {}", MAX_PRESSURES_EVERY + 1),
+            "pressures_every = 2\n[device]\nprofile = \"cia408\"".to_owned(),
+        ] {
+            let err = EmulatorConfig::parse(&text, Path::new("p.toml"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("`pressures_every`"), "{text}: {err}");
+        }
+        let err = EmulatorConfig::parse("pressures_every = 0", Path::new("p.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(&format!("1..={MAX_PRESSURES_EVERY}")), "{err}");
     }
 
     #[test]

@@ -5,6 +5,7 @@
 mod axes;
 mod forward;
 mod lifecycle;
+mod pressures_every;
 mod spoolbench_axes;
 
 use can_protocol::{
