@@ -12,6 +12,8 @@ pub mod can;
 pub mod characterise;
 pub mod ctl;
 pub mod demo;
+pub mod demo_axes;
+pub mod demo_table;
 pub mod figures;
 pub mod plots;
 pub mod replay;
