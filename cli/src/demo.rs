@@ -291,10 +291,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         n => format!(", ValvePressures every {n} cycles"),
     };
     println!(
-        "  bus: {:.1} % of a real 1 Mbit/s bus at {} Hz ({} axis frames{pressures}; the bench's limit {:.0} %)",
+        "  bus: {:.1} % of a real 1 Mbit/s bus at {} Hz ({}{pressures}; the bench's limit {:.0} %)",
         load * 100.0,
         args.rate,
-        axes,
+        if axes == 1 { "one axis" } else { "both spools" },
         can_protocol::budget::MAX_PLANNED_LOAD * 100.0
     );
     println!("  three processes: spoolbench-plant-emulator, spoolbench-daemon, spoolbench-core (one per run)");

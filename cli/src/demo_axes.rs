@@ -135,8 +135,10 @@ pub fn identical_axis(
 ) -> (String, Option<String>) {
     let until = disturbed.unwrap_or(u64::MAX);
     let mut compared = 0u64;
+    let mut offline_ended = None;
     for c in run.axis_cycles(axis).filter(|c| c.cycle <= until) {
         let Some(s) = offline.trace.get(c.cycle as usize) else {
+            offline_ended = Some(c.cycle);
             break;
         };
         let position_differs =
@@ -154,6 +156,18 @@ pub fn identical_axis(
             );
         }
         compared += 1;
+    }
+    if let Some(k) = offline_ended {
+        let why = offline
+            .diverged
+            .as_ref()
+            .map_or("ended".to_owned(), |d| format!("diverged: {d}"));
+        return (
+            format!("to @{k}"),
+            Some(format!(
+                "equal for {compared} cycles, up to cycle {k}, where the offline simulation                  stopped ({why})"
+            )),
+        );
     }
     match disturbed {
         None if compared > 0 => ("yes".to_owned(), None),

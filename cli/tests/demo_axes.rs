@@ -70,7 +70,10 @@ fn the_demo_runs_both_spools_by_default_and_one_with_axes_1() {
         stdout.contains("axis lp: the LP (return) spool on a reference of its own, case 2"),
         "{stdout}"
     );
-    assert!(stdout.contains("ValvePressures every 2 cycles"), "{stdout}");
+    assert!(
+        stdout.contains("both spools, ValvePressures every 2 cycles"),
+        "{stdout}"
+    );
     // the bus load it prints is the budget's, under the bench's limit
     let load: f64 = stdout
         .split("  bus: ")
