@@ -119,7 +119,10 @@ fn the_demo_runs_both_spools_by_default_and_one_with_axes_1() {
             .collect();
         assert!(!pressures.is_empty(), "{}", log.display());
         // the emulator obeys: pressures on even cycles only (the low 8 bits keep the parity)
-        assert!(pressures.iter().all(|c| c % 2 == 0), "{pressures:?}");
+        assert!(
+            pressures.iter().all(|c| c.is_multiple_of(2)),
+            "{pressures:?}"
+        );
         let syncs: Vec<u32> = msgs
             .iter()
             .filter_map(|m| match m {
@@ -127,7 +130,7 @@ fn the_demo_runs_both_spools_by_default_and_one_with_axes_1() {
                 _ => None,
             })
             .collect();
-        let even_syncs = syncs.iter().filter(|c| *c % 2 == 0).count();
+        let even_syncs = syncs.iter().filter(|c| c.is_multiple_of(2)).count();
         let feedback = count(&|m| matches!(m, (Direction::Rx, Message::ValveFeedback2(_))));
         // the relay counts on each stream's own grid: at most the frames that never came
         // (today's every-cycle accounting would count each odd cycle's missing pressures too)

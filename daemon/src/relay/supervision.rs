@@ -43,7 +43,7 @@ impl SyncLedger {
         let slot = (cycle % 256) as usize;
         self.slots[slot] = (cycle, self.sent);
         for (i, (every, on_grid)) in self.grids.iter_mut().enumerate() {
-            if cycle % *every == 0 {
+            if cycle.is_multiple_of(*every) {
                 *on_grid += 1;
             }
             self.grid_seq[slot][i] = *on_grid;
@@ -55,7 +55,8 @@ impl SyncLedger {
     pub fn seq_in(&self, stream: usize, cycle: u64) -> Option<u64> {
         let &(every, _) = self.grids.get(stream)?;
         let slot = (cycle % 256) as usize;
-        (self.slots[slot].0 == cycle && cycle % every == 0).then(|| self.grid_seq[slot][stream])
+        (self.slots[slot].0 == cycle && cycle.is_multiple_of(every))
+            .then(|| self.grid_seq[slot][stream])
     }
 
     /// Syncs sent so far (the send number of the last one).

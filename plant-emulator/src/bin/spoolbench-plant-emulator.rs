@@ -254,7 +254,7 @@ impl Valve {
                     // the full cycle (the bus carries its low 32 bits): the grid stays put
                     // across the wrap, as the bench counts it
                     let k = self.emu.last_sync().unwrap_or(u64::from(s.cycle));
-                    if k % self.pressures_every == 0 {
+                    if k.is_multiple_of(self.pressures_every) {
                         self.send(Message::ValvePressures(reply.pressures)).await;
                     }
                 }

@@ -23,7 +23,7 @@ fn run(every: u64, told: u32) -> (RunEnd, Vec<Feedback>, u64) {
     let mut sent = 0;
     for k in 0..CYCLES {
         h.cycle_start(k);
-        if k % every == 0 {
+        if k.is_multiple_of(every) {
             let p = ValvePressures::new(k as u32, supply_pa(k), 1e6, 45.0).unwrap();
             // encoded (its alive counter advances) and lost on the bus
             let frame = h.valve.encode(&Message::ValvePressures(p)).unwrap();
