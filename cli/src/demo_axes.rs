@@ -178,9 +178,8 @@ pub fn identical_axis(
         Some(d) => (
             format!("to @{d}"),
             Some(format!(
-                "equal for {compared} cycles, up to cycle {d}, the first without its feedback in \
-                 time, enabled and measured on every axis (a miss, a hold or the safe state) or \
-                 with a command late at the valve"
+                "equal for {compared} cycles, up to cycle {d}, the first the bench's timing \
+                 disturbed (see below)"
             )),
         ),
     }
@@ -209,7 +208,7 @@ pub fn table(
         "ovr",
         "verdict"
     );
-    let mut out = Table {
+    let mut out = AxesTable {
         rows: vec![],
         causes: vec![],
         failures: 0,
@@ -257,8 +256,12 @@ pub fn table(
                 Err(e) => ("?".to_owned(), Some(format!("{e:#}"))),
             };
             if let Some(why) = why {
-                out.causes
-                    .push(format!("{} {}: {identical}: {why}", kind.name(), axis.name));
+                // the run's disturbed cycle is the same for both axes: one note for the run
+                let text = format!("{identical}: {why}");
+                match out.causes.last_mut() {
+                    Some((k, axes, t)) if *k == kind && *t == text => axes.push(axis.name),
+                    _ => out.causes.push((kind, vec![axis.name], text)),
+                }
             }
             let none = m.samples == 0;
             let or_nan = |x: f64| if none { f64::NAN } else { x };
@@ -282,7 +285,22 @@ pub fn table(
             });
         }
     }
-    out
+    Table {
+        rows: out.rows,
+        causes: out
+            .causes
+            .into_iter()
+            .map(|(k, axes, text)| format!("{} ({}): {text}", k.name(), axes.join(", ")))
+            .collect(),
+        failures: out.failures,
+    }
+}
+
+/// [`Table`] while it is filled: the causes by controller, with the axes they apply to.
+struct AxesTable {
+    rows: Vec<Row>,
+    causes: Vec<(ControllerKind, Vec<&'static str>, String)>,
+    failures: usize,
 }
 
 /// What `identical` means in a demo with both spools (printed under its table).

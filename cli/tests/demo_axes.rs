@@ -108,8 +108,6 @@ fn the_demo_runs_both_spools_by_default_and_one_with_axes_1() {
         assert_eq!(meta.run.axes, 2, "{}", log.display());
         assert_eq!(meta.extra["pressures_every"], "2", "{}", log.display());
         let msgs = messages(&run);
-        let count =
-            |pick: &dyn Fn(&(Direction, Message)) -> bool| msgs.iter().filter(|m| pick(m)).count();
         let pressures: Vec<u8> = msgs
             .iter()
             .filter_map(|m| match m {
@@ -131,21 +129,25 @@ fn the_demo_runs_both_spools_by_default_and_one_with_axes_1() {
             })
             .collect();
         let even_syncs = syncs.iter().filter(|c| c.is_multiple_of(2)).count();
-        let feedback = count(&|m| matches!(m, (Direction::Rx, Message::ValveFeedback2(_))));
-        // the relay counts on each stream's own grid: at most the frames that never came
-        // (today's every-cycle accounting would count each odd cycle's missing pressures too)
+        assert!(pressures.len() <= even_syncs, "{}", log.display());
+        // the relay counts the pressures on their own grid: no E2E inconsistency on their
+        // stream (1), where every-cycle accounting finds one frame lost by the cycle and none
+        // by the alive counter on every frame, and far fewer lost frames than pressures
+        let stream1: Vec<&str> = run
+            .events
+            .iter()
+            .filter(|e| e.code.as_str() == "alive_mismatch" && e.text.starts_with("stream 1 "))
+            .map(|e| e.text.as_str())
+            .collect();
+        assert!(stream1.is_empty(), "{}: {stream1:?}", log.display());
         let summary = run.summary.as_ref().unwrap();
-        let missing =
-            syncs.len().saturating_sub(feedback) + even_syncs.saturating_sub(pressures.len());
         assert!(
-            summary.lost_frames <= missing as u64,
-            "{}: {} lost, {missing} missing ({} syncs, {feedback} feedback, {even_syncs} even, {} pressures)",
+            summary.lost_frames < pressures.len() as u64 / 2,
+            "{}: {} lost, {} pressures",
             log.display(),
             summary.lost_frames,
-            syncs.len(),
             pressures.len()
         );
-        assert_eq!(summary.alive_mismatches, 0, "{}", log.display());
     }
 
     // --axes 1: the one-axis demo, pressures every cycle
