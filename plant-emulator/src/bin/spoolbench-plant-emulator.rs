@@ -136,7 +136,8 @@ fn init_logging(format: LogFormat) {
 
 fn load_config(args: &Args) -> anyhow::Result<EmulatorConfig> {
     let mut cfg = match &args.config {
-        Some(path) => EmulatorConfig::load(path)?,
+        // validated below, once the command line's overrides (`--axes`, `--faults`) are in
+        Some(path) => EmulatorConfig::read(path)?,
         None => EmulatorConfig::default(),
     };
     let origin = args
@@ -225,16 +226,19 @@ impl Valve {
                         tracing::error!("fault plan: crash ({:?}) at Sync({})", c.mode, s.cycle);
                         crash_now(c.mode);
                     }
-                    let mut feedback = reply.feedback;
-                    // a 2-spool valve's valve-side faults act on axis 0 (`feedback`'s)
-                    self.valve_faults
-                        .apply_feedback(u64::from(s.cycle), &mut feedback);
+                    // the valve-side faults act on the spool their plan entry names
+                    let cycle = u64::from(s.cycle);
                     let msg = match reply.feedback2 {
                         Some(mut both) => {
-                            both.position_raw[0] = feedback.position_raw;
+                            self.valve_faults
+                                .apply_positions(cycle, &mut both.position_raw);
                             Message::ValveFeedback2(both)
                         }
-                        None => Message::ValveFeedback(feedback),
+                        None => {
+                            let mut feedback = reply.feedback;
+                            self.valve_faults.apply_feedback(cycle, &mut feedback);
+                            Message::ValveFeedback(feedback)
+                        }
                     };
                     // stamped before the send: a receiver of higher priority on the same CPU
                     // (the daemon on loopback) runs before the send call returns
@@ -344,6 +348,11 @@ async fn serve(
             "{} spools, each its own plant (ValveFeedback2 / PilotCommand2)",
             cfg.axes
         );
+    }
+    for (axis, p) in cfg.spool_params().iter().enumerate() {
+        if *p != cfg.plant.params {
+            tracing::info!("spool {axis}: its own parameters ([spools.{axis}.params]): {p:?}");
+        }
     }
     if cfg.supply_coupling.is_on() {
         tracing::warn!(

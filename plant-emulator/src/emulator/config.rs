@@ -2,6 +2,7 @@
 //! the delay), the command watchdog and the heartbeat, and the device profile it speaks
 //! (`[device]`); every field has a default so an empty file is valid.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
@@ -10,7 +11,7 @@ use ::timing::{RunTiming, TimingError};
 
 use crate::faults::{FaultPlan, FaultPlanError};
 use can_protocol::profile::{Cia401Scaling, Cia408Scaling, DeviceProfile, Profile};
-use valve_model::{PlantConfig, PlantError, ValvePlant};
+use valve_model::{PlantConfig, PlantError, ValveParams, ValvePlant};
 
 /// `[device]`: the profile the emulator speaks on the bus. `spoolbench` (the default) is our
 /// own frames with the timing of `rate_hz` / `delay_periods`; `cia408` and `cia401` are CANopen
@@ -97,6 +98,21 @@ pub struct EmulatorConfig {
     pub axes: usize,
     /// A supply shared by the spools (`[supply_coupling]`); off by default.
     pub supply_coupling: SupplyCoupling,
+    /// What a spool has of its own (`[spools.1]`, keyed by the axis's slot in the frames: on
+    /// the paper's valve 0 the HP core, 1 the LP core); a spool without an entry is `plant`.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub spools: BTreeMap<String, SpoolSection>,
+}
+
+/// `[spools.<slot>]`: one spool's own true valve. The paper gives one parameter set (Table 2,
+/// for the one spool it models) and none for the LP core; a bench whose spools differ says so
+/// here (from the valve's data sheet or an identification), spool by spool.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SpoolSection {
+    /// This spool's Eq. 1-3 parameters (`[spools.1.params]`, Table 2's fields, each defaulting
+    /// to Table 2); absent: `[plant.params]`. Disturbance, noise and step stay `plant`'s.
+    pub params: Option<ValveParams>,
 }
 
 /// Most spools the emulator models (what our 2-axis frames carry).
@@ -139,6 +155,7 @@ impl Default for EmulatorConfig {
             device: DeviceSection::default(),
             axes: 1,
             supply_coupling: SupplyCoupling::default(),
+            spools: BTreeMap::new(),
         }
     }
 }
@@ -181,6 +198,12 @@ pub enum ConfigError {
         profile: Profile,
         why: &'static str,
     },
+    #[error("emulator config {path}: `{field}`: {problem}")]
+    Spool {
+        path: PathBuf,
+        field: String,
+        problem: String,
+    },
     #[error("emulator config {path}: plant: {source}")]
     Plant {
         path: PathBuf,
@@ -193,11 +216,22 @@ impl EmulatorConfig {
     /// Reads and validates `path`; a relative `[device] eds` is taken relative to the file's
     /// directory.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let cfg = Self::read(path)?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// As [`Self::load`] without the validation, for a caller that overrides fields (the
+    /// command line's `--axes`, `--faults`) and validates the result.
+    pub fn read(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
             path: path.to_owned(),
             source,
         })?;
-        let mut cfg = Self::parse(&text, path)?;
+        let mut cfg: Self = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
         if let (Some(eds), Some(dir)) = (&cfg.device.eds, path.parent()) {
             if eds.is_relative() {
                 cfg.device.eds = Some(dir.join(eds));
@@ -319,7 +353,71 @@ impl EmulatorConfig {
             path: origin.to_owned(),
             source,
         })?;
+        self.validate_spools(origin)?;
+        self.faults
+            .validate_axes(self.axes)
+            .map_err(|source| ConfigError::Faults {
+                path: origin.to_owned(),
+                source,
+            })?;
         Ok(())
+    }
+
+    /// `[spools.*]`: keys are slots of the valve's spools, each spool's plant can be built,
+    /// and a shared supply is one pressure.
+    fn validate_spools(&self, origin: &Path) -> Result<(), ConfigError> {
+        let bad = |field: String, problem: String| ConfigError::Spool {
+            path: origin.to_owned(),
+            field,
+            problem,
+        };
+        for key in self.spools.keys() {
+            let ok = key
+                .parse::<usize>()
+                .is_ok_and(|i| i < self.axes && *key == i.to_string());
+            if !ok {
+                return Err(bad(
+                    format!("spools.{key}"),
+                    format!(
+                        "not a spool of this valve: its slots are 0..{} (`axes` = {})",
+                        self.axes, self.axes
+                    ),
+                ));
+            }
+        }
+        for axis in 0..self.axes {
+            let field = || format!("spools.{axis}.params");
+            let plant = self.spool_plant(axis);
+            ValvePlant::new(plant).map_err(|e| bad(field(), e.to_string()))?;
+            let p_s = plant.params.supply_pa;
+            if self.supply_coupling.is_on() && p_s != self.plant.params.supply_pa {
+                return Err(bad(
+                    format!("{}.supply_pa", field()),
+                    format!(
+                        "{p_s} Pa, but a shared supply ([supply_coupling]) is one pressure: \
+                         plant.params.supply_pa = {} Pa",
+                        self.plant.params.supply_pa
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Spool `axis`'s true plant: `plant` with the spool's own parameters, if it has any.
+    pub fn spool_plant(&self, axis: usize) -> PlantConfig {
+        let own = self.spools.get(&axis.to_string()).and_then(|s| s.params);
+        PlantConfig {
+            params: own.unwrap_or(self.plant.params),
+            ..self.plant
+        }
+    }
+
+    /// Each spool's true parameters, axis 0 first (what a run logs per axis).
+    pub fn spool_params(&self) -> Vec<ValveParams> {
+        (0..self.axes.clamp(1, MAX_EMULATOR_AXES))
+            .map(|i| self.spool_plant(i).params)
+            .collect()
     }
 
     /// The fixed rate's timing, if the valve has one (checked against the bench's one range of

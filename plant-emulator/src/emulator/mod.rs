@@ -37,7 +37,8 @@
 //! # Two spools (`axes = 2`)
 //!
 //! Each spool is its own [`ValvePlant`] (its own state, pilot, disturbance and noise stream;
-//! same parameters), integrated with the same timing; one state machine, one Enable and one
+//! its own parameters if `[spools.<slot>]` gives them, else `[plant]`'s), integrated with the
+//! same timing; one state machine, one Enable and one
 //! watchdog for the valve. Sync(k) is answered with `ValveFeedback2` (both positions) and
 //! `ValvePressures` (axis 0's load pressure); `PilotCommand2` carries both pilots. Without
 //! [`SupplyCoupling`] the spools are independent: each axis equals a 1-axis emulator bit for
@@ -55,7 +56,7 @@ use can_protocol::{
 use serde::Serialize;
 
 use can_protocol::codec::{PilotCommand2, ValveFeedback2};
-pub use config::{ConfigError, EmulatorConfig, SupplyCoupling, MAX_EMULATOR_AXES};
+pub use config::{ConfigError, EmulatorConfig, SpoolSection, SupplyCoupling, MAX_EMULATOR_AXES};
 use valve_model::{PlantError, ValvePlant};
 
 /// Raw bus limit of `ValveFeedback.Position` (the spec's range).
@@ -111,8 +112,10 @@ pub struct EmulatorCounters {
     pub foreign_frames: u64,
     /// Watchdog trips.
     pub watchdog_faults: u64,
-    /// Feedback positions outside the bus range (sent saturated).
+    /// Feedback positions outside the bus range (sent saturated), any spool.
     pub position_saturated: u64,
+    /// The same per spool, axis 0 first.
+    pub position_saturated_by_axis: [u64; MAX_EMULATOR_AXES],
     /// Transport receive errors.
     pub transport_errors: u64,
 }
@@ -195,7 +198,7 @@ impl Emulator {
     pub fn new(cfg: EmulatorConfig) -> Result<Self, PlantError> {
         let timing = cfg.timing().ok().flatten();
         let plants = (0..cfg.axes.clamp(1, MAX_EMULATOR_AXES))
-            .map(|_| ValvePlant::new(cfg.plant))
+            .map(|i| ValvePlant::new(cfg.spool_plant(i)))
             .collect::<Result<Vec<_>, _>>()?;
         let p_s = cfg.plant.params.supply_pa;
         let supply = cfg.supply_coupling.is_on().then_some(SupplyStats {
@@ -406,11 +409,15 @@ impl Emulator {
             return;
         };
         let nominal = &self.cfg.plant.params;
+        // each spool's flow by its own parameters at the nominal P_s (one for all: validated)
         let total_flow_m3_s: f64 = self
             .plants
             .iter()
-            .map(|p| {
-                nominal
+            .enumerate()
+            .map(|(i, p)| {
+                self.cfg
+                    .spool_plant(i)
+                    .params
                     .load_flow_m3_s(p.state().load_pressure_pa, p.pilot_acting_v())
                     .abs()
             })
@@ -468,6 +475,7 @@ impl Emulator {
         });
         if raw.abs() > POSITION_RAW_LIMIT {
             self.counters.position_saturated += 1;
+            self.counters.position_saturated_by_axis[axis] += 1;
         }
         raw.clamp(-POSITION_RAW_LIMIT, POSITION_RAW_LIMIT)
     }

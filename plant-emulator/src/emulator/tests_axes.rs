@@ -6,6 +6,7 @@ use super::*;
 use can_protocol::codec::{PilotCommand, PilotCommand2};
 use can_protocol::scale::quantise_pilot;
 use std::path::Path;
+use valve_model::ValveParams;
 
 const RATE_HZ: f64 = 2000.0;
 
@@ -177,4 +178,82 @@ fn the_axis_count_and_the_coupling_are_configured_and_checked_by_name() {
         let e = EmulatorConfig::parse(text, origin).unwrap_err().to_string();
         assert!(e.contains(field) && e.contains("plant.toml"), "{text}: {e}");
     }
+}
+
+#[test]
+fn a_spool_with_its_own_parameters_integrates_them_and_the_other_keeps_the_valves() {
+    let lp = ValveParams {
+        mass_kg: 0.6,
+        spring_n_m: 12_000.0,
+        ..ValveParams::TABLE_2
+    };
+    let mut two_cfg = cfg(2, 0.0);
+    two_cfg
+        .spools
+        .insert("1".into(), SpoolSection { params: Some(lp) });
+    two_cfg.validate(Path::new("plant.toml")).unwrap();
+    assert_eq!(two_cfg.spool_params(), vec![ValveParams::TABLE_2, lp]);
+    let mut two = Emulator::new(two_cfg).unwrap();
+    let mut lone_lp = cfg(1, 0.0);
+    lone_lp.plant.params = lp;
+    let mut one = [
+        Emulator::new(cfg(1, 0.0)).unwrap(),
+        Emulator::new(lone_lp).unwrap(),
+    ];
+    let mut differs = false;
+    for k in 0..400u64 {
+        let both = two.on_sync(k as u32).unwrap().feedback2.unwrap();
+        let r = one
+            .each_mut()
+            .map(|e| e.on_sync(k as u32).unwrap().feedback);
+        // each spool is the 1-spool valve of its own parameters, bit for bit
+        assert_eq!(
+            both.position_raw,
+            [r[0].position_raw, r[1].position_raw],
+            "cycle {k}"
+        );
+        differs |= both.position_raw[0] != both.position_raw[1];
+        let u = [u_of(k)[0]; 2];
+        two.on_command2(&PilotCommand2::new(k, true, u).unwrap());
+        for e in &mut one {
+            e.on_command(&cmd1(k, u[0]));
+        }
+    }
+    assert!(differs, "the same pilot moved both spools alike");
+}
+
+#[test]
+fn a_spools_parameters_are_checked_by_field() {
+    let origin = Path::new("plant.toml");
+    let ok = EmulatorConfig::parse("axes = 2\n[spools.1.params]\nmass_kg = 0.6\n", origin).unwrap();
+    assert_eq!(ok.spool_plant(1).params.mass_kg, 0.6);
+    assert_eq!(
+        ok.spool_plant(1).params.area_m2,
+        ValveParams::TABLE_2.area_m2
+    );
+    assert_eq!(ok.spool_plant(0).params, ok.plant.params);
+    for (text, field) in [
+        ("axes = 2\n[spools.2.params]\n", "`spools.2`"),
+        ("[spools.1.params]\nmass_kg = 0.6\n", "`spools.1`"),
+        ("axes = 2\n[spools.hp.params]\n", "`spools.hp`"),
+        (
+            "axes = 2\n[spools.1.params]\nmass_kg = -1.0\n",
+            "`spools.1.params`",
+        ),
+        ("axes = 2\n[spools.1]\nmass_kg = 1.0\n", "mass_kg"),
+        (
+            "axes = 2\n[supply_coupling]\nresistance_pa_s_m3 = 1e12\n[spools.1.params]\nsupply_pa = 4e6\n",
+            "`spools.1.params.supply_pa`",
+        ),
+        (
+            "[faults.stuck_lvdt]\naxis = 1\n",
+            "`faults.stuck_lvdt.axis`",
+        ),
+    ] {
+        let e = EmulatorConfig::parse(text, origin).unwrap_err().to_string();
+        assert!(e.contains(field) && e.contains("plant.toml"), "{text}: {e}");
+    }
+    // written out (the run log's record), a valve without own spools says nothing of them
+    let text = toml::to_string(&EmulatorConfig::default()).unwrap();
+    assert!(!text.contains("spools"), "{text}");
 }

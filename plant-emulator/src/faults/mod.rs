@@ -20,7 +20,7 @@ pub use plan::{
     SdoAccess, SilenceFault, SkipAliveFault, StuckLvdtFault, Target, Window,
 };
 pub use transport::FaultyTransport;
-pub use valve::{crash_now, ValveFaultStats, ValveFaults};
+pub use valve::{crash_now, SpoolFaultStats, ValveFaultStats, ValveFaults};
 
 #[cfg(test)]
 mod tests;

@@ -274,20 +274,26 @@ pub struct SilenceFault {
     pub target: Target,
 }
 
-/// The LVDT reports the position of `from_cycle` from then on.
+/// The LVDT of spool `axis` reports the position of `from_cycle` from then on.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StuckLvdtFault {
     pub from_cycle: u64,
     pub cycles: Option<u64>,
+    /// The spool whose sensor freezes: its slot in the frames (0, the default: the one spool
+    /// of a 1-spool valve, the HP core of the paper's; 1: the LP core). Each spool has its own
+    /// LVDT, so a sensor fault is one spool's; the other reads on.
+    pub axis: usize,
 }
 
-/// Extra white Gaussian noise on the reported position.
+/// Extra white Gaussian noise on the position of spool `axis`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseFault {
     pub from_cycle: u64,
     pub cycles: Option<u64>,
+    /// The spool whose sensor is noisy (as [`StuckLvdtFault::axis`]; default 0).
+    pub axis: usize,
     /// Standard deviation, m, >= 0.
     pub std_m: f64,
 }
@@ -489,6 +495,28 @@ impl FaultPlan {
                     n.std_m,
                     "finite, >= 0 and <= 0.025 (the position range)",
                 );
+            }
+        }
+        Ok(())
+    }
+}
+
+impl FaultPlan {
+    /// The valve-side faults' spools exist on a valve of `axes` spools.
+    pub fn validate_axes(&self, axes: usize) -> Result<(), FaultPlanError> {
+        for (field, axis) in [
+            ("faults.stuck_lvdt.axis", self.stuck_lvdt.map(|f| f.axis)),
+            ("faults.noise.axis", self.noise.map(|f| f.axis)),
+        ] {
+            match axis {
+                Some(a) if a >= axes => {
+                    return Err(FaultPlanError::Invalid {
+                        field,
+                        value: a as f64,
+                        need: "a spool of this valve: 0..axes (`axes`, `--axes`)",
+                    })
+                }
+                _ => {}
             }
         }
         Ok(())

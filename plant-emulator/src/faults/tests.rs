@@ -357,6 +357,7 @@ fn stuck_lvdt_freezes_from_its_cycle_and_recovers_after() {
         stuck_lvdt: Some(StuckLvdtFault {
             from_cycle: 10,
             cycles: Some(20),
+            axis: 0,
         }),
         ..Default::default()
     };
@@ -377,6 +378,49 @@ fn stuck_lvdt_freezes_from_its_cycle_and_recovers_after() {
         assert_eq!(raw, expect, "cycle {k}");
     }
     assert_eq!(vf.stats().lvdt_stuck, 20);
+}
+
+#[test]
+fn a_valve_fault_acts_on_the_spool_it_names_only() {
+    let plan = FaultPlan::parse(
+        "[stuck_lvdt]\nfrom_cycle = 5\naxis = 1\n[noise]\nstd_m = 1e-5\naxis = 0\n",
+        Path::new("f"),
+    )
+    .unwrap();
+    let mut vf = ValveFaults::new(plan);
+    let mut noisy = 0;
+    for k in 0..20u64 {
+        let clean = [100 * k as i32, -50 * k as i32];
+        let mut raw = clean;
+        vf.apply_positions(k, &mut raw);
+        // spool 1's LVDT frozen at its reading of cycle 5, spool 0 reads on (noisy)
+        let expect_1 = if k >= 5 { -250 } else { clean[1] };
+        assert_eq!(raw[1], expect_1, "cycle {k}");
+        noisy += u64::from(raw[0] != clean[0]);
+    }
+    assert!(noisy > 10, "{noisy} noisy readings of spool 0");
+    let st = vf.stats();
+    assert_eq!((st.lvdt_stuck, st.noisy), (15, 20));
+    assert_eq!(
+        st.by_axis,
+        [
+            SpoolFaultStats {
+                lvdt_stuck: 0,
+                noisy: 20
+            },
+            SpoolFaultStats {
+                lvdt_stuck: 15,
+                noisy: 0
+            }
+        ]
+    );
+    // a plan without `axis` is axis 0's; a spool the valve lacks is an error naming the field
+    let plain = FaultPlan::parse("[stuck_lvdt]\nfrom_cycle = 5\n", Path::new("f")).unwrap();
+    assert_eq!(plain.stuck_lvdt.map(|s| s.axis), Some(0));
+    plain.validate_axes(1).unwrap();
+    let e = plan.validate_axes(1).unwrap_err().to_string();
+    assert!(e.contains("faults.stuck_lvdt.axis"), "{e}");
+    plan.validate_axes(2).unwrap();
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! Valve-side faults, applied to the feedback before it is encoded: a stuck LVDT, extra sensor
-//! noise; and the emulator's own crash at a given Sync cycle.
+//! noise, each on the spool its plan entry names; and the emulator's own crash at a given Sync
+//! cycle.
 
 use can_protocol::scale::POSITION_LSB_M;
 use can_protocol::ValveFeedback;
@@ -9,6 +10,7 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use super::plan::{CrashFault, CrashMode, FaultPlan};
+use crate::emulator::MAX_EMULATOR_AXES;
 
 /// Decorrelates the noise generator from the transport injector's (same plan seed).
 const NOISE_STREAM: u64 = 0x4C56_4454_4E4F_4953;
@@ -16,9 +18,20 @@ const NOISE_STREAM: u64 = 0x4C56_4454_4E4F_4953;
 /// Counters of the valve-side faults.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct ValveFaultStats {
-    /// Feedback frames whose position was frozen.
+    /// Feedback frames with a frozen position (on any spool).
     pub lvdt_stuck: u64,
-    /// Feedback frames with extra noise.
+    /// Feedback frames with extra noise (on any spool).
+    pub noisy: u64,
+    /// The same per spool, axis 0 first (a 1-spool valve's axis 1 stays 0).
+    pub by_axis: [SpoolFaultStats; MAX_EMULATOR_AXES],
+}
+
+/// One spool's valve-side fault counters.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct SpoolFaultStats {
+    /// Feedback frames whose position of this spool was frozen.
+    pub lvdt_stuck: u64,
+    /// Feedback frames with extra noise on this spool's position.
     pub noisy: u64,
 }
 
@@ -45,26 +58,41 @@ impl ValveFaults {
         self.stats
     }
 
-    /// Alters the feedback answering Sync(`cycle`).
+    /// Alters the feedback answering Sync(`cycle`) (a 1-spool valve's: axis 0).
     pub fn apply_feedback(&mut self, cycle: u64, feedback: &mut ValveFeedback) {
+        let mut raw = [feedback.position_raw, 0];
+        self.apply_positions(cycle, &mut raw[..1]);
+        feedback.position_raw = raw[0];
+    }
+
+    /// Alters the spools' positions (bus units, axis 0 first) answering Sync(`cycle`): each
+    /// fault acts on the spool its plan entry names, if the valve has it.
+    pub fn apply_positions(&mut self, cycle: u64, position_raw: &mut [i32]) {
         let limit = ValveFeedback::POSITION_RAW_MAX;
         if let Some(n) = self.plan.noise {
-            if n.window().contains(cycle) && n.std_m > 0.0 {
-                let z: f64 = self.rng.sample(StandardNormal);
-                let delta_raw = (z * n.std_m / POSITION_LSB_M).round();
-                let raw = (f64::from(feedback.position_raw) + delta_raw)
-                    .clamp(f64::from(-limit), f64::from(limit));
-                feedback.position_raw = raw as i32;
-                self.stats.noisy += 1;
+            if let Some(raw) = position_raw.get_mut(n.axis) {
+                if n.window().contains(cycle) && n.std_m > 0.0 {
+                    let z: f64 = self.rng.sample(StandardNormal);
+                    let delta_raw = (z * n.std_m / POSITION_LSB_M).round();
+                    *raw = (f64::from(*raw) + delta_raw).clamp(f64::from(-limit), f64::from(limit))
+                        as i32;
+                    self.stats.noisy += 1;
+                    if let Some(st) = self.stats.by_axis.get_mut(n.axis) {
+                        st.noisy += 1;
+                    }
+                }
             }
         }
         match self.plan.stuck_lvdt {
-            Some(s) if s.window().contains(cycle) => {
+            Some(s) if s.window().contains(cycle) && s.axis < position_raw.len() => {
                 // frozen at the first reading inside the window (noise included: a stuck
                 // sensor repeats its last output exactly)
-                let raw = *self.stuck_raw.get_or_insert(feedback.position_raw);
-                feedback.position_raw = raw;
+                let raw = *self.stuck_raw.get_or_insert(position_raw[s.axis]);
+                position_raw[s.axis] = raw;
                 self.stats.lvdt_stuck += 1;
+                if let Some(st) = self.stats.by_axis.get_mut(s.axis) {
+                    st.lvdt_stuck += 1;
+                }
             }
             _ => self.stuck_raw = None,
         }
