@@ -96,6 +96,7 @@ fn configure_emulator(
     mismatch: Option<&std::collections::BTreeMap<String, f64>>,
 ) -> anyhow::Result<()> {
     let log_dir = cfg.log_dir.clone();
+    let axes = cfg.axis_count();
     let Some(emu) = cfg.emulator.as_mut() else {
         bail!(
             "--faults/--mismatch need a bench that starts the plant emulator (an [emulator] \
@@ -103,9 +104,13 @@ fn configure_emulator(
         );
     };
     let mut ec = match &emu.config {
-        Some(p) => EmulatorConfig::load(p)?,
+        Some(p) => EmulatorConfig::read(p)?,
         None => EmulatorConfig::default(),
     };
+    // the emulator gets the bench's axis count anyway (`--axes`): a fault on axis 1 is valid
+    if axes > 1 {
+        ec.axes = axes;
+    }
     if let Some(f) = faults {
         ec.faults = f;
     }

@@ -1,0 +1,186 @@
+//! One safe state for the whole valve: on a real 2-axis bench (emulator with two spools,
+//! daemon, core; our 2-axis frames over UDP loopback; case 3 on both, C1-pred on `hp`, C1-qs on
+//! `lp`, 1 kHz, 3 s) the emulator freezes the LVDT of `lp` (axis 1) only, from cycle 1000. Read back
+//! from the run's MCAP (events, counts, /control of both axes, the frames sent) and the
+//! emulator's exit counters: the stuck-sensor check trips once, on axis 1, and from then on
+//! BOTH spools are disabled, in the log and on the bus, while `hp`'s sensor never froze.
+//!
+//! Why one safe state: the spools are cores of one valve with one enable (one Enable bit in
+//! `PilotCommand2`), metering one load port; a valve with one loop lost cannot meter the port
+//! the other is closing on, so the bench disables the valve (rt-core/src/rt/axes.rs for the
+//! core's safe state after misses, daemon/src/relay/forward.rs for the latch).
+
+mod faults_support;
+
+use daemon::axes_settings::{BenchAxis, ScenarioAxis};
+use faults_support::*;
+use mcap_log::{CycleRecord, RunFile};
+
+const RUN_S: f64 = 3.0;
+const FREEZE_FROM: u64 = 1000;
+
+/// The `PilotCommand2` frames the daemon sent, with their send times.
+fn pilot_commands2_sent(log: &RunFile) -> Vec<(u64, can_protocol::PilotCommand2)> {
+    use can_protocol::{decode_unchecked, CanFrame, CanId, Message};
+    log.frames
+        .iter()
+        .filter(|f| f.direction == mcap_log::Direction::Tx && !f.extended)
+        .filter(|f| f.id == u32::from(can_protocol::spec::PILOT_COMMAND2_ID))
+        .filter_map(|f| {
+            let frame = CanFrame::new_data(CanId::Standard(f.id as u16), f.data()).ok()?;
+            match decode_unchecked(&frame) {
+                Ok((Message::PilotCommand2(c), _)) => Some((f.t_monotonic_ns, c)),
+                _ => None,
+            }
+        })
+        .collect()
+}
+
+/// The fresh (measured) positions of `recs` from cycle `from` up to (not including) `to`.
+fn fresh_positions(recs: &[CycleRecord], from: u64, to: u64) -> Vec<f64> {
+    recs.iter()
+        .filter(|c| (from..to).contains(&c.cycle) && !c.stale && c.position_m.is_finite())
+        .map(|c| c.position_m)
+        .collect()
+}
+
+#[test]
+fn a_stuck_lvdt_on_lp_only_puts_both_spools_safe() {
+    let tag = "lp-stuck";
+    let _g = serial();
+    let mut bench = Bench::new(tag);
+    bench.cfg.axes = vec![
+        BenchAxis {
+            name: "hp".into(),
+            slot: 0,
+        },
+        BenchAxis {
+            name: "lp".into(),
+            slot: 1,
+        },
+    ];
+    // as faults_matrix's stuck test: a stall of the loaded host then recovers by itself
+    // instead of disabling the valve before the check sees the frozen sensor under demand;
+    // the stuck check latches whatever this option says
+    bench.cfg.supervision.latch_safe_state = false;
+    let toml = format!("axes = 2\n[faults.stuck_lvdt]\nfrom_cycle = {FREEZE_FROM}\naxis = 1\n");
+    let mut emu = bench.emulator(tag, &toml);
+    let daemon = bench.daemon(tag);
+    let mut sc = scenario(tag, RUN_S);
+    sc.axes = vec![
+        ScenarioAxis {
+            name: Some("hp".into()),
+            ..Default::default()
+        },
+        ScenarioAxis {
+            name: Some("lp".into()),
+            controller: Some("C1-qs".into()),
+            ..Default::default()
+        },
+    ];
+    let (r, log) = run(&daemon, &sc);
+    let daemon_log = daemon.daemon_log.clone();
+    drop(daemon);
+    let (status, stats) = emu.stop();
+    assert_no_panic(&[&daemon_log, &emu.log]);
+    assert_clean_exit("emulator", status);
+    let stats = stats.expect("emulator exit counters");
+    assert!(
+        log.summary.is_some() && log.completeness.is_complete(),
+        "log incomplete: {:?}",
+        log.completeness
+    );
+    assert!(!r.end_reason.starts_with("error"), "{}", r.end_reason);
+    assert_missed_explained(tag, &log);
+    let s = log.summary.as_ref().unwrap();
+    let (hp, lp) = (&log.cycles, &log.other_axes);
+    assert!(hp.iter().all(|c| c.axis == 0) && lp.iter().all(|c| c.axis == 1));
+    assert_eq!(hp.len(), lp.len(), "one record per axis per cycle");
+
+    // the valve froze lp's sensor only: its counters per spool say so
+    let on = |axis: usize| {
+        stats["valve_faults"]["by_axis"][axis]["lvdt_stuck"]
+            .as_u64()
+            .unwrap_or_else(|| panic!("no per-spool counters: {stats}"))
+    };
+    assert_eq!(on(0), 0, "hp's LVDT was frozen");
+    assert_eq!(on(1), stat(&stats, &["valve_faults", "lvdt_stuck"]));
+    assert!(on(1) > 0);
+
+    // one trip, of axis 1, after the freeze
+    assert_eq!(
+        (s.sensor_stuck, s.sensor_saturated),
+        (1, 0),
+        "{:?}",
+        log.events
+    );
+    let trips: Vec<_> = log
+        .events
+        .iter()
+        .filter(|e| e.code.as_str() == "sensor_stuck")
+        .collect();
+    assert_eq!(trips.len(), 1, "{trips:?}");
+    let trip = trips[0];
+    assert!(trip.text.starts_with("axis 1: "), "{}", trip.text);
+    assert!(trip.text.contains("latched"), "{}", trip.text);
+    assert!(trip.cycle > FREEZE_FROM, "tripped at {}", trip.cycle);
+
+    // lp read the same position from the freeze on; hp's sensor went on measuring
+    let lp_frozen = fresh_positions(lp, FREEZE_FROM, u64::MAX);
+    assert!(
+        !lp_frozen.is_empty(),
+        "no fresh lp cycle after {FREEZE_FROM}"
+    );
+    assert!(lp_frozen.iter().all(|&p| p == lp_frozen[0]), "lp moves");
+    let hp_live = fresh_positions(hp, FREEZE_FROM, trip.cycle);
+    assert!(
+        hp_live.windows(2).any(|w| w[0] != w[1]),
+        "hp's position did not move between the freeze and the trip: {hp_live:?}"
+    );
+
+    // both spools safe from the trip on: every record of either axis disabled (the command of
+    // the trip's cycle may have gone out before the check saw it)...
+    for (name, recs) in [("hp", hp), ("lp", lp)] {
+        let enabled: Vec<u64> = recs
+            .iter()
+            .filter(|c| c.cycle > trip.cycle && c.enabled)
+            .map(|c| c.cycle)
+            .collect();
+        assert!(
+            enabled.is_empty(),
+            "{name} enabled after lp's trip at {}: {} cycles, first {:?}",
+            trip.cycle,
+            enabled.len(),
+            enabled.first()
+        );
+        assert!(
+            recs.iter().any(|c| c.cycle > trip.cycle),
+            "{name}: no cycle after the trip"
+        );
+    }
+    // ...and on the bus: every PilotCommand2 sent after the trip's event disables the valve
+    // with both pilots at 0 V
+    let sent = pilot_commands2_sent(&log);
+    let after: Vec<_> = sent
+        .iter()
+        .filter(|(t, _)| *t > trip.t_monotonic_ns)
+        .collect();
+    assert!(!after.is_empty(), "no command sent after the trip");
+    let live: Vec<_> = after
+        .iter()
+        .filter(|(_, c)| c.enable || c.pilot_raw != [0, 0])
+        .collect();
+    assert!(live.is_empty(), "commands after the trip: {live:?}");
+    // before the freeze the valve was driven on both spools
+    assert!(sent
+        .iter()
+        .any(|(_, c)| c.enable && c.pilot_raw[0] != 0 && c.pilot_raw[1] != 0));
+    eprintln!(
+        "{tag}: lp tripped at cycle {}; {} commands after it, all disabled at 0 V",
+        trip.cycle,
+        after.len()
+    );
+    if std::env::var_os("SPOOLBENCH_FAULTS_KEEP").is_none() {
+        let _ = std::fs::remove_dir_all(&bench.dir);
+    }
+}
