@@ -190,6 +190,12 @@ pub fn render_with(
         ),
         None => format!("spoolbench run {}", file.path.display()),
     };
+    let names = crate::report_axes::axis_names(file);
+    // the run's case and controller are axis 0's; the axes' own are in the metadata records
+    let title = match names.len() {
+        1 => title,
+        _ => format!("{title}, axes {}", names.join(" + ")),
+    };
     // Writing into a String cannot fail: the results are ignored on purpose.
     let _ = write!(
         h,
@@ -318,6 +324,7 @@ fn metrics_section(h: &mut String, file: &RunFile) {
         );
     }
     h.push_str("</table>\n");
+    axis_metrics(h, file);
     if let Some(s) = &file.summary {
         kv_table(
             h,
@@ -356,6 +363,38 @@ fn metrics_section(h: &mut String, file: &RunFile) {
             ("disabled", cs.disabled.to_string()),
         ],
     );
+}
+
+/// Each axis's metrics from its own `/control` records, one column per axis (a multi-axis run
+/// only: the table above, like the daemon's summary, is axis 0's).
+fn axis_metrics(h: &mut String, file: &RunFile) {
+    let names = crate::report_axes::axis_names(file);
+    if names.len() < 2 {
+        return;
+    }
+    let _ = writeln!(
+        h,
+        "<p>A run of {} axes: the table above and the daemon's summary are axis 0's ({}); each \
+         axis's metrics from its own /control records:</p>\n<table id=\"axis-metrics\">",
+        names.len(),
+        escape(&names[0])
+    );
+    h.push_str("<tr><th>metric</th>");
+    for (i, name) in names.iter().enumerate() {
+        let _ = write!(h, "<th data-axis=\"{i}\">axis {i}: {}</th>", escape(name));
+    }
+    h.push_str("</tr>\n");
+    let per_axis: Vec<_> = (0..names.len())
+        .map(|i| metric_rows(&file.axis_metrics(i as u8), None))
+        .collect();
+    for (r, (metric, _, _)) in per_axis[0].iter().enumerate() {
+        let _ = write!(h, "<tr><td>{metric}</td>");
+        for rows in &per_axis {
+            let _ = write!(h, "<td class=\"num\">{}</td>", escape(&rows[r].1));
+        }
+        h.push_str("</tr>\n");
+    }
+    h.push_str("</table>\n");
 }
 
 fn frames_section(h: &mut String, file: &RunFile) {

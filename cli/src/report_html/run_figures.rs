@@ -1,10 +1,11 @@
 //! The report's figures as inline SVG: tracking, tracking error and disturbance panels like the
-//! paper's Figures 3-10, and the wake-up latency histogram (drawn by [`crate::figures`]).
+//! paper's Figures 3-10 (one set per axis of a multi-axis run, each named), and the wake-up
+//! latency histogram (drawn by [`crate::figures`]).
 
 use std::fmt::Write as _;
 
 use ipc_contract::DurationHistogram;
-use mcap_log::{HistogramKind, RunFile};
+use mcap_log::{CycleRecord, HistogramKind, RunFile};
 
 use super::{escape, HtmlReportError};
 use crate::figures::{self, Bar, Series, ESTIMATE, MEASURED, OTHER, REFERENCE};
@@ -38,133 +39,180 @@ fn figure(h: &mut String, id: &str, svg: &str, caption: &str) {
 
 pub(super) fn figures_section(h: &mut String, file: &RunFile) -> Result<(), HtmlReportError> {
     h.push_str("<h2>Figures</h2>\n");
-    let c = &file.cycles;
+    let names = crate::report_axes::axis_names(file);
+    if names.len() < 2 {
+        let cycles: Vec<&CycleRecord> = file.cycles.iter().collect();
+        axis_figures(h, file, &cycles, &AxisLabel::ONE)?;
+    } else {
+        // One figure set per axis, from that axis's own /control records.
+        for (i, name) in names.iter().enumerate() {
+            let cycles: Vec<&CycleRecord> = file.axis_cycles(i as u8).collect();
+            let _ = writeln!(
+                h,
+                "<section class=\"axis-figures\" id=\"axis{i}-figures\" data-axis=\"{i}\" \
+                 data-axis-name=\"{n}\">\n<h3>Axis {i}: {n}</h3>",
+                n = escape(name)
+            );
+            let label = AxisLabel {
+                id_suffix: format!("-axis{i}"),
+                title_prefix: format!("axis {name}: "),
+            };
+            axis_figures(h, file, &cycles, &label)?;
+            h.push_str("</section>\n");
+        }
+    }
+    latency_figure(h, file)?;
+    Ok(())
+}
+
+/// How one axis's figures are told apart: a suffix on their ids, a prefix on their titles
+/// (both empty in a one-axis run, whose report is as before).
+struct AxisLabel {
+    id_suffix: String,
+    title_prefix: String,
+}
+
+impl AxisLabel {
+    const ONE: AxisLabel = AxisLabel {
+        id_suffix: String::new(),
+        title_prefix: String::new(),
+    };
+}
+
+/// Tracking, error, disturbance and pilot figures of one axis's `/control` records `c`.
+fn axis_figures(
+    h: &mut String,
+    file: &RunFile,
+    c: &[&CycleRecord],
+    label: &AxisLabel,
+) -> Result<(), HtmlReportError> {
+    let id = |base: &str| format!("{base}{}", label.id_suffix);
+    let title = |t: &str| format!("{}{t}", label.title_prefix);
     if c.is_empty() {
         h.push_str("<p>No /control messages: nothing to plot.</p>\n");
-    } else {
-        const MM: f64 = 1e3;
-        const UM: f64 = 1e6;
-        let series = |f: &dyn Fn(&mcap_log::CycleRecord) -> f64| -> Vec<(f64, f64)> {
-            c.iter().map(|r| (r.t_s, f(r))).collect()
-        };
-        let svg = figures::line_panel(
-            "position tracking: reference x1d and measured y",
-            "position (mm)",
-            &[
-                Series::new(
-                    "reference x1d",
-                    REFERENCE,
-                    &series(&|r| r.ref_position_m * MM),
-                ),
-                Series::new("measured y", MEASURED, &series(&|r| r.position_m * MM)),
-            ],
-        )?;
-        figure(
-            h,
-            "fig-tracking",
-            &svg,
-            "Tracking (as the paper's Figures 3a, 5a, 7a, 9a).",
-        );
-        let svg = figures::line_panel(
-            "tracking error y - x1d",
-            "error (um)",
-            &[Series::new("error", MEASURED, &series(&|r| r.error_m * UM))],
-        )?;
-        figure(
-            h,
-            "fig-error",
-            &svg,
-            "Tracking error (as Figures 3b, 5b, 7b, 9c).",
-        );
+        return Ok(());
+    }
+    const MM: f64 = 1e3;
+    const UM: f64 = 1e6;
+    let series = |f: &dyn Fn(&CycleRecord) -> f64| -> Vec<(f64, f64)> {
+        c.iter().map(|r| (r.t_s, f(r))).collect()
+    };
+    let svg = figures::line_panel(
+        &title("position tracking: reference x1d and measured y"),
+        "position (mm)",
+        &[
+            Series::new(
+                "reference x1d",
+                REFERENCE,
+                &series(&|r| r.ref_position_m * MM),
+            ),
+            Series::new("measured y", MEASURED, &series(&|r| r.position_m * MM)),
+        ],
+    )?;
+    figure(
+        h,
+        &id("fig-tracking"),
+        &svg,
+        "Tracking (as the paper's Figures 3a, 5a, 7a, 9a).",
+    );
+    let svg = figures::line_panel(
+        &title("tracking error y - x1d"),
+        "error (um)",
+        &[Series::new("error", MEASURED, &series(&|r| r.error_m * UM))],
+    )?;
+    figure(
+        h,
+        &id("fig-error"),
+        &svg,
+        "Tracking error (as Figures 3b, 5b, 7b, 9c).",
+    );
 
-        if c.iter().any(|r| r.x4_hat_m_s3.is_finite()) {
-            let has_truth = c.iter().any(|r| r.true_disturbance_m_s3.is_finite());
-            let max_abs = c
-                .iter()
-                .flat_map(|r| [r.x4_hat_m_s3, r.true_disturbance_m_s3])
-                .filter(|v| v.is_finite())
-                .fold(0.0, |m: f64, v| m.max(v.abs()));
-            let (factor, prefix) = scale_for(max_abs);
-            let mut lines = Vec::new();
-            if has_truth {
-                lines.push(Series::new(
-                    "true D",
-                    REFERENCE,
-                    &series(&|r| r.true_disturbance_m_s3 * factor),
-                ));
-            }
+    if c.iter().any(|r| r.x4_hat_m_s3.is_finite()) {
+        let has_truth = c.iter().any(|r| r.true_disturbance_m_s3.is_finite());
+        let max_abs = c
+            .iter()
+            .flat_map(|r| [r.x4_hat_m_s3, r.true_disturbance_m_s3])
+            .filter(|v| v.is_finite())
+            .fold(0.0, |m: f64, v| m.max(v.abs()));
+        let (factor, prefix) = scale_for(max_abs);
+        let mut lines = Vec::new();
+        if has_truth {
             lines.push(Series::new(
-                "estimate x4_hat",
-                ESTIMATE,
-                &series(&|r| r.x4_hat_m_s3 * factor),
+                "true D",
+                REFERENCE,
+                &series(&|r| r.true_disturbance_m_s3 * factor),
             ));
+        }
+        lines.push(Series::new(
+            "estimate x4_hat",
+            ESTIMATE,
+            &series(&|r| r.x4_hat_m_s3 * factor),
+        ));
+        let svg = figures::line_panel(
+            &title("lumped disturbance D (Eq. 8) and its estimate x4_hat"),
+            &format!("D ({prefix}m/s^3)"),
+            &lines,
+        )?;
+        figure(
+            h,
+            &id("fig-disturbance"),
+            &svg,
+            if has_truth {
+                "Disturbance estimate against the true D (as Figures 4a, 6a, 8a, 10a)."
+            } else {
+                "Disturbance estimate (as Figures 4a, 6a, 8a, 10a); the true D was not recorded."
+            },
+        );
+        if has_truth {
+            // Normalised as dist_est_err_pct: by max|D| after the transient.
+            let transient = file.transient_s();
+            let max_d = c
+                .iter()
+                .filter(|r| r.t_s >= transient)
+                .map(|r| r.true_disturbance_m_s3.abs())
+                .filter(|v| v.is_finite())
+                .fold(0.0, f64::max)
+                .max(f64::MIN_POSITIVE);
+            let pts: Vec<(f64, f64)> = c
+                .iter()
+                .filter(|r| r.t_s >= transient)
+                .map(|r| {
+                    (
+                        r.t_s,
+                        100.0 * (r.x4_hat_m_s3 - r.true_disturbance_m_s3) / max_d,
+                    )
+                })
+                .collect();
             let svg = figures::line_panel(
-                "lumped disturbance D (Eq. 8) and its estimate x4_hat",
-                &format!("D ({prefix}m/s^3)"),
-                &lines,
+                &title("estimation error (x4_hat - D) / max|D|, after the transient"),
+                "error (%)",
+                &[Series::new("estimation error", ESTIMATE, &pts)],
             )?;
             figure(
                 h,
-                "fig-disturbance",
+                &id("fig-disturbance-error"),
                 &svg,
-                if has_truth {
-                    "Disturbance estimate against the true D (as Figures 4a, 6a, 8a, 10a)."
-                } else {
-                    "Disturbance estimate (as Figures 4a, 6a, 8a, 10a); the true D was not recorded."
-                },
+                "Estimation error (as Figures 4b, 6b, 8b, 10b).",
             );
-            if has_truth {
-                // Normalised as dist_est_err_pct: by max|D| after the transient.
-                let transient = file.transient_s();
-                let max_d = c
-                    .iter()
-                    .filter(|r| r.t_s >= transient)
-                    .map(|r| r.true_disturbance_m_s3.abs())
-                    .filter(|v| v.is_finite())
-                    .fold(0.0, f64::max)
-                    .max(f64::MIN_POSITIVE);
-                let pts: Vec<(f64, f64)> = c
-                    .iter()
-                    .filter(|r| r.t_s >= transient)
-                    .map(|r| {
-                        (
-                            r.t_s,
-                            100.0 * (r.x4_hat_m_s3 - r.true_disturbance_m_s3) / max_d,
-                        )
-                    })
-                    .collect();
-                let svg = figures::line_panel(
-                    "estimation error (x4_hat - D) / max|D|, after the transient",
-                    "error (%)",
-                    &[Series::new("estimation error", ESTIMATE, &pts)],
-                )?;
-                figure(
-                    h,
-                    "fig-disturbance-error",
-                    &svg,
-                    "Estimation error (as Figures 4b, 6b, 8b, 10b).",
-                );
-            }
-        } else {
-            h.push_str("<p>The controller of this run has no observer (x4_hat is NaN throughout): no disturbance figure.</p>\n");
         }
-        let svg = figures::line_panel(
-            "pilot command u",
-            "pilot voltage (V)",
-            &[Series::new(
-                "pilot command",
-                OTHER,
-                &series(&|r| r.pilot_command_v),
-            )],
-        )?;
-        figure(
-            h,
-            "fig-pilot",
-            &svg,
-            "The pilot voltage the controller computed in each cycle.",
-        );
+    } else {
+        h.push_str("<p>The controller of this axis has no observer (x4_hat is NaN throughout): no disturbance figure.</p>\n");
     }
-    latency_figure(h, file)?;
+    let svg = figures::line_panel(
+        &title("pilot command u"),
+        "pilot voltage (V)",
+        &[Series::new(
+            "pilot command",
+            OTHER,
+            &series(&|r| r.pilot_command_v),
+        )],
+    )?;
+    figure(
+        h,
+        &id("fig-pilot"),
+        &svg,
+        "The pilot voltage the controller computed in each cycle.",
+    );
     Ok(())
 }
 
