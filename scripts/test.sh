@@ -61,6 +61,8 @@ diff -r "$web_dist_before/dist" dashboards/web/dist \
     || { echo "dashboards/web/dist differs from a fresh build: rebuild and commit it" >&2; exit 1; }
 rm -rf "$web_dist_before"
 cargo test -p daemon --test live_browser -- --ignored --nocapture
+# the page on a run of two axes (the hub fed as the bridge does, no bench)
+cargo test -p daemon --test live_page_axes -- --ignored --nocapture
 # the Foxglove live view, checked with Foxglove's own client library (@foxglove/ws-protocol, npm)
 cargo test -p daemon --test foxglove_live -- --ignored --nocapture
 

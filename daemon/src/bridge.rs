@@ -257,10 +257,12 @@ impl Bridge {
                     run.live.push(&cycle, &timing);
                 }
             }
-            // the live views show axis 0 (both spools come with the dual-spool views)
             LogRecord::AxisCycle(cycle) => {
-                if let Some(run) = run.filter(|_| per_cycle) {
-                    run.handle.log_cycle(&cycle);
+                if let Some(run) = run {
+                    if per_cycle {
+                        run.handle.log_cycle(&cycle);
+                    }
+                    run.live.push_axis(&cycle);
                 }
             }
             LogRecord::Frame(frame) => {
@@ -552,9 +554,14 @@ impl Bridge {
         let (case, controller) = (sc.case.number(), sc.controller.name());
         self.ipc
             .expect_period(Duration::from_nanos(sc.timing.period_ns()));
-        let live = self
-            .live
-            .run_started(&sc.name, controller, case, sc.timing.rate_hz());
+        let axis_names: Vec<String> = sc.named_axes.iter().map(|a| a.name.clone()).collect();
+        let live = self.live.run_started_axes(
+            &sc.name,
+            controller,
+            case,
+            sc.timing.rate_hz(),
+            &axis_names,
+        );
         let req = RunRequest {
             name: sc.name.clone(),
             run_id,

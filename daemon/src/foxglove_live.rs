@@ -65,6 +65,9 @@ const LEVEL_WARNING: u8 = 3;
 /// `/live/control`: one kept cycle of the run in progress.
 #[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct LiveControl {
+    /// The axis (main spool) of the sample, 0-based: one message per axis per kept cycle, axis
+    /// 0 first, as the run log's `/control` (a layout splits them with `{axis==1}`).
+    pub axis: u8,
     /// Cycle number in the run (0 = the first cycle).
     pub cycle: u64,
     /// Bench time, cycle x period, s.
@@ -340,7 +343,10 @@ impl Publisher {
                 for (s, t) in samples.iter().zip(times) {
                     let meta = || PartialMetadata::with_log_time(t);
                     self.control.log_with_meta(&control_of(s), meta());
-                    self.timing.log_with_meta(&timing_of(s), meta());
+                    // the loop's timing is one per cycle: axis 0's sample carries it
+                    if s.axis == 0 {
+                        self.timing.log_with_meta(&timing_of(s), meta());
+                    }
                 }
             }
             LiveMsg::RunStarted { .. } => {
@@ -392,6 +398,7 @@ impl Publisher {
 
 fn control_of(s: &LiveSample) -> LiveControl {
     LiveControl {
+        axis: s.axis,
         cycle: s.cycle,
         t_s: s.t_s,
         ref_position_m: s.ref_position_m,
@@ -438,11 +445,16 @@ fn event_of(msg: &LiveMsg) -> LiveEvent {
             case,
             rate_hz,
             decimation,
+            axes,
         } => LiveEvent {
             code: "run_started".into(),
             text: format!(
                 "run {name} started: case {case}, {controller} at {rate_hz} Hz, one sample \
-                 published per {decimation} cycles"
+                 published per {decimation} cycles{}",
+                match axes.len() {
+                    0 | 1 => String::new(),
+                    _ => format!(", axes {} (/live/control's axis 0..)", axes.join(" + ")),
+                }
             ),
             run: name.clone(),
             controller: controller.clone(),
@@ -468,6 +480,7 @@ mod tests {
 
     fn sample(cycle: u64, t_s: f64) -> LiveSample {
         LiveSample {
+            axis: 0,
             t_s,
             cycle,
             ref_position_m: 1e-3,
@@ -537,6 +550,7 @@ mod tests {
             case: 3,
             rate_hz: 2000.0,
             decimation: 2,
+            axes: vec!["axis0".into()],
         });
         assert_eq!(
             (ev.code.as_str(), ev.run.as_str(), ev.case, ev.decimation),

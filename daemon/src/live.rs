@@ -7,7 +7,10 @@
 //! That sample carries its own cycle's values except for three that are taken over the whole
 //! window since the previous kept sample, so that a peak between two kept cycles is not hidden:
 //! `error_m` is the window's error of largest magnitude (with its sign), and `wake_latency_us` /
-//! `exec_us` are the window's maxima. The bridge never blocks on the hub: batches are sent with
+//! `exec_us` are the window's maxima. A run of more than one axis gives one sample per axis per
+//! kept cycle (`axis`, axis 0 first, as `/control`), each axis with its own error window; the
+//! loop's timing is one for the cycle, and an axis's sample carries axis 0's of the same cycle.
+//! The bridge never blocks on the hub: batches are sent with
 //! `tokio::sync::broadcast` (non-blocking, bounded); a subscriber that lags loses the oldest
 //! batches, which it counts with [`LiveHub::note_lagged`].
 
@@ -33,6 +36,8 @@ const CHANNEL_CAPACITY: usize = 256;
 /// One kept cycle of the run in progress (see the module doc for the decimation rule).
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct LiveSample {
+    /// The axis (main spool) of the sample, 0-based, in the core's order (`RunStarted::axes`).
+    pub axis: u8,
     /// Bench time `cycle * period`, s.
     pub t_s: f64,
     pub cycle: u64,
@@ -64,6 +69,9 @@ pub enum LiveMsg {
         case: u8,
         rate_hz: f64,
         decimation: u32,
+        /// The axes' names in the core's order (one per `LiveSample::axis`); one entry in a
+        /// one-axis run.
+        axes: Vec<String>,
     },
     /// Samples of consecutive kept cycles, every ~25 ms of bench time.
     Samples {
@@ -149,15 +157,34 @@ impl LiveHub {
         self.shared.lagged_batches.load(Ordering::Relaxed)
     }
 
-    /// Announces a run and returns the feed the bridge pushes its cycles into.
+    /// Announces a one-axis run and returns the feed the bridge pushes its cycles into.
     pub fn run_started(&self, name: &str, controller: &str, case: u8, rate_hz: f64) -> LiveFeed {
+        self.run_started_axes(name, controller, case, rate_hz, &["axis0".to_owned()])
+    }
+
+    /// Announces a run of the named `axes` (the core's order; at least one) and returns the
+    /// feed the bridge pushes each axis's cycles into.
+    pub fn run_started_axes(
+        &self,
+        name: &str,
+        controller: &str,
+        case: u8,
+        rate_hz: f64,
+        axes: &[String],
+    ) -> LiveFeed {
         let decimation = self.decimation(rate_hz);
+        let axes = match axes {
+            [] => vec!["axis0".to_owned()],
+            a => a.to_vec(),
+        };
+        let count = axes.len();
         let msg = LiveMsg::RunStarted {
             name: name.to_owned(),
             controller: controller.to_owned(),
             case,
             rate_hz,
             decimation,
+            axes,
         };
         *self
             .shared
@@ -166,7 +193,7 @@ impl LiveHub {
             .unwrap_or_else(|p| p.into_inner()) = Some(msg.clone());
         // no subscriber is not an error: nobody is watching
         let _ = self.tx.send(msg);
-        LiveFeed::new(self.clone(), name.to_owned(), decimation)
+        LiveFeed::new(self.clone(), name.to_owned(), decimation, count)
     }
 
     fn send(&self, msg: LiveMsg) {
@@ -229,9 +256,12 @@ pub struct LiveFeed {
     hub: LiveHub,
     name: String,
     decimation: u64,
-    next_keep_cycle: u64,
-    /// Largest-|error| (signed), wake latency and execution maxima of the open window.
-    window_err_m: f64,
+    /// Per axis: the next cycle to keep and the largest-|error| (signed) of its open window.
+    axes: Vec<AxisWindow>,
+    /// The loop's window at axis 0's last record (its kept sample and the other axes' samples
+    /// of that cycle carry it): wake latency and execution maxima (µs), overruns, bus load.
+    loop_of_kept: (f64, f64, u64, f64),
+    /// Wake latency and execution maxima of the open window (the loop's: one per cycle).
     window_wake_ns: u64,
     window_exec_ns: u64,
     batch: Vec<LiveSample>,
@@ -240,15 +270,29 @@ pub struct LiveFeed {
     pub bus: BusLoadMeter,
 }
 
+/// One axis's decimation window in a [`LiveFeed`].
+#[derive(Debug, Clone, Copy)]
+struct AxisWindow {
+    next_keep_cycle: u64,
+    err_m: f64,
+}
+
 impl LiveFeed {
-    fn new(hub: LiveHub, name: String, decimation: u32) -> Self {
-        let per_batch = (hub.max_rate_hz() * BATCH_PERIOD_S).ceil() as usize + 1;
+    fn new(hub: LiveHub, name: String, decimation: u32, axes: usize) -> Self {
+        let axes = axes.max(1);
+        let per_batch = ((hub.max_rate_hz() * BATCH_PERIOD_S).ceil() as usize + 1) * axes;
         Self {
             hub,
             name,
             decimation: u64::from(decimation.max(1)),
-            next_keep_cycle: 0,
-            window_err_m: f64::NAN,
+            axes: vec![
+                AxisWindow {
+                    next_keep_cycle: 0,
+                    err_m: f64::NAN,
+                };
+                axes
+            ],
+            loop_of_kept: (0.0, 0.0, 0, 0.0),
             window_wake_ns: 0,
             window_exec_ns: 0,
             batch: Vec::with_capacity(per_batch),
@@ -272,7 +316,8 @@ impl LiveFeed {
         );
     }
 
-    /// [`Self::push`] with the timing given by its parts.
+    /// [`Self::push`] with the timing given by its parts (axis 0's record: the loop's timing
+    /// is counted with it).
     pub fn push_cycle(
         &mut self,
         rec: &CycleRecord,
@@ -280,40 +325,76 @@ impl LiveFeed {
         exec_ns: u64,
         overruns_total: u64,
     ) {
-        // the window's extremes (a NaN error, a cycle without a measurement, never wins)
-        if !rec.error_m.is_nan()
-            && (self.window_err_m.is_nan() || rec.error_m.abs() > self.window_err_m.abs())
-        {
-            self.window_err_m = rec.error_m;
+        if rec.axis != 0 {
+            return self.push_axis(rec);
         }
         self.window_wake_ns = self.window_wake_ns.max(wake_latency_ns);
         self.window_exec_ns = self.window_exec_ns.max(exec_ns);
-        if rec.cycle < self.next_keep_cycle {
+        self.loop_of_kept = (
+            self.window_wake_ns as f64 * 1e-3,
+            self.window_exec_ns as f64 * 1e-3,
+            overruns_total,
+            self.bus.load_pct(),
+        );
+        let Some(sample) = self.keep(rec) else {
+            return;
+        };
+        self.window_wake_ns = 0;
+        self.window_exec_ns = 0;
+        self.add(sample);
+    }
+
+    /// The record of a further axis (1..) of the cycle whose axis 0 was pushed last; a record
+    /// of an axis the run does not have is left out.
+    pub fn push_axis(&mut self, rec: &CycleRecord) {
+        if rec.axis == 0 || usize::from(rec.axis) >= self.axes.len() {
             return;
         }
-        self.next_keep_cycle = (rec.cycle / self.decimation + 1) * self.decimation;
-        let sample = LiveSample {
+        if let Some(sample) = self.keep(rec) {
+            self.add(sample);
+        }
+    }
+
+    /// Counts `rec` in its axis's error window; the sample when its cycle is kept.
+    fn keep(&mut self, rec: &CycleRecord) -> Option<LiveSample> {
+        let w = self.axes.get_mut(usize::from(rec.axis))?;
+        // the window's extreme (a NaN error, a cycle without a measurement, never wins)
+        if !rec.error_m.is_nan() && (w.err_m.is_nan() || rec.error_m.abs() > w.err_m.abs()) {
+            w.err_m = rec.error_m;
+        }
+        if rec.cycle < w.next_keep_cycle {
+            return None;
+        }
+        w.next_keep_cycle = (rec.cycle / self.decimation + 1) * self.decimation;
+        let error_m = std::mem::replace(&mut w.err_m, f64::NAN);
+        // the loop's window as axis 0's record of the cycle left it
+        let (wake_latency_us, exec_us, overruns_total, bus_load_pct) = self.loop_of_kept;
+        Some(LiveSample {
+            axis: rec.axis,
             t_s: rec.t_s,
             cycle: rec.cycle,
             ref_position_m: rec.ref_position_m,
             position_m: rec.position_m,
-            error_m: self.window_err_m,
+            error_m,
             disturbance_est_m_s3: rec.x4_hat_m_s3,
             pilot_command_v: rec.pilot_command_v,
-            wake_latency_us: self.window_wake_ns as f64 * 1e-3,
-            exec_us: self.window_exec_ns as f64 * 1e-3,
+            wake_latency_us,
+            exec_us,
             overruns_total,
-            bus_load_pct: self.bus.load_pct(),
+            bus_load_pct,
             enabled: rec.enabled,
-        };
-        self.window_err_m = f64::NAN;
-        self.window_wake_ns = 0;
-        self.window_exec_ns = 0;
+        })
+    }
+
+    /// Adds a kept sample to the batch; a batch is sent once it spans [`BATCH_PERIOD_S`] (or is
+    /// full) at the last axis of a cycle, so that a cycle's axes travel together.
+    fn add(&mut self, sample: LiveSample) {
         if self.batch.is_empty() {
             self.batch_start_t_s = sample.t_s;
         }
         self.batch.push(sample);
-        if sample.t_s - self.batch_start_t_s >= BATCH_PERIOD_S
+        let last_axis = usize::from(sample.axis) + 1 == self.axes.len();
+        if (last_axis && sample.t_s - self.batch_start_t_s >= BATCH_PERIOD_S)
             || self.batch.len() == self.batch.capacity()
         {
             self.flush();
@@ -347,193 +428,5 @@ impl LiveFeed {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Cycle k of a run with the given error and wake-up latency.
-    fn push(feed: &mut LiveFeed, k: u64, period_s: f64, err_m: f64, wake_ns: u64) {
-        let rec = CycleRecord {
-            cycle: k,
-            t_s: k as f64 * period_s,
-            ref_position_m: 1e-3,
-            ref_velocity_m_s: 0.0,
-            position_m: 1e-3 + err_m,
-            error_m: err_m,
-            x2_hat_m_s: f64::NAN,
-            x3_hat_m_s2: f64::NAN,
-            x4_hat_m_s3: f64::NAN,
-            true_disturbance_m_s3: f64::NAN,
-            pilot_command_v: 0.5,
-            enabled: true,
-            stale: false,
-            core: None,
-            axis: 0,
-        };
-        feed.push_cycle(&rec, wake_ns, 1000, 0);
-    }
-
-    fn samples_of(rx: &mut broadcast::Receiver<LiveMsg>) -> Vec<LiveSample> {
-        let mut out = Vec::new();
-        while let Ok(m) = rx.try_recv() {
-            if let LiveMsg::Samples { samples } = m {
-                out.extend_from_slice(&samples);
-            }
-        }
-        out
-    }
-
-    #[test]
-    fn decimation_is_the_ceiling_of_rate_over_limit() {
-        let hub = LiveHub::new(1000.0);
-        assert_eq!(hub.decimation(500.0), 1);
-        assert_eq!(hub.decimation(1000.0), 1);
-        assert_eq!(hub.decimation(2000.0), 2);
-        assert_eq!(hub.decimation(2500.0), 3);
-        assert_eq!(hub.decimation(10_000.0), 10);
-        assert_eq!(LiveHub::new(f64::NAN).max_rate_hz(), MAX_LIVE_RATE_HZ);
-        assert_eq!(LiveHub::new(5000.0).max_rate_hz(), MAX_LIVE_RATE_HZ);
-    }
-
-    #[test]
-    fn kept_samples_carry_the_peak_of_their_window() {
-        let hub = LiveHub::new(1000.0);
-        let mut rx = hub.subscribe();
-        let rate_hz = 3000.0;
-        let mut feed = hub.run_started("r", "C1", 3, rate_hz);
-        assert_eq!(feed.decimation(), 3);
-        // a single large error and a single late wake-up at cycles no multiple of 3
-        let errs: Vec<(u64, f64, u64)> = (0..300u64)
-            .map(|k| {
-                let e = match k {
-                    100 => -5e-4,
-                    _ => 1e-6 * (k % 7) as f64,
-                };
-                (k, e, if k == 200 { 90_000 } else { 10_000 })
-            })
-            .collect();
-        for &(k, e, w) in &errs {
-            push(&mut feed, k, 1.0 / rate_hz, e, w);
-        }
-        feed.end("completed");
-        let got = samples_of(&mut rx);
-        assert_eq!(got.len(), 100);
-        assert!(got.windows(2).all(|w| w[1].cycle == w[0].cycle + 3));
-        // the sample closing each window has that window's largest |error|
-        for s in &got {
-            let window = errs
-                .iter()
-                .filter(|(k, _, _)| *k <= s.cycle && *k + 3 > s.cycle)
-                .map(|(_, e, _)| *e)
-                .fold(0.0_f64, |a: f64, e| if e.abs() > a.abs() { e } else { a });
-            assert_eq!(s.error_m, window, "cycle {}", s.cycle);
-        }
-        // the peaks of the skipped cycles 100 and 200 are not hidden
-        let peak = got.iter().find(|s| s.cycle == 102).unwrap();
-        assert_eq!(peak.error_m, -5e-4);
-        let late = got.iter().find(|s| s.cycle == 201).unwrap();
-        assert_eq!(late.wake_latency_us, 90.0);
-        // rate of kept samples on the bench clock
-        let span = got.last().unwrap().t_s - got[0].t_s;
-        assert!((got.len() - 1) as f64 / span <= hub.max_rate_hz() + 1e-9);
-    }
-
-    #[test]
-    fn gaps_in_cycle_numbers_keep_the_grid() {
-        let hub = LiveHub::new(1000.0);
-        let mut rx = hub.subscribe();
-        let mut feed = hub.run_started("r", "C1", 3, 2000.0);
-        for k in [0u64, 1, 3, 5, 6, 9, 10] {
-            push(&mut feed, k, 5e-4, 0.0, 0);
-        }
-        feed.flush();
-        let kept: Vec<u64> = samples_of(&mut rx).iter().map(|s| s.cycle).collect();
-        assert_eq!(kept, vec![0, 3, 5, 6, 9, 10]);
-    }
-
-    #[test]
-    fn run_messages_frame_the_samples_and_late_joiners_see_the_run() {
-        let hub = LiveHub::new(1000.0);
-        assert!(hub.current_run().is_none());
-        let mut feed = hub.run_started("name", "C4", 2, 1000.0);
-        let mut late = hub.subscribe();
-        assert!(matches!(
-            hub.current_run(),
-            Some(LiveMsg::RunStarted {
-                decimation: 1,
-                case: 2,
-                ..
-            })
-        ));
-        for k in 0..100 {
-            push(&mut feed, k, 1e-3, 0.0, 0);
-        }
-        feed.end("stopped");
-        assert!(hub.current_run().is_none());
-        let mut n = 0;
-        let mut batches = 0;
-        let mut ended = false;
-        while let Ok(m) = late.try_recv() {
-            match m {
-                LiveMsg::Samples { samples } => {
-                    assert!(!ended);
-                    batches += 1;
-                    n += samples.len();
-                }
-                LiveMsg::RunEnded { name, reason } => {
-                    assert_eq!((name.as_str(), reason.as_str()), ("name", "stopped"));
-                    ended = true;
-                }
-                LiveMsg::RunStarted { .. } => panic!("sent before subscribing"),
-            }
-        }
-        assert!(ended);
-        assert_eq!(n, 100);
-        // 100 ms of bench time in batches of ~25 ms
-        assert!((3..=5).contains(&batches), "{batches}");
-        let json = serde_json::to_string(&LiveMsg::RunEnded {
-            name: "a".into(),
-            reason: "b".into(),
-        })
-        .unwrap();
-        assert_eq!(json, r#"{"type":"run_ended","name":"a","reason":"b"}"#);
-    }
-
-    #[test]
-    fn a_lagging_subscriber_loses_old_batches_without_blocking_the_sender() {
-        let hub = LiveHub::new(1000.0);
-        let mut rx = hub.subscribe();
-        let mut feed = hub.run_started("r", "C1", 3, 1000.0);
-        let cycles = 1000 * 10;
-        for k in 0..cycles {
-            push(&mut feed, k, 1e-3, 0.0, 0);
-        }
-        feed.end("completed");
-        let lost = match rx.try_recv() {
-            Err(broadcast::error::TryRecvError::Lagged(n)) => n,
-            other => panic!("expected a lag, got {other:?}"),
-        };
-        hub.note_lagged(lost);
-        assert_eq!(hub.lagged_batches(), lost);
-        let mut kept = 0;
-        while rx.try_recv().is_ok() {
-            kept += 1;
-        }
-        assert_eq!(kept, CHANNEL_CAPACITY);
-    }
-
-    #[test]
-    fn bus_load_is_bits_over_window_time() {
-        let mut m = BusLoadMeter::new(1_000_000, 0.1);
-        // 3 frames of 119 bits (11-bit id, 8 bytes) per 1 ms for 100 ms: 35.7 %
-        let mut t = 0u64;
-        for _ in 0..=100 {
-            for _ in 0..3 {
-                m.count_bits(t, can_protocol::budget::frame_bits(false, 8));
-            }
-            t += 1_000_000;
-        }
-        let expected = 100.0 * 3.0 * 100.0 * f64::from(can_protocol::budget::frame_bits(false, 8))
-            / (0.1 * 1e6);
-        assert!((m.load_pct() - expected).abs() < 1e-6, "{}", m.load_pct());
-    }
-}
+#[path = "live_tests.rs"]
+mod tests;

@@ -34,24 +34,53 @@ function takeToken() {
 }
 let token = takeToken();
 
+// The run's axes by name (the daemon's `run_started.axes`, the core's order); a sample's `axis`
+// indexes them. One row per kept cycle: axis 0's sample opens it (with the loop's timing, one
+// per cycle), the other axes' samples of that cycle fill their columns of it.
+let axes = ['axis0'];
 // column buffers, one per plotted quantity (null: no value, a gap in the plot)
+const axisCols = () => ({ ref_mm: [], pos_mm: [], err_um: [], dist: [], cmd_v: [] });
 const cols = {
-  t: [], ref_mm: [], pos_mm: [], err_um: [], dist: [], cmd_v: [], wake_us: [], exec_us: [],
-  overruns: [], bus_pct: [],
+  t: [], cycle: [], wake_us: [], exec_us: [], overruns: [], bus_pct: [], axis: [axisCols()],
 };
 const scaled = (v, k) => (v === null || v === undefined ? null : v * k);
+/** Every column array, the per-axis ones included. */
+const allCols = () => [
+  cols.t, cols.cycle, cols.wake_us, cols.exec_us, cols.overruns, cols.bus_pct,
+  ...cols.axis.flatMap((a) => Object.values(a)),
+];
 
+function fill(a, row, s) {
+  a.ref_mm[row] = scaled(s.ref_position_m, 1e3);
+  a.pos_mm[row] = scaled(s.position_m, 1e3);
+  a.err_um[row] = scaled(s.error_m, 1e6);
+  a.dist[row] = s.disturbance_est_m_s3;
+  a.cmd_v[row] = s.pilot_command_v;
+}
+
+/** Adds one sample; false when it is of an axis (1..) whose cycle has no row (left out). */
 function push(s) {
-  cols.t.push(s.t_s);
-  cols.ref_mm.push(scaled(s.ref_position_m, 1e3));
-  cols.pos_mm.push(scaled(s.position_m, 1e3));
-  cols.err_um.push(scaled(s.error_m, 1e6));
-  cols.dist.push(s.disturbance_est_m_s3);
-  cols.cmd_v.push(s.pilot_command_v);
-  cols.wake_us.push(s.wake_latency_us);
-  cols.exec_us.push(s.exec_us);
-  cols.overruns.push(s.overruns_total);
-  cols.bus_pct.push(s.bus_load_pct);
+  const axis = s.axis ?? 0;
+  if (axis >= cols.axis.length) return false;
+  if (axis === 0) {
+    cols.t.push(s.t_s);
+    cols.cycle.push(s.cycle);
+    cols.wake_us.push(s.wake_latency_us);
+    cols.exec_us.push(s.exec_us);
+    cols.overruns.push(s.overruns_total);
+    cols.bus_pct.push(s.bus_load_pct);
+    for (const a of cols.axis) for (const c of Object.values(a)) c.push(null);
+    fill(cols.axis[0], cols.t.length - 1, s);
+    return true;
+  }
+  // the cycle's row: the last one, or a little before it when batches interleave
+  for (let row = cols.cycle.length - 1; row >= 0 && row >= cols.cycle.length - 64; row--) {
+    if (cols.cycle[row] === s.cycle) {
+      fill(cols.axis[axis], row, s);
+      return true;
+    }
+  }
+  return false;
 }
 
 function trim() {
@@ -61,11 +90,11 @@ function trim() {
   let n = 0;
   while (n < t.length && t[n] < tMin) n++;
   n = Math.max(n, t.length - MAX_POINTS);
-  if (n > 0) for (const c of Object.values(cols)) c.splice(0, n);
+  if (n > 0) for (const c of allCols()) c.splice(0, n);
 }
 
 function clear() {
-  for (const c of Object.values(cols)) c.length = 0;
+  for (const c of allCols()) c.length = 0;
 }
 
 /** A y axis as wide as its longest tick label (a fixed width clips large values). */
@@ -81,26 +110,41 @@ function axisSize(self, values, axisIdx, cycleNum) {
   return Math.ceil(Math.max(size, 40));
 }
 const axis = (label) => ({ label, labelSize: 18, size: axisSize });
-const PLOTS = [
+/** Axis 1's strokes (axis 0 keeps the one-axis page's); further axes reuse them. */
+const AXIS1 = { ref: '#c9a26b', pos: '#e36209', err: '#953800', dist: '#bf3989', cmd: '#0a3069' };
+/** Series of one per-axis quantity: `of(i)` is axis i's series; named by axis when > 1. */
+function perAxis(of) {
+  return axes.flatMap((name, i) => of(i).map((s) => ({
+    ...s,
+    label: axes.length > 1 ? `${name} ${s.label}` : s.label,
+    stroke: i === 0 ? s.stroke : (AXIS1[s.key] || s.stroke),
+  })));
+}
+const axisData = (key) => cols.axis.map((a) => a[key]);
+/** The plots of the run's axes: the per-axis quantities carry one series per axis. */
+const plotsFor = () => [
   {
     title: 'Reference vs position', y: 'mm',
-    series: [{ label: 'reference, mm', stroke: '#9aa4b2', width: 2, dash: [6, 4] }, { label: 'position, mm', stroke: '#1f6feb' }],
-    data: () => [cols.t, cols.ref_mm, cols.pos_mm],
+    series: perAxis(() => [
+      { key: 'ref', label: 'reference, mm', stroke: '#9aa4b2', width: 2, dash: [6, 4] },
+      { key: 'pos', label: 'position, mm', stroke: '#1f6feb' },
+    ]),
+    data: () => [cols.t, ...cols.axis.flatMap((a) => [a.ref_mm, a.pos_mm])],
   },
   {
     title: 'Tracking error e = y − x1d (signed: the sample of largest |e| per window)', y: 'µm',
-    series: [{ label: 'error, µm', stroke: '#d1242f' }],
-    data: () => [cols.t, cols.err_um],
+    series: perAxis(() => [{ key: 'err', label: 'error, µm', stroke: '#d1242f' }]),
+    data: () => [cols.t, ...axisData('err_um')],
   },
   {
     title: 'Disturbance estimate x̂4', y: 'm/s³',
-    series: [{ label: 'x̂4, m/s³', stroke: '#8250df' }],
-    data: () => [cols.t, cols.dist],
+    series: perAxis(() => [{ key: 'dist', label: 'x̂4, m/s³', stroke: '#8250df' }]),
+    data: () => [cols.t, ...axisData('dist')],
   },
   {
     title: 'Pilot command', y: 'V',
-    series: [{ label: 'command, V', stroke: '#1a7f37' }],
-    data: () => [cols.t, cols.cmd_v],
+    series: perAxis(() => [{ key: 'cmd', label: 'command, V', stroke: '#1a7f37' }]),
+    data: () => [cols.t, ...axisData('cmd_v')],
   },
   {
     title: 'Loop timing (window maxima)', y: 'µs',
@@ -127,8 +171,15 @@ function innerWidth(card) {
 }
 
 const plots = [];
+let resize = null;
+/** (Re)builds the plots for the current `axes` (a run of other axes than the last one's). */
 function makePlots() {
   const root = $('plots');
+  if (resize) resize.disconnect();
+  for (const { u } of plots) u.destroy();
+  plots.length = 0;
+  root.replaceChildren();
+  const PLOTS = plotsFor();
   // every card first: a card's width is known only once the grid holds all of them (one card
   // alone spans the whole row, and a plot sized then would overflow into its neighbour)
   const cards = PLOTS.map((p) => {
@@ -145,7 +196,7 @@ function makePlots() {
     const opts = {
       width: innerWidth(card), height: PLOT_HEIGHT,
       scales: { x: { time: false } },
-      series: [{ label: 't, s', value: (u, v) => (v == null ? '–' : v.toFixed(3)) }, ...p.series.map((s) => ({ width: 1, ...s }))],
+      series: [{ label: 't, s', value: (u, v) => (v == null ? '–' : v.toFixed(3)) }, ...p.series.map(({ key, ...s }) => ({ width: 1, ...s }))],
       axes: [{ label: 'bench time, s', labelSize: 18 }, axis(p.y), ...(p.extraAxes || [])],
       legend: { live: true },
       cursor: { drag: { x: false, y: false } },
@@ -155,7 +206,7 @@ function makePlots() {
     plots.push({ u, p, card });
   });
   // follow the card, whatever resizes it (window, grid reflow, zoom)
-  const resize = new ResizeObserver(() => {
+  resize = new ResizeObserver(() => {
     for (const { u, card } of plots) {
       const width = innerWidth(card);
       if (width > 0 && width !== u.width) u.setSize({ width, height: PLOT_HEIGHT });
@@ -170,7 +221,15 @@ const live = {
   connected: false,
   /** Whether the page holds the daemon's credential. */
   hasToken: () => token !== null,
-  run: null, samples: 0, batches: 0, lagged: 0, lastCycle: null,
+  /** `samples`: kept cycles (axis 0's samples); `axisSamples`: per axis. */
+  run: null, samples: 0, axisSamples: [0], batches: 0, lagged: 0, lastCycle: null,
+  /** The axes the plots show, by name. */
+  axes: () => axes.slice(),
+  /** Per axis: [min, max] of the pilot commands its column holds. */
+  pilotRange: () => cols.axis.map((a) => {
+    const v = a.cmd_v.filter((x) => x != null && Number.isFinite(x));
+    return [Math.min(...v), Math.max(...v)];
+  }),
   /** Points currently held by the plots. */
   plotLength: () => (plots.length ? plots[0].u.data[0].length : 0),
   /** Per plot: its title and, per series, whether the plot holds a finite value of it. */
@@ -204,22 +263,39 @@ function schedule() {
 
 function onMessage(m) {
   switch (m.type) {
-    case 'run_started':
+    case 'run_started': {
+      const runAxes = Array.isArray(m.axes) && m.axes.length ? m.axes : ['axis0'];
       if (!live.run || live.run.name !== m.name) {
         clear();
         live.samples = 0;
+        live.axisSamples = runAxes.map(() => 0);
         live.batches = 0;
       }
+      if (runAxes.join('\n') !== axes.join('\n')) {
+        axes = runAxes;
+        cols.axis = axes.map(() => axisCols());
+        clear();
+        live.axisSamples = axes.map(() => 0);
+        makePlots();
+      }
       live.run = m;
-      $('run-name').textContent = `${m.name} (case ${m.case}, ${m.controller}, ${m.rate_hz} Hz)`;
+      const named = axes.length > 1 ? `, axes ${axes.join(' + ')}` : '';
+      $('run-name').textContent = `${m.name} (case ${m.case}, ${m.controller}, ${m.rate_hz} Hz${named})`;
       $('decimation').textContent = String(m.decimation);
       schedule();
       break;
+    }
     case 'samples':
-      for (const s of m.samples) push(s);
-      live.samples += m.samples.length;
+      for (const s of m.samples) {
+        if (!push(s)) continue;
+        const axis = s.axis ?? 0;
+        live.axisSamples[axis] = (live.axisSamples[axis] || 0) + 1;
+        if (axis === 0) {
+          live.samples += 1;
+          live.lastCycle = s.cycle;
+        }
+      }
       live.batches += 1;
-      live.lastCycle = m.samples[m.samples.length - 1].cycle;
       schedule();
       break;
     case 'run_ended':
