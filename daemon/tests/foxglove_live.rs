@@ -172,7 +172,15 @@ fn layout_references(layout: &Value) -> Vec<(String, Option<String>)> {
         for p in panel["paths"].as_array().into_iter().flatten() {
             let v = p["value"].as_str().unwrap_or_else(|| panic!("{id}: path"));
             let (topic, field) = v.split_once('.').unwrap_or((v, ""));
+            // a `{field==value}` filter (one axis of `/live/control`) names a field too
+            let (topic, filter) = match topic.split_once('{') {
+                Some((t, f)) => (t, f.trim_end_matches('}').split("==").next()),
+                None => (topic, None),
+            };
             out.push((topic.to_owned(), Some(field.to_owned())));
+            if let Some(f) = filter {
+                out.push((topic.to_owned(), Some(f.to_owned())));
+            }
         }
         // RawMessages and the Log ("RosOut") panel name a topic only
         for key in ["topicPath", "topicToRender"] {
@@ -371,6 +379,7 @@ fn a_foxglove_client_follows_a_run_on_the_live_channels() {
     }
     assert_eq!(channels[TOPIC_LOG].encoding, "protobuf");
     for f in [
+        "axis",
         "cycle",
         "ref_position_m",
         "position_m",

@@ -1,14 +1,16 @@
 //! The dashboards in `dashboards/` name only topics and fields that our run logs have: every
 //! Foxglove/Lichtblick message path and every PlotJuggler curve is resolved against the ros2msg
 //! schemas recorded in an MCAP written by the real `RunLog` writer (and, when
-//! `SPOOLBENCH_LAYOUT_MCAP` names bench-produced files, against those too).
+//! `SPOOLBENCH_LAYOUT_MCAP` names bench-produced files, against those too). A Foxglove filter
+//! (`/control{axis==1}.position_m`) must name a field of the message as well; the two-spool
+//! layout shows each `/control` quantity of axis 0 and axis 1, checked on a two-axis log.
 
 mod mcap_support;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use mcap_log::{LogOptions, RunLog, Topic};
+use mcap_log::{CycleRecord, LogOptions, RunLog, Topic};
 use mcap_support::{log_all, synthetic_run, temp_path};
 
 /// One field of a ros2msg message definition.
@@ -183,16 +185,30 @@ impl McapTopics {
             return Err(format!("{reference:?}: topic {topic} has no messages"));
         }
         let segments: Vec<String> = match style {
-            // Message path syntax: `.field`, `[i]`, `{filter}`: filters select, they name no field.
+            // Message path syntax: `.field`, `[i]`, `{filter}`: filters select messages by a
+            // field of their own, which must exist (a missing one selects nothing).
             PathStyle::Foxglove => {
                 let mut without_filters = String::new();
+                let mut filter = String::new();
                 let mut depth = 0;
                 for c in rest.chars() {
                     match c {
                         '{' => depth += 1,
-                        '}' => depth -= 1,
-                        c if depth == 0 => without_filters.push(c),
-                        _ => {}
+                        '}' => {
+                            depth -= 1;
+                            let field = filter.split("==").next().unwrap_or("").trim();
+                            let leaf = defs
+                                .resolve(&field.split('.').collect::<Vec<_>>())
+                                .map_err(|e| format!("{reference:?}: filter {filter:?}: {e}"))?;
+                            if leaf.is_none() {
+                                return Err(format!(
+                                    "{reference:?}: filter {filter:?} is not on a value"
+                                ));
+                            }
+                            filter.clear();
+                        }
+                        c if depth > 0 => filter.push(c),
+                        c => without_filters.push(c),
                     }
                 }
                 without_filters
@@ -262,8 +278,17 @@ fn mosaic_leaves(node: &serde_json::Value, out: &mut BTreeSet<String>) {
     }
 }
 
+/// The layout for one-axis runs (and logs written before the `axis` field).
+const ONE_AXIS_LAYOUT: &str = "spoolbench.foxglove-layout.json";
+/// The layout for runs of two axes: every `/control` series filtered to axis 0 or axis 1.
+const TWO_SPOOLS_LAYOUT: &str = "spoolbench-two-spools.foxglove-layout.json";
+
 fn foxglove_layout() -> serde_json::Value {
-    let path = dashboards().join("spoolbench.foxglove-layout.json");
+    foxglove_layout_file(ONE_AXIS_LAYOUT)
+}
+
+fn foxglove_layout_file(name: &str) -> serde_json::Value {
+    let path = dashboards().join(name);
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
@@ -290,24 +315,11 @@ fn is_plottable(leaf: Option<&str>) -> bool {
     leaf.is_some_and(|t| !matches!(t, "string" | "wstring"))
 }
 
-/// Checks both layouts against the MCAP at `path`; returns the problems and the topics used.
+/// Checks the one-axis layouts against the MCAP at `path`; returns the problems and the topics
+/// used.
 fn check_layouts(path: &Path) -> (Vec<String>, BTreeSet<String>) {
+    let (mut problems, mut used) = check_foxglove_layout(path, ONE_AXIS_LAYOUT);
     let mcap = read_topics(path);
-    let mut problems = Vec::new();
-    let mut used = BTreeSet::new();
-    for (where_, reference) in foxglove_references(&foxglove_layout()) {
-        match mcap.check(&reference, PathStyle::Foxglove) {
-            Ok((topic, leaf)) => {
-                if where_.starts_with("Plot!") && !is_plottable(leaf.as_deref()) {
-                    problems.push(format!(
-                        "foxglove layout, {where_}: {reference:?} is a {leaf:?}, not a number"
-                    ));
-                }
-                used.insert(topic);
-            }
-            Err(e) => problems.push(format!("foxglove layout, {where_}: {e}")),
-        }
-    }
     for curve in plotjuggler_curves() {
         match mcap.check(&curve, PathStyle::PlotJuggler) {
             Ok((topic, leaf)) => {
@@ -319,6 +331,27 @@ fn check_layouts(path: &Path) -> (Vec<String>, BTreeSet<String>) {
                 used.insert(topic);
             }
             Err(e) => problems.push(format!("plotjuggler layout: {e}")),
+        }
+    }
+    (problems, used)
+}
+
+/// Checks the Foxglove layout `name` against the MCAP at `path`.
+fn check_foxglove_layout(path: &Path, name: &str) -> (Vec<String>, BTreeSet<String>) {
+    let mcap = read_topics(path);
+    let mut problems = Vec::new();
+    let mut used = BTreeSet::new();
+    for (where_, reference) in foxglove_references(&foxglove_layout_file(name)) {
+        match mcap.check(&reference, PathStyle::Foxglove) {
+            Ok((topic, leaf)) => {
+                if where_.starts_with("Plot!") && !is_plottable(leaf.as_deref()) {
+                    problems.push(format!(
+                        "{name}, {where_}: {reference:?} is a {leaf:?}, not a number"
+                    ));
+                }
+                used.insert(topic);
+            }
+            Err(e) => problems.push(format!("{name}, {where_}: {e}")),
         }
     }
     (problems, used)
@@ -350,8 +383,13 @@ fn every_topic_and_field_of_both_layouts_exists_in_a_run_log() {
 }
 
 #[test]
-fn the_foxglove_layout_places_every_configured_panel() {
-    let layout = foxglove_layout();
+fn the_foxglove_layouts_place_every_configured_panel() {
+    for name in [ONE_AXIS_LAYOUT, TWO_SPOOLS_LAYOUT] {
+        places_every_configured_panel(&foxglove_layout_file(name));
+    }
+}
+
+fn places_every_configured_panel(layout: &serde_json::Value) {
     let mut placed = BTreeSet::new();
     mosaic_leaves(&layout["layout"], &mut placed);
     let configured: BTreeSet<String> = layout["configById"]
@@ -385,7 +423,18 @@ fn the_checker_rejects_what_does_not_exist() {
     ] {
         assert!(mcap.check(bad, style).is_err(), "{bad} accepted");
     }
+    for bad in [
+        "/control{axsi==1}.position_m",
+        "/control{stamp==1}.position_m",
+        "/control{axis==1}.positon_m",
+    ] {
+        assert!(
+            mcap.check(bad, PathStyle::Foxglove).is_err(),
+            "{bad} accepted"
+        );
+    }
     for (good, style) in [
+        ("/control{axis==1}.position_m", PathStyle::Foxglove),
         ("/control.stamp.sec", PathStyle::Foxglove),
         ("/can/frames.data[0]", PathStyle::Foxglove),
         ("/events{level==4}.text", PathStyle::Foxglove),
@@ -448,4 +497,65 @@ fn layouts_match_bench_produced_run_logs() {
             problems.join("\n")
         );
     }
+}
+
+/// A two-axis run log: the synthetic run's `/control` of axis 0 and a copy of it as axis 1.
+fn two_axis_mcap(name: &str) -> PathBuf {
+    let mut run = synthetic_run(1000.0, 1.0);
+    run.meta.run.axes = 2;
+    let path = temp_path(name);
+    let log = RunLog::create_with_options(&path, &run.meta, &LogOptions::default()).unwrap();
+    log_all(&log, &run);
+    for c in &run.cycles {
+        assert!(log.log_cycle(&CycleRecord {
+            axis: 1,
+            ..c.clone()
+        }));
+    }
+    log.finish(&run.summary).unwrap();
+    path
+}
+
+#[test]
+fn the_two_spool_layout_shows_each_control_quantity_of_both_axes() {
+    let path = two_axis_mcap("layouts-two-axes");
+    let (problems, used) = check_foxglove_layout(&path, TWO_SPOOLS_LAYOUT);
+    assert!(problems.is_empty(), "{}", problems.join("\n"));
+    assert!(used.contains(Topic::Control.topic()), "{used:?}");
+    // the filters select records that exist: both axes are on /control
+    let file = mcap_log::read_run(&path).unwrap();
+    assert_eq!(file.axis_cycles(0).count(), file.axis_cycles(1).count());
+    assert!(file.axis_cycles(1).count() > 0);
+    // every /control series names its axis, and each /control quantity the one-axis layout
+    // plots is there for axis 0 and for axis 1
+    let one: BTreeSet<String> = foxglove_references(&foxglove_layout())
+        .into_iter()
+        .filter_map(|(_, r)| r.strip_prefix("/control.").map(str::to_owned))
+        .collect();
+    assert!(one.len() >= 5, "{one:?}");
+    let mut two = BTreeSet::new();
+    for (where_, r) in foxglove_references(&foxglove_layout_file(TWO_SPOOLS_LAYOUT)) {
+        if r.starts_with("/control") && !r.starts_with("/control/") {
+            let rest = r
+                .strip_prefix("/control{axis==")
+                .unwrap_or_else(|| panic!("{where_}: {r:?} names no axis"));
+            let (axis, field) = rest.split_once("}.").expect("a filtered field");
+            two.insert((axis.to_owned(), field.to_owned()));
+        }
+    }
+    for field in &one {
+        for axis in ["0", "1"] {
+            assert!(
+                two.contains(&(axis.to_owned(), field.clone())),
+                "{TWO_SPOOLS_LAYOUT}: no axis {axis} {field}"
+            );
+        }
+    }
+    // a log written before the axis field has none to filter on: the one-axis layout is for it
+    let kept = dashboards().join("testdata/bench-run-case3-C1pred.mcap");
+    let old = read_topics(&kept);
+    assert!(old
+        .check("/control{axis==1}.position_m", PathStyle::Foxglove)
+        .is_err());
+    std::fs::remove_file(&path).ok();
 }
