@@ -40,6 +40,10 @@ fn write_two_axis_run(name: &str) -> (PathBuf, mcap_support::SyntheticRun) {
         daemon::run_metadata::AXIS_NAMES_KEY.to_owned(),
         r#"["hp","lp"]"#.to_owned(),
     );
+    run.meta.extra.insert(
+        daemon::run_metadata::AXIS_CONTROLLERS_KEY.to_owned(),
+        r#"[{"kind":"C1-pred"},{"kind":"C1-qs"}]"#.to_owned(),
+    );
     let path = temp_path(name);
     let log = RunLog::create_with_options(&path, &run.meta, &LogOptions::default()).unwrap();
     let mut frames = run.frames.iter();
@@ -121,8 +125,14 @@ fn each_axis_has_its_own_named_figures_and_metrics() {
     assert_eq!(html.matches("<section class=\"axis-figures\"").count(), 2);
     let hp = element(&html, "axis0-figures", "section");
     let lp = element(&html, "axis1-figures", "section");
-    assert!(hp.contains("data-axis-name=\"hp\"") && hp.contains("<h3>Axis 0: hp</h3>"));
-    assert!(lp.contains("data-axis-name=\"lp\"") && lp.contains("<h3>Axis 1: lp</h3>"));
+    assert!(hp.contains("data-axis-name=\"hp\"") && hp.contains("<h3>Axis 0: hp (C1-pred)</h3>"));
+    assert!(lp.contains("data-axis-name=\"lp\"") && lp.contains("<h3>Axis 1: lp (C1-qs)</h3>"));
+    // the configuration lists the axes with their controllers
+    let axes = element(&html, "axes", "table");
+    assert!(
+        axes.contains("<td>1</td><td>lp</td><td>C1-qs</td>"),
+        "{axes}"
+    );
     for (i, name, section) in [(0, "hp", hp), (1, "lp", lp)] {
         for fig in FIGURES {
             let id = format!("{fig}-axis{i}");
@@ -190,7 +200,7 @@ fn a_one_axis_report_has_no_axis_sections() {
         assert_eq!(html.matches(&format!("id=\"{fig}\"")).count(), 1, "#{fig}");
         assert!(!html.contains(&format!("id=\"{fig}-axis0\"")));
     }
-    for absent in ["axis-figures", "axis-metrics", "axes hp"] {
+    for absent in ["axis-figures", "axis-metrics", "axes hp", "id=\"axes\""] {
         assert!(!html.contains(absent), "{absent} in a one-axis report");
     }
     std::fs::remove_file(&path).ok();

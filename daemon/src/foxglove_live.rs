@@ -556,6 +556,19 @@ mod tests {
             (ev.code.as_str(), ev.run.as_str(), ev.case, ev.decimation),
             ("run_started", "r1", 3, 2)
         );
+        assert!(!ev.text.contains("axes"), "{}", ev.text);
+        // a two-axis run: its axes named, each sample's axis on /live/control
+        let ev = event_of(&LiveMsg::RunStarted {
+            name: "r2".into(),
+            controller: "C1-pred".into(),
+            case: 3,
+            rate_hz: 1000.0,
+            decimation: 1,
+            axes: vec!["hp".into(), "lp".into()],
+        });
+        assert!(ev.text.contains("axes hp + lp"), "{}", ev.text);
+        let c1 = control_of(&LiveSample { axis: 1, ..s });
+        assert_eq!(serde_json::to_value(&c1).unwrap()["axis"], 1);
         let ev = event_of(&LiveMsg::RunEnded {
             name: "r1".into(),
             reason: "completed".into(),

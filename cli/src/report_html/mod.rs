@@ -517,6 +517,18 @@ fn configuration(h: &mut String, file: &RunFile) {
                 ("clock source", m.host.clock_source.clone()),
             ],
         );
+        let names = crate::report_axes::axis_names(file);
+        if names.len() > 1 {
+            let controllers = run_figures::axis_controllers(file);
+            h.push_str(
+                "<table id=\"axes\">\n<tr><th>axis</th><th>name</th><th>controller</th></tr>\n",
+            );
+            for (i, name) in names.iter().enumerate() {
+                let c = controllers.get(i).map_or("-", String::as_str);
+                row(h, &[&i.to_string(), name, c]);
+            }
+            h.push_str("</table>\n");
+        }
         if !m.config_toml.is_empty() {
             let _ = writeln!(
                 h,

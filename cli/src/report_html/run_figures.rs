@@ -45,12 +45,17 @@ pub(super) fn figures_section(h: &mut String, file: &RunFile) -> Result<(), Html
         axis_figures(h, file, &cycles, &AxisLabel::ONE)?;
     } else {
         // One figure set per axis, from that axis's own /control records.
+        let controllers = axis_controllers(file);
         for (i, name) in names.iter().enumerate() {
             let cycles: Vec<&CycleRecord> = file.axis_cycles(i as u8).collect();
+            let controller = match controllers.get(i).filter(|c| !c.is_empty()) {
+                Some(c) => format!(" ({})", escape(c)),
+                None => String::new(),
+            };
             let _ = writeln!(
                 h,
                 "<section class=\"axis-figures\" id=\"axis{i}-figures\" data-axis=\"{i}\" \
-                 data-axis-name=\"{n}\">\n<h3>Axis {i}: {n}</h3>",
+                 data-axis-name=\"{n}\">\n<h3>Axis {i}: {n}{controller}</h3>",
                 n = escape(name)
             );
             let label = AxisLabel {
@@ -63,6 +68,21 @@ pub(super) fn figures_section(h: &mut String, file: &RunFile) -> Result<(), Html
     }
     latency_figure(h, file)?;
     Ok(())
+}
+
+/// Each axis's controller as the log records it (`axis_controllers`' `kind`), in axis order;
+/// empty where the log names none (a one-axis run: the run's controller is axis 0's).
+pub(super) fn axis_controllers(file: &RunFile) -> Vec<String> {
+    let designs: Vec<serde_json::Value> = file
+        .metadata
+        .as_ref()
+        .and_then(|m| m.extra.get(daemon::run_metadata::AXIS_CONTROLLERS_KEY))
+        .and_then(|t| serde_json::from_str(t).ok())
+        .unwrap_or_default();
+    designs
+        .iter()
+        .map(|d| d["kind"].as_str().unwrap_or_default().to_owned())
+        .collect()
 }
 
 /// How one axis's figures are told apart: a suffix on their ids, a prefix on their titles
