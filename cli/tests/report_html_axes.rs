@@ -27,7 +27,7 @@ fn axis1(c: &CycleRecord) -> CycleRecord {
         position_m: c.ref_position_m - 3.0 * (c.position_m - c.ref_position_m),
         error_m: -3.0 * c.error_m,
         pilot_command_v: -0.5 * c.pilot_command_v,
-        ..c.clone()
+        ..*c
     }
 }
 

@@ -507,10 +507,7 @@ fn two_axis_mcap(name: &str) -> PathBuf {
     let log = RunLog::create_with_options(&path, &run.meta, &LogOptions::default()).unwrap();
     log_all(&log, &run);
     for c in &run.cycles {
-        assert!(log.log_cycle(&CycleRecord {
-            axis: 1,
-            ..c.clone()
-        }));
+        assert!(log.log_cycle(&CycleRecord { axis: 1, ..*c }));
     }
     log.finish(&run.summary).unwrap();
     path
