@@ -11,7 +11,7 @@ use controllers::{Actuator, AnyController, ControllerGains, ControllerKind};
 use ipc_contract::{command_flags, CoreArgs};
 use mcap_log::{read_run, RunFile, META_CONTROLLER, META_EXTRA};
 use reference::Trajectory;
-use sim::replay::{replay, CycleFlags, LoggedCycle, ReplayOutcome};
+use sim::replay::{replay_axes, CycleFlags, LoggedCycle, ReplayOutcome};
 use timing::RunTiming;
 use valve_model::ValveParams;
 
@@ -32,35 +32,120 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     })
 }
 
-/// The one line `replay`, `report` and the HTML report print.
-pub fn verdict_line(out: &ReplayOutcome) -> String {
-    match &out.first_difference {
-        None => format!(
-            "controller behaviour reproduced from the log: yes ({} cycles, {} without feedback, \
-             {} skipped, {} resets, {} safe)",
-            out.cycles_matched, out.missed, out.skipped, out.resets, out.safe_cycles
-        ),
-        Some(d) => format!("controller behaviour reproduced from the log: no ({d})"),
+/// What a replay of a run found, axis by axis (one entry for a one-axis run).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunReplay {
+    /// Each axis's name (as the log names it) and outcome, in the core's order.
+    pub axes: Vec<(String, ReplayOutcome)>,
+}
+
+impl RunReplay {
+    /// Every axis's every pilot command reproduced.
+    pub fn reproduced(&self) -> bool {
+        self.axes.iter().all(|(_, o)| o.reproduced())
     }
 }
 
-/// What a run log says the core ran: its controller, timing, reference, miss policy and
-/// cycles (everything from the log; an error names what it lacks).
-pub struct LoggedSetup {
+/// The one line `replay`, `report` and the HTML report print: for a run of several axes each
+/// axis's counts, or the axis that differed first.
+pub fn verdict_line(out: &RunReplay) -> String {
+    let counts = |o: &ReplayOutcome| {
+        format!(
+            "{} cycles, {} without feedback, {} skipped, {} resets, {} safe",
+            o.cycles_matched, o.missed, o.skipped, o.resets, o.safe_cycles
+        )
+    };
+    let differs = out
+        .axes
+        .iter()
+        .find_map(|(name, o)| o.first_difference.as_ref().map(|d| (name, d)));
+    match (out.axes.as_slice(), differs) {
+        ([(_, o)], None) => format!(
+            "controller behaviour reproduced from the log: yes ({})",
+            counts(o)
+        ),
+        ([_], Some((_, d))) => format!("controller behaviour reproduced from the log: no ({d})"),
+        (axes, None) => format!(
+            "controller behaviour reproduced from the log: yes ({})",
+            axes.iter()
+                .map(|(name, o)| format!("axis {name}: {}", counts(o)))
+                .collect::<Vec<_>>()
+                .join("; ")
+        ),
+        (_, Some((name, d))) => {
+            format!("controller behaviour reproduced from the log: no (axis {name}, {d})")
+        }
+    }
+}
+
+/// One axis as the log describes it: its name, controller, reference and cycles.
+pub struct LoggedAxis {
+    pub name: String,
     pub controller: AnyController,
-    pub timing: RunTiming,
     pub trajectory: Trajectory,
-    pub max_misses: u32,
     pub cycles: Vec<LoggedCycle>,
 }
 
-/// The run's controller and core as the log describes them.
+/// What a run log says the core ran: its timing, miss policy and axes (everything from the
+/// log; an error names what it lacks).
+pub struct LoggedSetup {
+    pub timing: RunTiming,
+    pub max_misses: u32,
+    pub axes: Vec<LoggedAxis>,
+}
+
+/// A [`LoggedSetup`] taken apart axis by axis (index i: axis i), as a replay drives it.
+pub struct SetupParts {
+    pub timing: RunTiming,
+    pub max_misses: u32,
+    pub names: Vec<String>,
+    pub controllers: Vec<AnyController>,
+    pub trajectories: Vec<Trajectory>,
+    pub cycles: Vec<Vec<LoggedCycle>>,
+}
+
+impl LoggedSetup {
+    pub fn into_parts(self) -> SetupParts {
+        let mut p = SetupParts {
+            timing: self.timing,
+            max_misses: self.max_misses,
+            names: vec![],
+            controllers: vec![],
+            trajectories: vec![],
+            cycles: vec![],
+        };
+        for a in self.axes {
+            p.names.push(a.name);
+            p.controllers.push(a.controller);
+            p.trajectories.push(a.trajectory);
+            p.cycles.push(a.cycles);
+        }
+        p
+    }
+}
+
+/// The run's controllers and core as the log describes them.
 pub fn logged_setup(file: &RunFile) -> anyhow::Result<LoggedSetup> {
     let meta = file
         .metadata
         .as_ref()
         .ok_or_else(|| anyhow!("the log has no `spoolbench.run` metadata"))?;
-    let controller = logged_controller(&meta.controller_params)?;
+    let n = meta.run.axes.max(1);
+    let names = crate::report_axes::axis_names(file);
+    let in_axis = |i: usize, e: anyhow::Error| match n {
+        1 => e,
+        _ => e.context(format!("axis {i} ({})", names[i])),
+    };
+    let designs = if n == 1 {
+        vec![meta.controller_params.clone()]
+    } else {
+        axis_designs(meta, n)?
+    };
+    let controllers = designs
+        .iter()
+        .enumerate()
+        .map(|(i, d)| logged_controller(d).map_err(|e| in_axis(i, e)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
     let argv = meta
         .extra
         .get(daemon::run_metadata::CORE_ARGS_KEY)
@@ -82,29 +167,71 @@ pub fn logged_setup(file: &RunFile) -> anyhow::Result<LoggedSetup> {
             meta.run.period_ns
         ));
     }
-    let trajectory = core
-        .trajectory()
-        .map_err(|e| anyhow!("logged core args: {e}"))?;
+    if core.axes != n {
+        return Err(anyhow!(
+            "the logged core args run {} axes, `spoolbench.run` says {n}",
+            core.axes
+        ));
+    }
+    let mut axes = Vec::with_capacity(n);
+    for (i, controller) in controllers.into_iter().enumerate() {
+        axes.push(LoggedAxis {
+            name: names[i].clone(),
+            controller,
+            trajectory: core
+                .axis_trajectory(i)
+                .map_err(|e| in_axis(i, anyhow!("logged core args: {e}")))?,
+            cycles: logged_cycles(file, i as u8).map_err(|e| in_axis(i, e))?,
+        });
+    }
     Ok(LoggedSetup {
-        controller,
         timing,
-        trajectory,
         max_misses: core.max_misses,
-        cycles: logged_cycles(file)?,
+        axes,
     })
 }
 
-/// Replays a run log; an error says what the log lacks for it.
-pub fn replay_run(file: &RunFile) -> anyhow::Result<ReplayOutcome> {
-    let LoggedSetup {
-        mut controller,
+/// Each axis's controller design of a run of `n` axes (`axis_controllers`), and the log's
+/// word that its `/control` records carry each axis's own core view.
+fn axis_designs(meta: &mcap_log::RunMetadata, n: usize) -> anyhow::Result<Vec<serde_json::Value>> {
+    use daemon::run_metadata::{AXIS_CONTROLLERS_KEY, AXIS_CORE_VIEW_KEY};
+    if meta.extra.get(AXIS_CORE_VIEW_KEY).map(String::as_str) != Some("true") {
+        return Err(anyhow!(
+            "metadata record `{META_EXTRA}` has no key `{AXIS_CORE_VIEW_KEY}`: the log of this \
+             {n}-axis run was written before each axis's core flags and misses were logged (its \
+             /control records carry the command's), so its axes cannot be replayed"
+        ));
+    }
+    let text = meta.extra.get(AXIS_CONTROLLERS_KEY).ok_or_else(|| {
+        anyhow!("metadata record `{META_EXTRA}` has no key `{AXIS_CONTROLLERS_KEY}` (each axis's controller design)")
+    })?;
+    let designs: Vec<serde_json::Value> = serde_json::from_str(text).map_err(|e| {
+        anyhow!("`{META_EXTRA}` key `{AXIS_CONTROLLERS_KEY}` is not a JSON list: {e}")
+    })?;
+    if designs.len() != n {
+        return Err(anyhow!(
+            "`{META_EXTRA}` key `{AXIS_CONTROLLERS_KEY}` has {} designs for {n} axes",
+            designs.len()
+        ));
+    }
+    Ok(designs)
+}
+
+/// Replays a run log, every axis; an error says what the log lacks for it.
+pub fn replay_run(file: &RunFile) -> anyhow::Result<RunReplay> {
+    let SetupParts {
         timing,
-        trajectory,
         max_misses,
+        names,
+        mut controllers,
+        trajectories,
         cycles,
-    } = logged_setup(file)?;
-    let mut reference = |k: u64| trajectory.sample(timing.t_s(k));
-    Ok(replay(&mut controller, &mut reference, max_misses, &cycles))
+    } = logged_setup(file)?.into_parts();
+    let mut reference = |i: usize, k: u64| trajectories[i].sample(timing.t_s(k));
+    let outcomes = replay_axes(&mut controllers, &mut reference, max_misses, &cycles);
+    Ok(RunReplay {
+        axes: names.into_iter().zip(outcomes).collect(),
+    })
 }
 
 fn core_args(argv_json: &str) -> anyhow::Result<CoreArgs> {
@@ -168,38 +295,40 @@ fn logged_controller(design: &serde_json::Value) -> anyhow::Result<AnyController
         .map_err(|e| bad("kind", &e))
 }
 
-/// The `/control` records as the replay's input; every one must carry the core's view.
-fn logged_cycles(file: &RunFile) -> anyhow::Result<Vec<LoggedCycle>> {
-    if file.cycles.is_empty() {
+/// Axis `axis`'s `/control` records as the replay's input; every one must carry the core's
+/// view.
+fn logged_cycles(file: &RunFile, axis: u8) -> anyhow::Result<Vec<LoggedCycle>> {
+    if file.axis_cycles(axis).next().is_none() {
         return Err(anyhow!("the log has no /control records"));
     }
-    file.cycles
-        .iter()
-        .map(|c| {
-            let core = c.core.ok_or_else(|| {
-                anyhow!(
-                    "/control record of cycle {} has no core_flags, skipped_total, \
-                     consecutive_missed (the log was written before replay was supported)",
-                    c.cycle
-                )
-            })?;
-            let has = |bit: u32| core.flags & bit != 0;
-            Ok(LoggedCycle {
-                cycle: c.cycle,
-                // the core clears its miss count exactly when it had Feedback(k)
-                position_m: (core.consecutive_missed == 0).then_some(c.position_m),
-                skipped_total: core.skipped_total,
-                ref_position_m: c.ref_position_m,
-                ref_velocity_m_s: c.ref_velocity_m_s,
-                pilot_v: c.pilot_command_v,
-                flags: CycleFlags {
-                    stale: has(command_flags::STALE),
-                    safe_state: has(command_flags::SAFE_STATE),
-                    recovered: has(command_flags::RECOVERED),
-                    controller_fault: has(command_flags::CONTROLLER_FAULT),
-                },
-                consecutive_missed: core.consecutive_missed,
-            })
-        })
-        .collect()
+    file.axis_cycles(axis).map(logged_cycle).collect()
+}
+
+/// One `/control` record as the replay's input (the core's view of the cycle: its flags and
+/// counters, the record's axis's own in a run of several axes); an error when it lacks them.
+pub fn logged_cycle(c: &mcap_log::CycleRecord) -> anyhow::Result<LoggedCycle> {
+    let core = c.core.ok_or_else(|| {
+        anyhow!(
+            "/control record of cycle {} has no core_flags, skipped_total, \
+             consecutive_missed (the log was written before replay was supported)",
+            c.cycle
+        )
+    })?;
+    let has = |bit: u32| core.flags & bit != 0;
+    Ok(LoggedCycle {
+        cycle: c.cycle,
+        // the core clears an axis's miss count exactly when it had its Feedback(k)
+        position_m: (core.consecutive_missed == 0).then_some(c.position_m),
+        skipped_total: core.skipped_total,
+        ref_position_m: c.ref_position_m,
+        ref_velocity_m_s: c.ref_velocity_m_s,
+        pilot_v: c.pilot_command_v,
+        flags: CycleFlags {
+            stale: has(command_flags::STALE),
+            safe_state: has(command_flags::SAFE_STATE),
+            recovered: has(command_flags::RECOVERED),
+            controller_fault: has(command_flags::CONTROLLER_FAULT),
+        },
+        consecutive_missed: core.consecutive_missed,
+    })
 }

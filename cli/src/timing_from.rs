@@ -10,33 +10,39 @@
 //! loopback socket keeps it). What the log cannot tell is named where it matters: a frame sent
 //! that never reached the valve (a real bus), or valve-side effects of an emulator the daemon
 //! did not start (and so did not log).
+//!
+//! A run of several axes (the dual-spool valve) runs offline as on the bench: one emulator with
+//! both spools (and the shared supply when its logged configuration couples them) fed the
+//! daemon's Syncs and PilotCommand2s, every axis's controller driven by the core's rules over
+//! the valve (`sim::replay::ValveReplay`), each axis's measurement and command compared.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::{anyhow, Context};
-use can_protocol::codec::{decode_unchecked, Message, PilotCommand};
-use can_protocol::{unwrap_cycle64, CanFrame, CanId};
+use can_protocol::codec::{decode_unchecked, Message, PilotCommand, PilotCommand2};
+use can_protocol::{unwrap_cycle64, unwrap_cycle64_mod8, CanFrame, CanId};
 use mcap_log::{read_run, Direction, RunFile, META_PLANT};
-use plant_emulator::emulator::{Emulator, EmulatorConfig};
+use plant_emulator::emulator::{CommandOutcome, Emulator, EmulatorConfig};
 use plant_emulator::faults::ValveFaults;
-use sim::replay::{CoreReplay, Divergence, LoggedCycle};
+use sim::replay::{Divergence, LoggedCycle, ReplayOutcome, ValveReplay};
 
-use crate::replay::{logged_setup, LoggedSetup};
+use crate::replay::{logged_setup, SetupParts};
 
 /// What the offline closed loop found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TimingFromOutcome {
-    /// Cycles whose measurement (when the core had one) and command equal the log's.
-    pub cycles_matched: u64,
-    /// Of those, cycles without feedback at the core.
-    pub missed: u64,
-    /// Grid points the core skipped.
-    pub skipped: u64,
+    /// Each axis's name and counts over the cycles whose measurement (when the core had one)
+    /// and command equal the log's (`cycles_matched`; of those `missed` without feedback at the
+    /// core; `skipped` grid points); one entry for a one-axis run.
+    pub axes: Vec<(String, ReplayOutcome)>,
     /// PilotCommands the valve got after the next Sync (late: the previous command acted).
     pub late_commands: u64,
     pub first_difference: Option<Divergence>,
+    /// The axis whose measurement or command differed first (a run of several axes; None for
+    /// one axis, or for what the log lacks for the whole valve).
+    pub difference_axis: Option<String>,
 }
 
 impl TimingFromOutcome {
@@ -46,13 +52,31 @@ impl TimingFromOutcome {
 
     /// The one line `sim --timing-from` and `demo` print.
     pub fn verdict_line(&self) -> String {
-        match &self.first_difference {
-            None => format!(
-                "bench reproduced offline with its recorded timing: yes ({} cycles, {} without \
-                 feedback, {} skipped, {} commands late at the valve)",
-                self.cycles_matched, self.missed, self.skipped, self.late_commands
+        let counts = |o: &ReplayOutcome| {
+            format!(
+                "{} cycles, {} without feedback, {} skipped",
+                o.cycles_matched, o.missed, o.skipped
+            )
+        };
+        let late = format!("{} commands late at the valve", self.late_commands);
+        match (&self.first_difference, self.axes.as_slice()) {
+            (None, [(_, o)]) => format!(
+                "bench reproduced offline with its recorded timing: yes ({}, {late})",
+                counts(o)
             ),
-            Some(d) => format!("bench reproduced offline with its recorded timing: no ({d})"),
+            (None, axes) => format!(
+                "bench reproduced offline with its recorded timing: yes ({}; {late})",
+                axes.iter()
+                    .map(|(name, o)| format!("axis {name}: {}", counts(o)))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            ),
+            (Some(d), _) => match &self.difference_axis {
+                Some(axis) => format!(
+                    "bench reproduced offline with its recorded timing: no (axis {axis}, {d})"
+                ),
+                None => format!("bench reproduced offline with its recorded timing: no ({d})"),
+            },
         }
     }
 }
@@ -69,13 +93,77 @@ pub fn run(path: &Path) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// A PilotCommand the daemon sent, in the form of the run's axis count.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SentCommand {
+    One(PilotCommand),
+    Two(PilotCommand2),
+}
+
+impl SentCommand {
+    /// The full cycle it is of, by the valve's last Sync (as the emulator unwraps it).
+    fn cycle(&self, last_sync: u64) -> u64 {
+        match self {
+            Self::One(p) => unwrap_cycle64(last_sync, p.cycle_low),
+            Self::Two(p) => unwrap_cycle64_mod8(last_sync, p.cycle_mod8),
+        }
+    }
+
+    fn enable(&self) -> bool {
+        match self {
+            Self::One(p) => p.enable,
+            Self::Two(p) => p.enable,
+        }
+    }
+
+    fn pilot_raw(&self) -> Vec<i32> {
+        match self {
+            Self::One(p) => vec![p.pilot_raw],
+            Self::Two(p) => p.pilot_raw.to_vec(),
+        }
+    }
+
+    fn pilot_v(&self) -> Vec<f64> {
+        match self {
+            Self::One(p) => vec![p.pilot_v()],
+            Self::Two(p) => p.pilot_v().to_vec(),
+        }
+    }
+
+    /// The enabled command of cycle k carrying `pilot_v`, in this frame's form.
+    fn offline(&self, k: u64, pilot_v: &[f64]) -> anyhow::Result<Self> {
+        let err = |e| anyhow!("cycle {k}: the offline command: {e}");
+        Ok(match self {
+            Self::One(_) => Self::One(PilotCommand::new(k as u32, true, pilot_v[0]).map_err(err)?),
+            Self::Two(_) => {
+                Self::Two(PilotCommand2::new(k, true, [pilot_v[0], pilot_v[1]]).map_err(err)?)
+            }
+        })
+    }
+
+    fn name(&self) -> &'static str {
+        match self {
+            Self::One(_) => "PilotCommand",
+            Self::Two(_) => "PilotCommand2",
+        }
+    }
+
+    fn send_to(&self, emu: &mut Emulator) -> CommandOutcome {
+        match self {
+            Self::One(p) => emu.on_command(p),
+            Self::Two(p) => emu.on_command2(p),
+        }
+    }
+}
+
 /// The daemon's transmitted frames that drive the valve, in send order.
 enum TxFrame {
     Sync(u32),
-    Command(PilotCommand),
+    Command(SentCommand),
 }
 
-fn tx_frames(file: &RunFile) -> Vec<TxFrame> {
+/// The frames of a run of `axes` axes (the other form of command is one the valve ignores).
+fn tx_frames(file: &RunFile, axes: usize) -> Vec<TxFrame> {
     file.frames
         .iter()
         .filter(|f| f.direction == Direction::Tx && !f.extended)
@@ -84,7 +172,12 @@ fn tx_frames(file: &RunFile) -> Vec<TxFrame> {
             let frame = CanFrame::new_data(id, f.data()).ok()?;
             match decode_unchecked(&frame).ok()?.0 {
                 Message::Sync(s) => Some(TxFrame::Sync(s.cycle)),
-                Message::PilotCommand(p) => Some(TxFrame::Command(p)),
+                Message::PilotCommand(p) if axes == 1 => {
+                    Some(TxFrame::Command(SentCommand::One(p)))
+                }
+                Message::PilotCommand2(p) if axes == 2 => {
+                    Some(TxFrame::Command(SentCommand::Two(p)))
+                }
                 _ => None,
             }
         })
@@ -128,20 +221,30 @@ pub fn timing_from(file: &RunFile) -> anyhow::Result<TimingFromOutcome> {
              `spoolbench replay` checks this run's controller"
         ));
     }
-    let LoggedSetup {
-        mut controller,
+    let SetupParts {
         timing,
-        trajectory,
         max_misses,
+        names,
+        mut controllers,
+        trajectories,
         cycles,
-    } = logged_setup(file)?;
+    } = logged_setup(file)?.into_parts();
+    let n = names.len();
+    if n > plant_emulator::emulator::MAX_EMULATOR_AXES {
+        return Err(anyhow!(
+            "the run has {n} axes, the offline valve (our emulator) models at most {}",
+            plant_emulator::emulator::MAX_EMULATOR_AXES
+        ));
+    }
     let mut emu_cfg = logged_emulator(file)?;
+    let meta = file.metadata.as_ref();
     // the bench starts its emulator with the run's delay (`orchestrate`: `--delay`), which
     // overrides the configuration's; a valve that integrated another delay parts at cycle 1
-    emu_cfg.delay_periods = file
-        .metadata
-        .as_ref()
-        .map_or(emu_cfg.delay_periods, |m| m.run.delay_periods);
+    emu_cfg.delay_periods = meta.map_or(emu_cfg.delay_periods, |m| m.run.delay_periods);
+    // and, for more than one axis, with the run's spools (`--axes`)
+    if n > 1 {
+        emu_cfg.axes = n;
+    }
     let rate_mhz = timing.rate_mhz();
     let mut valve_faults = ValveFaults::new(emu_cfg.faults);
     let mut emu = Emulator::new(emu_cfg).map_err(|e| anyhow!("the logged emulator: {e}"))?;
@@ -155,101 +258,127 @@ pub fn timing_from(file: &RunFile) -> anyhow::Result<TimingFromOutcome> {
             ack.result
         ));
     }
-    let mut reference = |k: u64| trajectory.sample(timing.t_s(k));
-    let mut core = CoreReplay::new(max_misses);
-    // the valve's reading at each Sync, offline
-    let mut measured: BTreeMap<u64, f64> = BTreeMap::new();
+    let mut reference = |i: usize, k: u64| trajectories[i].sample(timing.t_s(k));
+    let mut core = ValveReplay::new(n, max_misses);
+    // the valve's reading of each axis at each Sync, offline
+    let mut measured: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    // cycles every axis has a record of (a cut log may end between the axes of a cycle)
+    let rows = cycles.iter().map(Vec::len).min().unwrap_or(0);
     let mut next = 0usize;
     let mut out = TimingFromOutcome {
-        cycles_matched: 0,
-        missed: 0,
-        skipped: 0,
+        axes: vec![],
         late_commands: 0,
         first_difference: None,
+        difference_axis: None,
     };
+    let name_of = |i: usize| (n > 1).then(|| names[i].clone());
     let differ = |cycle, why: String| Divergence { cycle, why };
-    for f in tx_frames(file) {
+    for f in tx_frames(file, n) {
         match f {
             TxFrame::Sync(s) => {
                 let mut reply = emu
                     .on_sync(s)
                     .map_err(|e| anyhow!("the offline valve at Sync({s}): {e}"))?;
                 let k = emu.last_sync().unwrap_or(u64::from(s));
-                // as the emulator process does, by the Sync's own cycle number
+                // as the emulator process does, by the Sync's own cycle number (a 2-spool
+                // valve's valve-side faults act on axis 0)
                 valve_faults.apply_feedback(u64::from(s), &mut reply.feedback);
-                measured.insert(k, reply.feedback.position_m());
+                let y = match reply.feedback2 {
+                    Some(mut both) => {
+                        both.position_raw[0] = reply.feedback.position_raw;
+                        both.positions_m().to_vec()
+                    }
+                    None => vec![reply.feedback.position_m()],
+                };
+                measured.insert(k, y);
             }
             TxFrame::Command(p) => {
                 let Some(last) = emu.last_sync() else {
                     continue;
                 };
-                let k = unwrap_cycle64(last, p.cycle_low);
+                let k = p.cycle(last);
                 // the core computed every cycle up to k before the daemon sent PilotCommand(k)
                 let mut pilot_v = None;
-                while let Some(c) = cycles.get(next).filter(|c| c.cycle <= k) {
-                    next += 1;
-                    let offline = match closed_loop_cycle(c, &measured) {
-                        Ok(c) => c,
-                        Err(why) => {
-                            out.first_difference = Some(differ(c.cycle, why));
-                            return Ok(finish(out, &core));
+                while next < rows && cycles[0][next].cycle <= k {
+                    let mut row = Vec::with_capacity(n);
+                    for (i, axis) in cycles.iter().enumerate() {
+                        match closed_loop_cycle(&axis[next], &measured, i) {
+                            Ok(c) => row.push(c),
+                            Err(why) => {
+                                out.first_difference = Some(differ(axis[next].cycle, why));
+                                out.difference_axis = name_of(i);
+                                return Ok(finish(out, &core, &names));
+                            }
                         }
-                    };
-                    match core.cycle(&mut controller, &mut reference, &offline) {
-                        Ok(u) if c.cycle == k => pilot_v = Some(u),
+                    }
+                    next += 1;
+                    match core.cycle(&mut controllers, &mut reference, &row) {
+                        Ok(u) if row[0].cycle == k => pilot_v = Some(u),
                         Ok(_) => {}
                         Err(d) => {
-                            out.first_difference = Some(d);
-                            return Ok(finish(out, &core));
+                            out.first_difference = Some(d.divergence);
+                            out.difference_axis = name_of(d.axis);
+                            return Ok(finish(out, &core, &names));
                         }
                     }
                 }
                 // what the daemon sent: the offline command where it sent the core's (a
                 // latched safe state or a refusal sends its own safe command)
                 let cmd = match pilot_v {
-                    Some(u) if p.enable => PilotCommand::new(k as u32, true, u)
-                        .map_err(|e| anyhow!("cycle {k}: the offline command: {e}"))?,
+                    Some(u) if p.enable() => p.offline(k, &u)?,
                     _ => p,
                 };
-                if cmd.pilot_raw != p.pilot_raw {
+                let (ours, sent) = (cmd.pilot_raw(), p.pilot_raw());
+                if let Some(i) = (0..ours.len()).find(|&i| ours[i] != sent[i]) {
                     out.first_difference = Some(differ(
                         k,
                         format!(
-                            "the offline PilotCommand carries {} V, the one the daemon sent {} V",
-                            cmd.pilot_v(),
-                            p.pilot_v()
+                            "the offline {} carries {} V, the one the daemon sent {} V",
+                            p.name(),
+                            cmd.pilot_v()[i],
+                            p.pilot_v()[i]
                         ),
                     ));
-                    return Ok(finish(out, &core));
+                    out.difference_axis = name_of(i);
+                    return Ok(finish(out, &core, &names));
                 }
-                if emu.on_command(&cmd) == plant_emulator::emulator::CommandOutcome::Late {
+                if cmd.send_to(&mut emu) == CommandOutcome::Late {
                     out.late_commands += 1;
                 }
             }
         }
     }
-    if next < cycles.len() {
-        let c = &cycles[next];
+    if next < rows {
         out.first_difference = Some(differ(
-            c.cycle,
+            cycles[0][next].cycle,
             "the log has no PilotCommand frame for this cycle or a later one: the frame log \
              is incomplete"
                 .to_owned(),
         ));
+    } else if let Some(i) = (0..n).find(|&i| cycles[i].len() > rows) {
+        out.first_difference = Some(differ(
+            cycles[i][rows].cycle,
+            "the log has a record of this axis for this cycle but not of every axis (a cut \
+             log)"
+                .to_owned(),
+        ));
+        out.difference_axis = name_of(i);
     }
-    Ok(finish(out, &core))
+    Ok(finish(out, &core, &names))
 }
 
-/// The logged cycle with the offline measurement in place of the logged one; an error when
-/// they differ (or the offline valve got no Sync for a cycle the core had feedback for).
+/// Axis `axis`'s logged cycle with the offline measurement in place of the logged one; an
+/// error when they differ (or the offline valve got no Sync for a cycle the core had feedback
+/// for).
 fn closed_loop_cycle(
     c: &LoggedCycle,
-    measured: &BTreeMap<u64, f64>,
+    measured: &BTreeMap<u64, Vec<f64>>,
+    axis: usize,
 ) -> Result<LoggedCycle, String> {
     let Some(logged) = c.position_m else {
         return Ok(*c);
     };
-    let Some(&y) = measured.get(&c.cycle) else {
+    let Some(&y) = measured.get(&c.cycle).and_then(|y| y.get(axis)) else {
         return Err(
             "the core had Feedback(k) but the log has no Sync(k) sent: the frame log \
                     is incomplete"
@@ -269,12 +398,9 @@ fn closed_loop_cycle(
     })
 }
 
-fn finish(out: TimingFromOutcome, core: &CoreReplay) -> TimingFromOutcome {
-    let counts = core.outcome(None);
+fn finish(out: TimingFromOutcome, core: &ValveReplay, names: &[String]) -> TimingFromOutcome {
     TimingFromOutcome {
-        cycles_matched: counts.cycles_matched,
-        missed: counts.missed,
-        skipped: counts.skipped,
+        axes: names.iter().cloned().zip(core.outcomes(None)).collect(),
         ..out
     }
 }

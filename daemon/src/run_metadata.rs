@@ -13,6 +13,10 @@ pub const CORE_ARGS_KEY: &str = "core_args";
 /// The `spoolbench.extra` key holding the axes' names in the core's order (a JSON array of
 /// strings; only in a run of more than one axis).
 pub const AXIS_NAMES_KEY: &str = "axis_names";
+/// The `spoolbench.extra` key saying (`"true"`) that each `/control` record's core flags and
+/// miss count are its axis's own (`mcap_log::CoreCycle`; only in a run of more than one axis:
+/// a log without it has the command's, and its axes cannot be replayed one by one).
+pub const AXIS_CORE_VIEW_KEY: &str = "control_core_per_axis";
 /// The `spoolbench.extra` key holding each axis's controller design (a JSON array; only in a
 /// run of more than one axis: axis 0's is also the run's controller parameters).
 pub const AXIS_CONTROLLERS_KEY: &str = "axis_controllers";
@@ -87,6 +91,7 @@ pub fn run_metadata<P: DeviceProfile>(
             AXIS_CONTROLLERS_KEY.into(),
             serde_json::to_string(&designs).unwrap_or_default(),
         );
+        meta.extra.insert(AXIS_CORE_VIEW_KEY.into(), "true".into());
     }
     Ok(meta)
 }

@@ -49,14 +49,18 @@ pub struct CycleRecord {
 }
 
 /// The core's own view of one cycle (the command sample's flags and counters), logged so that
-/// the controller's behaviour can be replayed from the log alone.
+/// the controller's behaviour can be replayed from the log alone. In a run of several axes the
+/// flags and the miss count are the record's axis's own (the command's are their union and
+/// maximum): each axis is replayed with its own misses and safe state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct CoreCycle {
-    /// The command's `ipc_contract::command_flags` (STALE, SAFE_STATE, RECOVERED, ...).
+    /// The `ipc_contract::command_flags` (STALE, SAFE_STATE, RECOVERED, ...): the command's in
+    /// a one-axis run, the axis's in a run of several.
     pub flags: u32,
     /// Grid points the core skipped after overruns since the start of the run.
     pub skipped_total: u64,
-    /// Misses in a row at the end of this cycle (0 when it had feedback).
+    /// Misses in a row at the end of this cycle (0 when it had feedback): the axis's own in a
+    /// run of several axes.
     pub consecutive_missed: u32,
 }
 
@@ -88,10 +92,19 @@ impl CycleRecord {
             pilot_command_v: a.pilot_v,
             enabled: cmd.enable,
             stale: a.flags & command_flags::STALE != 0,
-            core: Some(CoreCycle {
-                flags: cmd.flags,
-                skipped_total: cmd.skipped_total,
-                consecutive_missed: cmd.consecutive_missed,
+            // a one-axis record keeps the command's own fields, as logs always had them
+            core: Some(if cmd.axes().len() > 1 {
+                CoreCycle {
+                    flags: a.flags,
+                    skipped_total: cmd.skipped_total,
+                    consecutive_missed: a.consecutive_missed,
+                }
+            } else {
+                CoreCycle {
+                    flags: cmd.flags,
+                    skipped_total: cmd.skipped_total,
+                    consecutive_missed: cmd.consecutive_missed,
+                }
             }),
             axis: axis as u8,
         }

@@ -230,6 +230,28 @@ fn a_core_command_maps_onto_a_cycle_record() {
     assert_eq!((c1.axis, c1.pilot_command_v, c1.cycle), (1, -3.0, 1234));
     assert_eq!(c1.error_m, 0.001 - 0.002);
     assert!(!c1.stale && c1.enabled);
+    // each axis's core view is its own (the command's flags are their union): a replay needs
+    // to know which axis missed
+    let core = |c: &CycleRecord| c.core.map(|k| (k.flags, k.consecutive_missed));
+    let cmd1 = Command {
+        axis: [
+            AxisCommand {
+                consecutive_missed: 2,
+                ..axis0
+            },
+            axis1,
+        ],
+        consecutive_missed: 2,
+        ..cmd
+    };
+    assert_eq!(
+        core(&CycleRecord::from_command(&cmd1, &timing)),
+        Some((command_flags::STALE, 2))
+    );
+    assert_eq!(
+        core(&CycleRecord::from_command_axis(&cmd1, 1, &timing)),
+        Some((0, 0))
+    );
     assert_eq!(
         (c.x2_hat_m_s, c.x3_hat_m_s2, c.x4_hat_m_s3),
         (0.5, -2.0, 17_000.0)

@@ -194,3 +194,37 @@ fn misses_up_to_the_limit_send_the_safe_command_and_recovery_resets() {
     assert_eq!(d.cycle, k);
     assert!(d.why.contains("RECOVERED"), "{}", d.why);
 }
+
+#[test]
+fn two_axes_without_a_safe_state_replay_each_as_alone_and_name_the_axis_that_differs() {
+    let hp = synthetic_log(300, |k| k % 41 == 3, &[120]);
+    let lp = synthetic_log(300, |k| k % 29 == 11, &[120]);
+    let run_both = |logs: &[Vec<LoggedCycle>]| {
+        let mut controllers = [controller(), controller()];
+        let mut refs = [reference(), reference()];
+        replay_axes(&mut controllers, &mut |i, k| refs[i](k), MAX_MISSES, logs)
+    };
+    let both = run_both(&[hp.clone(), lp.clone()]);
+    for (out, alone) in both.iter().zip([run(&hp), run(&lp)]) {
+        assert!(out.reproduced(), "{:?}", out.first_difference);
+        assert_eq!(*out, alone);
+    }
+    assert_ne!(both[0].missed, both[1].missed, "two different logs");
+    // an altered command of axis 1 is named there; axis 0 (checked first) matched that cycle
+    let mut altered = lp.clone();
+    altered[200].pilot_v = f64::from_bits(altered[200].pilot_v.to_bits() ^ 1);
+    let out = run_both(&[hp.clone(), altered]);
+    assert!(out[0].reproduced());
+    let d = out[1].first_difference.as_ref().expect("axis 1 differs");
+    assert_eq!(d.cycle, lp[200].cycle);
+    assert_eq!(out[0].cycles_matched, 201);
+    // a record missing on one axis only is named by that axis
+    let mut short = hp.clone();
+    short.pop();
+    let out = run_both(&[short, lp]);
+    let d = out[0]
+        .first_difference
+        .as_ref()
+        .expect("axis 0 lacks a record");
+    assert!(d.why.contains("no record of this axis"), "{}", d.why);
+}

@@ -1,9 +1,13 @@
 //! End-to-end with both spools (issue 18): the plant emulator with two spools, the daemon on our
 //! profile's 2-axis frames (ValveFeedback2 / PilotCommand2) and the core with one controller per
 //! axis, over CAN-over-UDP on loopback, 1 kHz, one period of delay. The HP spool runs C1-pred on
-//! case 3, the LP spool C1-qs on case 2 (both stable offline at that rate and delay): each axis's
-//! `/control` equals, bit for bit, the offline simulation of that axis alone, up to the first
-//! cycle the host disturbed (all of them when none was); the log says which axis is which.
+//! case 3, the LP spool C1-qs on case 2 (both stable offline at that rate and delay). The whole
+//! run of each axis, disturbed by the host or not, is reproduced bit for bit from the log:
+//! `spoolbench replay` (every pilot command of both axes) and `spoolbench sim --timing-from`
+//! (the closed loop of both spools offline with the run's recorded timing, every measurement
+//! and command). Each axis's `/control` also equals the plain offline simulation of that axis
+//! alone up to the first cycle the host disturbed (which knows nothing of the host's timing);
+//! the log says which axis is which.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -151,6 +155,33 @@ fn both_spools_over_udp_each_match_their_offline_simulation() {
         !has(VALVE_FEEDBACK_ID) && !has(PILOT_COMMAND_ID),
         "{ids:x?}"
     );
+
+    // the whole run of both axes, from the log alone and with its recorded timing
+    for args in [&["replay"][..], &["sim", "--timing-from"][..]] {
+        let out = std::process::Command::new(bins.join("spoolbench"))
+            .args(args)
+            .arg(&result.mcap)
+            .output()
+            .expect("spoolbench starts");
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            out.status.success(),
+            "spoolbench {} {}: {text}",
+            args.join(" "),
+            result.mcap.display()
+        );
+        // every record of each axis compared, none left out
+        for (axis, (name, ..)) in AXES.iter().enumerate() {
+            let records = run.axis_cycles(axis as u8).count();
+            let counted = format!("axis {name}: {records} cycles");
+            assert!(text.contains(&counted), "{counted:?} in {text}");
+        }
+        eprintln!("e2e 2 axes: spoolbench {}: {}", args.join(" "), text.trim());
+    }
 
     let disturbed = first_disturbed_cycle(&run);
     let until = disturbed.unwrap_or(u64::MAX);
