@@ -1,15 +1,13 @@
 //! `spoolbench demo` with both spools of the paper's valve: the axes it runs (the HP spool on the
 //! paper's case 3, the LP spool on case 2, a reference of its own), and each axis's `identical`
-//! cell: its `/control` bit for bit against the offline simulation of that axis alone.
+//! cell: its `/control` bit for bit against `sim --timing-from` of the run.
 
 use analysis::RunSummary;
-use can_protocol::codec::{decode_unchecked, Message};
-use can_protocol::{CanFrame, CanId};
 use controllers::ControllerKind;
 use daemon::axes_settings::BenchAxis;
 use daemon::scenario::ScenarioAxis;
 use daemon::RunResult;
-use mcap_log::{Direction, RunFile};
+use mcap_log::RunFile;
 use reference::Case;
 use sim::{SimConfig, SimOutcome, Simulation};
 
@@ -69,7 +67,7 @@ pub fn scenario_axes(kind: ControllerKind) -> Vec<ScenarioAxis> {
         .collect()
 }
 
-/// The offline simulation of one axis alone, every cycle traced (for the bit-for-bit check).
+/// The offline simulation of one axis alone with ideal timing (the table's sim columns).
 pub fn offline_axis(cfg: &SimConfig) -> anyhow::Result<SimOutcome> {
     let controller = cfg
         .build_controller()
@@ -79,110 +77,33 @@ pub fn offline_axis(cfg: &SimConfig) -> anyhow::Result<SimOutcome> {
         .run())
 }
 
-/// The first cycle of the run whose commands were not computed from Feedback(k) on every axis
-/// or did not reach the valve in time: a gap in `/control`, a stale, disabled or unmeasured
-/// record on either axis (a miss, a hold, the safe state), or a PilotCommand2(k) sent after
-/// Sync(k+1). From there on the bench's loop is not the offline loop's ideal timing.
-pub fn first_disturbed_cycle(run: &RunFile, axes: usize) -> Option<u64> {
-    let mut first: Option<u64> = None;
-    let mut note = |k: u64| first = Some(first.map_or(k, |f: u64| f.min(k)));
-    for axis in 0..axes as u8 {
-        let mut expected = 0u64;
-        for c in run.axis_cycles(axis) {
-            if c.cycle != expected {
-                note(expected);
-            }
-            if c.stale || !c.enabled || c.position_m.is_nan() {
-                note(c.cycle);
-            }
-            expected = c.cycle + 1;
-        }
-    }
-    let mut sync: Option<u64> = None;
-    for f in run.frames.iter().filter(|f| f.direction == Direction::Tx) {
-        let Some(frame) = u16::try_from(f.id)
-            .ok()
-            .and_then(|id| CanId::standard(id).ok())
-            .and_then(|id| CanFrame::new_data(id, f.data()).ok())
-        else {
-            continue;
-        };
-        match decode_unchecked(&frame).ok().map(|(m, _)| m) {
-            Some(Message::Sync(s)) => sync = Some(u64::from(s.cycle)),
-            Some(Message::PilotCommand2(p)) if p.enable => {
-                if let Some(s) = sync {
-                    if can_protocol::unwrap_cycle64_mod8(s, p.cycle_mod8) < s {
-                        note(can_protocol::unwrap_cycle64_mod8(s, p.cycle_mod8));
-                    }
-                }
-            }
-            _ => {}
-        }
-    }
-    first
-}
-
-/// One axis's `identical` cell and, when it is not a plain "yes", why (for the note under
-/// the table): "yes" (every cycle of the run equals the offline simulation of the axis alone),
-/// "to @d" (equal up to cycle d, the first the bench's timing disturbed: from there the bench
-/// follows its own timing, which the offline run with ideal timing does not have), or
-/// "no @k" (cycle k differs although the timing was undisturbed).
-pub fn identical_axis(
-    run: &RunFile,
-    axis: u8,
-    disturbed: Option<u64>,
-    offline: &SimOutcome,
-) -> (String, Option<String>) {
-    let until = disturbed.unwrap_or(u64::MAX);
-    let mut compared = 0u64;
-    let mut offline_ended = None;
-    for c in run.axis_cycles(axis).filter(|c| c.cycle <= until) {
-        let Some(s) = offline.trace.get(c.cycle as usize) else {
-            offline_ended = Some(c.cycle);
-            break;
-        };
-        let position_differs =
-            !c.position_m.is_nan() && c.position_m.to_bits() != s.position_m.to_bits();
-        let quantised = |v: f64| can_protocol::scale::quantise_pilot(v.clamp(-10.0, 10.0));
-        let pilot_differs = c.cycle < until
-            && quantised(c.pilot_command_v).to_bits() != quantised(s.pilot_v).to_bits();
-        if position_differs || pilot_differs {
-            return (
-                format!("no @{}", c.cycle),
+/// Each axis's `identical` cell, from `sim --timing-from`'s verdict on the run (the offline
+/// closed loop with the run's recorded timing, both spools in one valve), and why when it is
+/// not a plain "yes": "no @k" on the axis that differed first (on both when the cause is the
+/// valve's), "to @k" on the other (compared up to cycle k, where the replay stopped), "?" when
+/// the log could not be replayed.
+fn identical_cells(file: &RunFile, axes: usize) -> Vec<(String, Option<String>)> {
+    let verdict = match crate::timing_from::timing_from(file) {
+        Ok(v) => v,
+        Err(e) => return vec![("?".to_owned(), Some(daemon::error_chain(&e))); axes],
+    };
+    let Some(d) = &verdict.first_difference else {
+        return vec![("yes".to_owned(), None); axes];
+    };
+    DEMO_AXES
+        .iter()
+        .take(axes)
+        .map(|a| match verdict.difference_axis.as_deref() {
+            Some(name) if name != a.name => (
+                format!("to @{}", d.cycle),
                 Some(format!(
-                    "cycle {}: bench y = {} m, u = {} V; offline y = {} m, u = {} V",
-                    c.cycle, c.position_m, c.pilot_command_v, s.position_m, s.pilot_v
+                    "equal up to cycle {}, where axis {name} differed",
+                    d.cycle
                 )),
-            );
-        }
-        compared += 1;
-    }
-    if let Some(k) = offline_ended {
-        let why = offline
-            .diverged
-            .as_ref()
-            .map_or("ended".to_owned(), |d| format!("diverged: {d}"));
-        return (
-            format!("to @{k}"),
-            Some(format!(
-                "equal for {compared} cycles, up to cycle {k}, where the offline simulation                  stopped ({why})"
-            )),
-        );
-    }
-    match disturbed {
-        None if compared > 0 => ("yes".to_owned(), None),
-        None => (
-            "?".to_owned(),
-            Some("no /control record to compare".to_owned()),
-        ),
-        Some(d) => (
-            format!("to @{d}"),
-            Some(format!(
-                "equal for {compared} cycles, up to cycle {d}, the first the bench's timing \
-                 disturbed (see below)"
-            )),
-        ),
-    }
+            ),
+            _ => (format!("no @{}", d.cycle), Some(d.to_string())),
+        })
+        .collect()
 }
 
 /// The table of a demo with both spools: one row per controller and axis, the offline
@@ -217,10 +138,10 @@ pub fn table(
         let file = res.as_ref().map_err(|e| format!("{e:#}")).and_then(|r| {
             mcap_log::read_run(&r.mcap).map_err(|e| format!("{}: {e}", r.mcap.display()))
         });
-        let disturbed = file
+        let cells = file
             .as_ref()
             .ok()
-            .and_then(|f| first_disturbed_cycle(f, DEMO_AXES.len()));
+            .map(|f| identical_cells(f, DEMO_AXES.len()));
         if res.is_err() {
             out.failures += 1;
         }
@@ -251,10 +172,10 @@ pub fn table(
                 }
             };
             let m = f.axis_metrics(i as u8);
-            let (identical, why) = match sim {
-                Ok((_, o)) => identical_axis(f, i as u8, disturbed, o),
-                Err(e) => ("?".to_owned(), Some(format!("{e:#}"))),
-            };
+            let (identical, why) = cells
+                .as_ref()
+                .and_then(|c| c.get(i).cloned())
+                .unwrap_or_else(|| ("?".to_owned(), None));
             if let Some(why) = why {
                 // the run's disturbed cycle is the same for both axes: one note for the run
                 let text = format!("{identical}: {why}");
@@ -305,8 +226,8 @@ struct AxesTable {
 
 /// What `identical` means in a demo with both spools (printed under its table).
 pub fn print_notes() {
-    println!("identical (per axis) = every cycle of the axis's /control equals the offline simulation of that axis alone at the");
-    println!("same rate and delay (`spoolbench sim --axis hp --axis lp:case=2 ...`) bit for bit; `to @d` = equal up to cycle d, the");
-    println!("first the bench's timing disturbed (a miss, a hold, the safe state of the valve, a late command): `sim --timing-from`");
-    println!("does not replay a 2-axis run yet, so the cycles after d are not compared; late, missed, ovr and verdict are the run's.");
+    println!("identical (per axis) = every cycle of the axis's /control equals the offline closed loop run with the bench's recorded");
+    println!("timing (`spoolbench sim --timing-from RUN.mcap`: both spools in one valve) bit for bit; `no @k` names the cycle and cause,");
+    println!("`to @k` = equal up to cycle k, where the other axis differed. The sim columns are the offline simulation of the axis");
+    println!("alone with ideal timing (`spoolbench sim --axis hp --axis lp:case=2 ...`); late, missed, ovr and verdict are the run's.");
 }

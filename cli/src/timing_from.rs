@@ -276,19 +276,21 @@ pub fn timing_from(file: &RunFile) -> anyhow::Result<TimingFromOutcome> {
     for f in tx_frames(file, n) {
         match f {
             TxFrame::Sync(s) => {
-                let mut reply = emu
+                let reply = emu
                     .on_sync(s)
                     .map_err(|e| anyhow!("the offline valve at Sync({s}): {e}"))?;
                 let k = emu.last_sync().unwrap_or(u64::from(s));
-                // as the emulator process does, by the Sync's own cycle number (a 2-spool
-                // valve's valve-side faults act on axis 0)
-                valve_faults.apply_feedback(u64::from(s), &mut reply.feedback);
-                let y = match reply.feedback2 {
-                    Some(mut both) => {
-                        both.position_raw[0] = reply.feedback.position_raw;
-                        both.positions_m().to_vec()
+                // what the emulator process sent, by the Sync's own cycle number (each
+                // valve-side fault on the spool it names)
+                let y = match valve_faults.feedback_message(u64::from(s), &reply) {
+                    Message::ValveFeedback2(both) => both.positions_m().to_vec(),
+                    Message::ValveFeedback(one) => vec![one.position_m()],
+                    other => {
+                        return Err(anyhow!(
+                            "the offline valve answered Sync({s}) with {:?}, not feedback",
+                            other.kind()
+                        ))
                     }
-                    None => vec![reply.feedback.position_m()],
                 };
                 measured.insert(k, y);
             }

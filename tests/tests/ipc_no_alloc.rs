@@ -158,7 +158,10 @@ fn the_running_loop_allocates_only_iceoryx2s_one_rc_per_published_sample() {
     // publishes its stats every 50 cycles it runs, so the armed window holds that many
     eprintln!("{armed_cycles} cycles and {armed_stats} stats samples ran armed");
     assert!(armed_cycles >= 1, "the loop ran while armed");
-    assert!(armed_stats >= armed_cycles / 50, "the stats path ran while armed");
+    assert!(
+        armed_stats >= armed_cycles / 50,
+        "the stats path ran while armed"
+    );
     assert!(report.stats.missed_feedback >= 1, "the miss path ran");
     let published = 2 * armed_cycles + armed_stats;
     assert_eq!(ALLOCS_WHILE_ARMED.load(Ordering::Relaxed), published);

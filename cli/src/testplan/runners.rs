@@ -256,7 +256,12 @@ pub fn metrics_from_run(file: &RunFile) -> StepMetrics {
     let (entries, latched) = safe_state_of(file);
     out.insert("safe_state_entries", Some(entries as f64));
     out.insert("safe_latched", Some(f64::from(u8::from(latched))));
-    let events = |code: &str| file.events.iter().filter(|e| e.code.as_str() == code).count();
+    let events = |code: &str| {
+        file.events
+            .iter()
+            .filter(|e| e.code.as_str() == code)
+            .count()
+    };
     out.insert("device_lost", Some(events("device_lost") as f64));
     out.insert("fault_events", Some(events("fault") as f64));
     out

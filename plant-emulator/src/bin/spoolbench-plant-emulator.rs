@@ -244,19 +244,9 @@ impl Valve {
                         crash_now(c.mode);
                     }
                     // the valve-side faults act on the spool their plan entry names
-                    let cycle = u64::from(s.cycle);
-                    let msg = match reply.feedback2 {
-                        Some(mut both) => {
-                            self.valve_faults
-                                .apply_positions(cycle, &mut both.position_raw);
-                            Message::ValveFeedback2(both)
-                        }
-                        None => {
-                            let mut feedback = reply.feedback;
-                            self.valve_faults.apply_feedback(cycle, &mut feedback);
-                            Message::ValveFeedback(feedback)
-                        }
-                    };
+                    let msg = self
+                        .valve_faults
+                        .feedback_message(u64::from(s.cycle), &reply);
                     // stamped before the send: a receiver of higher priority on the same CPU
                     // (the daemon on loopback) runs before the send call returns
                     self.timing.on_feedback_sent(monotonic_ns());

@@ -57,9 +57,7 @@ use can_protocol::{
 use serde::Serialize;
 
 use can_protocol::codec::{PilotCommand2, ValveFeedback2};
-pub use config::{
-    ConfigError, EmulatorConfig, SpoolSection, SupplyCoupling, MAX_EMULATOR_AXES,
-};
+pub use config::{ConfigError, EmulatorConfig, SpoolSection, SupplyCoupling, MAX_EMULATOR_AXES};
 pub use silence::CommandSilence;
 use valve_model::{PlantError, ValvePlant};
 

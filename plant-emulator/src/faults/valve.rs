@@ -2,6 +2,7 @@
 //! noise, each on the spool its plan entry names; and the emulator's own crash at a given Sync
 //! cycle.
 
+use can_protocol::codec::Message;
 use can_protocol::scale::POSITION_LSB_M;
 use can_protocol::ValveFeedback;
 use rand::rngs::ChaCha8Rng;
@@ -10,7 +11,7 @@ use rand_distr::StandardNormal;
 use serde::Serialize;
 
 use super::plan::{CrashFault, CrashMode, FaultPlan};
-use crate::emulator::MAX_EMULATOR_AXES;
+use crate::emulator::{SyncReply, MAX_EMULATOR_AXES};
 
 /// Decorrelates the noise generator from the transport injector's (same plan seed).
 const NOISE_STREAM: u64 = 0x4C56_4454_4E4F_4953;
@@ -56,6 +57,23 @@ impl ValveFaults {
 
     pub fn stats(&self) -> ValveFaultStats {
         self.stats
+    }
+
+    /// The feedback frame the valve sends for `reply` (Sync(`cycle`)'s), the valve-side faults
+    /// applied: `ValveFeedback2` for two spools, else `ValveFeedback`. One place, for the
+    /// emulator process and for `sim --timing-from`, which must send what it sent.
+    pub fn feedback_message(&mut self, cycle: u64, reply: &SyncReply) -> Message {
+        match reply.feedback2 {
+            Some(mut both) => {
+                self.apply_positions(cycle, &mut both.position_raw);
+                Message::ValveFeedback2(both)
+            }
+            None => {
+                let mut feedback = reply.feedback;
+                self.apply_feedback(cycle, &mut feedback);
+                Message::ValveFeedback(feedback)
+            }
+        }
     }
 
     /// Alters the feedback answering Sync(`cycle`) (a 1-spool valve's: axis 0).
