@@ -111,6 +111,12 @@ fn configure_emulator(
     if axes > 1 {
         ec.axes = axes;
     }
+    // and the profile the daemon drives (`--profile`, `--node-id`, as orchestrate passes
+    // them): a CANopen device's faults are checked against a CANopen device
+    if cfg.device.profile.is_canopen() {
+        ec.device.profile = cfg.device.profile;
+        ec.device.node_id = cfg.device.node_id;
+    }
     if let Some(f) = faults {
         ec.faults = f;
     }
