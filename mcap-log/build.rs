@@ -27,18 +27,29 @@ fn main() {
     if let Some(git_dir) = git_dir {
         let git_dir = Path::new(&git_dir);
         println!("cargo:rerun-if-changed={}", git_dir.join("HEAD").display());
+        // A path that does not exist would make cargo rerun this script on every build, and in
+        // a linked worktree the branch's ref and packed-refs live in the common git directory:
+        // git says where (`--git-path`).
+        let git_path = |name: &str| {
+            Command::new("git")
+                .args(["rev-parse", "--git-path", name])
+                .output()
+                .ok()
+                .filter(|out| out.status.success())
+                .and_then(|out| String::from_utf8(out.stdout).ok())
+                .map(|s| std::path::absolute(s.trim()))
+                .and_then(Result::ok)
+                .filter(|p| p.exists())
+        };
         if let Ok(head) = std::fs::read_to_string(git_dir.join("HEAD")) {
             if let Some(reference) = head.trim().strip_prefix("ref: ") {
-                println!(
-                    "cargo:rerun-if-changed={}",
-                    git_dir.join(reference).display()
-                );
+                if let Some(p) = git_path(reference) {
+                    println!("cargo:rerun-if-changed={}", p.display());
+                }
             }
         }
-        // A path that does not exist would make cargo rerun this script on every build.
-        let packed = git_dir.join("packed-refs");
-        if packed.exists() {
-            println!("cargo:rerun-if-changed={}", packed.display());
+        if let Some(p) = git_path("packed-refs") {
+            println!("cargo:rerun-if-changed={}", p.display());
         }
     }
     println!("cargo:rerun-if-changed=build.rs");
