@@ -81,8 +81,8 @@ pub fn offline_axis(cfg: &SimConfig) -> anyhow::Result<SimOutcome> {
 /// closed loop with the run's recorded timing, both spools in one valve), and why when it is
 /// not a plain "yes": "no @k" on the axis that differed first (on both when the cause is the
 /// valve's), "to @k" on the other (compared up to cycle k, where the replay stopped), "?" when
-/// the log could not be replayed.
-fn identical_cells(file: &RunFile, axes: usize) -> Vec<(String, Option<String>)> {
+/// the log could not be replayed. One axis: the one-axis demo's cell.
+pub(crate) fn identical_cells(file: &RunFile, axes: usize) -> Vec<(String, Option<String>)> {
     let verdict = match crate::timing_from::timing_from(file) {
         Ok(v) => v,
         Err(e) => return vec![("?".to_owned(), Some(daemon::error_chain(&e))); axes],

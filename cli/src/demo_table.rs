@@ -18,15 +18,12 @@ pub fn pct(x: f64) -> String {
 /// The `identical` cell of a bench run: "yes", or "no @k" with the cause for the note below
 /// the table (`timing_from`: the offline closed loop with the run's recorded timing).
 fn identical(r: &RunResult) -> (String, Option<String>) {
-    let verdict = mcap_log::read_run(&r.mcap)
-        .map_err(anyhow::Error::from)
-        .and_then(|f| crate::timing_from::timing_from(&f));
-    match verdict {
-        Ok(out) => match out.first_difference {
-            None => ("yes".to_owned(), None),
-            Some(d) => (format!("no @{}", d.cycle), Some(d.to_string())),
-        },
-        Err(e) => ("?".to_owned(), Some(daemon::error_chain(&e))),
+    match mcap_log::read_run(&r.mcap) {
+        Ok(f) => crate::demo_axes::identical_cells(&f, 1)
+            .into_iter()
+            .next()
+            .unwrap_or_else(|| ("?".to_owned(), None)),
+        Err(e) => ("?".to_owned(), Some(daemon::error_chain(&e.into()))),
     }
 }
 
