@@ -4,8 +4,8 @@
 //! consumes; nothing above this file scales, unwraps or checks a frame.
 
 use crate::codec::{
-    unwrap_cycle64, CycleConfigAck, DecodeError, Decoder, FaultCode, Message, MessageKind,
-    ValveState,
+    unwrap_cycle64, unwrap_cycle64_mod8, CycleConfigAck, DecodeError, Decoder, FaultCode, Message,
+    MessageKind, ValveState,
 };
 use crate::frame::CanFrame;
 
@@ -26,8 +26,8 @@ pub struct FeedbackSample {
 /// `ValveFeedback2` (both spools, a 2-axis run) in physical units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Feedback2Sample {
-    /// The cycle it answers: the last Sync sent (the frame carries no cycle; None before the
-    /// first Sync).
+    /// The cycle k it answers: its k mod 8 unwrapped against the last Sync sent (within -4..=+3
+    /// of it; None before the first Sync).
     pub cycle: Option<u64>,
     /// Received, CLOCK_MONOTONIC ns.
     pub t_rx_ns: u64,
@@ -148,7 +148,9 @@ impl BenchReceiver {
                 alive_lost,
             }),
             Message::ValveFeedback2(fb) => FromValve::Feedback2(Feedback2Sample {
-                cycle: self.last_sync,
+                cycle: self
+                    .last_sync
+                    .map(|s| unwrap_cycle64_mod8(s, fb.cycle_mod8)),
                 t_rx_ns,
                 positions_m: fb.positions_m(),
                 state: fb.state,
@@ -239,10 +241,10 @@ mod tests {
     }
 
     #[test]
-    fn the_two_axis_feedback_answers_the_last_sync_sent() {
+    fn the_two_axis_feedback_answers_its_own_sync_even_when_late() {
         let mut enc = Encoder::new();
         let mut rx = BenchReceiver::new();
-        let fb = ValveFeedback2::new(ValveState::Hold, [1.5e-3, -4e-3]).unwrap();
+        let fb = ValveFeedback2::new(41, ValveState::Hold, [1.5e-3, -4e-3]).unwrap();
         let f = enc.encode(&Message::ValveFeedback2(fb)).unwrap();
         let FromValve::Feedback2(s) = rx.receive(&f, 3) else {
             panic!()
@@ -257,6 +259,16 @@ mod tests {
         };
         assert_eq!((s.cycle, s.t_rx_ns, s.alive_lost), (Some(41), 4, 1));
         assert_eq!(s.positions_m, fb.positions_m());
+        // the answer to Sync(41) arriving after Sync(42) went: still cycle 41's (the layout
+        // without a cycle field took it for 42's), and 4 cycles late it is still known as 41's
+        for last_sync in [42, 44] {
+            rx.sync_sent(last_sync);
+            let f = enc.encode(&Message::ValveFeedback2(fb)).unwrap();
+            let FromValve::Feedback2(s) = rx.receive(&f, 5) else {
+                panic!()
+            };
+            assert_eq!(s.cycle, Some(41), "after Sync({last_sync})");
+        }
         // the bench's own 2-axis command, sent by another node
         let cmd = PilotCommand2::new(41, true, [1.0, -1.0]).unwrap();
         let f = enc.encode(&Message::PilotCommand2(cmd)).unwrap();

@@ -175,7 +175,7 @@ pub const RATE_RAW_MAX: u32 = timing::MAX_RATE_MHZ;
 /// Largest raw `CycleConfigAck.Result` (the value table's last entry, `Unsupported`).
 pub const CONFIG_RESULT_RAW_MAX: i64 = 2;
 
-/// Largest raw `PilotCommand2.Cycle`: its 3 bits (k mod 8).
+/// Largest raw `PilotCommand2.Cycle` and `ValveFeedback2.Cycle`: their 3 bits (k mod 8).
 pub const CYCLE3_RAW_MAX: i64 = 7;
 
 /// [`MessageSpec::axes`] of a message every run carries.
@@ -234,7 +234,7 @@ pub const VALVE_FEEDBACK: MessageSpec = MessageSpec {
         ALIVE,
         SignalSpec::plain("ValveState", 12, 4, 4),
         SignalSpec::plain("Cycle", 16, 8, 255),
-        position_signal("Position", 24),
+        position_signal("Position", 24, 24),
     ],
 };
 
@@ -305,13 +305,14 @@ pub const PILOT_COMMAND: MessageSpec = MessageSpec {
     ],
 };
 
-/// The valve's position signal of one axis (`ValveFeedback.Position`, `ValveFeedback2.Position0`
-/// and `.Position1`): 24 bits, 0.1 um, +-25 mm.
-const fn position_signal(name: &'static str, start_bit: u8) -> SignalSpec {
+/// The valve's position signal of one axis (`ValveFeedback.Position`: 24 bits;
+/// `ValveFeedback2.Position0` and `.Position1`: 23 bits, room for the cycle): 0.1 um, +-25 mm
+/// either way (+-250000 needs 19 bits).
+const fn position_signal(name: &'static str, start_bit: u8, len: u8) -> SignalSpec {
     SignalSpec {
         name,
         start_bit,
-        len: 24,
+        len,
         signed: true,
         factor: crate::scale::POSITION_LSB_M,
         offset: 0.0,
@@ -338,22 +339,26 @@ const fn pilot_signal(name: &'static str, start_bit: u8) -> SignalSpec {
 }
 
 /// `ValveFeedback2`: both spools' positions and the valve state sampled at Sync(k), in a 2-axis
-/// run (instead of `ValveFeedback`). Two 24-bit positions, CRC, counter and state fill the 8
-/// bytes: no cycle field; the frame answers the last Sync (as a SYNC-synchronous TPDO does).
+/// run (instead of `ValveFeedback`). The cycle is k mod 8 (3 bits, as in `PilotCommand2`), so
+/// that an answer arriving after the next Sync is known for the late answer it is: the bits
+/// come from the state (3 bits hold its five values) and from the positions (23 bits each,
+/// still 0.1 um over +-25 mm). Data ID 0x5B0A: the layout without the cycle (0x5B08, retired)
+/// fails the CRC instead of being read with its bits shifted.
 pub const VALVE_FEEDBACK2: MessageSpec = MessageSpec {
     name: "ValveFeedback2",
     id: VALVE_FEEDBACK2_ID,
     dlc: 8,
-    data_id: 0x5B08,
+    data_id: 0x5B0A,
     sender: Node::Valve,
     cycle_time_ms: 1,
     axes: Some(2),
     signals: &[
         CRC,
         ALIVE,
-        SignalSpec::plain("ValveState", 12, 4, 4),
-        position_signal("Position0", 16),
-        position_signal("Position1", 40),
+        SignalSpec::plain("ValveState", 12, 3, 4),
+        SignalSpec::plain("Cycle", 15, 3, CYCLE3_RAW_MAX),
+        position_signal("Position0", 18, 23),
+        position_signal("Position1", 41, 23),
     ],
 };
 

@@ -183,8 +183,12 @@ fn cantools_decodes_our_logs_with_the_dbc() {
     for k in 0..30u32 {
         let x = f64::from(k);
         messages.push(Message::ValveFeedback2(
-            ValveFeedback2::new(ValveState::Hold, [-0.025 + 0.0017 * x, 0.025 - 0.0013 * x])
-                .unwrap(),
+            ValveFeedback2::new(
+                u64::from(k),
+                ValveState::Hold,
+                [-0.025 + 0.0017 * x, 0.025 - 0.0013 * x],
+            )
+            .unwrap(),
         ));
         messages.push(Message::PilotCommand2(
             PilotCommand2::new(u64::from(k), k % 3 != 0, [10.0 - 0.68 * x, -10.0 + 0.5 * x])
@@ -265,6 +269,7 @@ with open(sys.argv[2]) as f:
                 (Message::CycleConfigAck(m), "Sequence") => f64::from(m.sequence),
                 (Message::CycleConfigAck(m), "Rate") => f64::from(m.rate_mhz) * 1e-3,
                 (Message::ValveFeedback2(m), "ValveState") => f64::from(m.state as u8),
+                (Message::ValveFeedback2(m), "Cycle") => f64::from(m.cycle_mod8),
                 (Message::ValveFeedback2(m), "Position0") => m.positions_m()[0],
                 (Message::ValveFeedback2(m), "Position1") => m.positions_m()[1],
                 (Message::PilotCommand2(m), "Enable") => f64::from(u8::from(m.enable)),

@@ -109,6 +109,7 @@ fn typed_value(msg: &Message, signal: &str) -> f64 {
         (Message::CycleConfigAck(m), "Sequence") => f64::from(m.sequence),
         (Message::CycleConfigAck(m), "Rate") => f64::from(m.rate_mhz) * 0.001,
         (Message::ValveFeedback2(m), "ValveState") => f64::from(m.state as u8),
+        (Message::ValveFeedback2(m), "Cycle") => f64::from(m.cycle_mod8),
         (Message::ValveFeedback2(m), "Position0") => m.positions_m()[0],
         (Message::ValveFeedback2(m), "Position1") => m.positions_m()[1],
         (Message::PilotCommand2(m), "Enable") => f64::from(u8::from(m.enable)),

@@ -388,16 +388,16 @@ fn closed_loop_cycle(
         );
     };
     if y.to_bits() != logged.to_bits() {
-        // a frame without a cycle field (ValveFeedback2, a TPDO) is taken as the answer to
-        // the last Sync sent: one that came after the next Sync reads as that cycle's
+        // a frame without a cycle field (a CANopen TPDO) is taken as the answer to the last
+        // Sync sent: one that came after the next Sync reads as that cycle's
         let previous = measured.range(..c.cycle).next_back();
         if let Some((j, _)) =
             previous.filter(|(_, p)| p.get(axis).is_some_and(|p| p.to_bits() == logged.to_bits()))
         {
             return Err(format!(
                 "the bench's measurement {logged:e} m is the valve's answer to Sync({j}), the \
-                 Sync before: that frame (no cycle field: taken as the answer to the last Sync \
-                 sent) came after Sync(k), so the bench took it for cycle k's; the valve's own \
+                 Sync before: that frame (a TPDO, no cycle field: taken as the answer to the last \
+                 Sync sent) came after Sync(k), so the bench took it for cycle k's; the valve's own \
                  for k reads {y:e} m"
             ));
         }

@@ -5,10 +5,10 @@
 //! run of each axis, disturbed by the host or not, is reproduced bit for bit from the log:
 //! `spoolbench replay` (every pilot command of both axes) and `spoolbench sim --timing-from`
 //! (the closed loop of both spools offline with the run's recorded timing, every measurement
-//! and command), except, for `--timing-from`, a ValveFeedback2 that came after the next Sync:
-//! it has no cycle field and the bench takes it for that cycle's (open; named by the tool). Each axis's `/control` also equals the plain offline simulation of that axis
-//! alone up to the first cycle the host disturbed (which knows nothing of the host's timing);
-//! the log says which axis is which.
+//! and command; a ValveFeedback2 late past the next Sync is counted late by its cycle field,
+//! never taken for the next cycle's). Each axis's `/control` also equals the plain offline
+//! simulation of that axis alone up to the first cycle the host disturbed (which knows nothing
+//! of the host's timing); the log says which axis is which.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -169,13 +169,8 @@ fn both_spools_over_udp_each_match_their_offline_simulation() {
             String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         );
-        // known, open (issue 18): a ValveFeedback2 carries no cycle, so one that comes after
-        // the next Sync is taken for that cycle's; `--timing-from` names it (the valve's answer
-        // to the Sync before) and stops there. Only that named cause is let through.
-        if !out.status.success() && text.contains("taken as the answer to the last Sync sent") {
-            eprintln!("e2e 2 axes: a late ValveFeedback2 taken for the next cycle's: {text}");
-            continue;
-        }
+        // no cause is let through: ValveFeedback2 carries its cycle (k mod 8), so a late one
+        // is counted late, never taken for the next Sync's
         assert!(
             out.status.success(),
             "spoolbench {} {}: {text}",

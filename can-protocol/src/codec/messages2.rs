@@ -11,10 +11,11 @@ use crate::spec;
 pub const AXES2: usize = 2;
 
 /// `ValveFeedback2` (0x182, valve -> bench): both spools' positions and the valve state sampled
-/// at the last Sync. No cycle field (the 8 bytes are full): the frame answers the last Sync
-/// the valve saw, as a SYNC-synchronous TPDO does.
+/// at Sync(k). Its cycle is k mod 8 (3 bits; see [`super::unwrap_cycle64_mod8`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct ValveFeedback2 {
+    /// The cycle k of the Sync it answers, mod 8.
+    pub cycle_mod8: u8,
     /// Valve state (one state machine for the whole valve).
     pub state: ValveState,
     /// Each spool's position (axis 0, axis 1) in units of [`scale::POSITION_LSB_M`]
@@ -25,7 +26,11 @@ pub struct ValveFeedback2 {
 impl ValveFeedback2 {
     /// Like [`Self::new`], but a position beyond +-25 mm is clamped to the range (a saturated
     /// sensor) instead of refused; the flags say which axis was. NaN reads as 0, clamped.
-    pub fn new_saturating(state: ValveState, positions_m: [f64; AXES2]) -> (Self, [bool; AXES2]) {
+    pub fn new_saturating(
+        cycle: u64,
+        state: ValveState,
+        positions_m: [f64; AXES2],
+    ) -> (Self, [bool; AXES2]) {
         let mut saturated = [false; AXES2];
         let mut position_raw = [0; AXES2];
         for (axis, &y) in positions_m.iter().enumerate() {
@@ -36,6 +41,7 @@ impl ValveFeedback2 {
         }
         (
             Self {
+                cycle_mod8: (cycle % 8) as u8,
                 state,
                 position_raw,
             },
@@ -43,18 +49,24 @@ impl ValveFeedback2 {
         )
     }
 
-    /// Feedback at `positions_m` (axis 0, axis 1), quantised by [`scale::position_to_raw`].
-    pub fn new(state: ValveState, positions_m: [f64; AXES2]) -> Result<Self, EncodeError> {
+    /// Feedback of cycle `cycle` at `positions_m` (axis 0, axis 1), quantised by
+    /// [`scale::position_to_raw`].
+    pub fn new(
+        cycle: u64,
+        state: ValveState,
+        positions_m: [f64; AXES2],
+    ) -> Result<Self, EncodeError> {
         let mut position_raw = [0; AXES2];
         for (axis, &y) in positions_m.iter().enumerate() {
             position_raw[axis] =
                 scale::position_to_raw(y).ok_or(EncodeError::NotRepresentable {
                     message: spec::VALVE_FEEDBACK2.name,
-                    signal: spec::VALVE_FEEDBACK2.signals[3 + axis].name,
+                    signal: spec::VALVE_FEEDBACK2.signals[4 + axis].name,
                     value: y,
                 })?;
         }
         let fb = Self {
+            cycle_mod8: (cycle % 8) as u8,
             state,
             position_raw,
         };
@@ -70,6 +82,7 @@ impl ValveFeedback2 {
     pub(super) fn raw(&self) -> [i64; MAX_SIGNALS] {
         signals([
             self.state as i64,
+            i64::from(self.cycle_mod8),
             i64::from(self.position_raw[0]),
             i64::from(self.position_raw[1]),
         ])

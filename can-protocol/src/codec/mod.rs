@@ -74,7 +74,8 @@ wire!(ValveFeedback, spec::VALVE_FEEDBACK, |raw| ValveFeedback {
 wire!(ValveFeedback2, spec::VALVE_FEEDBACK2, |raw| {
     ValveFeedback2 {
         state: ValveState::from_raw(raw[2]).unwrap_or_default(),
-        position_raw: [raw[3] as i32, raw[4] as i32],
+        cycle_mod8: raw[3] as u8,
+        position_raw: [raw[4] as i32, raw[5] as i32],
     }
 });
 wire!(PilotCommand2, spec::PILOT_COMMAND2, |raw| PilotCommand2 {
@@ -342,8 +343,8 @@ impl Message {
     }
 
     /// The low 8 bits of the cycle the message belongs to (all 32 bits for Sync, truncated; 0
-    /// for the run's configuration, which belongs to no cycle, and for `ValveFeedback2`, which
-    /// carries none; `PilotCommand2` carries only k mod 8).
+    /// for the run's configuration, which belongs to no cycle; `ValveFeedback2` and
+    /// `PilotCommand2` carry only k mod 8).
     pub fn cycle_low(&self) -> u8 {
         match self {
             Message::Sync(m) => m.cycle as u8,
@@ -352,7 +353,8 @@ impl Message {
             Message::PilotCommand(m) => m.cycle_low,
             Message::ValveStatus(m) => m.cycle_low,
             Message::PilotCommand2(m) => m.cycle_mod8,
-            Message::CycleConfig(_) | Message::CycleConfigAck(_) | Message::ValveFeedback2(_) => 0,
+            Message::ValveFeedback2(m) => m.cycle_mod8,
+            Message::CycleConfig(_) | Message::CycleConfigAck(_) => 0,
         }
     }
 

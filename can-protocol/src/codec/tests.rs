@@ -24,7 +24,7 @@ fn sample_messages() -> Vec<Message> {
             rate_mhz: 1_000_000,
         }),
         Message::ValveFeedback2(
-            ValveFeedback2::new(ValveState::Active, [-0.0012345, 0.0249]).unwrap(),
+            ValveFeedback2::new(302, ValveState::Active, [-0.0012345, 0.0249]).unwrap(),
         ),
         Message::PilotCommand2(PilotCommand2::new(303, true, [-3.21, 9.99999]).unwrap()),
     ]
@@ -298,7 +298,7 @@ fn cycle_unwrapping() {
 
 #[test]
 fn two_axis_frames_carry_both_axes_at_the_one_axis_scaling() {
-    let fb = ValveFeedback2::new(ValveState::Hold, [0.006, -0.0123456]).unwrap();
+    let fb = ValveFeedback2::new(13, ValveState::Hold, [0.006, -0.0123456]).unwrap();
     assert_eq!(fb.position_raw, [60_000, -123_456]);
     // each axis equals the 1-axis frame's value, bit for bit
     let one = |y| {
@@ -323,7 +323,20 @@ fn two_axis_frames_carry_both_axes_at_the_one_axis_scaling() {
         assert_eq!((frame.id(), frame.len()), (CanId::Standard(id), 8));
         assert_eq!(decode_unchecked(&frame).unwrap(), (msg, 9));
     }
-    let (sat, flags) = ValveFeedback2::new_saturating(ValveState::Active, [0.1, f64::NAN]);
+    // the 23-bit positions hold the full +-25 mm beside the 3-bit cycle and state, every cycle
+    // residue and state intact
+    for k in 0..16u64 {
+        let state = ValveState::from_raw((k % 5) as i64).unwrap();
+        let edge = ValveFeedback2::new(k, state, [-0.025, 0.025]).unwrap();
+        assert_eq!(edge.cycle_mod8, (k % 8) as u8);
+        let frame = Message::ValveFeedback2(edge).encode_with_alive(3).unwrap();
+        assert_eq!(
+            decode_unchecked(&frame).unwrap(),
+            (Message::ValveFeedback2(edge), 3)
+        );
+        assert_eq!(edge.position_raw, [-250_000, 250_000]);
+    }
+    let (sat, flags) = ValveFeedback2::new_saturating(13, ValveState::Active, [0.1, f64::NAN]);
     assert_eq!(flags, [true, true]);
     assert_eq!(sat.position_raw, [ValveFeedback::POSITION_RAW_MAX, 0]);
     assert_eq!(
@@ -356,14 +369,14 @@ fn two_axis_values_out_of_range_are_refused_naming_the_axis() {
         })
     ));
     assert!(matches!(
-        ValveFeedback2::new(ValveState::Active, [0.0, 0.03]),
+        ValveFeedback2::new(0, ValveState::Active, [0.0, 0.03]),
         Err(EncodeError::OutOfRange(RangeError {
             signal: "Position1",
             ..
         }))
     ));
     assert!(matches!(
-        ValveFeedback2::new(ValveState::Active, [f64::NAN, 0.0]),
+        ValveFeedback2::new(0, ValveState::Active, [f64::NAN, 0.0]),
         Err(EncodeError::NotRepresentable {
             signal: "Position0",
             ..
@@ -376,7 +389,7 @@ fn two_axis_frames_fail_crc_counter_and_length_checks_by_name() {
     let mut enc = Encoder::new();
     let mut dec = Decoder::new();
     let fb =
-        Message::ValveFeedback2(ValveFeedback2::new(ValveState::Active, [1e-3, 2e-3]).unwrap());
+        Message::ValveFeedback2(ValveFeedback2::new(7, ValveState::Active, [1e-3, 2e-3]).unwrap());
     let cmd = Message::PilotCommand2(PilotCommand2::new(7, true, [1.0, 2.0]).unwrap());
     for msg in [fb, cmd] {
         let name = msg.kind().spec().name;

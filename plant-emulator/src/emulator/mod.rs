@@ -495,6 +495,7 @@ impl Emulator {
             position_raw: self.position_raw(0),
         };
         let feedback2 = (self.plants.len() == 2).then(|| ValveFeedback2 {
+            cycle_mod8: (cycle % 8) as u8,
             state: self.state,
             position_raw: [feedback.position_raw, self.position_raw(1)],
         });

@@ -30,8 +30,9 @@ fn two_spools() -> Harness {
     h
 }
 
-fn feedback2(h: &mut Harness, positions_m: [f64; 2]) -> CanFrame {
-    let fb = ValveFeedback2::new(ValveState::Active, positions_m).unwrap();
+/// The valve's answer to Sync(`k`).
+fn feedback2(h: &mut Harness, k: u64, positions_m: [f64; 2]) -> CanFrame {
+    let fb = ValveFeedback2::new(k, ValveState::Active, positions_m).unwrap();
     h.valve.encode(&Message::ValveFeedback2(fb)).unwrap()
 }
 
@@ -63,11 +64,11 @@ fn both_spools_travel_in_one_frame_each_way() {
     for k in 0..3u64 {
         h.cycle_start(k);
         let y = [1e-3 * k as f64, -2.5e-3];
-        let f = feedback2(&mut h, y);
+        let f = feedback2(&mut h, k, y);
         h.frame(f);
         let fb = *h.fed.last().expect("feedback forwarded");
         assert_eq!((fb.cycle, fb.axes, fb.measured), (k, 2, 0b11));
-        let sent = ValveFeedback2::new(ValveState::Active, y).unwrap();
+        let sent = ValveFeedback2::new(k, ValveState::Active, y).unwrap();
         assert_eq!(fb.position_of(0), Some(sent.positions_m()[0]));
         assert_eq!(fb.position_of(1), Some(sent.positions_m()[1]));
         h.core_sends(&command2(k, [2.0, -3.0 + k as f64], y));
@@ -96,12 +97,12 @@ fn both_spools_travel_in_one_frame_each_way() {
 fn a_corrupt_or_one_axis_feedback_is_rejected_and_a_lost_one_counted() {
     let mut h = two_spools();
     h.cycle_start(0);
-    let f = feedback2(&mut h, [0.0, 0.0]);
+    let f = feedback2(&mut h, 0, [0.0, 0.0]);
     h.frame(f);
     assert_eq!(h.fed.len(), 1);
     h.core_sends(&command2(0, [0.0, 0.0], [0.0, 0.0]));
     h.cycle_start(1);
-    let good = feedback2(&mut h, [1e-3, 2e-3]);
+    let good = feedback2(&mut h, 1, [1e-3, 2e-3]);
     let mut data = good.data().to_vec();
     data[6] ^= 0x10; // a bit of the second spool's position
     h.frame(CanFrame::new_data(good.id(), &data).unwrap());
@@ -115,10 +116,10 @@ fn a_corrupt_or_one_axis_feedback_is_rejected_and_a_lost_one_counted() {
     h.core_sends(&held(2, 0.0, false, 2));
     // cycle 3's frame is lost on the way: its alive counter is skipped
     h.cycle_start(3);
-    let _lost = feedback2(&mut h, [0.0, 0.0]);
+    let _lost = feedback2(&mut h, 3, [0.0, 0.0]);
     h.core_sends(&held(3, 0.0, false, 3));
     h.cycle_start(4);
-    let f = feedback2(&mut h, [3e-3, -3e-3]);
+    let f = feedback2(&mut h, 4, [3e-3, -3e-3]);
     h.frame(f);
     let fb = *h.fed.last().expect("the next good frame is used");
     assert_eq!((fb.cycle, fb.axes, fb.measured), (4, 2, 0b11));
@@ -130,6 +131,39 @@ fn a_corrupt_or_one_axis_feedback_is_rejected_and_a_lost_one_counted() {
 }
 
 #[test]
+fn a_late_two_axis_feedback_is_counted_late_not_taken_for_the_next_sync() {
+    let mut h = two_spools();
+    let y = [1e-3, -2e-3];
+    h.cycle_start(0);
+    let f = feedback2(&mut h, 0, y);
+    h.frame(f);
+    h.core_sends(&command2(0, [0.0, 0.0], y));
+    // cycle 1's answer arrives after Sync(2) went
+    h.cycle_start(1);
+    let late = feedback2(&mut h, 1, [5e-3, 5e-3]);
+    h.core_sends(&held(1, 0.0, false, 1));
+    h.cycle_start(2);
+    h.frame(late);
+    assert_eq!(
+        h.fed.last().unwrap().cycle,
+        0,
+        "not handed over as cycle 2's"
+    );
+    let f = feedback2(&mut h, 2, y);
+    h.frame(f);
+    let fb = *h.fed.last().unwrap();
+    let sent = ValveFeedback2::new(2, ValveState::Active, y).unwrap();
+    assert_eq!(
+        (fb.cycle, fb.position_of(0)),
+        (2, Some(sent.positions_m()[0]))
+    );
+    h.core_sends(&command2(2, [0.0, 0.0], y));
+    let end = h.finish();
+    assert_eq!((end.summary.late_frames, end.summary.lost_frames), (1, 0));
+    assert_eq!(h.events("late_frame").len(), 1);
+}
+
+#[test]
 fn a_stuck_sensor_on_one_spool_latches_the_whole_valve_safe_naming_the_axis() {
     let mut h = two_spools();
     let window = Supervision::default().stuck_params(&timing()).demand_cycles as u64;
@@ -137,7 +171,7 @@ fn a_stuck_sensor_on_one_spool_latches_the_whole_valve_safe_naming_the_axis() {
         h.cycle_start(k);
         // axis 0 moves, axis 1 stays frozen under a 5 V demand
         let y = [1e-5 * k as f64, 2e-3];
-        let f = feedback2(&mut h, y);
+        let f = feedback2(&mut h, k, y);
         h.frame(f);
         h.core_sends(&command2(k, [0.1, 5.0], y));
     }
@@ -152,7 +186,7 @@ fn a_stuck_sensor_on_one_spool_latches_the_whole_valve_safe_naming_the_axis() {
 fn a_pilot_out_of_range_on_one_axis_sends_the_safe_command_for_both() {
     let mut h = two_spools();
     h.cycle_start(0);
-    let f = feedback2(&mut h, [0.0, 0.0]);
+    let f = feedback2(&mut h, 0, [0.0, 0.0]);
     h.frame(f);
     h.core_sends(&command2(0, [1.0, 10.5], [0.0, 0.0]));
     let (kind, c) = commands2(&h).last().copied().unwrap();
