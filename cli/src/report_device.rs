@@ -1,6 +1,7 @@
 //! The device profile's part of `spoolbench report` (CANopen runs): the profile, the EDS file
 //! and its SHA-256, and the device's own events in order (bring-up, the SDO configuration
-//! transcript with each write and read-back, NMT state changes, EMCY frames, FAULT states).
+//! transcript with each write and read-back, NMT state changes, EMCY frames, FAULT states, the
+//! end-of-run steps).
 
 use mcap_log::RunFile;
 

@@ -147,6 +147,8 @@ impl Bridge {
                         let why = "iceoryx2 listener failed".to_owned();
                         self.relay.end_run(monotonic_ns(), EndReason::DaemonError(why));
                         self.flush().await;
+                        self.relay.abandon_closing(monotonic_ns(), "the daemon is stopping");
+                        self.flush().await;
                         return;
                     }
                     self.on_ipc().await;
@@ -169,8 +171,13 @@ impl Bridge {
                 _ = tick.tick() => {
                     self.on_tick().await;
                     if let Some((deadline, _)) = &shutdown {
+                        // a run's end includes its device's end-of-run steps: the loop
+                        // serves them until they are done or the grace is over
                         if !self.relay.is_busy() || tokio::time::Instant::now() > *deadline {
                             self.relay.end_run(monotonic_ns(), EndReason::Shutdown);
+                            self.flush().await;
+                            let why = "the daemon is shutting down";
+                            self.relay.abandon_closing(monotonic_ns(), why);
                             self.flush().await;
                             if let Some((_, done)) = shutdown.take() {
                                 let _ = done.send(());

@@ -3,7 +3,7 @@
 //! loopback. (1) The daemon brings the valve (the I/O module) up (NMT reset, SDO configuration
 //! read back, NMT start), closes the loop with SYNC / TPDO / RPDO, and the run's /control equals
 //! `sim --profile` bit for bit up to the first disturbed cycle (all of it when none was); the
-//! EDS digest and the SDO transcript are in the log; after the run the device is
+//! EDS digest, the SDO transcript and the end-of-run steps are in the log; after the run the device is
 //! pre-operational and sent no EMCY. The CiA 401 module also carries two spools (`hp`, `lp`:
 //! one analog input and one analog output each, all in one TPDO and one RPDO), each axis equal to
 //! its own offline run. (2) A heartbeat stop, an EMCY, a device reset and a FAULT
@@ -211,6 +211,31 @@ fn bit_exact_run(profile: Profile, kind: ControllerKind, eds: &str, started: &st
     );
     assert!(ev.iter().any(|t| t.contains(started)), "{ev:?}");
     assert!(ev.iter().any(|t| t.contains("device_ready")), "{ev:?}");
+    // the device's end-of-run steps are in the run's own log, after its end, each done
+    let stop = ev
+        .iter()
+        .position(|t| t.starts_with("run_stop: "))
+        .expect("run_stop");
+    let end_steps: Vec<&String> = ev[stop..]
+        .iter()
+        .filter(|t| t.starts_with("device: end of run: "))
+        .collect();
+    assert!(
+        end_steps
+            .iter()
+            .any(|t| t.starts_with("device: end of run: SDO write 0x6") && t.ends_with(": done")),
+        "{ev:?}"
+    );
+    assert!(
+        end_steps
+            .last()
+            .is_some_and(|t| t.ends_with(": NMT enter pre-operational")),
+        "{ev:?}"
+    );
+    assert!(
+        !end_steps.iter().any(|t| t.contains("not finished")),
+        "{ev:?}"
+    );
 
     let sim_cfg = SimConfig {
         case: Case::Three,

@@ -92,6 +92,9 @@ impl DeviceProfile for AnyProfile {
     fn end_run(&mut self, now_ns: u64) {
         each!(self, p => p.end_run(now_ns))
     }
+    fn is_closing(&self) -> bool {
+        each!(self, p => p.is_closing())
+    }
     fn trigger(&mut self, cycle: u64) -> Frames {
         each!(self, p => p.trigger(cycle))
     }

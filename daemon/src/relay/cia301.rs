@@ -445,6 +445,11 @@ impl Cia301Link {
         self.pump(now_ns);
     }
 
+    /// Whether the end-of-run steps (safe writes, 0x1016, NMT) are still under way.
+    pub fn is_closing(&self) -> bool {
+        self.closing.is_some()
+    }
+
     /// The SYNC of cycle `cycle`.
     pub fn trigger(&mut self, cycle: u64) -> Frames {
         self.last_sync = Some(cycle);

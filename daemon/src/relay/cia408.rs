@@ -224,6 +224,10 @@ impl DeviceProfile for Cia408Profile {
         self.link.end_run(now_ns);
     }
 
+    fn is_closing(&self) -> bool {
+        self.link.is_closing()
+    }
+
     fn trigger(&mut self, cycle: u64) -> Frames {
         self.link.trigger(cycle)
     }

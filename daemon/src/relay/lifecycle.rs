@@ -483,12 +483,17 @@ impl<P: DeviceProfile> Relay<P> {
         }
     }
 
-    /// The run's last frame has left: the verdict, the summary, [`super::Action::RunEnded`].
+    /// The run's last frame has left: the device's end-of-run steps begin, logged in the run
+    /// (a CANopen device's safe writes and NMT); once they are done, [`Self::complete_run`].
     pub(super) fn finish_run(&mut self, now_ns: u64) {
-        let Some(run) = &self.run else { return };
+        let Some(run) = &mut self.run else { return };
         let Some(reason) = run.ending.clone() else {
             return;
         };
+        if run.closing {
+            return;
+        }
+        run.closing = true;
         let text = format!("run ended: {reason}");
         let cycle = run.cycle_now();
         let (c, spawned) = (run.counts, run.core.spawned_at_ns().is_some());
@@ -517,13 +522,45 @@ impl<P: DeviceProfile> Relay<P> {
             let code = EventCode::Other("missed_unexplained".into());
             self.event(now_ns, cycle, EventLevel::Warning, code, text);
         }
-        let Some(mut run) = self.run.take() else {
-            return;
-        };
-        if let Some(p) = run.pending.take() {
+        if let Some(p) = self.run.as_mut().and_then(|r| r.pending.take()) {
             self.log_pending(p);
         }
         self.profile.end_run(now_ns);
+        self.settle(now_ns);
+    }
+
+    /// Summarises the run once its device's end-of-run steps are over (at once for a device
+    /// without any).
+    pub(super) fn complete_if_closed(&mut self) {
+        if self.run.as_ref().is_some_and(|r| r.closing) && !self.profile.is_closing() {
+            self.complete_run();
+        }
+    }
+
+    /// Ends the device's end-of-run steps where they are (the daemon is shutting down): the
+    /// log says which were not done, and the run is summarised now.
+    pub fn abandon_closing(&mut self, now_ns: u64, why: &str) {
+        if !self.run.as_ref().is_some_and(|r| r.closing) || !self.profile.is_closing() {
+            return;
+        }
+        let cycle = self.cycle_now();
+        let text = format!(
+            "end of run: not finished ({why}): no step after the notes above was done; the \
+             device may still be operational"
+        );
+        let code = EventCode::Other("device".into());
+        self.event(now_ns, cycle, EventLevel::Warning, code, text);
+        self.complete_run();
+    }
+
+    /// The verdict, the summary, [`super::Action::RunEnded`].
+    fn complete_run(&mut self) {
+        let Some(mut run) = self.run.take() else {
+            return;
+        };
+        let Some(reason) = run.ending.take() else {
+            return;
+        };
         let metrics = run.metrics.finish();
         let c = run.counts;
         let expected = run.req.cycles;

@@ -412,5 +412,6 @@ impl<P: DeviceProfile> Relay<P> {
         if let Some(result) = self.profile.poll_bring_up() {
             self.on_bring_up(now_ns, result);
         }
+        self.complete_if_closed();
     }
 }

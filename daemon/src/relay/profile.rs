@@ -290,8 +290,16 @@ pub trait DeviceProfile {
     #[must_use]
     fn poll_bring_up(&mut self) -> Option<Result<(), DeviceError>>;
 
-    /// The run ended (or its bring-up was abandoned).
+    /// The run ended (or its bring-up was abandoned): the device's end-of-run steps begin.
     fn end_run(&mut self, now_ns: u64);
+
+    /// Whether the end-of-run steps [`DeviceProfile::end_run`] began are still under way (a
+    /// CANopen device's outputs made safe by SDO, then NMT): the run's log stays open for
+    /// them. They end on their own, done or timed out.
+    #[must_use]
+    fn is_closing(&self) -> bool {
+        false
+    }
 
     /// The frames that start cycle `cycle` (sent at t_k).
     #[must_use]

@@ -342,6 +342,9 @@ pub struct RunState {
     pub foreign_datagrams_base: u64,
     /// Set when the run's last (safe) command was queued: the run ends when it has been sent.
     pub ending: Option<EndReason>,
+    /// Set when that command has been sent: the device's end-of-run steps run, then the run
+    /// is summarised (its log stays open for them).
+    pub closing: bool,
 }
 
 impl RunState {
@@ -363,6 +366,7 @@ impl RunState {
             pending: None,
             foreign_datagrams_base,
             ending: None,
+            closing: false,
         }
     }
 

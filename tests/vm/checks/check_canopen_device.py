@@ -107,6 +107,11 @@ def main():
         # the first write after this run's NMT start (the next run's bring-up follows it)
         closing = [(w["index"], w["sub"], w["value"]) for w in dev["sdo_writes"] if w.get("run") == run_n][:1]
         check(f"{name}: the run's end disabled the valve by SDO (0x6040 = D)", closing == [(0x6040, 0, 1)], closing)
+        end_steps = [t for t in texts if t.startswith("end of run: ")]
+        check(f"{name}: the end-of-run steps are in the run's own log (the SDO write of 0x6040 done, "
+              "NMT pre-operational last)",
+              "end of run: SDO write 0x6040 sub 0: done" in end_steps
+              and end_steps[-1].endswith(": NMT enter pre-operational"), end_steps)
         check(f"{name}: status word read as DISABLED, NMT start, device_ready",
               any("(DISABLED); NMT start" in t for t in texts) and "device_ready" in codes)
         # --- the run: SYNC, TPDO -> /control, RPDO ----------------------------------------------

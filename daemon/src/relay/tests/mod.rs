@@ -3,6 +3,7 @@
 //! the valve's encoder, so each test writes frames and samples and reads back what the relay did.
 
 mod axes;
+mod device_end;
 mod forward;
 mod lifecycle;
 mod pressures_every;
