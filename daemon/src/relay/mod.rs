@@ -10,14 +10,16 @@
 //! Inputs: [`Relay::on_cycle_start`], [`Relay::on_frame`], [`Relay::on_command`] (the forward
 //! path, `forward.rs`), [`Relay::on_stats`], the run's life ([`Relay::start_run`],
 //! [`Relay::core_started`], [`Relay::on_core`], [`Relay::stop`], [`Relay::rearm`],
-//! [`Relay::end_run`]), [`Relay::on_timeout`], [`Relay::on_foreign_datagrams`] (`lifecycle.rs`).
+//! [`Relay::end_run`], `ending.rs`; [`Relay::abandon_closing`] when the shell cannot wait for
+//! the device's end-of-run steps), [`Relay::on_timeout`], [`Relay::on_foreign_datagrams`]
+//! (`lifecycle.rs`).
 //!
 //! After each input, drain the outputs in this order until all are empty:
 //! 1. [`Relay::poll_feedback`] (the core is waiting: publish it first),
 //! 2. [`Relay::poll_transmit`], each frame sent and then reported with
 //!    [`Relay::on_transmitted`] (its send time and whether the transport took it) before the
-//!    next poll: a run ends when its last safe command has left, and a cycle is logged once its
-//!    command has,
+//!    next poll: a run ends when its last safe command has left and its device's end-of-run
+//!    steps are done (they are logged in the run), and a cycle is logged once its command has,
 //! 3. [`Relay::poll_log`] (records for the run's MCAP and the live views),
 //! 4. [`Relay::poll_action`] (start or signal the core, finish the run's log),
 //!
@@ -31,6 +33,7 @@ mod canopen_test_bus;
 pub mod cia301;
 pub mod cia401;
 pub mod cia408;
+mod ending;
 mod forward;
 mod lifecycle;
 pub mod profile;
