@@ -104,18 +104,8 @@ fn decode(rec: &mcap_log::FrameRecord) -> Option<Message> {
 /// Feedback(k): a stale/safe cycle, a cycle the core skipped, or a PilotCommand(k) sent after
 /// Sync(k+1). Up to and including it, the bench's measurements equal the offline run's.
 fn first_disturbed_cycle(run: &RunFile) -> Option<u64> {
-    let mut first: Option<u64> = None;
+    let mut first = tests::first_disturbed_record(run, 1);
     let mut note = |k: u64| first = Some(first.map_or(k, |f: u64| f.min(k)));
-    let mut expected = 0u64;
-    for c in &run.cycles {
-        if c.cycle != expected {
-            note(expected);
-        }
-        if c.stale || !c.enabled || c.position_m.is_nan() {
-            note(c.cycle);
-        }
-        expected = c.cycle + 1;
-    }
     // commands after the next Sync, in the order the daemon sent them
     let mut last_sync: Option<u64> = None;
     let mut sync_high = 0u64;

@@ -93,20 +93,8 @@ fn first_disturbed_cycle(run: &RunFile) -> Option<u64> {
 
 /// [`first_disturbed_cycle`] over `axes` axes' records (one TPDO and one RPDO carry them all).
 fn first_disturbed_of(run: &RunFile, axes: u8) -> Option<u64> {
-    let mut first: Option<u64> = None;
+    let mut first = tests::first_disturbed_record(run, axes);
     let mut note = |k: u64| first = Some(first.map_or(k, |f: u64| f.min(k)));
-    for axis in 0..axes {
-        let mut expected = 0u64;
-        for c in run.axis_cycles(axis) {
-            if c.cycle != expected {
-                note(expected);
-            }
-            if c.stale || !c.enabled || c.position_m.is_nan() {
-                note(c.cycle);
-            }
-            expected = c.cycle + 1;
-        }
-    }
     let (tpdo, rpdo) = (0x180 + u32::from(NODE), 0x200 + u32::from(NODE));
     let mut syncs = 0u64;
     let (mut tpdos, mut rpdos) = (0u32, 0u32);

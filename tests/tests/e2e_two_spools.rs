@@ -53,20 +53,8 @@ fn tail(path: &Path) -> String {
 /// Feedback(k) on every axis: a gap, a stale or disabled record on either axis, or a
 /// PilotCommand2(k) sent after Sync(k+1).
 fn first_disturbed_cycle(run: &RunFile) -> Option<u64> {
-    let mut first: Option<u64> = None;
+    let mut first = tests::first_disturbed_record(run, 2);
     let mut note = |k: u64| first = Some(first.map_or(k, |f: u64| f.min(k)));
-    for axis in 0..2u8 {
-        let mut expected = 0u64;
-        for c in run.axis_cycles(axis) {
-            if c.cycle != expected {
-                note(expected);
-            }
-            if c.stale || !c.enabled || c.position_m.is_nan() {
-                note(c.cycle);
-            }
-            expected = c.cycle + 1;
-        }
-    }
     let mut sync_high: Option<u64> = None;
     for f in run.frames.iter().filter(|f| f.direction == Direction::Tx) {
         let Some(frame) = u16::try_from(f.id)
