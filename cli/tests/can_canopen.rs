@@ -7,12 +7,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 
 use canopen::{NodeId, ObjectDictionary};
-use daemon::launch::build_release_bins;
 use daemon::orchestrate::free_udp_port;
 
 fn release_bins() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-    build_release_bins(root).unwrap()
+    daemon::launch::test_release_bins().to_owned()
 }
 
 /// The emulator as a CANopen device on UDP; killed (by its pid) when dropped.

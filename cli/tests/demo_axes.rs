@@ -7,21 +7,13 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
 
 use can_protocol::codec::{decode_unchecked, Message};
 use can_protocol::{CanFrame, CanId};
 use mcap_log::{read_run, Direction};
 
 fn bin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| match std::env::var_os("SPOOLBENCH_TEST_BIN_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => {
-            let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-            daemon::launch::build_release_bins(root).unwrap()
-        }
-    })
+    daemon::launch::test_release_bins()
 }
 
 fn scratch(name: &str) -> PathBuf {

@@ -7,17 +7,9 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::OnceLock;
 
 fn bin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| match std::env::var_os("SPOOLBENCH_TEST_BIN_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => {
-            let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-            daemon::launch::build_release_bins(root).unwrap()
-        }
-    })
+    daemon::launch::test_release_bins()
 }
 
 fn scratch(name: &str) -> PathBuf {

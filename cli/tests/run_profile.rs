@@ -5,19 +5,12 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
 fn bin_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| match std::env::var_os("SPOOLBENCH_TEST_BIN_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => {
-            let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-            daemon::launch::build_release_bins(root).unwrap()
-        }
-    })
+    daemon::launch::test_release_bins()
 }
 
 fn scratch(name: &str) -> PathBuf {

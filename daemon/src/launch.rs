@@ -51,6 +51,22 @@ pub fn release_dir(workspace_root: &Path) -> PathBuf {
         .join("release")
 }
 
+/// The release binaries for the tests that run the bench's processes, once per process:
+/// `$SPOOLBENCH_TEST_BIN_DIR` if set (another build), else [`build_release_bins`] of this
+/// workspace. Panics if the build fails (a test cannot run without it).
+pub fn test_release_bins() -> &'static Path {
+    static DIR: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    DIR.get_or_init(|| match std::env::var_os("SPOOLBENCH_TEST_BIN_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => {
+            let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .parent()
+                .expect("daemon/ is inside the workspace");
+            build_release_bins(root).unwrap_or_else(|e| panic!("{e:#}"))
+        }
+    })
+}
+
 /// Builds the bench's binaries in release (`cargo build --release --bins` of the daemon, core,
 /// plant-emulator and cli packages) for tests that run the processes; returns [`release_dir`].
 pub fn build_release_bins(workspace_root: &Path) -> anyhow::Result<PathBuf> {

@@ -13,7 +13,7 @@
 //! debug emulator and controller are slow enough to miss 1 kHz deadlines on a loaded host.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 use std::time::Duration;
 
 use can_protocol::codec::{decode_unchecked, Message};
@@ -31,17 +31,9 @@ const DELAY_PERIODS: f64 = 1.0;
 /// One bench at a time: two would share the two CPUs and disturb each other's timing.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ is inside the workspace")
-        .to_owned()
-}
-
 /// Builds the three binaries (release) once per test process; returns their directory.
 fn release_bins() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| daemon::launch::build_release_bins(&workspace_root()).unwrap())
+    daemon::launch::test_release_bins()
 }
 
 /// `spoolbench replay` and `spoolbench sim --timing-from` on a run's log: both must say the

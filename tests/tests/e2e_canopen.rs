@@ -10,7 +10,7 @@
 //! status word each end in the safe state with their named event in the MCAP log.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 use std::time::Duration;
 
 use can_protocol::profile::{DeviceProfile, Profile};
@@ -28,16 +28,8 @@ const NODE: u16 = 32;
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .expect("tests/ is inside the workspace")
-        .to_owned()
-}
-
 fn release_bins() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| daemon::launch::build_release_bins(&workspace_root()).unwrap())
+    daemon::launch::test_release_bins()
 }
 
 fn scratch_dir(tag: &str) -> PathBuf {

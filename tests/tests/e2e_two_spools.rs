@@ -10,8 +10,7 @@
 //! simulation of that axis alone up to the first cycle the host disturbed (which knows nothing
 //! of the host's timing); the log says which axis is which.
 
-use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
+use std::path::Path;
 use std::time::Duration;
 
 use can_protocol::codec::{decode_unchecked, Message};
@@ -36,11 +35,7 @@ const AXES: [(&str, ControllerKind, Case); 2] = [
 ];
 
 fn release_bins() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
-        daemon::launch::build_release_bins(root).unwrap()
-    })
+    daemon::launch::test_release_bins()
 }
 
 fn tail(path: &Path) -> String {
