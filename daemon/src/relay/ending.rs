@@ -11,7 +11,8 @@ use crate::scenario::RunResult;
 
 impl<P: DeviceProfile> Relay<P> {
     /// Ends the run in progress (if any): the valve's safe command, the run's last frame; once
-    /// it has been sent the run is summarised and [`super::Action::RunEnded`] follows.
+    /// it has been sent, the device's end-of-run steps ([`Self::finish_run`]), then the summary
+    /// and [`super::Action::RunEnded`].
     pub fn end_run(&mut self, now_ns: u64, reason: EndReason) {
         if self.run.as_ref().is_none_or(|r| r.ending.is_some()) {
             return;
