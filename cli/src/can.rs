@@ -223,8 +223,15 @@ fn run_dump(a: DumpArgs) -> anyhow::Result<ExitCode> {
         let mut transport = AnyTransport::open_config(&config).await?;
         let mut out = std::io::stdout().lock();
         let mut seen = 0u64;
+        // Ctrl-C ends the monitor cleanly (exit 0, every line printed), also when the shell
+        // that started it left SIGINT ignored (a background job without job control)
+        let interrupted = tokio::signal::ctrl_c();
+        tokio::pin!(interrupted);
         while a.count.is_none_or(|n| seen < n) {
-            let received = transport.recv().await?;
+            let received = tokio::select! {
+                r = transport.recv() => r?,
+                _ = &mut interrupted => break,
+            };
             seen += 1;
             let (frame, rx_time_ns) = match received {
                 Received::Frame { frame, rx_time_ns } => (frame, rx_time_ns),
