@@ -145,10 +145,8 @@ impl Bridge {
                     if let Err(e) = r {
                         tracing::error!("iceoryx2 listener: {e}; the bench cannot work without it");
                         let why = "iceoryx2 listener failed".to_owned();
-                        self.relay.end_run(monotonic_ns(), EndReason::DaemonError(why));
-                        self.flush().await;
-                        self.relay.abandon_closing(monotonic_ns(), "the daemon is stopping");
-                        self.flush().await;
+                        self.end_run_now(EndReason::DaemonError(why), "the daemon is stopping")
+                            .await;
                         return;
                     }
                     self.on_ipc().await;
@@ -174,11 +172,8 @@ impl Bridge {
                         // a run's end includes its device's end-of-run steps: the loop
                         // serves them until they are done or the grace is over
                         if !self.relay.is_busy() || tokio::time::Instant::now() > *deadline {
-                            self.relay.end_run(monotonic_ns(), EndReason::Shutdown);
-                            self.flush().await;
-                            let why = "the daemon is shutting down";
-                            self.relay.abandon_closing(monotonic_ns(), why);
-                            self.flush().await;
+                            self.end_run_now(EndReason::Shutdown, "the daemon is shutting down")
+                                .await;
                             if let Some((_, done)) = shutdown.take() {
                                 let _ = done.send(());
                             }
@@ -192,6 +187,15 @@ impl Bridge {
 
     /// Carries out everything the relay has to say, until it has nothing more; after a
     /// Feedback went to the core, polls for its Command (`[hot_path] daemon_spin_us`).
+    /// Ends the run in progress (if any) before the daemon stops: its last frame sent, and the
+    /// device's end-of-run steps, where not done yet, given up for `why` (the log says so).
+    async fn end_run_now(&mut self, reason: EndReason, why: &str) {
+        self.relay.end_run(monotonic_ns(), reason);
+        self.flush().await;
+        self.relay.abandon_closing(monotonic_ns(), why);
+        self.flush().await;
+    }
+
     async fn flush(&mut self) {
         let spin = self.cfg.hot_path.daemon_spin();
         while self.flush_outputs().await && !spin.is_zero() {
