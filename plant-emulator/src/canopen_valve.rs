@@ -251,7 +251,7 @@ impl CanopenValve {
             Objects::Cia408 { .. } => 1,
         };
         let plants = (0..axes)
-            .map(|_| ValvePlant::new(cfg.plant))
+            .map(|i| ValvePlant::new(cfg.spool_plant(i)))
             .collect::<Result<Vec<_>, _>>()?;
         let dev = Device::new(
             od,

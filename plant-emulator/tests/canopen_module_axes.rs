@@ -1,9 +1,11 @@
 //! The emulated CiA 401 module with two spools (`axes = 2`): axis i on analog input / output
 //! sub `first + i`, each spool its own plant driven by its own output; an axis whose channel
-//! the EDS lacks is refused naming it; the CiA 408 valve stays one axis, refused by name.
+//! the EDS lacks is refused naming it; a two-spool CiA 408 valve is two valves on one bus
+//! (nodes `node_id` and `node_id + 1`), each its own spool.
 
 use std::path::Path;
 
+use plant_emulator::canopen_bus::CanopenBus;
 use plant_emulator::canopen_valve::{CanopenError, CanopenValve};
 use plant_emulator::emulator::EmulatorConfig;
 
@@ -39,9 +41,39 @@ fn an_axis_whose_channel_the_eds_lacks_is_refused_naming_it() {
 }
 
 #[test]
-fn the_cia408_valve_stays_one_axis_and_says_why() {
-    let e = config("axes = 2\n[device]\nprofile = \"cia408\"\n").unwrap_err();
-    assert!(e.contains("`axes`") && e.contains("one axis"), "{e}");
+fn a_two_spool_cia408_valve_is_a_valve_per_spool_each_with_its_own_parameters() {
+    let cfg = config(
+        "axes = 2\n[spools.1.params]\nmass_kg = 0.6\n[device]\nprofile = \"cia408\"\n\
+         node_id = 40\n",
+    )
+    .unwrap();
+    // one emulated CiA 408 device is one valve with one spool
+    assert!(matches!(
+        CanopenValve::new(&cfg).unwrap_err(),
+        CanopenError::Axes(2)
+    ));
+    let bus = CanopenBus::new(&cfg).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(bus.axes(), 2);
+    let nodes: Vec<u8> = bus.nodes().iter().map(|n| n.node().get()).collect();
+    assert_eq!(nodes, [40, 41]);
+    for n in bus.nodes() {
+        assert_eq!(n.axes(), 1);
+    }
+    assert_eq!(
+        bus.nodes()[1].plant().config().params.mass_kg,
+        0.6,
+        "spool 1 is [spools.1]"
+    );
+    assert_ne!(bus.nodes()[0].plant().config().params.mass_kg, 0.6);
+    // the CiA 401 module stays one node with a channel pair per spool
+    let module =
+        CanopenBus::new(&config("axes = 2\n[device]\nprofile = \"cia401\"\n").unwrap()).unwrap();
+    assert_eq!((module.nodes().len(), module.axes()), (1, 2));
+    let e = config("axes = 2\n[device]\nprofile = \"cia408\"\nnode_id = 127\n").unwrap_err();
+    assert!(
+        e.contains("`device.node_id`") && e.contains("node 128"),
+        "{e}"
+    );
     let e = config(
         "axes = 2\n[supply_coupling]\nresistance_pa_s_m3 = 1e9\n[device]\nprofile = \"cia401\"\n",
     )

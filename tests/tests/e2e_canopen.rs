@@ -5,8 +5,9 @@
 //! `sim --profile` bit for bit up to the first disturbed cycle (all of it when none was); the
 //! EDS digest, the SDO transcript and the end-of-run steps are in the log; after the run the device is
 //! pre-operational and sent no EMCY. The CiA 401 module also carries two spools (`hp`, `lp`:
-//! one analog input and one analog output each, all in one TPDO and one RPDO), each axis equal to
-//! its own offline run. (2) A heartbeat stop, an EMCY, a device reset and a FAULT
+//! one analog input and one analog output each, all in one TPDO and one RPDO), and so do two CiA
+//! 408 valves (nodes 32 and 33, a PDO pair each under one SYNC), each axis equal to its own
+//! offline run. (2) A heartbeat stop, an EMCY, a device reset and a FAULT
 //! status word each end in the safe state with their named event in the MCAP log.
 
 use std::path::{Path, PathBuf};
@@ -80,32 +81,37 @@ fn scenario(name: &str, controller: &str, duration_s: f64) -> Scenario {
 /// k+1 (TPDOs carry no cycle: one after the next SYNC would be taken for the next cycle's), or
 /// whose command was stale, disabled or missing. Up to it, the bench equals the offline run.
 fn first_disturbed_cycle(run: &RunFile) -> Option<u64> {
-    first_disturbed_of(run, 1)
+    first_disturbed_of(run, 1, &[NODE])
 }
 
-/// [`first_disturbed_cycle`] over `axes` axes' records (one TPDO and one RPDO carry them all).
-fn first_disturbed_of(run: &RunFile, axes: u8) -> Option<u64> {
+/// [`first_disturbed_cycle`] over `axes` axes' records, the PDOs of `nodes` (one TPDO and one
+/// RPDO each, every TPDO before any RPDO: the command waits for the whole cycle's feedback).
+fn first_disturbed_of(run: &RunFile, axes: u8, nodes: &[u16]) -> Option<u64> {
     let mut first = tests::first_disturbed_record(run, axes);
     let mut note = |k: u64| first = Some(first.map_or(k, |f: u64| f.min(k)));
-    let (tpdo, rpdo) = (0x180 + u32::from(NODE), 0x200 + u32::from(NODE));
+    let pdo = |base: u32| -> Vec<u32> { nodes.iter().map(|&n| base + u32::from(n)).collect() };
+    let (tpdo, rpdo) = (pdo(0x180), pdo(0x200));
     let mut syncs = 0u64;
-    let (mut tpdos, mut rpdos) = (0u32, 0u32);
+    let fresh = || (vec![0u32; nodes.len()], vec![0u32; nodes.len()]);
+    let (mut tpdos, mut rpdos) = fresh();
     for f in &run.frames {
         match (f.direction, f.id) {
             (Direction::Tx, 0x080) => {
-                if syncs > 0 && (tpdos, rpdos) != (1, 1) {
+                if syncs > 0 && (tpdos.iter().chain(&rpdos).any(|&n| n != 1)) {
                     note(syncs - 1);
                 }
                 syncs += 1;
-                (tpdos, rpdos) = (0, 0);
+                (tpdos, rpdos) = fresh();
             }
-            (Direction::Rx, id) if id == tpdo && syncs > 0 => {
-                tpdos += 1;
-                if rpdos > 0 {
+            (Direction::Rx, id) if syncs > 0 && tpdo.contains(&id) => {
+                tpdos[tpdo.iter().position(|&t| t == id).unwrap()] += 1;
+                if rpdos.iter().any(|&n| n > 0) {
                     note(syncs - 1);
                 }
             }
-            (Direction::Tx, id) if id == rpdo && syncs > 0 => rpdos += 1,
+            (Direction::Tx, id) if syncs > 0 && rpdo.contains(&id) => {
+                rpdos[rpdo.iter().position(|&r| r == id).unwrap()] += 1;
+            }
             _ => {}
         }
     }
@@ -367,6 +373,18 @@ fn device_faults_put_the_valve_safe_with_their_named_event() {
 
 #[test]
 fn a_two_axis_cia401_run_carries_both_spools_and_each_equals_its_offline_simulation() {
+    two_axis_run(Profile::Cia401);
+}
+
+#[test]
+fn a_two_valve_cia408_run_carries_both_spools_and_each_equals_its_offline_simulation() {
+    two_axis_run(Profile::Cia408);
+}
+
+/// Both spools of the paper's valve (`hp`, `lp`) on `profile`: one CiA 401 module (a channel
+/// pair per spool, both in one TPDO and one RPDO) or two CiA 408 valves (nodes 32 and 33, a
+/// TPDO and an RPDO each, one SYNC); each axis equals its own offline run.
+fn two_axis_run(profile: Profile) {
     use daemon::axes_settings::BenchAxis;
     use daemon::scenario::ScenarioAxis;
     const AXES: [(&str, ControllerKind, Case); 2] = [
@@ -375,9 +393,10 @@ fn a_two_axis_cia401_run_carries_both_spools_and_each_equals_its_offline_simulat
     ];
     let _serial = SERIAL.lock().unwrap_or_else(|p| p.into_inner());
     let bins = release_bins();
-    let tag = "cia401-2ax";
+    let tag = format!("{profile}-2ax");
+    let tag = tag.as_str();
     let dir = scratch_dir(tag);
-    let mut cfg = bench_of(Profile::Cia401, tag, &dir, "");
+    let mut cfg = bench_of(profile, tag, &dir, "");
     cfg.supervision.latch_safe_state = false;
     cfg.axes = AXES
         .iter()
@@ -388,7 +407,7 @@ fn a_two_axis_cia401_run_carries_both_spools_and_each_equals_its_offline_simulat
         })
         .collect();
     let duration_s = 3.0;
-    let mut sc = scenario("co-cia401-2ax", "C3", duration_s);
+    let mut sc = scenario(&format!("co-{tag}"), "C3", duration_s);
     sc.axes = AXES
         .iter()
         .map(|(name, controller, case)| ScenarioAxis {
@@ -401,36 +420,70 @@ fn a_two_axis_cia401_run_carries_both_spools_and_each_equals_its_offline_simulat
     let bench = BenchProcesses::start_from(&cfg, tag, RATE_HZ, DELAY_PERIODS, Some(bins))
         .unwrap_or_else(|e| panic!("bench did not start: {e:#}"));
     let result = bench.api.run(&sc, Duration::from_secs(60));
-    // the end of the run (both outputs to 0 V by SDO, 0x1016 off, NMT pre-operational) is
-    // a few SDO frames; the emulator's final NMT state shows it was done
+    // the end of the run (both outputs safe by SDO, 0x1016 off, NMT pre-operational) is a few
+    // SDO frames; the emulator's final NMT states show it was done
     std::thread::sleep(Duration::from_millis(1500));
     let daemon_log = bench.daemon_log.clone();
     let emu = bench.stop();
     let result = result.unwrap_or_else(|e| panic!("run failed: {e:#}\n{}", tail(&daemon_log)));
     assert_eq!(result.end_reason, "completed", "{}", tail(&daemon_log));
     let emu = emu.expect("the emulator's exit counters");
-    assert_eq!(emu["axes"], 2, "the module drove two spools: {emu:#}");
-    assert_eq!(emu["final_nmt_state"], "pre-operational", "{emu:#}");
-    assert_eq!(emu["rpdo_length_errors"], 0, "{emu:#}");
+    assert_eq!(emu["axes"], 2, "the device(s) drove two spools: {emu:#}");
+    let nodes: &[u16] = if profile == Profile::Cia408 {
+        &[NODE, NODE + 1]
+    } else {
+        &[NODE]
+    };
+    let emu_nodes = emu["nodes"].as_array().expect("the emulator's nodes");
+    assert_eq!(emu_nodes.len(), nodes.len(), "{emu:#}");
+    for (n, &id) in emu_nodes.iter().zip(nodes) {
+        assert_eq!(n["node_id"], id, "{emu:#}");
+        assert_eq!(n["final_nmt_state"], "pre-operational", "{emu:#}");
+        assert_eq!(n["rpdo_length_errors"], 0, "{emu:#}");
+        assert_eq!(n["heartbeat_losses"], 0, "node {id}: {emu:#}");
+    }
 
     let run = read_run(&result.mcap).expect("the MCAP reads back");
     assert!(run.completeness.is_complete(), "{:?}", run.completeness);
     assert_eq!(run.metadata.as_ref().unwrap().run.axes, 2, "RunInfo.axes");
     let ev = texts(&run);
-    for entry in ["0x64010110", "0x64010210", "0x64110110", "0x64110210"] {
+    if profile == Profile::Cia401 {
+        for entry in ["0x64010110", "0x64010210", "0x64110110", "0x64110210"] {
+            assert!(
+                ev.iter()
+                    .any(|t| t.contains("SDO 0x1") && t.contains(entry)),
+                "{entry} mapped: {ev:?}"
+            );
+        }
+    } else {
+        for node in nodes {
+            let note = format!("node {node}: status word");
+            assert!(
+                ev.iter()
+                    .any(|t| t.contains(&note) && t.contains("NMT start")),
+                "node {node} started: {ev:?}"
+            );
+            let end = format!("end of run: node {node}: NMT enter pre-operational");
+            assert!(ev.iter().any(|t| t.contains(&end)), "{end}: {ev:?}");
+        }
+    }
+    // per cycle and node one TPDO, one RPDO of 4 bytes (the module: both channels in each;
+    // a valve: status or control word and its own set-point or actual value)
+    for &node in nodes {
+        let (tpdo, rpdo) = (0x180 + u32::from(node), 0x200 + u32::from(node));
+        let pdos = run.frames.iter().filter(|f| f.id == tpdo || f.id == rpdo);
+        let mut count = 0;
+        for f in pdos {
+            assert_eq!(f.data().len(), 4, "PDO 0x{:03X}", f.id);
+            count += 1;
+        }
         assert!(
-            ev.iter()
-                .any(|t| t.contains("SDO 0x1") && t.contains(entry)),
-            "{entry} mapped: {ev:?}"
+            count as u64 >= result.cycles_expected,
+            "node {node}: {count} PDOs"
         );
     }
-    // one TPDO of 4 bytes (both inputs), one RPDO of 4 bytes (both outputs) per cycle
-    let (tpdo, rpdo) = (0x180 + u32::from(NODE), 0x200 + u32::from(NODE));
-    for f in run.frames.iter().filter(|f| f.id == tpdo || f.id == rpdo) {
-        assert_eq!(f.data().len(), 4, "PDO 0x{:03X}", f.id);
-    }
 
-    let disturbed = first_disturbed_of(&run, 2);
+    let disturbed = first_disturbed_of(&run, 2, nodes);
     let until = disturbed.unwrap_or(u64::MAX);
     for (axis, (name, controller, case)) in AXES.iter().enumerate() {
         let sim_cfg = SimConfig {
@@ -439,7 +492,7 @@ fn a_two_axis_cia401_run_carries_both_spools_and_each_equals_its_offline_simulat
             rate_hz: RATE_HZ,
             delay_periods: DELAY_PERIODS,
             duration_s: Some(duration_s),
-            device: DeviceProfile::of(Profile::Cia401),
+            device: DeviceProfile::of(profile),
             ..SimConfig::default()
         };
         let sim = sim::run(&sim_cfg, 1).unwrap();
@@ -469,8 +522,8 @@ fn a_two_axis_cia401_run_carries_both_spools_and_each_equals_its_offline_simulat
             compared += 1;
         }
         eprintln!(
-            "e2e cia401 2 axes: axis {name} ({controller:?}, case {}): {compared} cycles \
-             bit-identical to sim --profile cia401; first disturbed {disturbed:?}",
+            "e2e {profile} 2 axes: axis {name} ({controller:?}, case {}): {compared} cycles \
+             bit-identical to sim --profile {profile}; first disturbed {disturbed:?}",
             case.number()
         );
         assert!(

@@ -28,19 +28,6 @@ impl AnyProfile {
     pub fn from_settings(s: &DeviceSettings, axes: usize) -> Result<Self, DeviceSettingsError> {
         s.validate()?;
         use can_protocol::profile::Profile;
-        if s.profile == Profile::Cia408 && axes != 1 {
-            // refused at start, not at a run
-            return Err(DeviceSettingsError {
-                field: "axes",
-                problem: format!(
-                    "the bench names {axes} axes; the cia408 profile drives one valve (one node, \
-                     `device.node_id`) with one axis: a node id per axis in `[device]` (one CiA \
-                     408 device per axis) or a valve's own multi-axis objects from its EDS are \
-                     not implemented; 2 axes run on profile cia401 (one channel pair per axis) \
-                     or spoolbench"
-                ),
-            });
-        }
         Ok(match s.profile {
             Profile::Spoolbench => {
                 let p = SpoolbenchProfile::with_axes(axes).map_err(|e| DeviceSettingsError {
@@ -49,7 +36,9 @@ impl AnyProfile {
                 })?;
                 AnyProfile::Spoolbench(p.with_pressures_every(s.pressures_every))
             }
-            Profile::Cia408 => AnyProfile::Cia408(Box::new(Cia408Profile::new(s, s.load_eds()?)?)),
+            Profile::Cia408 => {
+                AnyProfile::Cia408(Box::new(Cia408Profile::new(s, s.load_eds()?, axes)?))
+            }
             Profile::Cia401 => {
                 AnyProfile::Cia401(Box::new(Cia401Profile::new(s, s.load_eds()?, axes)?))
             }
@@ -142,23 +131,24 @@ mod tests {
     }
 
     #[test]
-    fn two_axes_run_on_cia401_and_ours_and_cia408_says_what_is_missing() {
-        for profile in [Profile::Spoolbench, Profile::Cia401] {
+    fn two_axes_run_on_every_profile_and_three_are_refused_by_name() {
+        for profile in Profile::ALL {
             let p = AnyProfile::from_settings(&of(profile), 2).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(p.axes().len(), 2, "{profile}");
+            let names: Vec<_> = p.axes().as_slice().iter().map(|a| a.name).collect();
+            assert_eq!(names, ["spool0", "spool1"], "{profile}");
+            let e = AnyProfile::from_settings(&of(profile), 3).unwrap_err();
+            assert_eq!(e.field, "axes", "{profile}: {e}");
         }
-        let e = AnyProfile::from_settings(&of(Profile::Cia408), 2).unwrap_err();
-        assert_eq!(e.field, "axes");
-        assert!(
-            e.problem.contains("a node id per axis") && e.problem.contains("not implemented"),
-            "{e}"
-        );
-        assert_eq!(
-            AnyProfile::from_settings(&of(Profile::Cia408), 1)
-                .unwrap()
-                .axes()
-                .len(),
-            1
-        );
+        // CiA 408: a valve per axis, node_id + slot; slot 1 may not be the master's node
+        let mut s = of(Profile::Cia408);
+        s.master_node_id = s.node_id + 1;
+        let e = AnyProfile::from_settings(&s, 2).unwrap_err();
+        assert_eq!(e.field, "device.node_id", "{e}");
+        assert!(e.problem.contains("master"), "{e}");
+        s.master_node_id = 1;
+        s.node_id = 127;
+        let e = AnyProfile::from_settings(&s, 2).unwrap_err();
+        assert!(e.problem.contains("node 128"), "{e}");
     }
 }

@@ -1,9 +1,10 @@
-//! A CANopen run profile and the plant emulator's CANopen device (`CanopenValve`) on one
-//! lossless virtual-clock bus, for the profiles' tests (CiA 408, CiA 401).
+//! A CANopen run profile and the plant emulator's CANopen devices (`CanopenBus`: a module, or a
+//! valve per spool) on one lossless virtual-clock bus, for the profiles' tests (CiA 408, CiA 401).
 
 use std::path::Path;
 
 use can_protocol::CanFrame;
+use plant_emulator::canopen_bus::CanopenBus;
 use plant_emulator::canopen_valve::CanopenValve;
 use plant_emulator::emulator::EmulatorConfig;
 use timing::RunTiming;
@@ -17,9 +18,11 @@ pub const MS: u64 = 1_000_000;
 pub struct Bus<P: DeviceProfile> {
     pub now: u64,
     pub p: P,
-    pub valve: CanopenValve,
+    pub nodes: CanopenBus,
     pub events: Vec<DeviceEvent>,
     pub rx: Vec<DeviceRx>,
+    /// Every frame the profile put on the bus: (time, COB-ID).
+    pub sent: Vec<(u64, u16)>,
 }
 
 impl<P: DeviceProfile> Bus<P> {
@@ -35,16 +38,22 @@ impl<P: DeviceProfile> Bus<P> {
             }
         );
         let cfg = EmulatorConfig::parse(&text, Path::new("plant.toml")).unwrap();
-        let mut valve = CanopenValve::new(&cfg).unwrap();
-        valve.power_on(0);
-        while valve.poll_transmit().is_some() {}
+        let mut nodes = CanopenBus::new(&cfg).unwrap();
+        nodes.power_on(0);
+        while nodes.poll_transmit().is_some() {}
         Self {
             now: 0,
             p,
-            valve,
+            nodes,
             events: vec![],
             rx: vec![],
+            sent: vec![],
         }
+    }
+
+    /// The first node (the one device of a one-node bus).
+    pub fn valve(&self) -> &CanopenValve {
+        self.nodes.first()
     }
 
     /// Delivers frames both ways until the bus is quiet.
@@ -55,7 +64,7 @@ impl<P: DeviceProfile> Bus<P> {
                 moved = true;
                 self.send(&f);
             }
-            while let Some(f) = self.valve.poll_transmit() {
+            while let Some(f) = self.nodes.poll_transmit() {
                 moved = true;
                 let rx = self.p.on_frame(self.now, &to_can(&f));
                 self.rx.push(rx);
@@ -71,14 +80,15 @@ impl<P: DeviceProfile> Bus<P> {
 
     pub fn send(&mut self, f: &CanFrame) {
         if let Some(f) = from_can(f) {
-            self.valve.handle_frame(self.now, &f);
+            self.sent.push((self.now, f.cob_id()));
+            self.nodes.handle_frame(self.now, &f);
         }
     }
 
     /// Runs both sides' timers up to `t`.
     pub fn advance(&mut self, t: u64) {
         loop {
-            let next = [self.p.poll_timeout(), self.valve.poll_timeout()]
+            let next = [self.p.poll_timeout(), self.nodes.poll_timeout()]
                 .into_iter()
                 .flatten()
                 .min()
@@ -88,9 +98,7 @@ impl<P: DeviceProfile> Bus<P> {
             if self.p.poll_timeout().is_some_and(|d| d <= self.now) {
                 self.p.on_timeout(self.now);
             }
-            if self.valve.poll_timeout().is_some_and(|d| d <= self.now) {
-                self.valve.handle_timeout(self.now);
-            }
+            self.nodes.handle_timeout(self.now);
             self.exchange();
         }
         self.now = self.now.max(t);
@@ -144,7 +152,9 @@ impl<P: DeviceProfile> Bus<P> {
         let v = u(fb);
         self.advance(t + MS / 2);
         let cmd = self.p.command(k, true, &v).unwrap();
-        self.send(&cmd.as_slice()[0]);
+        for f in cmd.as_slice() {
+            self.send(f);
+        }
         self.exchange();
     }
 }

@@ -85,6 +85,9 @@ pub struct Cia301Link {
     /// one is lost too, where CiA 301's consumer would start watching at its first).
     heartbeat_deadline_ns: Option<u64>,
     closing: Option<Closing>,
+    /// This link produces the master's heartbeat (CiA 408 with a node per axis produces one
+    /// for the whole bus instead: [`Self::without_master_heartbeat`]).
+    master_heartbeat: bool,
     tx: VecDeque<CanFrame>,
     events: VecDeque<DeviceEvent>,
 }
@@ -119,6 +122,7 @@ impl Cia301Link {
             last_sync: None,
             heartbeat_deadline_ns: None,
             closing: None,
+            master_heartbeat: true,
             tx: VecDeque::with_capacity(16),
             events: VecDeque::with_capacity(16),
         };
@@ -127,6 +131,14 @@ impl Cia301Link {
             problem: format!("{}: {e}", me.eds.0),
         })?;
         Ok(me)
+    }
+
+    /// The same link leaving the master's heartbeat to its owner: several nodes on one bus hear
+    /// one heartbeat of the master, which must outlive every node's end of a run (each stops
+    /// watching it, 0x1016, before it stops).
+    pub fn without_master_heartbeat(mut self) -> Self {
+        self.master_heartbeat = false;
+        self
     }
 
     /// The node driven.
@@ -213,7 +225,7 @@ impl Cia301Link {
     pub fn start(&mut self, now_ns: u64) {
         self.nmt.command(NmtCommand::Start, Some(self.node));
         self.heartbeat_deadline_ns = Some(now_ns + self.heartbeat_timeout_ns());
-        if self.settings.master_heartbeat_ms > 0 {
+        if self.master_heartbeat && self.settings.master_heartbeat_ms > 0 {
             self.nmt
                 .produce_heartbeat(now_ns, self.master, self.settings.master_heartbeat_ms);
         }
@@ -305,12 +317,18 @@ impl Cia301Link {
                 ));
                 self.nmt
                     .command(NmtCommand::EnterPreOperational, Some(self.node));
-                self.nmt.produce_heartbeat(now_ns, self.master, 0);
+                self.stop_master_heartbeat(now_ns);
                 while let Some(f) = self.nmt.poll_transmit() {
                     self.tx.push_back(to_can(&f));
                 }
             }
             None => {}
+        }
+    }
+
+    fn stop_master_heartbeat(&mut self, now_ns: u64) {
+        if self.master_heartbeat {
+            self.nmt.produce_heartbeat(now_ns, self.master, 0);
         }
     }
 
@@ -428,7 +446,7 @@ impl Cia301Link {
         self.heartbeat_deadline_ns = None;
         if !was_started {
             // never started (a failed bring-up, a stop during it): nothing runs on the device
-            self.nmt.produce_heartbeat(now_ns, self.master, 0);
+            self.stop_master_heartbeat(now_ns);
             self.closing = None;
             self.pump(now_ns);
             return;
@@ -560,18 +578,9 @@ impl Cia301Link {
     }
 }
 
-/// The one axis's pilot voltage a CANopen profile's RPDO1 carries, refused (NaN included) beyond
-/// `limit_v`, naming `signal`: the check both CiA profiles make before they encode.
-pub(super) fn rpdo1_pilot_v(
-    pilot_v: &Axes<f64>,
-    limit_v: f64,
-    signal: &'static str,
-) -> Result<f64, Refusal> {
-    rpdo1_pilots_v(pilot_v, 1, limit_v, signal).map(|v| *v.first())
-}
-
-/// Each of the device's `axes` pilot voltages RPDO1 carries, checked as [`rpdo1_pilot_v`]: a
-/// command with another number of axes, or any axis beyond `limit_v`, is refused whole.
+/// Each of the device's `axes` pilot voltages its RPDO1s carry, refused (NaN included) beyond
+/// `limit_v`, naming `signal`: a command with another number of axes, or any axis beyond the
+/// limit, is refused whole (the check both CiA profiles make before they encode).
 pub(super) fn rpdo1_pilots_v(
     pilot_v: &Axes<f64>,
     axes: usize,

@@ -15,15 +15,12 @@ use super::cia301::{rpdo1_pilots_v, Cia301Link, ProfileObjects};
 use super::cia408::Cia408Profile;
 use super::profile::{
     Axes, AxisSpec, CycleFeedback, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames,
-    Refusal, Reject, Stream, ValveAux, MAX_AXES,
+    Refusal, Reject, Stream, ValveAux, AXIS_NAMES, MAX_AXES,
 };
 use crate::device_settings::{DeviceSettings, DeviceSettingsError, LoadedEds};
 
 /// TPDO1's frames (the analog inputs), one per SYNC.
 pub const FEEDBACK: Stream = Stream(0);
-
-/// The axes' names when the module carries more than one (one axis keeps CiA 408's `spool`).
-const AXIS_NAMES: [&str; MAX_AXES] = ["spool0", "spool1"];
 
 /// One axis's channels: the LVDT's analog input, the pilot's analog output.
 #[derive(Debug, Clone, Copy)]
@@ -212,15 +209,7 @@ impl DeviceProfile for Cia401Profile {
     }
 
     fn axes(&self) -> Axes<AxisSpec> {
-        let spec = Self::axis(&self.scaling);
-        if self.channels.len() == 1 {
-            return Axes::one(spec);
-        }
-        let named: Vec<AxisSpec> = AXIS_NAMES[..self.channels.len()]
-            .iter()
-            .map(|&name| AxisSpec { name, ..spec })
-            .collect();
-        Axes::from_slice(&named).unwrap_or_else(|| Axes::one(spec))
+        Self::axis(&self.scaling).named(self.channels.len())
     }
 
     fn begin_bring_up(&mut self, now_ns: u64, timing: &RunTiming) {

@@ -44,7 +44,7 @@ fn new_bus(faults: &str) -> Bus {
 fn bring_up_configures_both_channels_and_reads_every_write_back() {
     let mut bus = new_bus("");
     bus.bring_up(1000.0).unwrap();
-    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::Operational);
+    assert_eq!(bus.valve().nmt_state(), canopen::NmtState::Operational);
     let notes = bus.notes();
     assert!(
         notes
@@ -123,16 +123,16 @@ fn the_end_of_a_run_zeroes_the_output_and_leaves_the_module_pre_operational_and_
         bus.cycle(k, t0 + k * MS, |_| 2.0);
     }
     let out = (canopen::cia401::ANALOG_OUTPUT_16, 1);
-    assert_ne!(bus.valve.store().get_i64(out.0, out.1), 0);
+    assert_ne!(bus.valve().store().get_i64(out.0, out.1), 0);
     bus.p.end_run(bus.now);
     bus.exchange();
-    assert_eq!(bus.valve.store().get_i64(out.0, out.1), 0, "output 0 V");
+    assert_eq!(bus.valve().store().get_i64(out.0, out.1), 0, "output 0 V");
     assert_eq!(
-        bus.valve.store().get_u64(0x1016, 1),
+        bus.valve().store().get_u64(0x1016, 1),
         0,
         "our heartbeat unwatched"
     );
-    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::PreOperational);
+    assert_eq!(bus.valve().nmt_state(), canopen::NmtState::PreOperational);
     let notes = bus.notes();
     assert!(
         notes
@@ -145,9 +145,9 @@ fn the_end_of_a_run_zeroes_the_output_and_leaves_the_module_pre_operational_and_
         .any(|n| n.contains("NMT enter pre-operational")));
     assert_eq!(bus.p.poll_timeout(), None, "nothing left to supervise");
     // well past the RPDO event timer and the master heartbeat's consumer time: no EMCY
-    let before = *bus.valve.counters();
+    let before = *bus.valve().counters();
     bus.advance(bus.now + 3_000 * MS);
-    let after = bus.valve.counters();
+    let after = bus.valve().counters();
     assert_eq!(after.rpdo_timeouts, before.rpdo_timeouts);
     assert_eq!(after.heartbeat_losses, before.heartbeat_losses);
     assert!(bus.events.iter().all(|e| matches!(e, DeviceEvent::Note(_))));
@@ -245,7 +245,7 @@ fn two_axes_map_both_inputs_into_tpdo1_and_both_outputs_into_rpdo1() {
     assert_eq!(bus.p.axes().len(), 2);
     assert_eq!(bus.p.axes().as_slice()[1].name, "spool1");
     bus.bring_up(1000.0).unwrap();
-    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::Operational);
+    assert_eq!(bus.valve().nmt_state(), canopen::NmtState::Operational);
     let notes = bus.notes();
     let sdo: Vec<&&str> = notes.iter().filter(|n| n.starts_with("SDO 0x")).collect();
     assert_eq!(sdo.len(), bus.p.plan(1000).unwrap().len(), "{notes:?}");
@@ -350,13 +350,13 @@ fn the_end_of_a_two_axis_run_zeroes_both_outputs() {
     }
     let out = canopen::cia401::ANALOG_OUTPUT_16;
     let want = |v: f64| i64::from(settings().scaling().pilot().to_raw(v));
-    assert_eq!(bus.valve.store().get_i64(out, 1), want(2.0));
-    assert_eq!(bus.valve.store().get_i64(out, 2), want(-1.5));
+    assert_eq!(bus.valve().store().get_i64(out, 1), want(2.0));
+    assert_eq!(bus.valve().store().get_i64(out, 2), want(-1.5));
     bus.p.end_run(bus.now);
     bus.exchange();
-    assert_eq!(bus.valve.store().get_i64(out, 1), 0, "output 1 at 0 V");
-    assert_eq!(bus.valve.store().get_i64(out, 2), 0, "output 2 at 0 V");
-    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::PreOperational);
+    assert_eq!(bus.valve().store().get_i64(out, 1), 0, "output 1 at 0 V");
+    assert_eq!(bus.valve().store().get_i64(out, 2), 0, "output 2 at 0 V");
+    assert_eq!(bus.valve().nmt_state(), canopen::NmtState::PreOperational);
     let notes = bus.notes();
     for sub in [1, 2] {
         let done = format!("end of run: SDO write 0x6411 sub {sub}: done");

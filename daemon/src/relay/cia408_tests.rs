@@ -17,7 +17,7 @@ fn settings() -> DeviceSettings {
 }
 
 fn profile(s: &DeviceSettings) -> Cia408Profile {
-    Cia408Profile::new(s, s.load_eds().unwrap()).unwrap_or_else(|e| panic!("{e}"))
+    Cia408Profile::new(s, s.load_eds().unwrap(), 1).unwrap_or_else(|e| panic!("{e}"))
 }
 
 type Bus = super::super::canopen_test_bus::Bus<Cia408Profile>;
@@ -34,8 +34,8 @@ fn new_bus(faults: &str) -> Bus {
 fn bring_up_configures_reads_back_and_starts_the_valve_disabled() {
     let mut bus = new_bus("");
     bus.bring_up(1000.0).unwrap();
-    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::Operational);
-    assert_eq!(bus.valve.valve_state(), Cia408State::Disabled);
+    assert_eq!(bus.valve().nmt_state(), canopen::NmtState::Operational);
+    assert_eq!(bus.valve().valve_state(), Cia408State::Disabled);
     let notes = bus.notes();
     assert!(
         notes[0].starts_with("EDS canopen/eds/cia408_valve.eds"),
@@ -197,24 +197,24 @@ fn the_end_of_a_run_disables_the_valve_by_sdo() {
     for k in 0..20 {
         bus.cycle(k, t0 + k * MS, |_| 1.0);
     }
-    assert_eq!(bus.valve.valve_state(), Cia408State::Active);
+    assert_eq!(bus.valve().valve_state(), Cia408State::Active);
     bus.p.end_run(bus.now);
     bus.exchange();
     // no SYNC follows the last RPDO: the SDO write of the control word disables the valve
-    assert_eq!(bus.valve.valve_state(), Cia408State::Disabled);
+    assert_eq!(bus.valve().valve_state(), Cia408State::Disabled);
     // then the valve stops watching our heartbeat, and goes pre-operational
-    assert_eq!(bus.valve.store().get_u64(0x1016, 1), 0);
-    assert_eq!(bus.valve.nmt_state(), canopen::NmtState::PreOperational);
+    assert_eq!(bus.valve().store().get_u64(0x1016, 1), 0);
+    assert_eq!(bus.valve().nmt_state(), canopen::NmtState::PreOperational);
     assert_eq!(bus.p.poll_timeout(), None, "nothing left to supervise");
     // well past the RPDO event timer and the heartbeat consumer time: no EMCY, no FAULT
-    let before = *bus.valve.counters();
+    let before = *bus.valve().counters();
     bus.advance(bus.now + 3_000 * MS);
-    assert_eq!(bus.valve.counters().rpdo_timeouts, before.rpdo_timeouts);
+    assert_eq!(bus.valve().counters().rpdo_timeouts, before.rpdo_timeouts);
     assert_eq!(
-        bus.valve.counters().heartbeat_losses,
+        bus.valve().counters().heartbeat_losses,
         before.heartbeat_losses
     );
-    assert_eq!(bus.valve.valve_state(), Cia408State::Disabled);
+    assert_eq!(bus.valve().valve_state(), Cia408State::Disabled);
     assert!(
         !bus.notes().iter().any(|n| n.contains("EMCY")),
         "{:?}",

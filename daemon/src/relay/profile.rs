@@ -75,6 +75,22 @@ pub struct AxisSpec {
     pub sensor: SensorSpec,
 }
 
+/// The axes' names when a device carries more than one, slot i first (the frames' `Position0`,
+/// `Position1`; a CiA 401 module's channel pairs; a CiA 408 valve per node). One axis keeps
+/// its profile's own name (`spool`).
+pub const AXIS_NAMES: [&str; MAX_AXES] = ["spool0", "spool1"];
+
+impl AxisSpec {
+    /// `axes` axes (1..=`MAX_AXES`) of this spec: one keeps its name, more are [`AXIS_NAMES`].
+    pub fn named(self, axes: usize) -> Axes<AxisSpec> {
+        if axes <= 1 {
+            return Axes::one(self);
+        }
+        let named = AXIS_NAMES.map(|name| AxisSpec { name, ..self });
+        Axes::from_slice(&named[..axes.min(MAX_AXES)]).unwrap_or_else(|| Axes::one(self))
+    }
+}
+
 impl Default for AxisSpec {
     /// The filler of an unused axis slot (no command path).
     fn default() -> Self {

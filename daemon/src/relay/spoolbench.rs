@@ -30,8 +30,6 @@ pub const CONFIG_ANSWER_TIMEOUT_NS: u64 = 200_000_000;
 pub const CONFIG_ATTEMPTS: u32 = 5;
 /// Most axes our frames carry (`ValveFeedback2`/`PilotCommand2`: both spools of the valve).
 pub const MAX_SPOOLBENCH_AXES: usize = 2;
-/// Names of the axes of a 2-axis run as the frames number them (signal `Position0`, ...).
-const AXIS_NAMES: [&str; MAX_SPOOLBENCH_AXES] = ["spool0", "spool1"];
 
 /// Where the bring-up stands.
 #[derive(Debug, Clone, PartialEq)]
@@ -196,15 +194,8 @@ impl DeviceProfile for SpoolbenchProfile {
     }
 
     fn axes(&self) -> Axes<AxisSpec> {
-        if self.axes == 1 {
-            return Axes::one(Self::axis());
-        }
-        let named = AXIS_NAMES.map(|name| AxisSpec {
-            name,
-            ..Self::axis()
-        });
         // `with_axes` admits 1 or 2 only
-        Axes::from_slice(&named[..self.axes]).unwrap_or_else(|| Axes::one(Self::axis()))
+        Self::axis().named(self.axes)
     }
 
     fn begin_bring_up(&mut self, now_ns: u64, timing: &RunTiming) {

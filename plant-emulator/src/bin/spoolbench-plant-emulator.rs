@@ -16,6 +16,7 @@ use can_protocol::profile::Profile;
 use can_protocol::transport::CounterSnapshot;
 use can_protocol::{unwrap_cycle64_mod8, AnyTransport, CanFrame, CanTransport, Received};
 use clap::Parser;
+use plant_emulator::canopen_bus::CanopenBus;
 use plant_emulator::canopen_valve::{CanopenCounters, CanopenFaultStats, CanopenValve, ValveEvent};
 use plant_emulator::emulator::timing::{
     monotonic_ns, RoundTripSummary, RoundTripTimer, DEFAULT_CAPACITY_CYCLES,
@@ -456,18 +457,40 @@ async fn serve(
     ))
 }
 
+/// One node's end state and counters.
 #[derive(Serialize)]
-struct CanopenExitStats<'a> {
-    transport: &'a str,
-    profile: Profile,
+struct NodeExit {
     node_id: u8,
-    /// Spools behind the device (CiA 401: one channel pair each).
-    axes: usize,
     final_nmt_state: &'static str,
     final_valve_state: &'static str,
     #[serde(flatten)]
     counters: CanopenCounters,
     canopen_faults: CanopenFaultStats,
+}
+
+impl NodeExit {
+    fn of(n: &CanopenValve) -> Self {
+        Self {
+            node_id: n.node().get(),
+            final_nmt_state: nmt_name(n.nmt_state()),
+            final_valve_state: n.valve_state().name(),
+            counters: *n.counters(),
+            canopen_faults: *n.fault_stats(),
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct CanopenExitStats<'a> {
+    transport: &'a str,
+    profile: Profile,
+    /// Spools behind the devices (CiA 401: one channel pair each; CiA 408: one valve each).
+    axes: usize,
+    /// The first node's (the one device of a one-node bus).
+    #[serde(flatten)]
+    first: NodeExit,
+    /// Every node, slot 0 first (CiA 408 with two spools: two valves).
+    nodes: Vec<NodeExit>,
     frames_not_canopen: u64,
     transport_errors: u64,
     transport_sent: u64,
@@ -487,7 +510,8 @@ fn nmt_name(s: canopen::NmtState) -> &'static str {
     }
 }
 
-fn log_event(e: &ValveEvent) {
+fn log_event(node: canopen::NodeId, e: &ValveEvent) {
+    let _node = tracing::info_span!("node", id = node.get()).entered();
     match e {
         ValveEvent::PeriodRefused { period_us } => tracing::error!(
             "NMT start refused: communication cycle period 0x1006 = {period_us} us is 0 or \
@@ -541,7 +565,7 @@ fn from_can(f: &CanFrame) -> Option<canopen::Frame> {
 
 /// The CANopen device on a transport: frames in, the device's timers, frames out.
 async fn canopen_main(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<()> {
-    let mut valve = CanopenValve::new(&cfg).context("building the CANopen device")?;
+    let mut valve = CanopenBus::new(&cfg).context("building the CANopen device")?;
     let transport = AnyTransport::open(&args.transport)
         .await
         .with_context(|| format!("--transport {}", args.transport))?;
@@ -556,12 +580,13 @@ async fn canopen_main(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<()> {
             cfg.plant.unmodelled.describe().join(", ")
         );
     }
+    let nodes: Vec<String> = valve.nodes().iter().map(|n| n.node().to_string()).collect();
     tracing::info!(
-        "plant emulator on {}: CANopen {} node {} ({}), {} spool(s), {}",
+        "plant emulator on {}: CANopen {} node(s) {} ({}), {} spool(s), {}",
         args.transport,
         cfg.device.profile,
-        valve.node(),
-        valve.store().od().source,
+        nodes.join(", "),
+        valve.first().store().od().source,
         valve.axes(),
         if cfg.faults.no_boot.is_some() {
             "never booting (fault plan)"
@@ -576,10 +601,10 @@ async fn canopen_main(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<()> {
     let mut sigterm = signal(SignalKind::terminate())?;
     valve.power_on(now_ns());
     loop {
-        while let Some(e) = valve.poll_event() {
-            log_event(&e);
+        while let Some((node, e)) = valve.poll_event() {
+            log_event(node, &e);
         }
-        transport.set_cycle(valve.cycle().unwrap_or(0));
+        transport.set_cycle(valve.first().cycle().unwrap_or(0));
         while let Some(f) = valve.poll_transmit() {
             let Some(frame) = to_can(&f) else { continue };
             if let Err(e) = transport.send(&frame).await {
@@ -619,12 +644,9 @@ async fn canopen_main(args: &Args, cfg: EmulatorConfig) -> anyhow::Result<()> {
     let stats = CanopenExitStats {
         transport: &args.transport,
         profile: cfg.device.profile,
-        node_id: cfg.device.node_id,
         axes: valve.axes(),
-        final_nmt_state: nmt_name(valve.nmt_state()),
-        final_valve_state: valve.valve_state().name(),
-        counters: *valve.counters(),
-        canopen_faults: *valve.fault_stats(),
+        first: NodeExit::of(valve.first()),
+        nodes: valve.nodes().iter().map(NodeExit::of).collect(),
         frames_not_canopen: not_canopen,
         transport_errors,
         transport_sent: t.sent,

@@ -31,8 +31,8 @@ pub enum CanopenError {
         why: String,
     },
     #[error(
-        "axes = {0}: the emulated CiA 408 valve has one axis (one device per axis is not \
-         emulated); 2 spools need profile cia401 or spoolbench"
+        "axes = {0}: one emulated CiA 408 valve has one axis; two spools are two valves \
+         (nodes node_id and node_id + 1: `canopen_bus::CanopenBus`)"
     )]
     Axes(usize),
     #[error("[device] {0}")]

@@ -302,13 +302,18 @@ impl EmulatorConfig {
                 "1 or 2 (the spools our frames carry)",
             ));
         }
-        if self.axes > 1 && self.device.profile == Profile::Cia408 {
-            return Err(ConfigError::Profile {
+        let last_node = usize::from(self.device.node_id) + self.axes.saturating_sub(1);
+        if self.device.profile == Profile::Cia408 && last_node > 127 {
+            // a valve per spool, at node_id + slot (`canopen_bus`)
+            return Err(ConfigError::Spool {
                 path: origin.to_owned(),
-                field: "axes",
-                profile: self.device.profile,
-                why: "the emulated CiA 408 valve is one node with one axis (one device per \
-                      axis is not emulated); 2 spools speak spoolbench or cia401",
+                field: "device.node_id".into(),
+                problem: format!(
+                    "{}: spool {}'s CiA 408 valve would be node {last_node} (node_id + its \
+                     slot), beyond 127",
+                    self.device.node_id,
+                    self.axes - 1
+                ),
             });
         }
         if self.axes > 1 && self.device.profile.is_canopen() && self.supply_coupling.is_on() {

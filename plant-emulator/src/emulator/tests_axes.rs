@@ -173,7 +173,10 @@ fn the_axis_count_and_the_coupling_are_configured_and_checked_by_name() {
             "[supply_coupling]\nresistance_pa_s_m3 = -1.0\n",
             "`supply_coupling.resistance_pa_s_m3`",
         ),
-        ("axes = 2\n[device]\nprofile = \"cia408\"\n", "`axes`"),
+        (
+            "axes = 2\n[device]\nprofile = \"cia408\"\nnode_id = 127\n",
+            "`device.node_id`",
+        ),
     ] {
         let e = EmulatorConfig::parse(text, origin).unwrap_err().to_string();
         assert!(e.contains(field) && e.contains("plant.toml"), "{text}: {e}");

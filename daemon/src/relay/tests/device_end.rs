@@ -27,7 +27,7 @@ impl Bench {
             profile: Profile::Cia408,
             ..DeviceSettings::default()
         };
-        let p = Cia408Profile::new(&s, s.load_eds().unwrap()).unwrap();
+        let p = Cia408Profile::new(&s, s.load_eds().unwrap(), 1).unwrap();
         let cfg = EmulatorConfig::parse("[device]\nprofile = \"cia408\"", Path::new("plant.toml"))
             .unwrap();
         let mut valve = CanopenValve::new(&cfg).unwrap();
