@@ -58,9 +58,9 @@ pub struct Args {
     /// Run even if the planned bus load exceeds 50 % of a real bus.
     #[arg(long)]
     pub force: bool,
-    /// Spools of the paper's valve to run: 2 (the default on our profile): the HP spool on the
-    /// paper's case 3 and the LP spool on case 2, both in one cycle; 1: the HP spool alone
-    /// (the default on a CANopen profile, which carries one axis so far).
+    /// Spools of the paper's valve to run: 2 (the default, on every profile: our frames, a CiA
+    /// 401 module's two channel pairs, two CiA 408 valves): the HP spool on the paper's case 3
+    /// and the LP spool on case 2, both in one cycle; 1: the HP spool alone.
     #[arg(long)]
     pub axes: Option<usize>,
     /// ValvePressures every N cycles (our profile's `[device] pressures_every`) [default: 2
@@ -181,25 +181,15 @@ pub fn reading(rate_hz: f64, delay_periods: f64, rows: &[Row]) -> String {
     line + " " + &parts.join("; ") + "."
 }
 
-/// The axes a demo runs: `--axes`, else both spools on our profile (the CANopen profiles carry
-/// one axis so far).
+/// The axes a demo runs: `--axes`, else both spools of the paper's valve (our frames carry
+/// both, a CiA 401 module a channel pair each, CiA 408 a valve each).
 fn axis_count(args: &Args) -> anyhow::Result<usize> {
-    let axes = args.axes.unwrap_or(if args.profile.is_canopen() {
-        1
-    } else {
-        DEMO_AXES.len()
-    });
+    let axes = args.axes.unwrap_or(DEMO_AXES.len());
     if !(1..=DEMO_AXES.len()).contains(&axes) {
         anyhow::bail!(
             "--axes {axes}: the paper's valve has {} spools: 1 (the HP spool alone) or {}",
             DEMO_AXES.len(),
             DEMO_AXES.len()
-        );
-    }
-    if axes > 1 && args.profile.is_canopen() {
-        anyhow::bail!(
-            "--axes {axes}: the {} profile carries one axis so far: use --axes 1",
-            args.profile
         );
     }
     Ok(axes)
@@ -243,11 +233,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         format!("UDP on loopback, cannelloni format ({VCAN} not present)")
     };
     cfg.device.profile = args.profile;
-    cfg.device.pressures_every = args.pressures_every.unwrap_or(if axes > 1 {
-        DEMO_PRESSURES_EVERY_BOTH
-    } else {
-        1
-    });
+    cfg.device.pressures_every =
+        args.pressures_every
+            .unwrap_or(if axes > 1 && !args.profile.is_canopen() {
+                DEMO_PRESSURES_EVERY_BOTH
+            } else {
+                1
+            });
     if axes > 1 {
         cfg.axes = demo_axes::bench_axes();
     }
@@ -426,11 +418,26 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         std::path::absolute(&log_dir)?.display()
     );
     println!("daemon log: {}", daemon_log.display());
-    if let Some(e) = emu {
-        println!(
+    match (emu, args.profile.is_canopen()) {
+        (Some(e), false) => println!(
             "emulator: {} syncs, {} commands on time, {} late, {} watchdog faults",
             e["syncs"], e["commands_on_time"], e["commands_late"], e["watchdog_faults"]
-        );
+        ),
+        (Some(e), true) => {
+            for n in e["nodes"].as_array().into_iter().flatten() {
+                println!(
+                    "emulator: node {}: {} SYNCs, {} cycles without an RPDO, {} RPDO timeouts, \
+                     {} heartbeat losses, now {}",
+                    n["node_id"],
+                    n["syncs"],
+                    n["cycles_without_rpdo"],
+                    n["rpdo_timeouts"],
+                    n["heartbeat_losses"],
+                    n["final_nmt_state"]
+                );
+            }
+        }
+        (None, _) => {}
     }
     Ok(if table.failures == 0 {
         ExitCode::SUCCESS

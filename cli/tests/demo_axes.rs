@@ -157,7 +157,6 @@ fn the_demo_runs_both_spools_by_default_and_one_with_axes_1() {
     for (args, what) in [
         (vec!["--axes", "3"], "--axes 3"),
         (vec!["--pressures-every", "0"], "--pressures-every"),
-        (vec!["--profile", "cia408", "--axes", "2"], "--axes 2"),
     ] {
         let bad = Command::new(bin_dir().join("spoolbench"))
             .current_dir(&dir)
