@@ -19,15 +19,23 @@ fn root() -> PathBuf {
 #[test]
 fn the_walk_throughs_bench_files_load_and_the_readme_shows_them_verbatim() {
     let readme = std::fs::read_to_string(root().join("README.md")).unwrap();
-    for (file, profile, heading) in [
+    for (file, profile, axes, heading) in [
         (
             "bench-cia408.toml",
             Profile::Cia408,
+            1,
+            "### Attaching a CiA 408 valve",
+        ),
+        (
+            "bench-cia408-two-valves.toml",
+            Profile::Cia408,
+            2,
             "### Attaching a CiA 408 valve",
         ),
         (
             "bench-cia401.toml",
             Profile::Cia401,
+            1,
             "### Attaching a CiA 401 I/O module",
         ),
     ] {
@@ -42,7 +50,7 @@ fn the_walk_throughs_bench_files_load_and_the_readme_shows_them_verbatim() {
         let p = AnyProfile::from_settings(&cfg.device, cfg.axis_count())
             .unwrap_or_else(|e| panic!("{file}: {e}"));
         assert_eq!(p.name(), profile.name());
-        assert_eq!(p.axes().len(), 1);
+        assert_eq!(p.axes().len(), axes, "{file}");
         let section = readme
             .split(heading)
             .nth(1)
