@@ -2,13 +2,16 @@
 # the host's python chrooted (`vm-host run`), as a CiA 408 valve (checks/canopen_device.py, a
 # LocalNode from our EDS) on vcan0, our daemon ([device] profile = "cia408") and the core it
 # starts as its master, candump -l beside them. Two runs through the daemon's API: "plain", then
-# "fault" (the device raises an internal fault at SYNC FAULT_AT_SYNC of its second run).
+# "fault" (the device raises an internal fault at SYNC FAULT_AT_SYNC of its second run); then both
+# spools as two valves: a second python device at node NODE + 1, the daemon restarted on a bench
+# of two axes (hp: node NODE, lp: node NODE + 1), and the run "two" naming both axes.
 # shellcheck shell=sh
 # Environment (set by canopen-device.sh): REPO (the repository's path on the host = in the
 # chroot), HOST_PYTHON, NODE, RATE_HZ, DURATION_S, FAULT_DURATION_S, FAULT_AT_SYNC.
 # Leaves in /out: candump.log, device.json, device.log, daemon.log, bench.toml, plain.mcap,
-# plain-status.json, plain-start.json, fault.mcap, fault-status.json, fault-start.json,
-# exit-status.txt (device=N daemon=N).
+# plain-status.json, plain-start.json, fault.mcap, fault-status.json, fault-start.json, and for
+# the two valves device2.json, device2.log, daemon2.log, bench2.toml, two.mcap, two-status.json,
+# two-start.json; exit-status.txt (device=N daemon=N daemon2=N device2=N).
 
 API=127.0.0.1:7878
 
@@ -39,9 +42,10 @@ stop() {
     echo "$2=$st" >>exit-status.txt
 }
 
-# run NAME DURATION_S: one run through the API, its MCAP and last status kept in /out.
+# run NAME DURATION_S [JSON]: one run through the API (JSON: more fields of its body), its MCAP
+# and last status kept in /out.
 run() {
-    body="{\"case\":3,\"controller\":\"C3\",\"rate_hz\":$RATE_HZ,\"delay_periods\":1,\"duration_s\":$2,\"name\":\"$1\"}"
+    body="{\"case\":3,\"controller\":\"C3\",\"rate_hz\":$RATE_HZ,\"delay_periods\":1,\"duration_s\":$2,\"name\":\"$1\"${3:+,$3}}"
     echo "== $1: POST /runs $body (uptime $(cut -d' ' -f1 /proc/uptime))"
     http POST /runs "$body" >"$1-start.json" || { cat "$1-start.json"; fail "$1: POST /runs refused"; }
     # the run's cycles plus the bring-up (NMT reset, boot-up, ~20 SDO transfers of 7-45 ms)
@@ -95,39 +99,66 @@ master_heartbeat_timeout_ms = 1000
 rpdo_timeout_ms = 1000
 EOF
 
-vm-candump start vcan0 /out/candump.log
-t0="$(cut -d' ' -f1 /proc/uptime)"
-vm-host run "$HOST_PYTHON" "$REPO/tests/vm/checks/canopen_device.py" --channel vcan0 --node "$NODE" \
-    --eds "$REPO/canopen/eds/cia408_valve.eds" --fault-at-sync "$FAULT_AT_SYNC" --fault-run 2 \
-    --out /tmp/out/device.json >device.log 2>&1 &
-dev=$!
-# up once its power-on boot-up is on the bus (python's start takes seconds under TCG)
-i=0
-until grep -q "node $NODE up" device.log 2>/dev/null; do
-    i=$((i + 1))
-    kill -0 "$dev" 2>/dev/null || fail "the python device exited at start"
-    [ "$i" -lt 600 ] || fail "the python device did not start within 60 s"
-    sleep 0.1
-done
-echo "== python device up after $(awk -v a="$t0" -v b="$(cut -d' ' -f1 /proc/uptime)" 'BEGIN { printf "%.1f", b - a }') s"
+# the second valve's bench: the same [device], two axes (slot i = node NODE + i)
+{
+    cat bench.toml
+    printf '\n[[axes]]\nname = "hp"\nslot = 0\n\n[[axes]]\nname = "lp"\nslot = 1\n'
+} | sed 's/^bench_id = .*/bench_id = "vm-pydevice2"/' >bench2.toml
 
-spoolbench-daemon --config bench.toml 2>/tmp/daemon.log &
-daemon=$!
-i=0
-# in a subshell: before the daemon listens nc exits at once and the write into its FIFO raises
-# SIGPIPE, which would end this shell (seen, status 141)
-until (http GET /status) >/dev/null 2>&1; do
-    i=$((i + 1))
-    kill -0 "$daemon" 2>/dev/null || fail "the daemon exited before its API answered"
-    [ "$i" -lt 300 ] || fail "the daemon's API did not answer within 30 s"
-    sleep 0.1
-done
+# device NODE LOG OUT [ARGS...]: a python device started, up once its power-on boot-up is on the
+# bus (python's start takes seconds under TCG); its pid in $dev_pid.
+device() {
+    node=$1 dlog=$2 dout=$3
+    shift 3
+    t0="$(cut -d' ' -f1 /proc/uptime)"
+    vm-host run "$HOST_PYTHON" "$REPO/tests/vm/checks/canopen_device.py" --channel vcan0 --node "$node" \
+        --eds "$REPO/canopen/eds/cia408_valve.eds" --out "/tmp/out/$dout" "$@" >"$dlog" 2>&1 &
+    dev_pid=$!
+    i=0
+    until grep -q "node $node up" "$dlog" 2>/dev/null; do
+        i=$((i + 1))
+        kill -0 "$dev_pid" 2>/dev/null || fail "the python device (node $node) exited at start"
+        [ "$i" -lt 600 ] || fail "the python device (node $node) did not start within 60 s"
+        sleep 0.1
+    done
+    echo "== python device (node $node) up after $(awk -v a="$t0" -v b="$(cut -d' ' -f1 /proc/uptime)" 'BEGIN { printf "%.1f", b - a }') s"
+}
+
+# daemon CONFIG LOG: the daemon started, up once its API answers; its pid in $daemon.
+daemon() {
+    spoolbench-daemon --config "$1" 2>"$2" &
+    daemon=$!
+    i=0
+    # in a subshell: before the daemon listens nc exits at once and the write into its FIFO
+    # raises SIGPIPE, which would end this shell (seen, status 141)
+    until (http GET /status) >/dev/null 2>&1; do
+        i=$((i + 1))
+        kill -0 "$daemon" 2>/dev/null || fail "the daemon exited before its API answered"
+        [ "$i" -lt 300 ] || fail "the daemon's API did not answer within 30 s"
+        sleep 0.1
+    done
+}
+
+vm-candump start vcan0 /out/candump.log
+device "$NODE" device.log device.json --fault-at-sync "$FAULT_AT_SYNC" --fault-run 2
+dev=$dev_pid
+daemon bench.toml /tmp/daemon.log
 rc=0
 (run plain "$DURATION_S" && run fault "$FAULT_DURATION_S") || rc=$?
 stop "$daemon" daemon
+if [ "$rc" -eq 0 ]; then
+    device "$((NODE + 1))" device2.log device2.json
+    dev2=$dev_pid
+    daemon bench2.toml /tmp/daemon2.log
+    run two "$DURATION_S" '"axes":[{"name":"hp","case":3},{"name":"lp","case":2}]' || rc=$?
+    stop "$daemon" daemon2
+    stop "$dev2" device2
+    cp /tmp/daemon2.log /out/daemon2.log
+fi
 stop "$dev" device
 vm-candump stop vcan0
 cp /tmp/daemon.log /out/daemon.log
 cat device.log
+[ ! -f device2.log ] || cat device2.log
 echo "exit statuses: $(tr '\n' ' ' <exit-status.txt)"
 [ "$rc" -eq 0 ] || fail "a run failed (see above)"

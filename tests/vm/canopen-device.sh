@@ -4,6 +4,8 @@
 # PDOs, state machine and a first-order spool) with our daemon + core as the master
 # ([device] profile = "cia408") on a real vcan0 inside the test VM (tests/vm/canopen-device-guest.sh,
 # the host's python through run.sh --host-root): a plain run and a run in which the device faults.
+# Then both spools as two valves: a second python device at node N + 1 and the daemon on a bench
+# of two axes, one run under one SYNC (the run "two").
 # Then on the host tests/vm/checks/check_canopen_device.py checks the MCAP logs (SDO transcript
 # read back equal and as the device saw it, device events, /control against the TPDOs, cycles
 # counted) and decodes the candump capture with the EDS mapping; checks/test_check_canopen_device.py

@@ -24,6 +24,29 @@ const CHECK_PERIOD_US: u32 = 1000;
 /// 0x1016 sub 1: the device's consumer of the master's heartbeat.
 const CONSUMER_HEARTBEAT: (u16, u8) = (0x1016, 1);
 
+/// A TPDO's data as received (at most 8 bytes, on the stack: every cycle has one per node).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PdoData {
+    len: u8,
+    data: [u8; 8],
+}
+
+impl PdoData {
+    fn of(bytes: &[u8]) -> Self {
+        let mut data = [0u8; 8];
+        let len = bytes.len().min(8);
+        data[..len].copy_from_slice(&bytes[..len]);
+        Self {
+            len: len as u8,
+            data,
+        }
+    }
+
+    pub fn as_slice(&self) -> &[u8] {
+        &self.data[..usize::from(self.len)]
+    }
+}
+
 /// What a profile maps and writes on top of CiA 301.
 #[derive(Debug, Clone)]
 pub struct ProfileObjects {
@@ -250,8 +273,13 @@ impl Cia301Link {
                 self.tx.push_back(to_can(&f));
             }
             if let Some(ev) = c.poll_event() {
-                let transcript: Vec<String> =
-                    c.transcript().iter().map(|t| format!("SDO {t}")).collect();
+                // named by node: two valves' transcripts interleave in one log
+                let node = self.node;
+                let transcript: Vec<String> = c
+                    .transcript()
+                    .iter()
+                    .map(|t| format!("node {node}: SDO {t}"))
+                    .collect();
                 for line in transcript {
                     self.note(line);
                 }
@@ -483,14 +511,14 @@ impl Cia301Link {
 
     /// A frame of the node's CiA 301 services (heartbeat, SDO, EMCY) taken in: true if it was
     /// one; TPDO1's data is returned for the profile as `Err(data)`.
-    pub fn on_frame(&mut self, t_rx_ns: u64, frame: &CanFrame) -> Result<bool, Vec<u8>> {
+    pub fn on_frame(&mut self, t_rx_ns: u64, frame: &CanFrame) -> Result<bool, PdoData> {
         let Some(f) = from_can(frame) else {
             return Ok(false);
         };
         let id = f.cob_id();
         let n = self.node;
         if id == n.cob(cob::TPDO[0]) {
-            return Err(f.data().to_vec());
+            return Err(PdoData::of(f.data()));
         }
         let ours = if id == n.cob(cob::HEARTBEAT) {
             self.on_heartbeat(t_rx_ns, &f);

@@ -155,10 +155,15 @@ impl Cia401Profile {
         self.link.plan(period_us)
     }
 
-    /// RPDO1 with each axis's raw output.
+    /// RPDO1 with each axis's raw output (on the stack: a command allocates nothing).
     fn rpdo(&self, raw: impl Iterator<Item = i16>) -> Frames {
-        let data: Vec<u8> = raw.flat_map(i16::to_le_bytes).collect();
-        self.link.rpdo(&data)
+        let mut data = [0u8; 2 * MAX_AXES];
+        let mut len = 0;
+        for (slot, r) in data.chunks_exact_mut(2).zip(raw) {
+            slot.copy_from_slice(&r.to_le_bytes());
+            len += 2;
+        }
+        self.link.rpdo(&data[..len])
     }
 
     fn on_tpdo(&mut self, t_rx_ns: u64, data: &[u8]) -> DeviceRx {
@@ -176,10 +181,11 @@ impl Cia401Profile {
         // the Linear the simulation quantises with (bit for bit), not the channels'
         // Calibration: the same gain and offset, one evaluation order
         let position = self.scaling.position();
-        let positions: Vec<f64> = data
-            .chunks_exact(2)
-            .map(|b| position.to_physical(i32::from(i16::from_le_bytes([b[0], b[1]]))))
-            .collect();
+        let mut positions = [0.0; MAX_AXES];
+        for (p, b) in positions.iter_mut().zip(data.chunks_exact(2)) {
+            *p = position.to_physical(i32::from(i16::from_le_bytes([b[0], b[1]])));
+        }
+        let positions = &positions[..self.channels.len()];
         let last_sync = self.link.last_sync();
         let state = if self.enabled {
             ValveState::Active
@@ -194,8 +200,7 @@ impl Cia401Profile {
                 cycle,
                 t_rx_ns,
                 // 1..=MAX_AXES channels (checked at construction)
-                positions_m: Axes::from_slice(&positions)
-                    .unwrap_or_else(|| Axes::one(positions[0])),
+                positions_m: Axes::from_slice(positions).unwrap_or_else(|| Axes::one(positions[0])),
                 state,
                 aux: ValveAux::UNKNOWN,
             }),
@@ -288,7 +293,7 @@ impl DeviceProfile for Cia401Profile {
 
     fn on_frame(&mut self, t_rx_ns: u64, frame: &CanFrame) -> DeviceRx {
         match self.link.on_frame(t_rx_ns, frame) {
-            Err(tpdo) => self.on_tpdo(t_rx_ns, &tpdo),
+            Err(tpdo) => self.on_tpdo(t_rx_ns, tpdo.as_slice()),
             Ok(true) => DeviceRx::Consumed,
             Ok(false) => DeviceRx::Foreign,
         }

@@ -52,7 +52,10 @@ fn bring_up_configures_both_channels_and_reads_every_write_back() {
             .any(|n| n.starts_with("EDS canopen/eds/cia401_io.eds")),
         "{notes:?}"
     );
-    let sdo: Vec<&&str> = notes.iter().filter(|n| n.starts_with("SDO 0x")).collect();
+    let sdo: Vec<&&str> = notes
+        .iter()
+        .filter(|n| n.starts_with("node 32: SDO 0x"))
+        .collect();
     assert_eq!(sdo.len(), bus.p.plan(1000).unwrap().len(), "{notes:?}");
     // RPDO1 maps the output 0x6411 sub 1, TPDO1 the input 0x6401 sub 1 (16 bits each)
     let mapped = |want: &str| sdo.iter().any(|n| n.contains(want));
@@ -247,7 +250,10 @@ fn two_axes_map_both_inputs_into_tpdo1_and_both_outputs_into_rpdo1() {
     bus.bring_up(1000.0).unwrap();
     assert_eq!(bus.valve().nmt_state(), canopen::NmtState::Operational);
     let notes = bus.notes();
-    let sdo: Vec<&&str> = notes.iter().filter(|n| n.starts_with("SDO 0x")).collect();
+    let sdo: Vec<&&str> = notes
+        .iter()
+        .filter(|n| n.starts_with("node 32: SDO 0x"))
+        .collect();
     assert_eq!(sdo.len(), bus.p.plan(1000).unwrap().len(), "{notes:?}");
     for entry in ["0x64110110", "0x64110210", "0x64010110", "0x64010210"] {
         assert!(sdo.iter().any(|n| n.contains(entry)), "{entry}: {sdo:?}");

@@ -460,7 +460,7 @@ impl DeviceProfile for Cia408Profile {
         let mut rx = DeviceRx::Foreign;
         for i in 0..self.valves.len() {
             rx = match self.valves[i].link.on_frame(t_rx_ns, frame) {
-                Err(tpdo) => self.on_tpdo(i, t_rx_ns, &tpdo),
+                Err(tpdo) => self.on_tpdo(i, t_rx_ns, tpdo.as_slice()),
                 Ok(true) => DeviceRx::Consumed,
                 Ok(false) => continue,
             };

@@ -54,8 +54,11 @@ fn both_valves_are_brought_up_on_their_nodes_with_one_master_heartbeat() {
     );
     // each node's whole configuration, each write read back
     let steps = bus.p.plan(1000).unwrap().len();
-    let sdo = notes.iter().filter(|n| n.starts_with("SDO 0x")).count();
-    assert_eq!(sdo, 2 * steps, "{notes:?}");
+    for node in [32, 33] {
+        let sdo = format!("node {node}: SDO 0x");
+        let n = notes.iter().filter(|n| n.starts_with(&sdo)).count();
+        assert_eq!(n, steps, "node {node}: {notes:?}");
+    }
     for node in [32, 33] {
         let start = format!("node {node}: status word");
         assert!(

@@ -43,13 +43,20 @@ fn bring_up_configures_reads_back_and_starts_the_valve_disabled() {
     );
     assert!(notes[0].contains(&bus.p.eds().1.to_owned()));
     // the transcript: every write read back, 0x1006 the run's period
-    let sdo: Vec<&&str> = notes.iter().filter(|n| n.starts_with("SDO 0x")).collect();
+    let sdo: Vec<&&str> = notes
+        .iter()
+        .filter(|n| n.starts_with("node 32: SDO 0x"))
+        .collect();
     let steps = bus.p.plan(1000).unwrap().len();
     assert_eq!(sdo.len(), steps, "{notes:?}");
-    let period = sdo.iter().find(|n| n.starts_with("SDO 0x1006 ")).unwrap();
+    let period = sdo
+        .iter()
+        .find(|n| n.starts_with("node 32: SDO 0x1006 "))
+        .unwrap();
     assert!(period.contains("wrote 0x3E8, read back 0x3E8"), "{period}");
     assert!(
-        sdo.iter().any(|n| n.starts_with("SDO 0x1A00 sub 1")),
+        sdo.iter()
+            .any(|n| n.starts_with("node 32: SDO 0x1A00 sub 1")),
         "{sdo:?}"
     );
     assert!(notes.iter().any(|n| n.contains("(DISABLED); NMT start")));

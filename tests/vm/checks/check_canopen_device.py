@@ -10,7 +10,10 @@ end; the /control records against the TPDOs the device sent (cycles with a TPDO 
 are reported, not asserted zero); the fault run's EMCY, fault event, latched safe state and safe
 commands; the capture decoded with the EDS's mapping (the PDO records as the device read them
 after our master wrote them, the data types of python-canopen's import of the EDS) equal to what
-the device sent and received. One PASS/FAIL/NOTE line per check; exit status 1 if one failed.
+the device sent and received. The run "two" drives two such devices (nodes N and N + 1) as the
+two spools of one valve under one SYNC: both brought up (each transcript named by its node), each
+axis's /control from its own device's TPDOs, both made safe at the end. One PASS/FAIL/NOTE line per
+check; exit status 1 if one failed.
 """
 
 import argparse
@@ -29,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from check_bench import read_mcap  # noqa: E402  (the same MCAP reader as the bench's checks)
 from check_canopen import decode, frames  # noqa: E402  (candump parser, EDS-typed PDO decoding)
 
-SDO_LINE = re.compile(r'^SDO 0x([0-9A-F]{4})(?: sub (\d+))? .*: wrote (\S+), (?:read back (\S+)|write-only)$')
+SDO_LINE = re.compile(r'^node (\d+): SDO 0x([0-9A-F]{4})(?: sub (\d+))? .*: wrote (\S+), (?:read back (\S+)|write-only)$')
 SYNC = 0x080
 
 
@@ -57,7 +60,8 @@ def main():
     tpdo_id, rpdo_id, emcy_id = 0x180 + n, 0x200 + n, 0x80 + n
     dev = json.loads((d / "device.json").read_text())
     exits = dict(w.split("=", 1) for w in (d / "exit-status.txt").read_text().split())
-    check("the daemon and the python device exit 0 on SIGTERM", exits == {"daemon": "0", "device": "0"}, exits)
+    check("the daemons and the python devices exit 0 on SIGTERM",
+          exits == {"daemon": "0", "device": "0", "daemon2": "0", "device2": "0"}, exits)
     check("the device read its PDO records as our master wrote them (python-canopen pdo API)",
           dev.get("tpdo1", {}).get("map") == [[0x6041, 0, 16], [0x6301, 1, 16]]
           and dev.get("rpdo1", {}).get("map") == [[0x6040, 0, 16], [0x6300, 1, 16]]
@@ -86,11 +90,13 @@ def main():
         # --- the bring-up: NMT reset, boot-up, the SDO transcript, NMT start --------------------
         check(f"{name}: NMT reset node and the boot-up in the device events",
               any("NMT reset node" in t for t in texts) and any("boot-up, pre-operational" in t for t in texts))
-        lines = [SDO_LINE.match(t) for t in texts if t.startswith("SDO ")]
-        check(f"{name}: every SDO transcript line parses", all(lines) and lines, f"{len(lines)} lines")
+        # the bring-up's transcript, not the end of a run's SDO notes ("end of run: SDO write ...")
+        lines = [SDO_LINE.match(t) for t in texts if re.match(r"node \d+: SDO ", t)]
+        check(f"{name}: every SDO transcript line parses, each naming node {n}",
+              all(lines) and lines and all(int(m[1]) == n for m in lines if m), f"{len(lines)} lines")
         lines = [m for m in lines if m]
-        written = [(int(m[1], 16), int(m[2] or 0), int(m[3], 0)) for m in lines]
-        unequal = [m[0] for m in lines if m[4] is not None and int(m[4], 0) != int(m[3], 0)]
+        written = [(int(m[2], 16), int(m[3] or 0), int(m[4], 0)) for m in lines]
+        unequal = [m[0] for m in lines if m[5] is not None and int(m[5], 0) != int(m[4], 0)]
         check(f"{name}: every value read back equals the value written", not unequal, unequal or f"{len(lines)} writes")
         objs = {(i, s) for i, s, _ in written}
         want = {(0x1005, 0), (0x1006, 0), (0x1017, 0), (0x1016, 1), (0x1400, 1), (0x1400, 2), (0x1600, 1),
@@ -187,13 +193,82 @@ def main():
           f"{c_sync} in the capture, device {dev['syncs']} + {dev['syncs_ignored']} outside OPERATIONAL")
     resets = [i for i, (_, cid, data) in enumerate(cap) if cid == 0 and data == bytes([0x81, n])]
     boots = [i for i, (_, cid, data) in enumerate(cap) if cid == 0x700 + n and data == b"\x00"]
-    check("capture: a boot-up after each NMT reset node (one per run) and the power-on one",
-          len(resets) == 2 and len(boots) == 3 and all(any(b > r for b in boots) for r in resets),
+    check("capture: a boot-up after each NMT reset node (one per run: plain, fault, two) and the power-on one",
+          len(resets) == 3 and len(boots) == 4 and all(any(b > r for b in boots) for r in resets),
           f"{len(resets)} resets, {len(boots)} boot-ups")
     c_emcy = [data[:2][::-1].hex() for _, cid, data in cap if cid == emcy_id]
     check("capture: the device's EMCYs", len(c_emcy) == len(dev["emcys"]), c_emcy)
+    check_two(a, check, note, dev, sha, cap)
     print(f"check_canopen_device: {len(failed)} failed")
     return 1 if failed else 0
+
+
+def check_two(a, check, note, dev, sha, cap):
+    """The run "two": node N (its third run) and node N + 1 (its first), one valve each, axis hp
+    (slot 0) and lp (slot 1) under one SYNC."""
+    d, name = a.run_dir, "two"
+    devs = {a.node: (dev, 3), a.node + 1: (json.loads((d / "device2.json").read_text()), 1)}
+    status = json.loads((d / "two-status.json").read_text())["last_result"]
+    mcap = d / "two.mcap"
+    rep = json.loads(subprocess.run([a.spoolbench, "report", str(mcap), "--format", "json-full"],
+                                    check=True, capture_output=True, text=True).stdout)
+    run = read_mcap(mcap)
+    check(f"{name}: the MCAP is complete", rep["complete"], rep.get("completeness"))
+    check(f"{name}: the run completed, the core alive",
+          status["end_reason"] == "completed" and not status["core_lost"], status["end_reason"])
+    device = rep.get("device") or {}
+    check(f"{name}: the log records profile cia408 and the EDS's SHA-256",
+          device.get("profile") == "cia408" and device.get("eds_sha256") == sha)
+    texts = [e["text"] for e in device.get("events", [])]
+    codes = [e["code"] for e in device.get("events", [])]
+    check(f"{name}: no fault and no device lost", not any(c in ("fault", "device_lost") for c in codes),
+          [t for c, t in zip(codes, texts) if c in ("fault", "device_lost")])
+    tx = [f for dirn, f in run.frames if dirn == 1]
+    rx = [f for dirn, f in run.frames if dirn == 0]
+    syncs = sum(1 for f in tx if f.can_id == SYNC)
+    step_m = 0.006 / 16384
+    for slot, (n, (dv, run_n)) in enumerate(devs.items()):
+        lines = [SDO_LINE.match(t) for t in texts if t.startswith(f"node {n}: SDO ")]
+        lines = [m for m in lines if m]
+        written = [(int(m[2], 16), int(m[3] or 0), int(m[4], 0)) for m in lines]
+        unequal = [m[0] for m in lines if m[5] is not None and int(m[5], 0) != int(m[4], 0)]
+        check(f"{name}: node {n}: its own SDO transcript, every value read back equal",
+              len(lines) >= 15 and not unequal, unequal or f"{len(lines)} writes")
+        got = [(w["index"], w["sub"], w["value"]) for w in dv["sdo_writes"] if w.get("run") == run_n - 1]
+        it = iter(got)
+        check(f"{name}: node {n}: the device received each of its transcript's writes, in order",
+              all(any(g == w for g in it) for w in written))
+        check(f"{name}: node {n}: NMT reset, boot-up, status word DISABLED, NMT start, and the run's end "
+              "(NMT pre-operational)",
+              any(t == f"node {n}: NMT reset node, boot-up awaited within 5000 ms" for t in texts)
+              and any(t.startswith(f"node {n}: status word") and t.endswith("(DISABLED); NMT start") for t in texts)
+              and f"end of run: node {n}: NMT enter pre-operational" in texts,
+              [t for t in texts if t.startswith(f"node {n}:") or f"node {n}:" in t][:6])
+        check(f"{name}: node {n}: the device read its PDO records as our master wrote them",
+              (dv["tpdo1"]["cob_id"], dv["rpdo1"]["cob_id"]) == (0x180 + n, 0x200 + n)
+              and dv["tpdo1"]["map"] == [[0x6041, 0, 16], [0x6301, 1, 16]], dv.get("tpdo1"))
+        tpdos = [t for t in dv["tpdos"] if t["run"] == run_n]
+        rpdos = [r for r in dv["rpdos_received"] if r["run"] == run_n]
+        check(f"{name}: node {n}: one TPDO per SYNC of ours", syncs == len(tpdos) and syncs > 0,
+              f"{syncs} SYNCs, {len(tpdos)} TPDOs")
+        m_rpdo = [f.data.hex() for f in tx if f.can_id == 0x200 + n]
+        check(f"{name}: node {n}: the RPDOs it received are ours, in order",
+              [r["data"] for r in rpdos] == m_rpdo and m_rpdo, f"{len(m_rpdo)} sent, {len(rpdos)} received")
+        m_tpdo = [f.data.hex() for f in rx if f.can_id == 0x180 + n]
+        check(f"{name}: node {n}: the TPDOs logged are its own, in order",
+              m_tpdo == [t["data"] for t in tpdos[:len(m_tpdo)]] and len(m_tpdo) >= len(tpdos) - 1)
+        fresh = [c for c in run.control if c.axis == slot and not c.stale]
+        exact = sum(1 for c in fresh if c.cycle < len(tpdos)
+                    and abs(c.position_m - tpdos[c.cycle]["actual_value"] * step_m) < 1e-12)
+        check(f"{name}: axis {slot}'s /control position is node {n}'s actual value of that cycle",
+              fresh and exact == len(fresh), f"{exact} of {len(fresh)} fresh cycles")
+        states = [s["to"] for s in dv["states"] if s["run"] == run_n]
+        check(f"{name}: node {n} went ACTIVE on our control word", "ACTIVE" in states, states)
+        c_tp = [data.hex() for _, cid, data in cap if cid == 0x180 + n]
+        check(f"{name}: capture: node {n}'s TPDOs are the ones it sent",
+              c_tp[-len(tpdos):] == [t["data"] for t in tpdos] if tpdos else False, f"{len(c_tp)} in the capture")
+    note(f"{name}: {len(run.control)} /control records of {status['cycles_expected']} cycles x 2 axes, "
+         f"{status['late_feedback']} late, {status['missed_feedback']} missed, verdict {status['verdict']}")
 
 
 def mcap_events(path):

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """The checks of check_canopen_device.py can fail: damaged copies of a passing run's outputs (one
 TPDO's actual value in the capture moved by one count, one bring-up SDO write the device never
-received, the fault run's EMCY 0xFF01 gone from the capture) must each
+received, the fault run's EMCY 0xFF01 gone from the capture, one actual value of the second valve
+of the two-valve run changed) must each
 fail with the matching FAIL line. Usage: test_check_canopen_device.py RUN_DIR ARGS... (the
 arguments check_canopen_device.py takes after RUN_DIR). Exit status 1 if a damaged copy passes."""
 
@@ -15,10 +16,10 @@ import tempfile
 
 HERE = pathlib.Path(__file__).resolve().parent
 FILES = ("device.json", "candump.log", "exit-status.txt", "plain.mcap", "plain-status.json",
-         "fault.mcap", "fault-status.json")
+         "fault.mcap", "fault-status.json", "device2.json", "two.mcap", "two-status.json")
 
 
-def damaged(run, name, edit_capture=None, edit_device=None):
+def damaged(run, name, edit_capture=None, edit_device=None, edit_device2=None):
     tmp = pathlib.Path(tempfile.mkdtemp(prefix=f"check-canopen-device-{name}-"))
     for f in FILES:
         shutil.copy(run / f, tmp / f)
@@ -29,6 +30,10 @@ def damaged(run, name, edit_capture=None, edit_device=None):
         dev = json.loads((tmp / "device.json").read_text())
         edit_device(dev)
         (tmp / "device.json").write_text(json.dumps(dev))
+    if edit_device2:
+        dev = json.loads((tmp / "device2.json").read_text())
+        edit_device2(dev)
+        (tmp / "device2.json").write_text(json.dumps(dev))
     return tmp
 
 
@@ -47,6 +52,11 @@ def drop_sdo_write(dev):
     del dev["sdo_writes"][i]
 
 
+def bump_actual_value(dev):
+    # the second valve's 5th TPDO of its one run, as if another position had been sent
+    dev["tpdos"][[t["run"] for t in dev["tpdos"]].index(1) + 4]["actual_value"] += 1
+
+
 def main():
     run = pathlib.Path(sys.argv[1])
     args = sys.argv[2:]
@@ -59,6 +69,8 @@ def main():
          "FAIL plain: the device received each transcript write"),
         ("no-fault-emcy", dict(edit_capture=lambda lines: [x for x in lines if f" {emcy}#01FF" not in x]),
          "FAIL capture: the device's EMCYs"),
+        ("two-valves-axis1", dict(edit_device2=bump_actual_value),
+         f"FAIL two: axis 1's /control position is node {node + 1}'s actual value"),
     ]
     bad = 0
     for name, edits, want in cases:
