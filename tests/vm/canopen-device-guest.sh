@@ -4,14 +4,18 @@
 # starts as its master, candump -l beside them. Two runs through the daemon's API: "plain", then
 # "fault" (the device raises an internal fault at SYNC FAULT_AT_SYNC of its second run); then both
 # spools as two valves: a second python device at node NODE + 1, the daemon restarted on a bench
-# of two axes (hp: node NODE, lp: node NODE + 1), and the run "two" naming both axes.
+# of two axes (hp: node NODE, lp: node NODE + 1), and the run "two" naming both axes; then both
+# spools on one CiA 401 I/O module (the same script as a LocalNode from cia401_io.eds, node
+# MODULE_NODE, a channel pair per spool) and the run "module".
 # shellcheck shell=sh
 # Environment (set by canopen-device.sh): REPO (the repository's path on the host = in the
-# chroot), HOST_PYTHON, NODE, RATE_HZ, DURATION_S, FAULT_DURATION_S, FAULT_AT_SYNC.
+# chroot), HOST_PYTHON, NODE, MODULE_NODE, RATE_HZ, DURATION_S, FAULT_DURATION_S, FAULT_AT_SYNC.
 # Leaves in /out: candump.log, device.json, device.log, daemon.log, bench.toml, plain.mcap,
 # plain-status.json, plain-start.json, fault.mcap, fault-status.json, fault-start.json, and for
 # the two valves device2.json, device2.log, daemon2.log, bench2.toml, two.mcap, two-status.json,
-# two-start.json; exit-status.txt (device=N daemon=N daemon2=N device2=N).
+# two-start.json, and for the module module.json, module.log, daemon3.log, bench3.toml,
+# module.mcap, module-status.json, module-start.json; exit-status.txt (device=N daemon=N
+# daemon2=N device2=N daemon3=N module=N).
 
 API=127.0.0.1:7878
 
@@ -104,15 +108,18 @@ EOF
     cat bench.toml
     printf '\n[[axes]]\nname = "hp"\nslot = 0\n\n[[axes]]\nname = "lp"\nslot = 1\n'
 } | sed 's/^bench_id = .*/bench_id = "vm-pydevice2"/' >bench2.toml
+# the module's: the same axes and timeouts, profile cia401 (slot i = channel pair i + 1)
+sed -e 's/^bench_id = .*/bench_id = "vm-pymodule"/' -e 's/^profile = "cia408"/profile = "cia401"/' \
+    -e "s/^node_id = .*/node_id = $MODULE_NODE/" bench2.toml >bench3.toml
 
-# device NODE LOG OUT [ARGS...]: a python device started, up once its power-on boot-up is on the
-# bus (python's start takes seconds under TCG); its pid in $dev_pid.
+# device NODE EDS LOG OUT [ARGS...]: a python device (EDS under canopen/eds/) started, up once its
+# power-on boot-up is on the bus (python's start takes seconds under TCG); its pid in $dev_pid.
 device() {
-    node=$1 dlog=$2 dout=$3
-    shift 3
+    node=$1 eds=$2 dlog=$3 dout=$4
+    shift 4
     t0="$(cut -d' ' -f1 /proc/uptime)"
     vm-host run "$HOST_PYTHON" "$REPO/tests/vm/checks/canopen_device.py" --channel vcan0 --node "$node" \
-        --eds "$REPO/canopen/eds/cia408_valve.eds" --out "/tmp/out/$dout" "$@" >"$dlog" 2>&1 &
+        --eds "$REPO/canopen/eds/$eds" --out "/tmp/out/$dout" "$@" >"$dlog" 2>&1 &
     dev_pid=$!
     i=0
     until grep -q "node $node up" "$dlog" 2>/dev/null; do
@@ -140,25 +147,36 @@ daemon() {
 }
 
 vm-candump start vcan0 /out/candump.log
-device "$NODE" device.log device.json --fault-at-sync "$FAULT_AT_SYNC" --fault-run 2
+device "$NODE" cia408_valve.eds device.log device.json --fault-at-sync "$FAULT_AT_SYNC" --fault-run 2
 dev=$dev_pid
 daemon bench.toml /tmp/daemon.log
 rc=0
 (run plain "$DURATION_S" && run fault "$FAULT_DURATION_S") || rc=$?
 stop "$daemon" daemon
 if [ "$rc" -eq 0 ]; then
-    device "$((NODE + 1))" device2.log device2.json
+    device "$((NODE + 1))" cia408_valve.eds device2.log device2.json
     dev2=$dev_pid
     daemon bench2.toml /tmp/daemon2.log
     run two "$DURATION_S" '"axes":[{"name":"hp","case":3},{"name":"lp","case":2}]' || rc=$?
     stop "$daemon" daemon2
-    stop "$dev2" device2
     cp /tmp/daemon2.log /out/daemon2.log
 fi
+if [ "$rc" -eq 0 ]; then
+    # the valves stay on the bus (pre-operational, counting the SYNCs they ignore)
+    device "$MODULE_NODE" cia401_io.eds module.log module.json --profile cia401
+    mod=$dev_pid
+    daemon bench3.toml /tmp/daemon3.log
+    run module "$DURATION_S" '"axes":[{"name":"hp","case":3},{"name":"lp","case":2}]' || rc=$?
+    stop "$daemon" daemon3
+    stop "$mod" module
+    cp /tmp/daemon3.log /out/daemon3.log
+fi
+[ -z "${dev2:-}" ] || stop "$dev2" device2
 stop "$dev" device
 vm-candump stop vcan0
 cp /tmp/daemon.log /out/daemon.log
 cat device.log
 [ ! -f device2.log ] || cat device2.log
+[ ! -f module.log ] || cat module.log
 echo "exit statuses: $(tr '\n' ' ' <exit-status.txt)"
 [ "$rc" -eq 0 ] || fail "a run failed (see above)"

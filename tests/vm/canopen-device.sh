@@ -5,7 +5,8 @@
 # ([device] profile = "cia408") on a real vcan0 inside the test VM (tests/vm/canopen-device-guest.sh,
 # the host's python through run.sh --host-root): a plain run and a run in which the device faults.
 # Then both spools as two valves: a second python device at node N + 1 and the daemon on a bench
-# of two axes, one run under one SYNC (the run "two").
+# of two axes, one run under one SYNC (the run "two"); then both spools on python canopen as a CiA
+# 401 I/O module (node 40, a channel pair per spool, the run "module").
 # Then on the host tests/vm/checks/check_canopen_device.py checks the MCAP logs (SDO transcript
 # read back equal and as the device saw it, device events, /control against the TPDOs, cycles
 # counted) and decodes the candump capture with the EDS mapping; checks/test_check_canopen_device.py
@@ -22,7 +23,7 @@
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/lib.sh"
 
-build=1 rate=2 duration=8 fault_duration=4 fault_at_sync=3 node=32 nice_n=-10 run_timeout=420
+build=1 rate=2 duration=8 fault_duration=4 fault_at_sync=3 node=32 module_node=40 nice_n=-10 run_timeout=540
 while [ $# -gt 0 ]; do
     case "$1" in
         --no-build) build=0; shift ;;
@@ -69,18 +70,20 @@ t_built="$(now_s)"
 out="$VM_WORK/out/canopen-device"
 "$VM_HARNESS_DIR/run.sh" --script "$VM_HARNESS_DIR/canopen-device-guest.sh" --bin "$bin_dir" --out "$out" \
     --host-root --timeout "$run_timeout" --nice "$nice_n" --smp 1 \
-    --env "REPO=$REPO_ROOT" --env "HOST_PYTHON=$host_python" --env "NODE=$node" --env "RATE_HZ=$rate" \
+    --env "REPO=$REPO_ROOT" --env "HOST_PYTHON=$host_python" --env "NODE=$node" --env "MODULE_NODE=$module_node" --env "RATE_HZ=$rate" \
     --env "DURATION_S=$duration" --env "FAULT_DURATION_S=$fault_duration" --env "FAULT_AT_SYNC=$fault_at_sync"
 t_vm="$(now_s)"
 ! grep -q DROPCOUNT "$out/guest.log" ||
     die "candump reported dropped frames: $(grep DROPCOUNT "$out/guest.log" | tail -n1)"
 status=0
 "$host_python" "$VM_HARNESS_DIR/checks/check_canopen_device.py" "$out" --eds "$REPO_ROOT/canopen/eds/cia408_valve.eds" \
-    --node "$node" --spoolbench "$rel/spoolbench" --rate "$rate" --fault-at-sync "$fault_at_sync" | tee "$out/checks.txt" || status=1
+    --node "$node" --module-node "$module_node" --module-eds "$REPO_ROOT/canopen/eds/cia401_io.eds" \
+    --spoolbench "$rel/spoolbench" --rate "$rate" --fault-at-sync "$fault_at_sync" | tee "$out/checks.txt" || status=1
 # the checks must be able to fail: damaged copies are rejected
 if [ "$status" -eq 0 ] &&
     ! "$host_python" "$VM_HARNESS_DIR/checks/test_check_canopen_device.py" "$out" --eds "$REPO_ROOT/canopen/eds/cia408_valve.eds" \
-        --node "$node" --spoolbench "$rel/spoolbench" --rate "$rate" --fault-at-sync "$fault_at_sync" | tee "$out/checks-selftest.txt"; then
+        --node "$node" --module-node "$module_node" --module-eds "$REPO_ROOT/canopen/eds/cia401_io.eds" \
+        --spoolbench "$rel/spoolbench" --rate "$rate" --fault-at-sync "$fault_at_sync" | tee "$out/checks-selftest.txt"; then
     status=1
 fi
 t_end="$(now_s)"

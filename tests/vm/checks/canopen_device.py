@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""python-canopen as a CiA 408 valve (the DEVICE) on a SocketCAN bus, for our daemon as the master.
+"""python-canopen as a CiA 408 valve or a CiA 401 I/O module (the DEVICE) on SocketCAN, for our master.
 
 Runs inside the test VM (the host's python through `vm-host run`, tests/vm/canopen-device-guest.sh).
 The object dictionary, the SDO server and the heartbeat producer are python-canopen's own
@@ -23,6 +23,12 @@ itself:
 - faults: the master's heartbeat (0x1016 sub 1) missing for its consumer time gives EMCY 0x8130
   and the fault reaction; `--fault-at-sync N --fault-run R` an internal fault (EMCY 0xFF01) at
   SYNC N of the R-th run (NMT start).
+
+With `--profile cia401` it is a CiA 401 I/O module instead (`Module`, a LocalNode from
+cia401_io.eds): no device state machine; an RPDO writes the analog outputs 0x6411 sub n (applied
+at the next SYNC), and each analog input 0x6401 sub n is a first-order lag (the same tau) of output
+n, as if the LVDT conditioner on input n read the spool the pilot amplifier on output n drives; the
+master's heartbeat lost sets every output to 0 with EMCY 0x8130.
 
 Not done: the RPDO event timer (0x1400 sub 5) is stored but not supervised, the SYNC counter
 (0x1019) is not sent, 0x604F (local) is stored but not acted on.
@@ -286,8 +292,81 @@ class Valve:
               f"{len(self.log['sdo_writes'])} SDO writes, state {self.state}", flush=True)
 
 
+class Module(Valve):
+    """A CiA 401 module: analog outputs 0x6411 sub n in, analog inputs 0x6401 sub n out, input n
+    a first-order lag of output n (raw counts); no CiA 408 state machine (its state is logged
+    only: NOT_READY / INIT / OPERATING)."""
+
+    OUTPUTS, INPUTS = 0x6411, 0x6401
+
+    def __init__(self, a):
+        super().__init__(a)
+        self.inputs = {}  # sub -> the lagged raw value
+
+    def set_state(self, state, why):
+        if state != self.state:
+            self.log["states"].append({"t": time.time(), "from": self.state, "to": state, "why": why,
+                                       "run": self.run_n, "sync": self.sync_k})
+            self.state = state
+
+    def on_control_word(self, word, via):
+        pass  # a module has no control word
+
+    def reset(self, application):
+        super().reset(application)
+        if application:
+            self.inputs = {}
+
+    def raise_fault(self, code, why):
+        super().raise_fault(code, why)
+        for sub in self.outputs():
+            self.put(self.OUTPUTS, sub, 0)  # the module's fail-safe: every output at 0
+
+    def outputs(self):
+        return [v.subindex for v in self.node.rpdo[1].map if v.index == self.OUTPUTS]
+
+    def on_sync(self, can_id, data, timestamp):
+        with self.lock:
+            if self.node.nmt.state != "OPERATIONAL":
+                self.log["syncs_ignored"] += 1
+                return
+            k = self.sync_k
+            self.log["syncs"] += 1
+            if self.pending_rpdo is not None and not self.fault_present:
+                for (index, sub), value in self.pending_rpdo.items():
+                    self.put(index, sub, value)
+                self.log["rpdos_applied"] += 1
+            self.pending_rpdo = None
+            t = self.node.tpdo[1]
+            for v in t.map:
+                if v.index == self.INPUTS:
+                    self.put(v.index, v.subindex, int(round(self.inputs.get(v.subindex, 0.0))))
+            if t.enabled and t.trans_type is not None and 1 <= t.trans_type <= 240:
+                values = [self.raw(v.index, v.subindex) for v in t.map]
+                for v, x in zip(t.map, values):
+                    v.raw = x
+                t.transmit()
+                self.log["tpdos"].append({"run": self.run_n, "sync": k, "data": bytes(t.data).hex(),
+                                          "inputs": values})
+            self.set_state("OPERATING", "NMT operational")
+            self.step()
+            self.sync_k += 1
+
+    def step(self):
+        """Each input over one communication cycle towards its output (input n follows output n)."""
+        period_s = self.raw(0x1006) / 1e6
+        if period_s <= 0:
+            return
+        gain = 1.0 - math.exp(-period_s / self.a.tau_s)
+        for sub in self.outputs():
+            x = self.inputs.get(sub, 0.0)
+            self.inputs[sub] = max(-32768.0, min(32767.0, x + (self.raw(self.OUTPUTS, sub) - x) * gain))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--profile", choices=("cia408", "cia401"), default="cia408",
+                    help="a CiA 408 valve (the default) or a CiA 401 I/O module (give its EDS)")
     ap.add_argument("--channel", default="vcan0")
     ap.add_argument("--interface", default="socketcan", help="python-can interface (virtual: a host-side check)")
     ap.add_argument("--node", type=int, default=32)
@@ -301,7 +380,7 @@ def main():
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     a.tau_s = a.tau_ms / 1000.0
-    Valve(a).run()
+    (Module if a.profile == "cia401" else Valve)(a).run()
     return 0
 
 

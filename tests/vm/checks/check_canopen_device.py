@@ -12,7 +12,8 @@ commands; the capture decoded with the EDS's mapping (the PDO records as the dev
 after our master wrote them, the data types of python-canopen's import of the EDS) equal to what
 the device sent and received. The run "two" drives two such devices (nodes N and N + 1) as the
 two spools of one valve under one SYNC: both brought up (each transcript named by its node), each
-axis's /control from its own device's TPDOs, both made safe at the end. One PASS/FAIL/NOTE line per
+axis's /control from its own device's TPDOs, both made safe at the end; the run "module" drives
+the same script as a CiA 401 I/O module (a channel pair per spool). One PASS/FAIL/NOTE line per
 check; exit status 1 if one failed.
 """
 
@@ -41,6 +42,8 @@ def main():
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--eds", required=True, type=Path)
     ap.add_argument("--node", type=int, default=32)
+    ap.add_argument("--module-node", dest="module_node", type=int, default=40)
+    ap.add_argument("--module-eds", dest="module_eds", required=True, type=Path)
     ap.add_argument("--spoolbench", required=True)
     ap.add_argument("--rate", type=float, required=True, help="the runs' rate, Hz")
     ap.add_argument("--fault-at-sync", dest="fault_at_sync", type=int, required=True)
@@ -61,7 +64,8 @@ def main():
     dev = json.loads((d / "device.json").read_text())
     exits = dict(w.split("=", 1) for w in (d / "exit-status.txt").read_text().split())
     check("the daemons and the python devices exit 0 on SIGTERM",
-          exits == {"daemon": "0", "device": "0", "daemon2": "0", "device2": "0"}, exits)
+          exits == {"daemon": "0", "device": "0", "daemon2": "0", "device2": "0", "daemon3": "0", "module": "0"},
+          exits)
     check("the device read its PDO records as our master wrote them (python-canopen pdo API)",
           dev.get("tpdo1", {}).get("map") == [[0x6041, 0, 16], [0x6301, 1, 16]]
           and dev.get("rpdo1", {}).get("map") == [[0x6040, 0, 16], [0x6300, 1, 16]]
@@ -199,6 +203,7 @@ def main():
     c_emcy = [data[:2][::-1].hex() for _, cid, data in cap if cid == emcy_id]
     check("capture: the device's EMCYs", len(c_emcy) == len(dev["emcys"]), c_emcy)
     check_two(a, check, note, dev, sha, cap)
+    check_module(a, check, note, cap)
     print(f"check_canopen_device: {len(failed)} failed")
     return 1 if failed else 0
 
@@ -267,6 +272,79 @@ def check_two(a, check, note, dev, sha, cap):
         c_tp = [data.hex() for _, cid, data in cap if cid == 0x180 + n]
         check(f"{name}: capture: node {n}'s TPDOs are the ones it sent",
               c_tp[-len(tpdos):] == [t["data"] for t in tpdos] if tpdos else False, f"{len(c_tp)} in the capture")
+    note(f"{name}: {len(run.control)} /control records of {status['cycles_expected']} cycles x 2 axes, "
+         f"{status['late_feedback']} late, {status['missed_feedback']} missed, verdict {status['verdict']}")
+
+
+def check_module(a, check, note, cap):
+    """The run "module": python canopen as a CiA 401 I/O module at node M, axis i on analog input
+    0x6401 sub i + 1 and output 0x6411 sub i + 1, the bench's default calibration (+-10 V on
+    +-32767 counts, the LVDT at 1 mm/V)."""
+    d, name, n = a.run_dir, "module", a.module_node
+    dev = json.loads((d / "module.json").read_text())
+    status = json.loads((d / "module-status.json").read_text())["last_result"]
+    mcap = d / "module.mcap"
+    rep = json.loads(subprocess.run([a.spoolbench, "report", str(mcap), "--format", "json-full"],
+                                    check=True, capture_output=True, text=True).stdout)
+    run = read_mcap(mcap)
+    check(f"{name}: the MCAP is complete", rep["complete"], rep.get("completeness"))
+    check(f"{name}: the run completed, the core alive",
+          status["end_reason"] == "completed" and not status["core_lost"], status["end_reason"])
+    device = rep.get("device") or {}
+    sha = hashlib.sha256(a.module_eds.read_bytes()).hexdigest()
+    check(f"{name}: the log records profile cia401 and the module EDS's SHA-256",
+          device.get("profile") == "cia401" and device.get("eds_sha256") == sha, device.get("eds"))
+    texts = [e["text"] for e in device.get("events", [])]
+    codes = [e["code"] for e in device.get("events", [])]
+    check(f"{name}: no fault and no device lost", not any(c in ("fault", "device_lost") for c in codes),
+          [t for c, t in zip(codes, texts) if c in ("fault", "device_lost")])
+    lines = [SDO_LINE.match(t) for t in texts if re.match(r"node \d+: SDO ", t)]
+    check(f"{name}: every SDO transcript line parses, each naming node {n}",
+          all(lines) and lines and all(int(m[1]) == n for m in lines if m), f"{len(lines)} lines")
+    lines = [m for m in lines if m]
+    written = [(int(m[2], 16), int(m[3] or 0), int(m[4], 0)) for m in lines]
+    unequal = [m[0] for m in lines if m[5] is not None and int(m[5], 0) != int(m[4], 0)]
+    check(f"{name}: every value read back equals the value written", not unequal, unequal or f"{len(lines)} writes")
+    got = [(w["index"], w["sub"], w["value"]) for w in dev["sdo_writes"] if w.get("run") == 0]
+    it = iter(got)
+    check(f"{name}: the module received each transcript write with its value, in order",
+          all(any(g == w for g in it) for w in written))
+    check(f"{name}: the module read its PDO records as our master wrote them (both channel pairs)",
+          dev["tpdo1"]["map"] == [[0x6401, 1, 16], [0x6401, 2, 16]]
+          and dev["rpdo1"]["map"] == [[0x6411, 1, 16], [0x6411, 2, 16]]
+          and (dev["tpdo1"]["cob_id"], dev["rpdo1"]["cob_id"]) == (0x180 + n, 0x200 + n),
+          {"tpdo1": dev.get("tpdo1"), "rpdo1": dev.get("rpdo1")})
+    tx = [f for dirn, f in run.frames if dirn == 1]
+    rx = [f for dirn, f in run.frames if dirn == 0]
+    syncs = sum(1 for f in tx if f.can_id == SYNC)
+    tpdos = [t for t in dev["tpdos"] if t["run"] == 1]
+    rpdos = [r for r in dev["rpdos_received"] if r["run"] == 1]
+    check(f"{name}: one TPDO from the module per SYNC of ours", syncs == len(tpdos) and syncs > 0,
+          f"{syncs} SYNCs, {len(tpdos)} TPDOs")
+    m_rpdo = [f.data.hex() for f in tx if f.can_id == 0x200 + n]
+    check(f"{name}: the RPDOs the module received are ours, in order",
+          [r["data"] for r in rpdos] == m_rpdo and m_rpdo, f"{len(m_rpdo)} sent, {len(rpdos)} received")
+    check(f"{name}: the loop drove both outputs",
+          all(any(v[2] != 0 for v in r["values"] if v[1] == sub) for sub in (1, 2) for r in rpdos[-1:]),
+          rpdos[-1]["values"] if rpdos else None)
+    m_tpdo = [f.data.hex() for f in rx if f.can_id == 0x180 + n]
+    check(f"{name}: the TPDOs logged are the module's, in order",
+          m_tpdo == [t["data"] for t in tpdos[:len(m_tpdo)]] and len(m_tpdo) >= len(tpdos) - 1)
+    step_m = 10.0 / 32767 * 1e-3
+    for axis in (0, 1):
+        fresh = [c for c in run.control if c.axis == axis and not c.stale]
+        exact = sum(1 for c in fresh if c.cycle < len(tpdos)
+                    and round(c.position_m / step_m) == tpdos[c.cycle]["inputs"][axis]
+                    and abs(c.position_m - tpdos[c.cycle]["inputs"][axis] * step_m) < 1e-12)
+        check(f"{name}: axis {axis}'s /control position is analog input {axis + 1} of that cycle's TPDO",
+              fresh and exact == len(fresh), f"{exact} of {len(fresh)} fresh cycles")
+    closing = [(w["index"], w["sub"], w["value"]) for w in dev["sdo_writes"] if w.get("run") == 1][:2]
+    check(f"{name}: the run's end put both outputs at 0 V by SDO, then NMT pre-operational",
+          closing == [(0x6411, 1, 0), (0x6411, 2, 0)]
+          and f"end of run: node {n}: NMT enter pre-operational" in texts, closing)
+    c_tp = [data.hex() for _, cid, data in cap if cid == 0x180 + n]
+    check(f"{name}: capture: the module's TPDOs are the ones it sent", c_tp == [t["data"] for t in dev["tpdos"]],
+          f"{len(c_tp)} in the capture")
     note(f"{name}: {len(run.control)} /control records of {status['cycles_expected']} cycles x 2 axes, "
          f"{status['late_feedback']} late, {status['missed_feedback']} missed, verdict {status['verdict']}")
 

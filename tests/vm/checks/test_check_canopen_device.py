@@ -2,7 +2,7 @@
 """The checks of check_canopen_device.py can fail: damaged copies of a passing run's outputs (one
 TPDO's actual value in the capture moved by one count, one bring-up SDO write the device never
 received, the fault run's EMCY 0xFF01 gone from the capture, one actual value of the second valve
-of the two-valve run changed) must each
+of the two-valve run changed, one analog input of the CiA 401 module changed) must each
 fail with the matching FAIL line. Usage: test_check_canopen_device.py RUN_DIR ARGS... (the
 arguments check_canopen_device.py takes after RUN_DIR). Exit status 1 if a damaged copy passes."""
 
@@ -16,10 +16,11 @@ import tempfile
 
 HERE = pathlib.Path(__file__).resolve().parent
 FILES = ("device.json", "candump.log", "exit-status.txt", "plain.mcap", "plain-status.json",
-         "fault.mcap", "fault-status.json", "device2.json", "two.mcap", "two-status.json")
+         "fault.mcap", "fault-status.json", "device2.json", "two.mcap", "two-status.json",
+         "module.json", "module.mcap", "module-status.json")
 
 
-def damaged(run, name, edit_capture=None, edit_device=None, edit_device2=None):
+def damaged(run, name, edit_capture=None, edit_device=None, edit_device2=None, edit_module=None):
     tmp = pathlib.Path(tempfile.mkdtemp(prefix=f"check-canopen-device-{name}-"))
     for f in FILES:
         shutil.copy(run / f, tmp / f)
@@ -34,6 +35,10 @@ def damaged(run, name, edit_capture=None, edit_device=None, edit_device2=None):
         dev = json.loads((tmp / "device2.json").read_text())
         edit_device2(dev)
         (tmp / "device2.json").write_text(json.dumps(dev))
+    if edit_module:
+        dev = json.loads((tmp / "module.json").read_text())
+        edit_module(dev)
+        (tmp / "module.json").write_text(json.dumps(dev))
     return tmp
 
 
@@ -57,6 +62,11 @@ def bump_actual_value(dev):
     dev["tpdos"][[t["run"] for t in dev["tpdos"]].index(1) + 4]["actual_value"] += 1
 
 
+def bump_module_input(dev):
+    # the module's 5th TPDO: analog input 2 one count off, as if the LVDT had read another spool
+    dev["tpdos"][[t["run"] for t in dev["tpdos"]].index(1) + 4]["inputs"][1] += 1
+
+
 def main():
     run = pathlib.Path(sys.argv[1])
     args = sys.argv[2:]
@@ -71,6 +81,8 @@ def main():
          "FAIL capture: the device's EMCYs"),
         ("two-valves-axis1", dict(edit_device2=bump_actual_value),
          f"FAIL two: axis 1's /control position is node {node + 1}'s actual value"),
+        ("module-input2", dict(edit_module=bump_module_input),
+         "FAIL module: axis 1's /control position is analog input 2"),
     ]
     bad = 0
     for name, edits, want in cases:
