@@ -8,19 +8,24 @@
 //! [`ValveFaults::apply_feedback`] before sending it, and on each Sync call
 //! [`ValveFaults::crash_due`] then [`crash_now`].
 
+pub mod entries;
 pub mod inject;
 pub mod plan;
+pub mod sensor;
 pub mod transport;
 pub mod valve;
 
+pub use entries::{FaultEntries, PlanEntry, MAX_ENTRIES};
 pub use inject::{FaultInjector, FaultStats, Verdict};
 pub use plan::{
     AtCycleFault, CrashFault, CrashMode, CycleWindowFault, DelayFault, EmcyFault, FaultPlan,
     FaultPlanError, ForeignFault, LossFault, NoBootFault, NoiseFault, RateFault, SdoAbortFault,
-    SdoAccess, SilenceFault, SkipAliveFault, StuckLvdtFault, Target, Window,
+    SdoAccess, SilenceFault, SkipAliveFault, StuckLvdtFault, Target, Window, WindowOverlap,
 };
 pub use transport::FaultyTransport;
 pub use valve::{crash_now, SpoolFaultStats, ValveFaultStats, ValveFaults};
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_entries;

@@ -7,6 +7,9 @@ use std::path::{Path, PathBuf};
 use can_protocol::MessageKind;
 use serde::{Deserialize, Serialize};
 
+use super::entries::FaultEntries;
+pub use super::sensor::{NoiseFault, StuckLvdtFault, WindowOverlap};
+
 /// Every fault the emulator can inject; all absent by default (a healthy valve).
 ///
 /// Windows are in Sync cycles of the current run: a fault is active for cycles
@@ -29,10 +32,12 @@ pub struct FaultPlan {
     pub skip_alive: Option<SkipAliveFault>,
     /// Nothing sent for a window: the valve gone bus-off, as the bench sees it.
     pub silence: Option<SilenceFault>,
-    /// The position sensor freezes.
-    pub stuck_lvdt: Option<StuckLvdtFault>,
-    /// Extra position-sensor noise on top of the plant's own.
-    pub noise: Option<NoiseFault>,
+    /// Position sensors freeze: a table, or an array of tables (one entry per spool and
+    /// window; one spool's windows must not overlap).
+    pub stuck_lvdt: FaultEntries<StuckLvdtFault>,
+    /// Extra position-sensor noise on top of the plant's own: a table or an array of tables;
+    /// entries active on one spool at once add up, each with its own draws.
+    pub noise: FaultEntries<NoiseFault>,
     /// The emulator process dies.
     pub crash: Option<CrashFault>,
     /// Another node on the bus: extra frames with an identifier that is not the bench's.
@@ -173,6 +178,29 @@ impl Window {
     pub fn contains(self, cycle: u64) -> bool {
         cycle >= self.from_cycle && self.cycles.is_none_or(|n| cycle - self.from_cycle < n)
     }
+
+    /// Whether a cycle is in both.
+    pub fn overlaps(self, other: Window) -> bool {
+        let end = |w: Window| {
+            w.cycles
+                .map_or(u64::MAX, |n| w.from_cycle.saturating_add(n))
+        };
+        self.from_cycle < end(other) && other.from_cycle < end(self)
+    }
+}
+
+impl std::fmt::Display for Window {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.cycles {
+            Some(n) => write!(
+                f,
+                "cycles {}..{}",
+                self.from_cycle,
+                self.from_cycle.saturating_add(n)
+            ),
+            None => write!(f, "cycles {}.. (to the end)", self.from_cycle),
+        }
+    }
 }
 
 /// Random loss: each frame is lost with probability `rate`; with probability `burst_rate` a
@@ -274,30 +302,6 @@ pub struct SilenceFault {
     pub target: Target,
 }
 
-/// The LVDT of spool `axis` reports the position of `from_cycle` from then on.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct StuckLvdtFault {
-    pub from_cycle: u64,
-    pub cycles: Option<u64>,
-    /// The spool whose sensor freezes: its slot in the frames (0, the default: the one spool
-    /// of a 1-spool valve, the HP core of the paper's; 1: the LP core). Each spool has its own
-    /// LVDT, so a sensor fault is one spool's; the other reads on.
-    pub axis: usize,
-}
-
-/// Extra white Gaussian noise on the position of spool `axis`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct NoiseFault {
-    pub from_cycle: u64,
-    pub cycles: Option<u64>,
-    /// The spool whose sensor is noisy (as [`StuckLvdtFault::axis`]; default 0).
-    pub axis: usize,
-    /// Standard deviation, m, >= 0.
-    pub std_m: f64,
-}
-
 /// After each hit frame, with probability `rate`, a frame of identifier `id` (standard, not
 /// one of the DBC's) follows it: traffic of another node the bench must count and ignore.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -361,29 +365,31 @@ pub enum FaultPlanError {
     Parse { path: PathBuf, message: String },
     #[error("`{field}` = {value} must be {need}")]
     Invalid {
-        /// Dotted path of the field, e.g. `faults.loss.rate`.
-        field: &'static str,
+        /// Dotted path of the field, e.g. `faults.loss.rate`, `faults.noise[1].std_m`.
+        field: String,
         value: f64,
         need: &'static str,
     },
+    #[error(transparent)]
+    Overlap(Box<WindowOverlap>),
 }
 
-fn probability(field: &'static str, p: f64) -> Result<(), FaultPlanError> {
+pub(super) fn probability(field: &str, p: f64) -> Result<(), FaultPlanError> {
     if p.is_finite() && (0.0..=1.0).contains(&p) {
         Ok(())
     } else {
         Err(FaultPlanError::Invalid {
-            field,
+            field: field.to_owned(),
             value: p,
             need: "a probability within [0, 1]",
         })
     }
 }
 
-fn nonempty(field: &'static str, cycles: Option<u64>) -> Result<(), FaultPlanError> {
+pub(super) fn nonempty(field: &str, cycles: Option<u64>) -> Result<(), FaultPlanError> {
     if cycles == Some(0) {
         Err(FaultPlanError::Invalid {
-            field,
+            field: field.to_owned(),
             value: 0.0,
             need: ">= 1 (or absent: to the end of the run)",
         })
@@ -418,7 +424,13 @@ impl FaultPlan {
 
     /// Checks what serde cannot: probabilities, windows, sizes.
     pub fn validate(&self) -> Result<(), FaultPlanError> {
-        let bad = |field, value, need| Err(FaultPlanError::Invalid { field, value, need });
+        let bad = |field: &str, value, need| {
+            Err(FaultPlanError::Invalid {
+                field: field.to_owned(),
+                value,
+                need,
+            })
+        };
         if let Some(l) = &self.loss {
             nonempty("faults.loss.cycles", l.cycles)?;
             probability("faults.loss.rate", l.rate)?;
@@ -454,9 +466,6 @@ impl FaultPlan {
         if let Some(s) = &self.silence {
             nonempty("faults.silence.cycles", s.cycles)?;
         }
-        if let Some(s) = &self.stuck_lvdt {
-            nonempty("faults.stuck_lvdt.cycles", s.cycles)?;
-        }
         if let Some(f) = &self.foreign {
             nonempty("faults.foreign.cycles", f.cycles)?;
             probability("faults.foreign.rate", f.rate)?;
@@ -487,39 +496,7 @@ impl FaultPlan {
             }
             nonempty("faults.sdo_abort.times", a.times.map(u64::from))?;
         }
-        if let Some(n) = &self.noise {
-            nonempty("faults.noise.cycles", n.cycles)?;
-            if !(n.std_m.is_finite() && n.std_m >= 0.0 && n.std_m <= 0.025) {
-                return bad(
-                    "faults.noise.std_m",
-                    n.std_m,
-                    "finite, >= 0 and <= 0.025 (the position range)",
-                );
-            }
-        }
-        Ok(())
-    }
-}
-
-impl FaultPlan {
-    /// The valve-side faults' spools exist on a valve of `axes` spools.
-    pub fn validate_axes(&self, axes: usize) -> Result<(), FaultPlanError> {
-        for (field, axis) in [
-            ("faults.stuck_lvdt.axis", self.stuck_lvdt.map(|f| f.axis)),
-            ("faults.noise.axis", self.noise.map(|f| f.axis)),
-        ] {
-            match axis {
-                Some(a) if a >= axes => {
-                    return Err(FaultPlanError::Invalid {
-                        field,
-                        value: a as f64,
-                        need: "a spool of this valve: 0..axes (`axes`, `--axes`)",
-                    })
-                }
-                _ => {}
-            }
-        }
-        Ok(())
+        self.validate_sensors()
     }
 }
 
@@ -575,8 +552,8 @@ impl FaultPlan {
         };
         add(self.repeat_alive.is_some(), "faults.repeat_alive");
         add(self.skip_alive.is_some(), "faults.skip_alive");
-        add(self.stuck_lvdt.is_some(), "faults.stuck_lvdt");
-        add(self.noise.is_some(), "faults.noise");
+        add(!self.stuck_lvdt.is_empty(), "faults.stuck_lvdt");
+        add(!self.noise.is_empty(), "faults.noise");
         v
     }
 }

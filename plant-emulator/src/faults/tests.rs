@@ -358,7 +358,8 @@ fn stuck_lvdt_freezes_from_its_cycle_and_recovers_after() {
             from_cycle: 10,
             cycles: Some(20),
             axis: 0,
-        }),
+        })
+        .into(),
         ..Default::default()
     };
     let mut vf = ValveFaults::new(plan);
@@ -416,7 +417,7 @@ fn a_valve_fault_acts_on_the_spool_it_names_only() {
     );
     // a plan without `axis` is axis 0's; a spool the valve lacks is an error naming the field
     let plain = FaultPlan::parse("[stuck_lvdt]\nfrom_cycle = 5\n", Path::new("f")).unwrap();
-    assert_eq!(plain.stuck_lvdt.map(|s| s.axis), Some(0));
+    assert_eq!(plain.stuck_lvdt.first().map(|s| s.axis), Some(0));
     plain.validate_axes(1).unwrap();
     let e = plan.validate_axes(1).unwrap_err().to_string();
     assert!(e.contains("faults.stuck_lvdt.axis"), "{e}");
@@ -431,7 +432,8 @@ fn extra_noise_has_its_standard_deviation() {
         noise: Some(NoiseFault {
             std_m,
             ..Default::default()
-        }),
+        })
+        .into(),
         ..Default::default()
     };
     let mut vf = ValveFaults::new(plan);

@@ -10,6 +10,7 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
 use serde::Serialize;
 
+use super::entries::MAX_ENTRIES;
 use super::plan::{CrashFault, CrashMode, FaultPlan};
 use crate::emulator::{SyncReply, MAX_EMULATOR_AXES};
 
@@ -40,8 +41,10 @@ pub struct SpoolFaultStats {
 #[derive(Debug)]
 pub struct ValveFaults {
     plan: FaultPlan,
-    rng: ChaCha8Rng,
-    stuck_raw: Option<i32>,
+    /// One generator per noise entry: an entry's draws do not depend on the others.
+    noise_rngs: [ChaCha8Rng; MAX_ENTRIES],
+    /// Per stuck_lvdt entry, the reading it holds while active.
+    stuck_raw: [Option<i32>; MAX_ENTRIES],
     stats: ValveFaultStats,
 }
 
@@ -49,8 +52,15 @@ impl ValveFaults {
     pub fn new(plan: FaultPlan) -> Self {
         Self {
             plan,
-            rng: ChaCha8Rng::seed_from_u64(plan.seed ^ NOISE_STREAM),
-            stuck_raw: None,
+            noise_rngs: std::array::from_fn(|i| {
+                let mut rng = ChaCha8Rng::seed_from_u64(plan.seed ^ NOISE_STREAM);
+                // entry 0 keeps the stream of the one-entry plans before lists, bit for bit
+                if i > 0 {
+                    rng.set_stream(i as u64);
+                }
+                rng
+            }),
+            stuck_raw: [None; MAX_ENTRIES],
             stats: ValveFaultStats::default(),
         }
     }
@@ -84,35 +94,49 @@ impl ValveFaults {
     }
 
     /// Alters the spools' positions (bus units, axis 0 first) answering Sync(`cycle`): each
-    /// fault acts on the spool its plan entry names, if the valve has it.
+    /// entry acts on the spool it names, if the valve has it, in its own window.
     pub fn apply_positions(&mut self, cycle: u64, position_raw: &mut [i32]) {
-        let limit = ValveFeedback::POSITION_RAW_MAX;
-        if let Some(n) = self.plan.noise {
-            if let Some(raw) = position_raw.get_mut(n.axis) {
-                if n.window().contains(cycle) && n.std_m > 0.0 {
-                    let z: f64 = self.rng.sample(StandardNormal);
-                    let delta_raw = (z * n.std_m / POSITION_LSB_M).round();
-                    *raw = (f64::from(*raw) + delta_raw).clamp(f64::from(-limit), f64::from(limit))
-                        as i32;
-                    self.stats.noisy += 1;
-                    if let Some(st) = self.stats.by_axis.get_mut(n.axis) {
-                        st.noisy += 1;
-                    }
-                }
+        let limit = f64::from(ValveFeedback::POSITION_RAW_MAX);
+        // one spool's active entries add up before rounding and clamping, as sensor noises do
+        let mut noise_raw: [Option<f64>; MAX_EMULATOR_AXES] = [None; MAX_EMULATOR_AXES];
+        for (n, rng) in self.plan.noise.iter().zip(&mut self.noise_rngs) {
+            let Some(sum) = noise_raw.get_mut(n.axis) else {
+                continue;
+            };
+            if n.axis < position_raw.len() && n.window().contains(cycle) && n.std_m > 0.0 {
+                let z: f64 = rng.sample(StandardNormal);
+                let delta = z * n.std_m / POSITION_LSB_M;
+                *sum = Some(sum.map_or(delta, |s| s + delta));
             }
         }
-        match self.plan.stuck_lvdt {
-            Some(s) if s.window().contains(cycle) && s.axis < position_raw.len() => {
-                // frozen at the first reading inside the window (noise included: a stuck
-                // sensor repeats its last output exactly)
-                let raw = *self.stuck_raw.get_or_insert(position_raw[s.axis]);
-                position_raw[s.axis] = raw;
-                self.stats.lvdt_stuck += 1;
-                if let Some(st) = self.stats.by_axis.get_mut(s.axis) {
-                    st.lvdt_stuck += 1;
-                }
+        for (axis, sum) in noise_raw.iter().enumerate() {
+            if let (Some(delta), Some(raw)) = (sum, position_raw.get_mut(axis)) {
+                *raw = (f64::from(*raw) + delta.round()).clamp(-limit, limit) as i32;
+                self.stats.by_axis[axis].noisy += 1;
             }
-            _ => self.stuck_raw = None,
+        }
+        if noise_raw.iter().any(Option::is_some) {
+            self.stats.noisy += 1;
+        }
+        let mut stuck = [false; MAX_EMULATOR_AXES];
+        for (s, held) in self.plan.stuck_lvdt.iter().zip(&mut self.stuck_raw) {
+            match position_raw.get_mut(s.axis) {
+                Some(raw) if s.window().contains(cycle) => {
+                    // frozen at the first reading inside the window (noise included: a stuck
+                    // sensor repeats its last output exactly)
+                    *raw = *held.get_or_insert(*raw);
+                    if let Some(frozen) = stuck.get_mut(s.axis) {
+                        *frozen = true;
+                    }
+                }
+                _ => *held = None,
+            }
+        }
+        for (st, _) in self.stats.by_axis.iter_mut().zip(stuck).filter(|(_, s)| *s) {
+            st.lvdt_stuck += 1;
+        }
+        if stuck.contains(&true) {
+            self.stats.lvdt_stuck += 1;
         }
     }
 
