@@ -211,6 +211,21 @@ fn malformed_emulator_configs_and_fault_plans_name_the_field() {
             vec!["line 2", "meteor"],
         ),
         ("[faults.delay]\njitter_us = 9e99\n", vec!["jitter_us"]),
+        (
+            "[faults]\nstuck_lvdt = [{}, {}, {}, {}, {}]\n",
+            vec!["line 2", "`faults.stuck_lvdt`: 5 entries, at most 4"],
+        ),
+        (
+            "[[faults.stuck_lvdt]]\ncycles = 9\n[[faults.stuck_lvdt]]\nfrom_cycle = 8\n",
+            vec![
+                "`faults.stuck_lvdt[1]`",
+                "`faults.stuck_lvdt[0]` (cycles 0..9)",
+            ],
+        ),
+        (
+            "axes = 2\n[[faults.noise]]\naxis = 1\n[[faults.noise]]\naxis = 2\n",
+            vec!["`faults.noise[1].axis` = 2"],
+        ),
     ] {
         let err = EmulatorConfig::parse(text, Path::new("plant.toml"))
             .expect_err(text)

@@ -321,3 +321,18 @@ fn noise_entries_add_each_with_its_own_draws() {
     let doubled = noise_of(&mut ValveFaults::new(plan(&twice)), n);
     assert!(doubled.iter().zip(&alone).any(|(d, a)| d[0] != 2.0 * a[0]));
 }
+
+#[test]
+fn an_emulator_config_with_lists_writes_out_and_reads_back() {
+    // as `spoolbench run --faults` hands a plan to the emulator: in its config, other fault
+    // tables after the array
+    let text = "axes = 2\n[faults]\nseed = 4\n[[faults.stuck_lvdt]]\naxis = 1\n\
+                [[faults.stuck_lvdt]]\ncycles = 3\n[faults.crash]\nat_cycle = 9\n\
+                [faults.noise]\nstd_m = 1e-6\n";
+    let cfg = EmulatorConfig::parse(text, Path::new("plant.toml")).unwrap();
+    let written = toml::to_string(&cfg).unwrap();
+    let back = EmulatorConfig::parse(&written, Path::new("again.toml")).unwrap();
+    assert_eq!(back.faults, cfg.faults, "{written}");
+    assert_eq!(back.faults.stuck_lvdt.len(), 2);
+    assert_eq!(back.faults.crash.map(|c| c.at_cycle), Some(9));
+}
