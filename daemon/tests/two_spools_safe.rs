@@ -9,6 +9,9 @@
 //! `PilotCommand2`), metering one load port; a valve with one loop lost cannot meter the port
 //! the other is closing on, so the bench disables the valve (rt-core/src/rt/axes.rs for the
 //! core's safe state after misses, daemon/src/relay/forward.rs for the latch).
+//!
+//! Then both LVDTs frozen (an array of two `stuck_lvdt`, one per spool, in windows of their own):
+//! each spool reads one position from its freeze on, and the valve is put safe all the same.
 
 mod faults_support;
 
@@ -63,76 +66,20 @@ fn a_stuck_lvdt_on_lp_only_puts_both_spools_safe() {
 /// of saturated readings, and the run proves nothing about `lp`'s fault.
 fn one_run(tag: &str, last: bool) -> bool {
     let _g = serial();
-    let mut bench = Bench::new(tag);
-    bench.cfg.axes = vec![
-        BenchAxis {
-            name: "hp".into(),
-            slot: 0,
-        },
-        BenchAxis {
-            name: "lp".into(),
-            slot: 1,
-        },
-    ];
-    // as faults_matrix's stuck test: a stall of the loaded host then recovers by itself
-    // instead of disabling the valve before the check sees the frozen sensor under demand;
-    // the stuck check latches whatever this option says
-    bench.cfg.supervision.latch_safe_state = false;
+    let bench = two_spool_bench(tag);
     let toml = format!("axes = 2\n[faults.stuck_lvdt]\nfrom_cycle = {FREEZE_FROM}\naxis = 1\n");
-    let mut emu = bench.emulator(tag, &toml);
-    let daemon = bench.daemon(tag);
-    let mut sc = scenario(tag, RUN_S);
-    sc.axes = vec![
-        ScenarioAxis {
-            name: Some("hp".into()),
-            ..Default::default()
-        },
-        ScenarioAxis {
-            name: Some("lp".into()),
-            controller: Some("C1-qs".into()),
-            ..Default::default()
-        },
-    ];
-    let (r, log) = run(&daemon, &sc);
-    let daemon_log = daemon.daemon_log.clone();
-    drop(daemon);
-    let (status, stats) = emu.stop();
-    assert_no_panic(&[&daemon_log, &emu.log]);
-    assert_clean_exit("emulator", status);
-    let stats = stats.expect("emulator exit counters");
-    assert!(
-        log.summary.is_some() && log.completeness.is_complete(),
-        "log incomplete: {:?}",
-        log.completeness
-    );
-    assert!(!r.end_reason.starts_with("error"), "{}", r.end_reason);
-    assert_missed_explained(tag, &log);
+    let (log, stats) = two_spool_run(&bench, tag, &toml);
     let s = log.summary.as_ref().unwrap();
     let (hp, lp) = (&log.cycles, &log.other_axes);
-    assert!(hp.iter().all(|c| c.axis == 0) && lp.iter().all(|c| c.axis == 1));
-    assert_eq!(hp.len(), lp.len(), "one record per axis per cycle");
 
     // the valve froze lp's sensor only: its counters per spool say so
-    let on = |axis: usize| {
-        stats["valve_faults"]["by_axis"][axis]["lvdt_stuck"]
-            .as_u64()
-            .unwrap_or_else(|| panic!("no per-spool counters: {stats}"))
-    };
+    let on = |axis: usize| stuck_frames(&stats, axis);
     assert_eq!(on(0), 0, "hp's LVDT was frozen");
     assert_eq!(on(1), stat(&stats, &["valve_faults", "lvdt_stuck"]));
     assert!(on(1) > 0);
 
     if s.sensor_saturated > 0 && !last {
-        let by_axis = &stats["position_saturated_by_axis"];
-        assert!(
-            by_axis
-                .as_array()
-                .is_some_and(|a| a.iter().any(|n| n.as_u64() > Some(0))),
-            "{tag}: a full-scale trip, yet the valve sent no saturated reading: {stats}"
-        );
-        eprintln!("{tag}: a loop left the sensor's range first (host starved it): run again");
-        let _ = std::fs::remove_dir_all(&bench.dir);
-        return false;
+        return saturated_first(tag, &bench, &stats);
     }
     // one trip, of axis 1, after the freeze
     assert_eq!(
@@ -219,6 +166,154 @@ fn one_run(tag: &str, last: bool) -> bool {
         trip.cycle,
         after.len()
     );
+    if std::env::var_os("SPOOLBENCH_FAULTS_KEEP").is_none() {
+        let _ = std::fs::remove_dir_all(&bench.dir);
+    }
+    true
+}
+
+/// A loopback bench with two axes, `hp` (slot 0) and `lp` (slot 1).
+fn two_spool_bench(tag: &str) -> Bench {
+    let mut bench = Bench::new(tag);
+    bench.cfg.axes = vec![
+        BenchAxis {
+            name: "hp".into(),
+            slot: 0,
+        },
+        BenchAxis {
+            name: "lp".into(),
+            slot: 1,
+        },
+    ];
+    // as faults_matrix's stuck test: a stall of the loaded host then recovers by itself
+    // instead of disabling the valve before the check sees the frozen sensor under demand;
+    // the stuck check latches whatever this option says
+    bench.cfg.supervision.latch_safe_state = false;
+    bench
+}
+
+/// One run of the 2-spool emulator of `emulator_toml` (C1-pred on `hp`, C1-qs on `lp`): its
+/// complete log and the emulator's exit counters, once nothing panicked and the run ended.
+fn two_spool_run(bench: &Bench, tag: &str, emulator_toml: &str) -> (RunFile, serde_json::Value) {
+    let mut emu = bench.emulator(tag, emulator_toml);
+    let daemon = bench.daemon(tag);
+    let mut sc = scenario(tag, RUN_S);
+    sc.axes = vec![
+        ScenarioAxis {
+            name: Some("hp".into()),
+            ..Default::default()
+        },
+        ScenarioAxis {
+            name: Some("lp".into()),
+            controller: Some("C1-qs".into()),
+            ..Default::default()
+        },
+    ];
+    let (r, log) = run(&daemon, &sc);
+    let daemon_log = daemon.daemon_log.clone();
+    drop(daemon);
+    let (status, stats) = emu.stop();
+    assert_no_panic(&[&daemon_log, &emu.log]);
+    assert_clean_exit("emulator", status);
+    let stats = stats.expect("emulator exit counters");
+    assert!(
+        log.summary.is_some() && log.completeness.is_complete(),
+        "log incomplete: {:?}",
+        log.completeness
+    );
+    assert!(!r.end_reason.starts_with("error"), "{}", r.end_reason);
+    assert_missed_explained(tag, &log);
+    let (hp, lp) = (&log.cycles, &log.other_axes);
+    assert!(hp.iter().all(|c| c.axis == 0) && lp.iter().all(|c| c.axis == 1));
+    assert_eq!(hp.len(), lp.len(), "one record per axis per cycle");
+    (log, stats)
+}
+
+/// Feedback frames the emulator sent with spool `axis`'s position frozen.
+fn stuck_frames(stats: &serde_json::Value, axis: usize) -> u64 {
+    stats["valve_faults"]["by_axis"][axis]["lvdt_stuck"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("no per-spool counters: {stats}"))
+}
+
+/// A full-scale trip came first (the host starved a loop): checked against the valve's own
+/// count of saturated readings; false, to run again.
+fn saturated_first(tag: &str, bench: &Bench, stats: &serde_json::Value) -> bool {
+    let by_axis = &stats["position_saturated_by_axis"];
+    assert!(
+        by_axis
+            .as_array()
+            .is_some_and(|a| a.iter().any(|n| n.as_u64() > Some(0))),
+        "{tag}: a full-scale trip, yet the valve sent no saturated reading: {stats}"
+    );
+    eprintln!("{tag}: a loop left the sensor's range first (host starved it): run again");
+    let _ = std::fs::remove_dir_all(&bench.dir);
+    false
+}
+
+/// `lp`'s LVDT freezes this many cycles after `hp`'s: two windows, not one.
+const LP_LATER_CYCLES: u64 = 20;
+
+#[test]
+fn both_lvdts_stuck_freeze_both_spools_and_put_the_valve_safe() {
+    for attempt in 1..=ATTEMPTS {
+        if both_stuck_run(&format!("both-stuck-{attempt}"), attempt == ATTEMPTS) {
+            return;
+        }
+    }
+}
+
+fn both_stuck_run(tag: &str, last: bool) -> bool {
+    let _g = serial();
+    let bench = two_spool_bench(tag);
+    let lp_from = FREEZE_FROM + LP_LATER_CYCLES;
+    let toml = format!(
+        "axes = 2\n[[faults.stuck_lvdt]]\nfrom_cycle = {FREEZE_FROM}\naxis = 0\n\
+         [[faults.stuck_lvdt]]\nfrom_cycle = {lp_from}\naxis = 1\n"
+    );
+    let (log, stats) = two_spool_run(&bench, tag, &toml);
+    let s = log.summary.as_ref().unwrap();
+
+    // both sensors frozen, hp's first: every frame with a frozen spool has hp's frozen
+    let (hp_stuck, lp_stuck) = (stuck_frames(&stats, 0), stuck_frames(&stats, 1));
+    assert_eq!(hp_stuck, stat(&stats, &["valve_faults", "lvdt_stuck"]));
+    assert!(0 < lp_stuck && lp_stuck < hp_stuck, "{hp_stuck} {lp_stuck}");
+    if s.sensor_saturated > 0 && !last {
+        return saturated_first(tag, &bench, &stats);
+    }
+    let trip = log
+        .events
+        .iter()
+        .find(|e| e.code.as_str() == "sensor_stuck")
+        .unwrap_or_else(|| panic!("no sensor_stuck trip: {:?}", log.events));
+    assert!(trip.cycle > FREEZE_FROM, "tripped at {}", trip.cycle);
+    assert!(trip.text.contains("latched"), "{}", trip.text);
+    // each spool read one position from the cycle after its freeze on (see one_run)
+    for (name, recs, from) in [
+        ("hp", &log.cycles, FREEZE_FROM),
+        ("lp", &log.other_axes, lp_from),
+    ] {
+        let frozen = fresh_positions(recs, from + 1, u64::MAX);
+        assert!(!frozen.is_empty(), "{name}: no fresh cycle after {from}");
+        assert!(
+            frozen.iter().all(|&p| p == frozen[0]),
+            "{name} moved: {frozen:?}"
+        );
+        let enabled = recs.iter().filter(|c| c.cycle > trip.cycle && c.enabled);
+        assert_eq!(
+            enabled.count(),
+            0,
+            "{name} enabled after the trip at {}",
+            trip.cycle
+        );
+    }
+    // hp's freeze is visible in lp's window: lp still moved in between
+    let lp_between = fresh_positions(&log.other_axes, FREEZE_FROM, lp_from);
+    assert!(
+        lp_between.windows(2).any(|w| w[0] != w[1]),
+        "{lp_between:?}"
+    );
+    eprintln!("{tag}: tripped at cycle {} ({})", trip.cycle, trip.text);
     if std::env::var_os("SPOOLBENCH_FAULTS_KEEP").is_none() {
         let _ = std::fs::remove_dir_all(&bench.dir);
     }
