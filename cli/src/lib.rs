@@ -19,6 +19,7 @@ pub mod plots;
 pub mod replay;
 pub mod report;
 pub mod report_axes;
+pub mod report_csv;
 pub mod report_device;
 pub mod report_html;
 pub mod run;

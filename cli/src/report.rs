@@ -23,7 +23,8 @@ pub struct Args {
     /// The run log (.mcap) to report on.
     pub run: PathBuf,
     /// Output format: `text`; `json` (the row of `spoolbench sim --format json`, as a one-element
-    /// array); `json-full` (everything this report knows, as one object).
+    /// array); `json-full` (everything this report knows, as one object); `csv` (`/control`,
+    /// one row per cycle, each axis's columns side by side: `hp/position_m`, ...).
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
     /// Exit 1 when the file is incomplete (no summary or footer) or the recomputed metrics
@@ -42,6 +43,7 @@ pub enum Format {
     Text,
     Json,
     JsonFull,
+    Csv,
 }
 
 /// Runs `spoolbench report`.
@@ -66,6 +68,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 eprintln!("WARNING: {w}");
             }
             println!("{}", serde_json::to_string_pretty(&full_json(&file))?);
+        }
+        Format::Csv => {
+            for w in &warnings {
+                eprintln!("WARNING: {w}");
+            }
+            let names = crate::report_axes::axis_names(&file);
+            print!("{}", crate::report_csv::csv(&file, &names));
         }
     }
     Ok(if args.strict && !warnings.is_empty() {

@@ -205,3 +205,93 @@ fn a_one_axis_report_has_no_axis_sections() {
     }
     std::fs::remove_file(&path).ok();
 }
+
+/// `spoolbench report --format csv` of `mcap`: its header and rows, split at commas.
+fn csv_report(mcap: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let out = Command::new(env!("CARGO_BIN_EXE_spoolbench"))
+        .args(["report", "--format", "csv"])
+        .arg(mcap)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text
+        .lines()
+        .map(|l| l.split(',').map(str::to_owned).collect());
+    (lines.next().expect("a header"), lines.collect())
+}
+
+#[test]
+fn the_csv_puts_each_axis_beside_the_other_and_every_value_reads_back_exactly() {
+    let (path, run) = write_two_axis_run("csv-two-axes");
+    let (header, rows) = csv_report(&path);
+    assert_eq!(&header[..2], ["t_s", "cycle"]);
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name}: {header:?}"))
+    };
+    assert_eq!(rows.len(), run.cycles.len(), "one row per cycle");
+    for (row, c) in rows.iter().zip(&run.cycles) {
+        assert_eq!(row.len(), header.len());
+        assert_eq!(row[col("cycle")], c.cycle.to_string());
+        let lp = axis1(c);
+        for (name, want) in [
+            ("hp/position_m", c.position_m),
+            ("hp/error_m", c.error_m),
+            ("hp/pilot_command_v", c.pilot_command_v),
+            ("lp/position_m", lp.position_m),
+            ("lp/error_m", lp.error_m),
+            ("lp/pilot_command_v", lp.pilot_command_v),
+        ] {
+            let cell = &row[col(name)];
+            if want.is_nan() {
+                assert_eq!(cell, "", "cycle {}: {name}: NaN is an empty cell", c.cycle);
+            } else {
+                let got: f64 = cell.parse().unwrap();
+                assert_eq!(got.to_bits(), want.to_bits(), "cycle {}: {name}", c.cycle);
+            }
+        }
+    }
+    // the two-spool PlotJuggler layout (for this CSV) plots columns that exist
+    let layout = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../dashboards/spoolbench-two-spools.plotjuggler.xml"),
+    )
+    .unwrap();
+    let curves: Vec<&str> = layout
+        .split("<curve name=\"")
+        .skip(1)
+        .map(|s| s.split('"').next().unwrap())
+        .collect();
+    assert!(curves.len() >= 8, "{curves:?}");
+    for c in &curves {
+        assert!(
+            header.iter().any(|h| h == c),
+            "layout curve {c} is no CSV column"
+        );
+    }
+    for axis in ["hp/", "lp/"] {
+        assert!(curves.iter().any(|c| c.starts_with(axis)), "{axis} plotted");
+    }
+    std::fs::remove_file(&path).ok();
+}
+
+#[test]
+fn a_one_axis_csv_names_its_columns_without_an_axis() {
+    let run = synthetic_run(1000.0, 1.0);
+    let path = temp_path("csv-one-axis");
+    let log = RunLog::create_with_options(&path, &run.meta, &LogOptions::default()).unwrap();
+    log_all(&log, &run);
+    log.finish(&run.summary).unwrap();
+    let (header, rows) = csv_report(&path);
+    assert!(header.iter().any(|h| h == "position_m"), "{header:?}");
+    assert!(!header.iter().any(|h| h.contains('/')), "{header:?}");
+    assert_eq!(rows.len(), run.cycles.len());
+    std::fs::remove_file(&path).ok();
+}

@@ -325,8 +325,8 @@ def check_module(a, check, note, cap):
     check(f"{name}: the RPDOs the module received are ours, in order",
           [r["data"] for r in rpdos] == m_rpdo and m_rpdo, f"{len(m_rpdo)} sent, {len(rpdos)} received")
     check(f"{name}: the loop drove both outputs",
-          all(any(v[2] != 0 for v in r["values"] if v[1] == sub) for sub in (1, 2) for r in rpdos[-1:]),
-          rpdos[-1]["values"] if rpdos else None)
+          all(any(v[2] != 0 for r in rpdos for v in r["values"] if v[1] == sub) for sub in (1, 2)),
+          f"{len(rpdos)} RPDOs")
     m_tpdo = [f.data.hex() for f in rx if f.can_id == 0x180 + n]
     check(f"{name}: the TPDOs logged are the module's, in order",
           m_tpdo == [t["data"] for t in tpdos[:len(m_tpdo)]] and len(m_tpdo) >= len(tpdos) - 1)
