@@ -7,8 +7,11 @@ use std::fmt::Write;
 
 use mcap_log::{CycleRecord, RunFile};
 
-/// The columns of each axis, in order, with how a record gives them.
-const COLUMNS: [(&str, fn(&CycleRecord) -> String); 9] = [
+/// One column of an axis: its name and how a record gives its cell.
+type Column = (&'static str, fn(&CycleRecord) -> String);
+
+/// The columns of each axis, in order.
+const COLUMNS: [Column; 9] = [
     ("ref_position_m", |c| num(c.ref_position_m)),
     ("position_m", |c| num(c.position_m)),
     ("error_m", |c| num(c.error_m)),
