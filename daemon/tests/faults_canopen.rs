@@ -165,6 +165,28 @@ fn an_sdo_abort_during_configuration_fails_the_bring_up_naming_the_object() {
 }
 
 #[test]
+fn an_sdo_timeout_during_configuration_fails_the_bring_up_naming_the_object() {
+    for p in PROFILES {
+        let o = run_canopen(
+            p,
+            "sdosilent",
+            "[faults.sdo_silent]\nindex = 0x1006\naccess = \"write\"\n",
+        );
+        assert_not_ready(&o, "0x1006");
+        assert!(
+            o.end_reason.contains("no answer within 1000 ms"),
+            "the SDO timeout named: {}",
+            o.end_reason
+        );
+        assert!(
+            stat(&o.stats, &["canopen_faults", "sdo_silenced"]) >= 1,
+            "{}",
+            o.stats
+        );
+    }
+}
+
+#[test]
 fn a_device_reset_mid_run_is_device_lost_and_latches_the_safe_state() {
     for p in PROFILES {
         let o = run_canopen(p, "reset", "[faults.device_reset]\nat_cycle = 1000\n");

@@ -115,6 +115,7 @@ pub struct CanopenValve {
     rpdo_seen_in_run: bool,
     faults: FaultPlan,
     sdo_aborts_left: Option<u32>,
+    sdo_silences_left: Option<u32>,
     reset_done: bool,
     emcy_done: bool,
     status_done: bool,
@@ -277,6 +278,7 @@ impl CanopenValve {
             rpdo_seen_in_run: false,
             faults: cfg.faults,
             sdo_aborts_left: cfg.faults.sdo_abort.and_then(|a| a.times),
+            sdo_silences_left: cfg.faults.sdo_silent.and_then(|a| a.times),
             reset_done: false,
             emcy_done: false,
             status_done: false,
@@ -374,7 +376,7 @@ impl CanopenValve {
             self.fault_stats.ignored_unbooted += 1;
             return;
         }
-        if self.inject_sdo_abort(frame) {
+        if self.inject_sdo_abort(frame) || self.inject_sdo_silence(frame) {
             return;
         }
         self.dev.handle_frame(now_ns, frame);
@@ -412,27 +414,53 @@ impl CanopenValve {
     }
 
     /// An SDO request the plan says to refuse: answered here with the abort, not served.
-    fn inject_sdo_abort(&mut self, frame: &Frame) -> bool {
-        let Some(a) = self.faults.sdo_abort else {
-            return false;
-        };
+    /// Whether `frame` is an SDO request that initiates a transfer of `access` to
+    /// `index`/`sub` (`SdoAccess::Any`: either way), as the device would serve now.
+    fn is_sdo_request(&self, frame: &Frame, index: u16, sub: u8, access: SdoAccess) -> bool {
         let d = frame.data();
         if frame.cob_id() != self.node.cob(canopen::cob::SDO_RX)
             || d.len() != 8
             || !self.dev.nmt_state().allows(Service::Sdo)
-            || self.sdo_aborts_left == Some(0)
         {
             return false;
         }
-        let access = match d[0] >> 5 {
+        let asked = match d[0] >> 5 {
             1 => SdoAccess::Write,
             2 => SdoAccess::Read,
             _ => return false,
         };
-        let (index, sub) = (u16::from_le_bytes([d[1], d[2]]), d[3]);
-        if (index, sub) != (a.index, a.sub) || !(a.access == SdoAccess::Any || a.access == access) {
+        (u16::from_le_bytes([d[1], d[2]]), d[3]) == (index, sub)
+            && (access == SdoAccess::Any || access == asked)
+    }
+
+    /// An SDO request the plan says to leave unanswered: taken here, never served.
+    fn inject_sdo_silence(&mut self, frame: &Frame) -> bool {
+        let Some(a) = self.faults.sdo_silent else {
+            return false;
+        };
+        if self.sdo_silences_left == Some(0) || !self.is_sdo_request(frame, a.index, a.sub, a.access)
+        {
             return false;
         }
+        if let Some(n) = &mut self.sdo_silences_left {
+            *n -= 1;
+        }
+        self.fault_stats.sdo_silenced += 1;
+        self.events.push_back(ValveEvent::FaultInjected {
+            fault: "faults.sdo_silent",
+            cycle: self.cycle().unwrap_or(0),
+        });
+        true
+    }
+
+    fn inject_sdo_abort(&mut self, frame: &Frame) -> bool {
+        let Some(a) = self.faults.sdo_abort else {
+            return false;
+        };
+        if self.sdo_aborts_left == Some(0) || !self.is_sdo_request(frame, a.index, a.sub, a.access) {
+            return false;
+        }
+        let d = frame.data();
         if let Some(n) = &mut self.sdo_aborts_left {
             *n -= 1;
         }

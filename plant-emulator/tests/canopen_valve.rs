@@ -176,7 +176,8 @@ impl Bench {
         let mut cfg = Configurator::new(node(), Default::default(), steps);
         cfg.start(self.now);
         let mut events = Vec::new();
-        for _ in 0..10_000 {
+        // 3 s of 0.1 ms steps: past one SDO timeout (1 s) of an unanswered request
+        for _ in 0..30_000 {
             while let Some(ev) = cfg.poll_event() {
                 let done = matches!(ev, ConfigEvent::Done | ConfigEvent::Failed(_));
                 events.push(ev);
@@ -520,6 +521,21 @@ fn an_injected_sdo_abort_stops_the_configuration_with_its_code() {
     assert!(b.sent.iter().any(|(_, f)| f.cob_id() == 0x5A0
         && f.data()[0] == 0x80
         && f.data()[4..] == 0x0609_0030u32.to_le_bytes()));
+}
+
+#[test]
+fn an_injected_sdo_silence_leaves_the_request_unanswered_until_the_master_times_out() {
+    let faults = "[faults.sdo_silent]\nindex = 0x1006\naccess = \"write\"\ntimes = 1\n";
+    let mut b = Bench::new(&emulator_config(Profile::Cia408, faults));
+    let events = b.configure(&device_config(Profile::Cia408, 1000, 0));
+    let last = format!("{:?}", events.last());
+    assert!(last.contains("Failed") && last.contains("Timeout"), "{last}");
+    assert!(last.contains("0x1006") || last.contains("4102"), "{last}");
+    assert_eq!(b.valve.fault_stats().sdo_silenced, 1);
+    // `times = 1`: the next write of the object is served
+    assert!(!b.sent.iter().any(|(_, f)| f.cob_id() == 0x5A0 && f.data()[1..3] == [0x06, 0x10]));
+    b.sdo(Some(&1000u32.to_le_bytes()), 0x1006, 0).unwrap();
+    assert_eq!(b.sdo(None, 0x1006, 0).unwrap(), 1000u32.to_le_bytes());
 }
 
 #[test]

@@ -97,6 +97,8 @@ pub struct CanopenFaultStats {
     pub ignored_unbooted: u64,
     /// SDO requests answered with the injected abort.
     pub sdo_aborts: u64,
+    /// SDO requests left unanswered by the injected silence.
+    pub sdo_silenced: u64,
     /// Injected resets.
     pub device_resets: u64,
     /// Heartbeats not sent.

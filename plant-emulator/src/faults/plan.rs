@@ -46,6 +46,8 @@ pub struct FaultPlan {
     pub no_boot: Option<NoBootFault>,
     /// CANopen profiles: SDO requests to one object are answered with an abort.
     pub sdo_abort: Option<SdoAbortFault>,
+    /// CANopen profiles: SDO requests to one object get no answer (the master's SDO timeout).
+    pub sdo_silent: Option<SdoSilentFault>,
     /// CANopen profiles: the device resets itself (reset node, a new boot-up) at a cycle.
     pub device_reset: Option<AtCycleFault>,
     /// CANopen profiles: the heartbeat stops (boot-ups are still sent).
@@ -97,6 +99,28 @@ impl Default for SdoAbortFault {
             sub: 0,
             access: SdoAccess::Any,
             code: 0x0800_0000,
+            times: None,
+        }
+    }
+}
+
+/// Every SDO request of `access` to `index`/`sub` goes unanswered (at most `times` times;
+/// absent: always), as from a device whose SDO server hangs on that object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SdoSilentFault {
+    pub index: u16,
+    pub sub: u8,
+    pub access: SdoAccess,
+    pub times: Option<u32>,
+}
+
+impl Default for SdoSilentFault {
+    fn default() -> Self {
+        Self {
+            index: 0x1006,
+            sub: 0,
+            access: SdoAccess::Any,
             times: None,
         }
     }
@@ -496,6 +520,9 @@ impl FaultPlan {
             }
             nonempty("faults.sdo_abort.times", a.times.map(u64::from))?;
         }
+        if let Some(a) = &self.sdo_silent {
+            nonempty("faults.sdo_silent.times", a.times.map(u64::from))?;
+        }
         self.validate_sensors()
     }
 }
@@ -533,6 +560,7 @@ impl FaultPlan {
         };
         add(self.no_boot.is_some(), "faults.no_boot");
         add(self.sdo_abort.is_some(), "faults.sdo_abort");
+        add(self.sdo_silent.is_some(), "faults.sdo_silent");
         add(self.device_reset.is_some(), "faults.device_reset");
         add(self.heartbeat_stop.is_some(), "faults.heartbeat_stop");
         add(self.emcy.is_some(), "faults.emcy");
