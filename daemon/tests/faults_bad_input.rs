@@ -264,6 +264,33 @@ fn processes_refuse_bad_files_with_a_clear_message() {
     );
     assert!(!err.contains("panicked"), "{err}");
 
+    // a valve's EDS whose set-point cannot be mapped: refused at start, naming file and object
+    let eds = dir.join("valve.eds");
+    let text = canopen::shipped::CIA408_VALVE.text.replace(
+        "[6300sub1]\nParameterName=Set-point\nObjectType=0x7\nDataType=0x0003\nAccessType=rww\nDefaultValue=0\nPDOMapping=1",
+        "[6300sub1]\nParameterName=Set-point\nObjectType=0x7\nDataType=0x0003\nAccessType=rww\nDefaultValue=0\nPDOMapping=0",
+    );
+    assert_ne!(text, canopen::shipped::CIA408_VALVE.text, "the EDS was edited");
+    std::fs::write(&eds, text).unwrap();
+    let bench408 = dir.join("bench408.toml");
+    std::fs::write(
+        &bench408,
+        "log_dir = \"runs\"\n[device]\nprofile = \"cia408\"\neds = \"valve.eds\"\n",
+    )
+    .unwrap();
+    let out = Command::new(bins().dir.join("spoolbench-daemon"))
+        .arg("--config")
+        .arg(&bench408)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("valve.eds") && err.contains("0x6300") && err.contains("device.eds"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+
     let plant = dir.join("plant.toml");
     std::fs::write(&plant, "[faults.loss]\nburst_frames = 0\n").unwrap();
     let out = Command::new(&bins().emulator)
