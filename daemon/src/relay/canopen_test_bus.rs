@@ -3,7 +3,10 @@
 
 use std::path::Path;
 
+use can_protocol::profile::DeviceProfile as Scaling;
 use can_protocol::CanFrame;
+use controllers::{Controller, ControllerKind};
+use reference::{Case, Reference, DEFAULT_CORNER_WIDTH_S};
 use plant_emulator::canopen_bus::CanopenBus;
 use plant_emulator::canopen_valve::CanopenValve;
 use plant_emulator::emulator::EmulatorConfig;
@@ -157,4 +160,84 @@ impl<P: DeviceProfile> Bus<P> {
         }
         self.exchange();
     }
+}
+
+/// Each axis of `bus` (brought up at 1 kHz) driven for `cycles` cycles by its own controller on
+/// its own case (`axes`, slot order), through the profile and the emulated device(s) with
+/// `device`'s quantisation; every axis's positions and pilots equal `sim --profile` of that
+/// axis alone, bit for bit, and no device event but notes. Returns each axis's positions.
+pub fn axes_equal_their_offline_simulations<P: DeviceProfile>(
+    bus: &mut Bus<P>,
+    device: Scaling,
+    axes: &[(ControllerKind, Case)],
+    cycles: u64,
+) -> Vec<Vec<f64>> {
+    let run = RunTiming::new(1000.0).unwrap();
+    let actuator = sim::profile_actuator(&device).unwrap();
+    let mut ctrls: Vec<_> = axes
+        .iter()
+        .map(|(kind, _)| {
+            let mut c = controllers::build(
+                *kind,
+                &valve_model::ValveParams::TABLE_2,
+                &actuator,
+                &run,
+                1.0,
+            )
+            .unwrap();
+            c.reset();
+            c
+        })
+        .collect();
+    let refs: Vec<Reference> = axes
+        .iter()
+        .map(|(_, case)| Reference::with_corner_width(*case, DEFAULT_CORNER_WIDTH_S).unwrap())
+        .collect();
+    bus.bring_up(1000.0).unwrap();
+    let t0 = bus.now + MS;
+    let (mut ys, mut us) = (vec![vec![]; axes.len()], vec![vec![]; axes.len()]);
+    for k in 0..cycles {
+        bus.cycle_axes(k, t0 + k * MS, |fb| {
+            let fb = fb.expect("the cycle's feedback");
+            assert_eq!(fb.cycle, k);
+            assert_eq!(fb.positions_m.len(), axes.len());
+            let u: Vec<f64> = ctrls
+                .iter_mut()
+                .zip(&refs)
+                .enumerate()
+                .map(|(a, (c, r))| {
+                    let y = fb.positions_m.as_slice()[a];
+                    let u = c.step(y, &r.sample(run.t_s(k)));
+                    ys[a].push(y);
+                    us[a].push(u);
+                    u
+                })
+                .collect();
+            Axes::from_slice(&u).unwrap()
+        });
+    }
+    assert!(bus.events.iter().all(|e| matches!(e, DeviceEvent::Note(_))));
+    for (a, (kind, case)) in axes.iter().enumerate() {
+        let cfg = sim::SimConfig {
+            case: *case,
+            controller: *kind,
+            rate_hz: 1000.0,
+            delay_periods: 1.0,
+            duration_s: Some(cycles as f64 / 1000.0),
+            device,
+            ..sim::SimConfig::default()
+        };
+        let out = sim::run(&cfg, 1).unwrap();
+        assert_eq!(out.trace.len(), ys[a].len());
+        for (k, s) in out.trace.iter().enumerate() {
+            assert_eq!(
+                s.position_m.to_bits(),
+                ys[a][k].to_bits(),
+                "axis {a}: y({k})"
+            );
+            assert_eq!(s.pilot_v.to_bits(), us[a][k].to_bits(), "axis {a}: u({k})");
+        }
+        assert!(ys[a].iter().any(|y| y.abs() > 2e-4), "axis {a} followed");
+    }
+    ys
 }

@@ -7,7 +7,7 @@ use can_protocol::profile::Profile;
 use controllers::{Controller, ControllerKind};
 use reference::{Case, Reference, DEFAULT_CORNER_WIDTH_S};
 
-use super::super::canopen_test_bus::MS;
+use super::super::canopen_test_bus::{axes_equal_their_offline_simulations, MS};
 use super::*;
 
 type Bus = super::super::canopen_test_bus::Bus<Cia401Profile>;
@@ -272,76 +272,8 @@ fn both_axes_through_the_module_equal_their_offline_simulations_bit_for_bit() {
         (ControllerKind::C3, Case::Three),
         (ControllerKind::C1Qs, Case::Two),
     ];
-    let cycles = 400;
-    let device = settings().scaling();
-    let run = RunTiming::new(1000.0).unwrap();
-    let actuator = sim::profile_actuator(&device).unwrap();
-    let mut ctrls: Vec<_> = axes
-        .iter()
-        .map(|(kind, _)| {
-            let mut c = controllers::build(
-                *kind,
-                &valve_model::ValveParams::TABLE_2,
-                &actuator,
-                &run,
-                1.0,
-            )
-            .unwrap();
-            c.reset();
-            c
-        })
-        .collect();
-    let refs: Vec<Reference> = axes
-        .iter()
-        .map(|(_, case)| Reference::with_corner_width(*case, DEFAULT_CORNER_WIDTH_S).unwrap())
-        .collect();
     let mut bus = new_bus2("");
-    bus.bring_up(1000.0).unwrap();
-    let t0 = bus.now + MS;
-    let (mut ys, mut us) = (vec![vec![]; 2], vec![vec![]; 2]);
-    for k in 0..cycles {
-        bus.cycle_axes(k, t0 + k * MS, |fb| {
-            let fb = fb.expect("a TPDO per SYNC");
-            assert_eq!(fb.cycle, k);
-            assert_eq!(fb.positions_m.len(), 2);
-            let u: Vec<f64> = ctrls
-                .iter_mut()
-                .zip(&refs)
-                .enumerate()
-                .map(|(a, (c, r))| {
-                    let y = fb.positions_m.as_slice()[a];
-                    let u = c.step(y, &r.sample(run.t_s(k)));
-                    ys[a].push(y);
-                    us[a].push(u);
-                    u
-                })
-                .collect();
-            Axes::from_slice(&u).unwrap()
-        });
-    }
-    assert!(bus.events.iter().all(|e| matches!(e, DeviceEvent::Note(_))));
-    for (a, (kind, case)) in axes.iter().enumerate() {
-        let cfg = sim::SimConfig {
-            case: *case,
-            controller: *kind,
-            rate_hz: 1000.0,
-            delay_periods: 1.0,
-            duration_s: Some(cycles as f64 / 1000.0),
-            device,
-            ..sim::SimConfig::default()
-        };
-        let out = sim::run(&cfg, 1).unwrap();
-        assert_eq!(out.trace.len(), ys[a].len());
-        for (k, s) in out.trace.iter().enumerate() {
-            assert_eq!(
-                s.position_m.to_bits(),
-                ys[a][k].to_bits(),
-                "axis {a}: y({k})"
-            );
-            assert_eq!(s.pilot_v.to_bits(), us[a][k].to_bits(), "axis {a}: u({k})");
-        }
-        assert!(ys[a].iter().any(|y| y.abs() > 2e-4), "axis {a} followed");
-    }
+    let ys = axes_equal_their_offline_simulations(&mut bus, settings().scaling(), &axes, 400);
     // the axes are independent: their own references, their own spools
     assert_ne!(ys[0], ys[1]);
 }

@@ -4,10 +4,10 @@
 //! faulted valve named, both made safe at the end.
 
 use can_protocol::profile::Profile;
-use controllers::{Controller, ControllerKind};
-use reference::{Case, Reference, DEFAULT_CORNER_WIDTH_S};
+use controllers::ControllerKind;
+use reference::Case;
 
-use super::super::canopen_test_bus::MS;
+use super::super::canopen_test_bus::{axes_equal_their_offline_simulations, MS};
 use super::*;
 
 fn settings() -> DeviceSettings {
@@ -103,53 +103,8 @@ fn both_valves_equal_their_offline_simulations_bit_for_bit() {
         (ControllerKind::C1Qs, Case::Two),
     ];
     let cycles = 400;
-    let device = settings().scaling();
-    let run = RunTiming::new(1000.0).unwrap();
-    let actuator = sim::profile_actuator(&device).unwrap();
-    let mut ctrls: Vec<_> = axes
-        .iter()
-        .map(|(kind, _)| {
-            let mut c = controllers::build(
-                *kind,
-                &valve_model::ValveParams::TABLE_2,
-                &actuator,
-                &run,
-                1.0,
-            )
-            .unwrap();
-            c.reset();
-            c
-        })
-        .collect();
-    let refs: Vec<Reference> = axes
-        .iter()
-        .map(|(_, case)| Reference::with_corner_width(*case, DEFAULT_CORNER_WIDTH_S).unwrap())
-        .collect();
     let mut bus = new_bus(2, "");
-    bus.bring_up(1000.0).unwrap();
-    let t0 = bus.now + MS;
-    let (mut ys, mut us) = (vec![vec![]; 2], vec![vec![]; 2]);
-    for k in 0..cycles {
-        bus.cycle_axes(k, t0 + k * MS, |fb| {
-            let fb = fb.expect("both TPDOs per SYNC");
-            assert_eq!(fb.cycle, k);
-            assert_eq!(fb.positions_m.len(), 2);
-            let u: Vec<f64> = ctrls
-                .iter_mut()
-                .zip(&refs)
-                .enumerate()
-                .map(|(a, (c, r))| {
-                    let y = fb.positions_m.as_slice()[a];
-                    let u = c.step(y, &r.sample(run.t_s(k)));
-                    ys[a].push(y);
-                    us[a].push(u);
-                    u
-                })
-                .collect();
-            Axes::from_slice(&u).unwrap()
-        });
-    }
-    assert!(bus.events.iter().all(|e| matches!(e, DeviceEvent::Note(_))));
+    let ys = axes_equal_their_offline_simulations(&mut bus, settings().scaling(), &axes, cycles);
     // the first of each cycle's two TPDOs completes nothing; the second carries both axes
     let periodic: Vec<_> = bus
         .rx
@@ -162,31 +117,7 @@ fn both_valves_equal_their_offline_simulations_bit_for_bit() {
         })
         .collect();
     assert_eq!(periodic.len(), 2 * cycles as usize);
-    assert!(periodic
-        .chunks(2)
-        .all(|c| !c[0].1 && c[1].1 && c[0].0 != c[1].0));
-    for (a, (kind, case)) in axes.iter().enumerate() {
-        let cfg = sim::SimConfig {
-            case: *case,
-            controller: *kind,
-            rate_hz: 1000.0,
-            delay_periods: 1.0,
-            duration_s: Some(cycles as f64 / 1000.0),
-            device,
-            ..sim::SimConfig::default()
-        };
-        let out = sim::run(&cfg, 1).unwrap();
-        assert_eq!(out.trace.len(), ys[a].len());
-        for (k, s) in out.trace.iter().enumerate() {
-            assert_eq!(
-                s.position_m.to_bits(),
-                ys[a][k].to_bits(),
-                "axis {a}: y({k})"
-            );
-            assert_eq!(s.pilot_v.to_bits(), us[a][k].to_bits(), "axis {a}: u({k})");
-        }
-        assert!(ys[a].iter().any(|y| y.abs() > 2e-4), "axis {a} followed");
-    }
+    assert!(periodic.chunks(2).all(|c| !c[0].1 && c[1].1 && c[0].0 != c[1].0));
     assert_ne!(ys[0], ys[1], "each valve its own reference and spool");
 }
 
