@@ -270,7 +270,11 @@ fn processes_refuse_bad_files_with_a_clear_message() {
         "[6300sub1]\nParameterName=Set-point\nObjectType=0x7\nDataType=0x0003\nAccessType=rww\nDefaultValue=0\nPDOMapping=1",
         "[6300sub1]\nParameterName=Set-point\nObjectType=0x7\nDataType=0x0003\nAccessType=rww\nDefaultValue=0\nPDOMapping=0",
     );
-    assert_ne!(text, canopen::shipped::CIA408_VALVE.text, "the EDS was edited");
+    assert_ne!(
+        text,
+        canopen::shipped::CIA408_VALVE.text,
+        "the EDS was edited"
+    );
     std::fs::write(&eds, text).unwrap();
     let bench408 = dir.join("bench408.toml");
     std::fs::write(

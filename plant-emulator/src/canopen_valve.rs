@@ -438,7 +438,8 @@ impl CanopenValve {
         let Some(a) = self.faults.sdo_silent else {
             return false;
         };
-        if self.sdo_silences_left == Some(0) || !self.is_sdo_request(frame, a.index, a.sub, a.access)
+        if self.sdo_silences_left == Some(0)
+            || !self.is_sdo_request(frame, a.index, a.sub, a.access)
         {
             return false;
         }
@@ -457,7 +458,8 @@ impl CanopenValve {
         let Some(a) = self.faults.sdo_abort else {
             return false;
         };
-        if self.sdo_aborts_left == Some(0) || !self.is_sdo_request(frame, a.index, a.sub, a.access) {
+        if self.sdo_aborts_left == Some(0) || !self.is_sdo_request(frame, a.index, a.sub, a.access)
+        {
             return false;
         }
         let d = frame.data();

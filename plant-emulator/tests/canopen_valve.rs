@@ -529,11 +529,17 @@ fn an_injected_sdo_silence_leaves_the_request_unanswered_until_the_master_times_
     let mut b = Bench::new(&emulator_config(Profile::Cia408, faults));
     let events = b.configure(&device_config(Profile::Cia408, 1000, 0));
     let last = format!("{:?}", events.last());
-    assert!(last.contains("Failed") && last.contains("Timeout"), "{last}");
+    assert!(
+        last.contains("Failed") && last.contains("Timeout"),
+        "{last}"
+    );
     assert!(last.contains("0x1006") || last.contains("4102"), "{last}");
     assert_eq!(b.valve.fault_stats().sdo_silenced, 1);
     // `times = 1`: the next write of the object is served
-    assert!(!b.sent.iter().any(|(_, f)| f.cob_id() == 0x5A0 && f.data()[1..3] == [0x06, 0x10]));
+    assert!(!b
+        .sent
+        .iter()
+        .any(|(_, f)| f.cob_id() == 0x5A0 && f.data()[1..3] == [0x06, 0x10]));
     b.sdo(Some(&1000u32.to_le_bytes()), 0x1006, 0).unwrap();
     assert_eq!(b.sdo(None, 0x1006, 0).unwrap(), 1000u32.to_le_bytes());
 }

@@ -6,10 +6,10 @@ use std::path::Path;
 use can_protocol::profile::DeviceProfile as Scaling;
 use can_protocol::CanFrame;
 use controllers::{Controller, ControllerKind};
-use reference::{Case, Reference, DEFAULT_CORNER_WIDTH_S};
 use plant_emulator::canopen_bus::CanopenBus;
 use plant_emulator::canopen_valve::CanopenValve;
 use plant_emulator::emulator::EmulatorConfig;
+use reference::{Case, Reference, DEFAULT_CORNER_WIDTH_S};
 use timing::RunTiming;
 
 use super::profile::{Axes, CycleFeedback, DeviceError, DeviceEvent, DeviceProfile, DeviceRx};

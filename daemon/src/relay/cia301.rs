@@ -5,7 +5,7 @@
 
 use std::collections::VecDeque;
 
-use can_protocol::{CanFrame, EncodeError};
+use can_protocol::CanFrame;
 use canopen::config::{ConfigEvent, Configurator, DeviceConfig, PdoConfig, PlanError};
 use canopen::{
     cob, emcy, MappingEntry, NmtCommand, NmtEvent, NmtMaster, NmtState, NodeId, ObjectDictionary,
@@ -13,7 +13,8 @@ use canopen::{
 };
 use timing::RunTiming;
 
-use super::profile::{Axes, DeviceError, DeviceEvent, Frames, Refusal};
+pub use super::pdo_data::PdoData;
+use super::profile::{DeviceError, DeviceEvent, Frames};
 use crate::canopen_link::{from_can, to_can};
 use crate::device_settings::{DeviceSettings, DeviceSettingsError, LoadedEds};
 
@@ -23,29 +24,6 @@ pub const SYNC_COB_ID: u16 = cob::SYNC;
 const CHECK_PERIOD_US: u32 = 1000;
 /// 0x1016 sub 1: the device's consumer of the master's heartbeat.
 const CONSUMER_HEARTBEAT: (u16, u8) = (0x1016, 1);
-
-/// A TPDO's data as received (at most 8 bytes, on the stack: every cycle has one per node).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct PdoData {
-    len: u8,
-    data: [u8; 8],
-}
-
-impl PdoData {
-    fn of(bytes: &[u8]) -> Self {
-        let mut data = [0u8; 8];
-        let len = bytes.len().min(8);
-        data[..len].copy_from_slice(&bytes[..len]);
-        Self {
-            len: len as u8,
-            data,
-        }
-    }
-
-    pub fn as_slice(&self) -> &[u8] {
-        &self.data[..usize::from(self.len)]
-    }
-}
 
 /// What a profile maps and writes on top of CiA 301.
 #[derive(Debug, Clone)]
@@ -604,29 +582,4 @@ impl Cia301Link {
     pub fn poll_event(&mut self) -> Option<DeviceEvent> {
         self.events.pop_front()
     }
-}
-
-/// Each of the device's `axes` pilot voltages its RPDO1s carry, refused (NaN included) beyond
-/// `limit_v`, naming `signal`: a command with another number of axes, or any axis beyond the
-/// limit, is refused whole (the check both CiA profiles make before they encode).
-pub(super) fn rpdo1_pilots_v(
-    pilot_v: &Axes<f64>,
-    axes: usize,
-    limit_v: f64,
-    signal: &'static str,
-) -> Result<Axes<f64>, Refusal> {
-    Refusal::unless_axes(pilot_v, axes)?;
-    // NaN fails the comparison too
-    if let Some(&v) = pilot_v
-        .as_slice()
-        .iter()
-        .find(|v| v.is_nan() || v.abs() > limit_v)
-    {
-        return Err(Refusal::Encode(EncodeError::NotRepresentable {
-            message: "RPDO1",
-            signal,
-            value: v,
-        }));
-    }
-    Ok(*pilot_v)
 }

@@ -11,8 +11,9 @@ use canopen::cia401::AnalogChannel;
 use canopen::cia401::Calibration;
 use timing::RunTiming;
 
-use super::cia301::{rpdo1_pilots_v, Cia301Link, ProfileObjects};
+use super::cia301::{Cia301Link, ProfileObjects};
 use super::cia408::Cia408Profile;
+use super::pdo_data::rpdo1_pilots_v;
 use super::profile::{
     Axes, AxisSpec, CycleFeedback, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames,
     Refusal, Reject, Stream, ValveAux, AXIS_NAMES, MAX_AXES,

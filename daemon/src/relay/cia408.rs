@@ -15,7 +15,8 @@ use canopen::{NmtState, NodeId, Value};
 use controllers::Actuator;
 use timing::RunTiming;
 
-use super::cia301::{rpdo1_pilots_v, Cia301Link, ProfileObjects};
+use super::cia301::{Cia301Link, ProfileObjects};
+use super::pdo_data::rpdo1_pilots_v;
 use super::profile::{
     Axes, AxisSpec, CycleFeedback, DeviceError, DeviceEvent, DeviceProfile, DeviceRx, Frames,
     Refusal, Reject, SensorSpec, Stream, ValveAux, AXIS_NAMES, MAX_AXES,

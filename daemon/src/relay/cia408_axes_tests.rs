@@ -117,7 +117,9 @@ fn both_valves_equal_their_offline_simulations_bit_for_bit() {
         })
         .collect();
     assert_eq!(periodic.len(), 2 * cycles as usize);
-    assert!(periodic.chunks(2).all(|c| !c[0].1 && c[1].1 && c[0].0 != c[1].0));
+    assert!(periodic
+        .chunks(2)
+        .all(|c| !c[0].1 && c[1].1 && c[0].0 != c[1].0));
     assert_ne!(ys[0], ys[1], "each valve its own reference and spool");
 }
 

@@ -36,6 +36,7 @@ pub mod cia408;
 mod ending;
 mod forward;
 mod lifecycle;
+mod pdo_data;
 pub mod profile;
 pub mod run;
 pub mod spoolbench;
