@@ -162,7 +162,7 @@ impl<P: DeviceProfile> Bus<P> {
     }
 }
 
-/// Each axis of `bus` (brought up at 1 kHz) driven for `cycles` cycles by its own controller on
+/// Each axis of `bus` (brought up at 1 kHz first) driven for `cycles` cycles by its own controller on
 /// its own case (`axes`, slot order), through the profile and the emulated device(s) with
 /// `device`'s quantisation; every axis's positions and pilots equal `sim --profile` of that
 /// axis alone, bit for bit, and no device event but notes. Returns each axis's positions.
@@ -193,7 +193,6 @@ pub fn axes_equal_their_offline_simulations<P: DeviceProfile>(
         .iter()
         .map(|(_, case)| Reference::with_corner_width(*case, DEFAULT_CORNER_WIDTH_S).unwrap())
         .collect();
-    bus.bring_up(1000.0).unwrap();
     let t0 = bus.now + MS;
     let (mut ys, mut us) = (vec![vec![]; axes.len()], vec![vec![]; axes.len()]);
     for k in 0..cycles {

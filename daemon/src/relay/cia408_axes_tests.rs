@@ -104,6 +104,7 @@ fn both_valves_equal_their_offline_simulations_bit_for_bit() {
     ];
     let cycles = 400;
     let mut bus = new_bus(2, "");
+    bus.bring_up(1000.0).unwrap();
     let ys = axes_equal_their_offline_simulations(&mut bus, settings().scaling(), &axes, cycles);
     // the first of each cycle's two TPDOs completes nothing; the second carries both axes
     let periodic: Vec<_> = bus

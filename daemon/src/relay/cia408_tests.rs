@@ -3,10 +3,10 @@
 //! bit, and each device fault reported as its named event.
 
 use can_protocol::profile::Profile;
-use controllers::{Controller, ControllerKind};
-use reference::{Case, Reference, DEFAULT_CORNER_WIDTH_S};
+use controllers::ControllerKind;
+use reference::Case;
 
-use super::super::canopen_test_bus::MS;
+use super::super::canopen_test_bus::{axes_equal_their_offline_simulations, MS};
 use super::*;
 
 fn settings() -> DeviceSettings {
@@ -64,57 +64,21 @@ fn bring_up_configures_reads_back_and_starts_the_valve_disabled() {
 
 #[test]
 fn the_closed_loop_through_the_profile_equals_the_offline_simulation_bit_for_bit() {
-    let kind = ControllerKind::C3;
-    let cycles = 400;
     let device = settings().scaling();
-    let run = RunTiming::new(1000.0).unwrap();
     let actuator = sim::profile_actuator(&device).unwrap();
     assert_eq!(Cia408Profile::axis(&device).actuator, actuator);
-    let mut ctrl = controllers::build(
-        kind,
-        &valve_model::ValveParams::TABLE_2,
-        &actuator,
-        &run,
-        1.0,
-    )
-    .unwrap();
-    ctrl.reset();
-    let reference = Reference::with_corner_width(Case::Three, DEFAULT_CORNER_WIDTH_S).unwrap();
     let mut bus = new_bus("");
     bus.bring_up(1000.0).unwrap();
     // the relay's first command, the safe one, is none before the first SYNC (the valve is
     // DISABLED already, and an RPDO would start its watchdog before the core's commands)
     assert!(bus.p.safe_command(0).as_slice().is_empty());
-    let t0 = bus.now + MS;
-    let (mut ys, mut us) = (vec![], vec![]);
-    for k in 0..cycles {
-        bus.cycle(k, t0 + k * MS, |fb| {
-            let fb = fb.expect("a TPDO per SYNC");
-            assert_eq!(fb.cycle, k);
-            let y = *fb.positions_m.first();
-            let u = ctrl.step(y, &reference.sample(run.t_s(k)));
-            ys.push(y);
-            us.push(u);
-            u
-        });
-    }
-    assert!(bus.events.iter().all(|e| matches!(e, DeviceEvent::Note(_))));
-    let cfg = sim::SimConfig {
-        case: Case::Three,
-        controller: kind,
-        rate_hz: 1000.0,
-        delay_periods: 1.0,
-        duration_s: Some(cycles as f64 / 1000.0),
+    let ys = axes_equal_their_offline_simulations(
+        &mut bus,
         device,
-        ..sim::SimConfig::default()
-    };
-    let out = sim::run(&cfg, 1).unwrap();
-    assert_eq!(out.trace.len(), ys.len());
-    for (k, s) in out.trace.iter().enumerate() {
-        assert_eq!(s.position_m.to_bits(), ys[k].to_bits(), "y({k})");
-        assert_eq!(s.pilot_v.to_bits(), us[k].to_bits(), "u({k})");
-    }
-    assert!(ys.iter().any(|y| y.abs() > 1e-3), "the spool followed");
+        &[(ControllerKind::C3, Case::Three)],
+        400,
+    );
+    assert!(ys[0].iter().any(|y| y.abs() > 1e-3), "the spool followed");
 }
 
 /// Runs 800 cycles of 0 V at 1 kHz on a valve with `faults`; the profile's non-note events
