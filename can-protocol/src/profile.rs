@@ -81,6 +81,15 @@ impl FromStr for Profile {
 /// "reference value", as valve makers' manuals give its default).
 pub const CIA408_REFERENCE_RAW: i16 = 16384;
 
+/// The CANopen node of the axis in `slot` where each axis is a device of its own (CiA 408: a
+/// valve per spool): `first + slot` (`first`: `[device] node_id`, slot 0's), None beyond the
+/// highest node id, 127. The bench's master and the emulator's valves both number them so.
+pub fn axis_node_id(first: u8, slot: usize) -> Option<u8> {
+    u8::try_from(usize::from(first) + slot)
+        .ok()
+        .filter(|&n| (1..=127).contains(&n))
+}
+
 /// The physical meaning of 100 % in a CiA 408 valve's spool objects.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

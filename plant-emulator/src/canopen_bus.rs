@@ -30,11 +30,8 @@ impl CanopenBus {
         }
         let nodes = (0..axes)
             .map(|slot| {
-                let node = usize::from(cfg.device.node_id) + slot;
-                let node_id = u8::try_from(node)
-                    .ok()
-                    .filter(|n| (1..=127).contains(n))
-                    .ok_or(CanopenError::Node(node.min(255) as u8))?;
+                let node_id = can_protocol::profile::axis_node_id(cfg.device.node_id, slot)
+                    .ok_or(CanopenError::Node(cfg.device.node_id))?;
                 let mut one = cfg.clone();
                 one.axes = 1;
                 one.device.node_id = node_id;

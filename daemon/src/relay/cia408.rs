@@ -116,20 +116,19 @@ impl Cia408Profile {
         })?;
         let valves = (0..axes)
             .map(|slot| {
-                let node = usize::from(settings.node_id) + slot;
-                let node = u8::try_from(node)
-                    .ok()
-                    .filter(|&n| n <= 127 && n != settings.master_node_id)
+                let wanted = usize::from(settings.node_id) + slot;
+                let node = can_protocol::profile::axis_node_id(settings.node_id, slot)
+                    .filter(|&n| n != settings.master_node_id)
                     .ok_or_else(|| DeviceSettingsError {
                         field: "device.node_id",
                         problem: format!(
-                            "axis slot {slot}'s valve would be node {node} (node_id {} + the \
+                            "axis slot {slot}'s valve would be node {wanted} (node_id {} + the \
                              slot): {}",
                             settings.node_id,
-                            if node > 127 {
-                                "no CANopen node id (1..=127)".to_owned()
+                            if wanted > 127 {
+                                "no CANopen node id (1..=127)"
                             } else {
-                                "the master's own node id (master_node_id)".to_owned()
+                                "the master's own node id (master_node_id)"
                             }
                         ),
                     })?;

@@ -302,17 +302,20 @@ impl EmulatorConfig {
                 "1 or 2 (the spools our frames carry)",
             ));
         }
-        let last_node = usize::from(self.device.node_id) + self.axes.saturating_sub(1);
-        if self.device.profile == Profile::Cia408 && last_node > 127 {
+        let last_slot = self.axes.saturating_sub(1);
+        if self.device.profile == Profile::Cia408
+            && last_slot > 0
+            && can_protocol::profile::axis_node_id(self.device.node_id, last_slot).is_none()
+        {
+            let last_node = usize::from(self.device.node_id) + last_slot;
             // a valve per spool, at node_id + slot (`canopen_bus`)
             return Err(ConfigError::Spool {
                 path: origin.to_owned(),
                 field: "device.node_id".into(),
                 problem: format!(
-                    "{}: spool {}'s CiA 408 valve would be node {last_node} (node_id + its \
-                     slot), beyond 127",
+                    "{}: spool {last_slot}'s CiA 408 valve would be node {last_node} (node_id + \
+                     its slot), beyond 127",
                     self.device.node_id,
-                    self.axes - 1
                 ),
             });
         }
