@@ -12,6 +12,8 @@
 //! | `emcy` at cycle 1000             | `fault` (the EMCY decoded), safe state latched            | as above |
 //! | `status_fault` (CiA 408 only)    | `fault` (status word FAULT_...), safe state latched       | as above |
 //! | `tpdo_stop` 50 cycles from 1000  | the core holds <= N, then its safe state                  | missed feedback >= the TPDOs suppressed; hold limit; a `safe_state` event |
+//! | `sdo_silent` on the 0x1006 write | bring-up fails naming the object and the SDO timeout      | the API's refusal names 0x1006 and "no answer"; the emulator counted it |
+//! | two CiA 408 valves, `emcy` on node 33 | `fault` naming node 33, the whole valve safe         | the event; the latch; neither spool enabled after it |
 //!
 //! Every run also checks: no process panicked, the emulator exits cleanly, the log is complete.
 
@@ -32,15 +34,24 @@ struct Outcome {
 
 /// One run of `profile` against the emulator with `faults` (its `[faults]` tables, complete).
 fn run_canopen(profile: Profile, tag: &str, faults: &str) -> Outcome {
+    run_canopen_axes(profile, tag, faults, 1)
+}
+
+/// [`run_canopen`] of `axes` spools (2: `hp` and `lp`; CiA 408: a valve each).
+fn run_canopen_axes(profile: Profile, tag: &str, faults: &str, axes: usize) -> Outcome {
     let _g = serial();
     let tag = format!("co-{profile}-{tag}");
     let mut bench = Bench::new(&tag);
     bench.cfg.device.profile = profile;
-    let toml = format!("[device]\nprofile = \"{profile}\"\n{faults}");
+    let mut sc = scenario(&tag, RUN_S);
+    if axes > 1 {
+        bench.cfg.axes = spool_axes();
+        sc.axes = spool_scenario_axes();
+    }
+    let toml = format!("axes = {axes}\n[device]\nprofile = \"{profile}\"\n{faults}");
     // no --rate: a CANopen device takes its period from 0x1006 as the master writes it
     let mut emu = bench.emulator_at(&tag, &toml, None);
     let daemon = bench.daemon(&tag);
-    let sc = scenario(&tag, RUN_S);
     let (end_reason, safe_commands, log) =
         match daemon.api.run(&sc, std::time::Duration::from_secs(60)) {
             Ok(r) => {
@@ -134,6 +145,15 @@ fn assert_device_event_latches(o: &Outcome, code: &str, text: &str) {
         "enabled after the latch at {}: {after:?}",
         latch.cycle
     );
+    // a valve of two spools is made safe whole: no further axis enabled either
+    assert!(
+        !o.log
+            .other_axes
+            .iter()
+            .any(|c| c.cycle > latch.cycle + 1 && c.enabled),
+        "a further axis enabled after the latch at {}",
+        latch.cycle
+    );
     assert!(o.safe_commands > 0);
 }
 
@@ -184,6 +204,33 @@ fn an_sdo_timeout_during_configuration_fails_the_bring_up_naming_the_object() {
             o.stats
         );
     }
+}
+
+#[test]
+fn an_emcy_of_the_second_valve_puts_the_whole_two_spool_valve_safe() {
+    let o = run_canopen_axes(
+        Profile::Cia408,
+        "2valves-emcy",
+        "[faults]\nnode = 33\nemcy = { at_cycle = 1000, code = 0x4210, register = 9 }\n",
+        2,
+    );
+    assert_device_event_latches(&o, "fault", "node 33: EMCY 0x4210");
+    assert!(
+        !event_texts(&o.log, "fault")
+            .iter()
+            .any(|t| t.contains("node 32")),
+        "only the second valve faulted"
+    );
+    assert!(
+        o.log.other_axes.iter().any(|c| c.enabled),
+        "the second spool ran before its valve's fault"
+    );
+    let nodes = o.stats["nodes"].as_array().expect("the emulator's nodes");
+    let emcys: Vec<_> = nodes
+        .iter()
+        .map(|n| n["canopen_faults"]["emcys_injected"].as_u64())
+        .collect();
+    assert_eq!(emcys, [Some(0), Some(1)], "{}", o.stats);
 }
 
 #[test]

@@ -15,7 +15,6 @@
 
 mod faults_support;
 
-use daemon::axes_settings::{BenchAxis, ScenarioAxis};
 use faults_support::*;
 use mcap_log::{CycleRecord, RunFile};
 
@@ -175,16 +174,7 @@ fn one_run(tag: &str, last: bool) -> bool {
 /// A loopback bench with two axes, `hp` (slot 0) and `lp` (slot 1).
 fn two_spool_bench(tag: &str) -> Bench {
     let mut bench = Bench::new(tag);
-    bench.cfg.axes = vec![
-        BenchAxis {
-            name: "hp".into(),
-            slot: 0,
-        },
-        BenchAxis {
-            name: "lp".into(),
-            slot: 1,
-        },
-    ];
+    bench.cfg.axes = spool_axes();
     // as faults_matrix's stuck test: a stall of the loaded host then recovers by itself
     // instead of disabling the valve before the check sees the frozen sensor under demand;
     // the stuck check latches whatever this option says
@@ -198,17 +188,7 @@ fn two_spool_run(bench: &Bench, tag: &str, emulator_toml: &str) -> (RunFile, ser
     let mut emu = bench.emulator(tag, emulator_toml);
     let daemon = bench.daemon(tag);
     let mut sc = scenario(tag, RUN_S);
-    sc.axes = vec![
-        ScenarioAxis {
-            name: Some("hp".into()),
-            ..Default::default()
-        },
-        ScenarioAxis {
-            name: Some("lp".into()),
-            controller: Some("C1-qs".into()),
-            ..Default::default()
-        },
-    ];
+    sc.axes = spool_scenario_axes();
     let (r, log) = run(&daemon, &sc);
     let daemon_log = daemon.daemon_log.clone();
     drop(daemon);

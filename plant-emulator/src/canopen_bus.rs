@@ -19,25 +19,43 @@ pub struct CanopenBus {
 impl CanopenBus {
     /// The devices `cfg` describes: a CiA 408 valve of `axes = 2` is two valves (nodes
     /// `node_id` and `node_id + 1`), spool i with `[spools.i]`'s parameters; the fault plan's
-    /// device faults (no boot-up, SDO abort, reset, heartbeat, EMCY, FAULT, TPDO stop) act on the
-    /// first valve only, so a fault row names one node.
+    /// device faults (no boot-up, SDO abort or silence, reset, heartbeat, EMCY, FAULT, TPDO stop)
+    /// act on one valve, `[faults] node` (default the first), so a fault row names one node.
     pub fn new(cfg: &EmulatorConfig) -> Result<Self, CanopenError> {
         let axes = cfg.axes.clamp(1, MAX_EMULATOR_AXES);
-        if cfg.device.profile != Profile::Cia408 || axes == 1 {
+        let slots = if cfg.device.profile == Profile::Cia408 {
+            axes
+        } else {
+            1
+        };
+        let node_of = |slot| can_protocol::profile::axis_node_id(cfg.device.node_id, slot);
+        let faulted = match cfg.faults.node {
+            None => 0,
+            Some(n) => (0..slots)
+                .position(|slot| node_of(slot) == Some(n))
+                .ok_or_else(|| CanopenError::FaultNode {
+                    node: n,
+                    nodes: (0..slots)
+                        .filter_map(node_of)
+                        .map(|id| id.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                })?,
+        };
+        if slots == 1 {
             return Ok(Self {
                 nodes: vec![CanopenValve::new(cfg)?],
             });
         }
         let nodes = (0..axes)
             .map(|slot| {
-                let node_id = can_protocol::profile::axis_node_id(cfg.device.node_id, slot)
-                    .ok_or(CanopenError::Node(cfg.device.node_id))?;
+                let node_id = node_of(slot).ok_or(CanopenError::Node(cfg.device.node_id))?;
                 let mut one = cfg.clone();
                 one.axes = 1;
                 one.device.node_id = node_id;
                 one.plant = cfg.spool_plant(slot);
                 one.spools.clear();
-                if slot > 0 {
+                if slot != faulted {
                     one.faults = FaultPlan {
                         seed: cfg.faults.seed,
                         ..FaultPlan::default()

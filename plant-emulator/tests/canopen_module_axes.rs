@@ -65,6 +65,29 @@ fn a_two_spool_cia408_valve_is_a_valve_per_spool_each_with_its_own_parameters() 
         "spool 1 is [spools.1]"
     );
     assert_ne!(bus.nodes()[0].plant().config().params.mass_kg, 0.6);
+    // the device faults act on the node `[faults] node` names, one of the bus's
+    let e = CanopenBus::new(
+        &config("axes = 2\n[device]\nprofile = \"cia408\"\n[faults]\nnode = 34\n").unwrap(),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("node 34") && e.contains("32, 33"), "{e}");
+    let faulted =
+        config("axes = 2\n[device]\nprofile = \"cia408\"\n[faults]\nnode = 33\nno_boot = {}\n")
+            .unwrap();
+    let mut bus = CanopenBus::new(&faulted).unwrap();
+    bus.power_on(0);
+    let mut boot_ups = vec![];
+    while let Some(f) = bus.poll_transmit() {
+        if f.data() == [0] {
+            boot_ups.push(f.cob_id());
+        }
+    }
+    assert_eq!(
+        boot_ups,
+        [0x720],
+        "node 32 boots, node 33 (the faulted) never"
+    );
     // the CiA 401 module stays one node with a channel pair per spool
     let module =
         CanopenBus::new(&config("axes = 2\n[device]\nprofile = \"cia401\"\n").unwrap()).unwrap();

@@ -64,6 +64,37 @@ pub fn scratch_dir(tag: &str) -> PathBuf {
     d
 }
 
+/// The paper's two spools as a bench names them: `hp` (slot 0) and `lp` (slot 1).
+pub fn spool_axes() -> Vec<daemon::axes_settings::BenchAxis> {
+    use daemon::axes_settings::BenchAxis;
+    vec![
+        BenchAxis {
+            name: "hp".into(),
+            slot: 0,
+        },
+        BenchAxis {
+            name: "lp".into(),
+            slot: 1,
+        },
+    ]
+}
+
+/// A run's two spools: `hp` on the scenario's controller, `lp` on C1-qs.
+pub fn spool_scenario_axes() -> Vec<daemon::axes_settings::ScenarioAxis> {
+    use daemon::axes_settings::ScenarioAxis;
+    vec![
+        ScenarioAxis {
+            name: Some("hp".into()),
+            ..Default::default()
+        },
+        ScenarioAxis {
+            name: Some("lp".into()),
+            controller: Some("C1-qs".into()),
+            ..Default::default()
+        },
+    ]
+}
+
 pub fn scenario(name: &str, duration_s: f64) -> Scenario {
     Scenario {
         case: 3,

@@ -17,6 +17,8 @@ pub mod emcy_code {
 /// Why the device cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum CanopenError {
+    #[error("[faults] node {node} is none of the emulated nodes ({nodes})")]
+    FaultNode { node: u8, nodes: String },
     #[error("[device] profile {0} is not a CANopen profile")]
     NotCanopen(Profile),
     #[error("[device] node_id {0} is not within 1..=127")]

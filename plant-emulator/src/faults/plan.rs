@@ -59,6 +59,9 @@ pub struct FaultPlan {
     pub status_fault: Option<AtCycleFault>,
     /// CANopen profiles: the TPDOs stop for a window (SYNC, heartbeat and SDO go on).
     pub tpdo_stop: Option<CycleWindowFault>,
+    /// CANopen profiles: the node the device faults above act on, where the emulator has
+    /// several (a valve per spool); absent: the first (checked by `canopen_bus`).
+    pub node: Option<u8>,
 }
 
 /// The node stays in Initialising: it never sends its boot-up and ignores every frame.
@@ -566,6 +569,7 @@ impl FaultPlan {
         add(self.emcy.is_some(), "faults.emcy");
         add(self.status_fault.is_some(), "faults.status_fault");
         add(self.tpdo_stop.is_some(), "faults.tpdo_stop");
+        add(self.node.is_some(), "faults.node");
         v
     }
 
