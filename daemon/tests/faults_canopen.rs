@@ -67,12 +67,7 @@ fn run_canopen_axes(profile: Profile, tag: &str, faults: &str, axes: usize) -> O
                 (format!("{e:#}"), 0, log)
             }
         };
-    let daemon_log = daemon.daemon_log.clone();
-    drop(daemon);
-    let (status, stats) = emu.stop();
-    assert_no_panic(&[&daemon_log, &emu.log]);
-    assert_clean_exit("emulator", status);
-    let stats = stats.expect("emulator exit counters");
+    let stats = stop_bench(daemon, &mut emu);
     assert!(
         log.completeness.is_complete(),
         "{tag}: log incomplete: {:?}",

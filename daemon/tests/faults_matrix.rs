@@ -76,12 +76,7 @@ fn run_case(
     let mut sc = scenario(tag, RUN_S);
     sc.case = case;
     let (r, log) = run(&daemon, &sc);
-    let daemon_log = daemon.daemon_log.clone();
-    drop(daemon);
-    let (status, stats) = emu.stop();
-    assert_no_panic(&[&daemon_log, &emu.log]);
-    assert_clean_exit("emulator", status);
-    let stats = stats.expect("emulator exit counters");
+    let stats = stop_bench(daemon, &mut emu);
     assert!(
         log.summary.is_some() && log.completeness.is_complete(),
         "{tag}: log incomplete: {:?}",

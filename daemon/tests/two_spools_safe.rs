@@ -190,12 +190,7 @@ fn two_spool_run(bench: &Bench, tag: &str, emulator_toml: &str) -> (RunFile, ser
     let mut sc = scenario(tag, RUN_S);
     sc.axes = spool_scenario_axes();
     let (r, log) = run(&daemon, &sc);
-    let daemon_log = daemon.daemon_log.clone();
-    drop(daemon);
-    let (status, stats) = emu.stop();
-    assert_no_panic(&[&daemon_log, &emu.log]);
-    assert_clean_exit("emulator", status);
-    let stats = stats.expect("emulator exit counters");
+    let stats = stop_bench(daemon, &mut emu);
     assert!(
         log.summary.is_some() && log.completeness.is_complete(),
         "log incomplete: {:?}",

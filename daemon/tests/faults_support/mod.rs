@@ -275,6 +275,17 @@ pub fn assert_no_panic(logs: &[&Path]) {
 }
 
 /// The exit status of a process that should have ended by itself, cleanly.
+/// Ends a run's bench: the daemon stopped, then the emulator; neither panicked and the emulator
+/// exited cleanly. The emulator's exit counters.
+pub fn stop_bench(daemon: BenchProcesses, emu: &mut Emulator) -> serde_json::Value {
+    let daemon_log = daemon.daemon_log.clone();
+    drop(daemon);
+    let (status, stats) = emu.stop();
+    assert_no_panic(&[&daemon_log, &emu.log]);
+    assert_clean_exit("emulator", status);
+    stats.expect("emulator exit counters")
+}
+
 pub fn assert_clean_exit(what: &str, status: Option<ExitStatus>) {
     let s = status.unwrap_or_else(|| panic!("{what} did not exit"));
     assert!(s.success(), "{what} exited with {s}");

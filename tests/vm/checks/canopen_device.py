@@ -213,16 +213,20 @@ class Valve:
                 self.log["rpdos_applied"] += 1
                 self.on_control_word(self.raw(0x6040), f"RPDO at SYNC {k}")
             self.put(0x6301, 1, int(round(self.actual)))
-            t = self.node.tpdo[1]
-            if t.enabled and t.trans_type is not None and 1 <= t.trans_type <= 240:
-                values = [self.raw(v.index, v.subindex) for v in t.map]
-                for v, x in zip(t.map, values):
-                    v.raw = x
-                t.transmit()  # first: the master waits for it; the bookkeeping after
-                self.log["tpdos"].append({"run": self.run_n, "sync": k, "data": bytes(t.data).hex(),
-                                          "status_word": self.raw(0x6041), "actual_value": self.raw(0x6301, 1)})
+            self.send_tpdo(k, lambda values: {"status_word": self.raw(0x6041), "actual_value": self.raw(0x6301, 1)})
             self.step()
             self.sync_k += 1
+
+    def send_tpdo(self, k, record):
+        """TPDO1 from the dictionary's values of its mapping, if it is synchronous, then logged
+        with `record(values)`'s fields (after: the master waits for the frame)."""
+        t = self.node.tpdo[1]
+        if t.enabled and t.trans_type is not None and 1 <= t.trans_type <= 240:
+            values = [self.raw(v.index, v.subindex) for v in t.map]
+            for v, x in zip(t.map, values):
+                v.raw = x
+            t.transmit()
+            self.log["tpdos"].append({"run": self.run_n, "sync": k, "data": bytes(t.data).hex(), **record(values)})
 
     def step(self):
         """The spool over one communication cycle (0x1006) with the set-point now in force."""
@@ -341,13 +345,7 @@ class Module(Valve):
             for v in t.map:
                 if v.index == self.INPUTS:
                     self.put(v.index, v.subindex, int(round(self.inputs.get(v.subindex, 0.0))))
-            if t.enabled and t.trans_type is not None and 1 <= t.trans_type <= 240:
-                values = [self.raw(v.index, v.subindex) for v in t.map]
-                for v, x in zip(t.map, values):
-                    v.raw = x
-                t.transmit()
-                self.log["tpdos"].append({"run": self.run_n, "sync": k, "data": bytes(t.data).hex(),
-                                          "inputs": values})
+            self.send_tpdo(k, lambda values: {"inputs": values})
             self.set_state("OPERATING", "NMT operational")
             self.step()
             self.sync_k += 1
