@@ -28,7 +28,19 @@ if [ "${#targets[@]}" -eq 0 ]; then
 fi
 
 t0=$(date +%s)
-cargo fuzz build "${build_flags[@]}"
+# the build's own output is kept, so that a failure ends with its cause (the compiler's error, or
+# the disk) and not only with cargo-fuzz's backtrace
+mkdir -p "${FUZZ_TARGET_DIR:-target}"
+build_log="${FUZZ_TARGET_DIR:-target}/ci-build.log"
+if ! cargo fuzz build "${build_flags[@]}" > "$build_log" 2>&1; then
+    echo "fuzz/ci.sh: cargo fuzz build failed; its last lines:" >&2
+    grep -v '^ *\(Compiling\|Downloaded\|Downloading\)' "$build_log" | tail -n 60 >&2
+    echo "fuzz/ci.sh: its error lines:" >&2
+    grep -E '^(error|warning: unused)|No space|Killed|signal: 9' "$build_log" | head -n 40 >&2 || true
+    echo "fuzz/ci.sh: disk at the failure:" >&2
+    df -h . >&2 || true
+    exit 1
+fi
 echo "fuzz build: $(( $(date +%s) - t0 )) s"
 
 # new inputs go to a scratch corpus, so the committed seeds stay as they are
