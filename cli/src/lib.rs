@@ -29,3 +29,4 @@ pub mod sim_effects;
 pub mod test;
 pub mod testplan;
 pub mod timing_from;
+pub mod timing_from_canopen;

@@ -22,6 +22,7 @@ use std::process::ExitCode;
 
 use anyhow::{anyhow, Context};
 use can_protocol::codec::{decode_unchecked, Message, PilotCommand, PilotCommand2};
+use can_protocol::profile::Profile;
 use can_protocol::{unwrap_cycle64, unwrap_cycle64_mod8, CanFrame, CanId};
 use mcap_log::{read_run, Direction, RunFile, META_PLANT};
 use plant_emulator::emulator::{CommandOutcome, Emulator, EmulatorConfig};
@@ -39,6 +40,9 @@ pub struct TimingFromOutcome {
     pub axes: Vec<(String, ReplayOutcome)>,
     /// PilotCommands the valve got after the next Sync (late: the previous command acted).
     pub late_commands: u64,
+    /// Measurements that were the valve's answer to an earlier Sync (a CANopen TPDO, no cycle
+    /// field, that came after the next SYNC: the bench took it for that later cycle's).
+    pub stale_feedback: u64,
     pub first_difference: Option<Divergence>,
     /// The axis whose measurement or command differed first (a run of several axes; None for
     /// one axis, or for what the log lacks for the whole valve).
@@ -58,7 +62,13 @@ impl TimingFromOutcome {
                 o.cycles_matched, o.missed, o.skipped
             )
         };
-        let late = format!("{} commands late at the valve", self.late_commands);
+        let mut late = format!("{} commands late at the valve", self.late_commands);
+        if self.stale_feedback > 0 {
+            late += &format!(
+                ", {} measurements the answer to an earlier SYNC (a late TPDO)",
+                self.stale_feedback
+            );
+        }
         match (&self.first_difference, self.axes.as_slice()) {
             (None, [(_, o)]) => format!(
                 "bench reproduced offline with its recorded timing: yes ({}, {late})",
@@ -186,7 +196,7 @@ fn tx_frames(file: &RunFile, axes: usize) -> Vec<TxFrame> {
 
 /// The emulator the run drove, from `spoolbench.plant` (the configuration the daemon started
 /// it with).
-fn logged_emulator(file: &RunFile) -> anyhow::Result<EmulatorConfig> {
+pub(crate) fn logged_emulator(file: &RunFile) -> anyhow::Result<EmulatorConfig> {
     let plant = &file
         .metadata
         .as_ref()
@@ -207,19 +217,19 @@ fn logged_emulator(file: &RunFile) -> anyhow::Result<EmulatorConfig> {
 
 /// The closed loop offline with the run's recorded timing; an error says what the log lacks.
 pub fn timing_from(file: &RunFile) -> anyhow::Result<TimingFromOutcome> {
-    // the offline valve is our own emulator's state machine, which answers our protocol's
-    // frames only; a CANopen valve's rules (the RPDO acts at the next SYNC) are not modelled
-    if let Some(p) = file
+    // a CANopen run's devices answer SYNCs and RPDOs, which carry no cycle number
+    let profile = match file
         .metadata
         .as_ref()
         .and_then(|m| m.extra.get("device_profile"))
-        .filter(|p| p.as_str() != "spoolbench")
     {
-        return Err(anyhow!(
-            "metadata `spoolbench.extra` key `device_profile` is `{p}`: --timing-from reruns runs \
-             of the spoolbench profile only (its offline valve speaks our own frames); \
-             `spoolbench replay` checks this run's controller"
-        ));
+        Some(p) => p.parse::<Profile>().map_err(|e| {
+            anyhow!("metadata `spoolbench.extra` key `device_profile` is `{p}`: {e}")
+        })?,
+        None => Profile::Spoolbench,
+    };
+    if profile.is_canopen() {
+        return crate::timing_from_canopen::timing_from(file, profile);
     }
     let SetupParts {
         timing,
@@ -268,6 +278,7 @@ pub fn timing_from(file: &RunFile) -> anyhow::Result<TimingFromOutcome> {
     let mut out = TimingFromOutcome {
         axes: vec![],
         late_commands: 0,
+        stale_feedback: 0,
         first_difference: None,
         difference_axis: None,
     };
@@ -413,7 +424,11 @@ fn closed_loop_cycle(
     })
 }
 
-fn finish(out: TimingFromOutcome, core: &ValveReplay, names: &[String]) -> TimingFromOutcome {
+pub(crate) fn finish(
+    out: TimingFromOutcome,
+    core: &ValveReplay,
+    names: &[String],
+) -> TimingFromOutcome {
     TimingFromOutcome {
         axes: names.iter().cloned().zip(core.outcomes(None)).collect(),
         ..out

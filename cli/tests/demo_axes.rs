@@ -5,23 +5,15 @@
 //! the cycles between. `--axes 1` is the one-axis demo. The processes are the release build
 //! (done by the test; `SPOOLBENCH_TEST_BIN_DIR` points at another).
 
-use std::path::{Path, PathBuf};
+mod support;
+use support::{bin_dir, scratch};
+
+use std::path::PathBuf;
 use std::process::Command;
 
 use can_protocol::codec::{decode_unchecked, Message};
 use can_protocol::{CanFrame, CanId};
 use mcap_log::{read_run, Direction};
-
-fn bin_dir() -> &'static Path {
-    daemon::launch::test_release_bins()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("spoolbench-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// The bench's frames of a run, decoded, with their direction.
 fn messages(run: &mcap_log::RunFile) -> Vec<(Direction, Message)> {

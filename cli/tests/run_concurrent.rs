@@ -5,19 +5,11 @@
 //! The processes are the release build (`cargo build --release`, done by the test);
 //! `SPOOLBENCH_TEST_BIN_DIR` points the test at another build (to show a build that collides).
 
-use std::path::{Path, PathBuf};
+mod support;
+use support::{bin_dir, scratch};
+
+use std::path::Path;
 use std::process::{Command, Output};
-
-fn bin_dir() -> &'static Path {
-    daemon::launch::test_release_bins()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("spoolbench-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// Starts every command at once and waits for all.
 fn all_at_once(cmds: Vec<Command>) -> Vec<Output> {

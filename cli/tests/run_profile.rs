@@ -3,22 +3,13 @@
 //! 401 module; the run completes and its log names the profile and its EDS. The processes are
 //! the release build (done by the test; `SPOOLBENCH_TEST_BIN_DIR` points at another).
 
-use std::path::{Path, PathBuf};
+mod support;
+use support::{bin_dir, scratch};
+
 use std::process::Command;
 use std::sync::Mutex;
 
 static SERIAL: Mutex<()> = Mutex::new(());
-
-fn bin_dir() -> &'static Path {
-    daemon::launch::test_release_bins()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("spoolbench-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 #[test]
 fn run_with_a_canopen_profile_completes_and_logs_the_profile() {

@@ -275,23 +275,23 @@ fn bit_exact_run(profile: Profile, kind: ControllerKind, eds: &str, started: &st
     );
     if compared == 0 {
         // a loaded host disturbed cycle 0 already (its miss counted by cause in the summary):
-        // the plain offline run compares nothing, so the controller's behaviour is checked
-        // from the log instead (sim --timing-from refuses a CiA 408 run by name)
+        // the plain offline run compares nothing, so the closed loop is rerun from the log
+        // with its recorded timing instead
         assert_eq!(
             disturbed,
             Some(0),
             "undisturbed from cycle 0, yet nothing compared"
         );
         let out = std::process::Command::new(bins.join("spoolbench"))
-            .arg("replay")
+            .args(["sim", "--timing-from"])
             .arg(&result.mcap)
             .output()
             .expect("spoolbench starts");
         let text = String::from_utf8_lossy(&out.stdout).into_owned()
             + &String::from_utf8_lossy(&out.stderr);
-        assert!(out.status.success(), "spoolbench replay: {text}");
+        assert!(out.status.success(), "spoolbench sim --timing-from: {text}");
         eprintln!(
-            "e2e cia408: cycle 0 disturbed; spoolbench replay: {}",
+            "e2e {profile}: cycle 0 disturbed; spoolbench sim --timing-from: {}",
             text.trim()
         );
     }
