@@ -399,19 +399,8 @@ fn closed_loop_cycle(
         );
     };
     if y.to_bits() != logged.to_bits() {
-        // a frame without a cycle field (a CANopen TPDO) is taken as the answer to the last
-        // Sync sent: one that came after the next Sync reads as that cycle's
-        let previous = measured.range(..c.cycle).next_back();
-        if let Some((j, _)) =
-            previous.filter(|(_, p)| p.get(axis).is_some_and(|p| p.to_bits() == logged.to_bits()))
-        {
-            return Err(format!(
-                "the bench's measurement {logged:e} m is the valve's answer to Sync({j}), the \
-                 Sync before: that frame (a TPDO, no cycle field: taken as the answer to the last \
-                 Sync sent) came after Sync(k), so the bench took it for cycle k's; the valve's own \
-                 for k reads {y:e} m"
-            ));
-        }
+        // our feedback carries its cycle: the bench never takes a late one for a later cycle's
+        // (a CANopen TPDO has none: `crate::timing_from_canopen`)
         return Err(format!(
             "the offline valve reads {y:e} m, the bench's measurement was {logged:e} m (the \
              plant, or what the log does not describe: the fault plan or configuration of an \
