@@ -2,6 +2,8 @@
 //! `log2long` (the `parse_canframe()` of candump/canplayer), and python cantools' `logreader`
 //! decoding them with `spoolbench.dbc`.
 
+mod support;
+
 use can_protocol::candump::{Direction, Interface, Precision, Reader, Record, Writer};
 use can_protocol::codec::{
     ConfigResult, CycleConfig, CycleConfigAck, Encoder, FaultCode, Message, PilotCommand,
@@ -249,34 +251,8 @@ with open(sys.argv[2]) as f:
             let ours = match (msg, key) {
                 (_, "CRC") => f64::from(rec.frame.data()[0]),
                 (_, "AliveCounter") => f64::from(alive),
-                (Message::Sync(m), "Cycle") => f64::from(m.cycle),
-                (Message::ValveFeedback(m), "Position") => m.position_m(),
-                (Message::ValveFeedback(m), "ValveState") => f64::from(m.state as u8),
-                (Message::ValveFeedback(m), "Cycle") => f64::from(m.cycle_low),
-                (Message::ValvePressures(m), "SupplyPressure") => m.supply_pa(),
-                (Message::ValvePressures(m), "LoadPressure") => m.load_pa(),
-                (Message::ValvePressures(m), "OilTemperature") => m.oil_temperature_c(),
-                (Message::ValvePressures(m), "Cycle") => f64::from(m.cycle_low),
-                (Message::PilotCommand(m), "PilotVoltage") => m.pilot_v(),
-                (Message::PilotCommand(m), "Enable") => f64::from(u8::from(m.enable)),
-                (Message::PilotCommand(m), "Cycle") => f64::from(m.cycle_low),
-                (Message::ValveStatus(m), "ValveState") => f64::from(m.state as u8),
-                (Message::ValveStatus(m), "FaultCode") => f64::from(m.fault as u8),
-                (Message::ValveStatus(m), "Cycle") => f64::from(m.cycle_low),
-                (Message::CycleConfig(m), "Sequence") => f64::from(m.sequence),
-                (Message::CycleConfig(m), "Rate") => f64::from(m.rate_mhz) * 1e-3,
-                (Message::CycleConfigAck(m), "Result") => f64::from(m.result as u8),
-                (Message::CycleConfigAck(m), "Sequence") => f64::from(m.sequence),
-                (Message::CycleConfigAck(m), "Rate") => f64::from(m.rate_mhz) * 1e-3,
-                (Message::ValveFeedback2(m), "ValveState") => f64::from(m.state as u8),
-                (Message::ValveFeedback2(m), "Cycle") => f64::from(m.cycle_mod8),
-                (Message::ValveFeedback2(m), "Position0") => m.positions_m()[0],
-                (Message::ValveFeedback2(m), "Position1") => m.positions_m()[1],
-                (Message::PilotCommand2(m), "Enable") => f64::from(u8::from(m.enable)),
-                (Message::PilotCommand2(m), "Cycle") => f64::from(m.cycle_mod8),
-                (Message::PilotCommand2(m), "PilotVoltage0") => m.pilot_v()[0],
-                (Message::PilotCommand2(m), "PilotVoltage1") => m.pilot_v()[1],
-                _ => panic!("unexpected signal {key} in {line}"),
+                _ => support::typed_value(msg, key)
+                    .unwrap_or_else(|| panic!("unexpected signal {key} in {line}")),
             };
             // Both sides compute raw * factor + offset in f64; allow for Python's order of ops.
             let tol = 1e-12 * value.abs().max(1.0);
