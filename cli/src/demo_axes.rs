@@ -113,22 +113,7 @@ pub fn table(
     sims: &[Vec<anyhow::Result<(RunSummary, SimOutcome)>>],
     results: &[anyhow::Result<RunResult>],
 ) -> Table {
-    println!(
-        "{:<8} | {:<4} | {:>8} {:>8} {:>6} | {:>8} {:>8} {:>6} | {:>9} | {:>5} {:>6} {:>5} | {:<12} | log",
-        "ctrl",
-        "axis",
-        "sim max%",
-        "sim rms%",
-        "stable",
-        "hil max%",
-        "hil rms%",
-        "stable",
-        "identical",
-        "late",
-        "missed",
-        "ovr",
-        "verdict"
-    );
+    crate::demo_table::print_header(true);
     let mut out = AxesTable {
         rows: vec![],
         causes: vec![],

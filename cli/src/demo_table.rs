@@ -35,10 +35,15 @@ pub struct Table {
     pub failures: usize,
 }
 
-/// The one-axis table: one row per controller.
-pub fn table_one(sims: &[Option<RunSummary>], results: &[anyhow::Result<RunResult>]) -> Table {
+/// The tables' header: the one-axis table's columns, with `axis` after `ctrl` when `per_axis`.
+pub(crate) fn print_header(per_axis: bool) {
+    let axis = if per_axis {
+        format!(" {:<4} |", "axis")
+    } else {
+        String::new()
+    };
     println!(
-        "{:<8} | {:>8} {:>8} {:>6} | {:>8} {:>8} {:>6} | {:>9} | {:>5} {:>6} {:>5} | {:<12} | log",
+        "{:<8} |{axis} {:>8} {:>8} {:>6} | {:>8} {:>8} {:>6} | {:>9} | {:>5} {:>6} {:>5} | {:<12} | log",
         "ctrl",
         "sim max%",
         "sim rms%",
@@ -52,6 +57,11 @@ pub fn table_one(sims: &[Option<RunSummary>], results: &[anyhow::Result<RunResul
         "ovr",
         "verdict"
     );
+}
+
+/// The one-axis table: one row per controller.
+pub fn table_one(sims: &[Option<RunSummary>], results: &[anyhow::Result<RunResult>]) -> Table {
+    print_header(false);
     let mut failures = 0;
     let mut causes = Vec::new();
     for ((kind, sim), res) in DEMO_CONTROLLERS.iter().zip(sims).zip(results) {
