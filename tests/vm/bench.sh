@@ -87,13 +87,7 @@ if [ "$dynamic" -eq 1 ]; then
     # libraries ldd names that its base image lacks (it has libc and the loader).
     cargo_dir="${CARGO_TARGET_DIR:-$REPO_ROOT/target}"
     rel="$cargo_dir/release"
-    if [ "$build" -eq 1 ]; then
-        need_cmd cargo
-        log "building the bench binaries (release, dynamically linked, target dir $cargo_dir)"
-        (cd "$REPO_ROOT" && CARGO_TARGET_DIR="$cargo_dir" timeout --foreground 1500 cargo build --release --locked -q \
-            -p daemon -p rt-core -p plant-emulator -p cli --bins) ||
-            die "building the bench binaries failed"
-    fi
+    [ "$build" -eq 0 ] || build_release_bins "$cargo_dir"
 elif [ "$build" -eq 1 ]; then
     need_cmd cargo
     log "building the bench binaries static (target dir $cargo_dir)"

@@ -39,21 +39,12 @@ need_cmd python3 objcopy ldd
 host_python="$(python3 -c 'import sys; print(sys.executable)')"
 "$host_python" -c 'import canopen, can, cantools, mcap, mcap_ros2' 2>/dev/null ||
     die "python modules missing: python3 -m pip install canopen cantools mcap mcap-ros2-support"
-case "$(realpath "$REPO_ROOT")/" in
-    /tmp/*|/run/*|/dev/shm/*)
-        die "the checkout $REPO_ROOT is under /tmp, /run or /dev/shm, which the guest's chroot of the host hides behind a tmpfs: clone the repository elsewhere to run the CANopen VM stage" ;;
-esac
+need_checkout_outside_tmpfs
 
 t_start="$(now_s)"
 cargo_dir="${CARGO_TARGET_DIR:-$REPO_ROOT/target}"
 rel="$cargo_dir/release"
-if [ "$build" -eq 1 ]; then
-    need_cmd cargo
-    log "building the release binaries as bench.sh --dynamic does (target dir $cargo_dir)"
-    # the same packages as bench.sh --dynamic and canopen.sh: after either this is a no-op
-    (cd "$REPO_ROOT" && CARGO_TARGET_DIR="$cargo_dir" timeout --foreground 1500 cargo build --release --locked -q \
-        -p daemon -p rt-core -p plant-emulator -p cli --bins) || die "building the release binaries failed"
-fi
+[ "$build" -eq 0 ] || build_release_bins "$cargo_dir"
 bin_dir="$VM_WORK/bin/canopen-device"
 rm -rf "$bin_dir"
 mkdir -p "$bin_dir/lib"

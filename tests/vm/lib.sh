@@ -31,6 +31,26 @@ need_cmd() {
     done
 }
 
+# build_release_bins TARGET_DIR: the bench's release binaries in TARGET_DIR/release, the same
+# four packages for every script (one feature resolution, so after one script it is a no-op for
+# the next; the plant emulator alone would resolve its dependencies' features otherwise).
+build_release_bins() {
+    need_cmd cargo
+    log "building the bench's release binaries (target dir $1)"
+    (cd "$REPO_ROOT" && CARGO_TARGET_DIR="$1" timeout --foreground 1500 cargo build --release --locked -q \
+        -p daemon -p rt-core -p plant-emulator -p cli --bins) ||
+        die "building the release binaries failed"
+}
+
+# The CANopen scripts' guest runs the host's python in a chroot of the host's / with tmpfs over
+# /tmp, /run and /dev/shm, so a checkout under one of them is invisible there.
+need_checkout_outside_tmpfs() {
+    case "$(realpath "$REPO_ROOT")/" in
+        /tmp/* | /run/* | /dev/shm/*)
+            die "the checkout $REPO_ROOT is under /tmp, /run or /dev/shm, which the guest's chroot of the host hides behind a tmpfs: clone the repository elsewhere to run the CANopen VM stage" ;;
+    esac
+}
+
 # Seconds since the epoch with milliseconds, for the timings the harness reports.
 now_s() { date +%s.%N | cut -c1-14; }
 elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.1f", b - a }'; }
