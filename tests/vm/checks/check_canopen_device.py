@@ -208,26 +208,33 @@ def main():
     return 1 if failed else 0
 
 
+def run_log_checks(a, check, name, profile, sha):
+    """The checks every fault-free run's log gets: the MCAP complete, the run completed with its
+    core alive, the profile and the EDS's SHA-256 recorded, no fault and no device lost. Returns
+    the run's status, its MCAP read and its device notes' texts."""
+    status = json.loads((a.run_dir / f"{name}-status.json").read_text())["last_result"]
+    mcap = a.run_dir / f"{name}.mcap"
+    rep = json.loads(subprocess.run([a.spoolbench, "report", str(mcap), "--format", "json-full"],
+                                    check=True, capture_output=True, text=True).stdout)
+    check(f"{name}: the MCAP is complete", rep["complete"], rep.get("completeness"))
+    check(f"{name}: the run completed, the core alive",
+          status["end_reason"] == "completed" and not status["core_lost"], status["end_reason"])
+    device = rep.get("device") or {}
+    check(f"{name}: the log records profile {profile} and the EDS's SHA-256",
+          device.get("profile") == profile and device.get("eds_sha256") == sha, device.get("eds"))
+    texts = [e["text"] for e in device.get("events", [])]
+    codes = [e["code"] for e in device.get("events", [])]
+    check(f"{name}: no fault and no device lost", not any(c in ("fault", "device_lost") for c in codes),
+          [t for c, t in zip(codes, texts) if c in ("fault", "device_lost")])
+    return status, read_mcap(mcap), texts
+
+
 def check_two(a, check, note, dev, sha, cap):
     """The run "two": node N (its third run) and node N + 1 (its first), one valve each, axis hp
     (slot 0) and lp (slot 1) under one SYNC."""
     d, name = a.run_dir, "two"
     devs = {a.node: (dev, 3), a.node + 1: (json.loads((d / "device2.json").read_text()), 1)}
-    status = json.loads((d / "two-status.json").read_text())["last_result"]
-    mcap = d / "two.mcap"
-    rep = json.loads(subprocess.run([a.spoolbench, "report", str(mcap), "--format", "json-full"],
-                                    check=True, capture_output=True, text=True).stdout)
-    run = read_mcap(mcap)
-    check(f"{name}: the MCAP is complete", rep["complete"], rep.get("completeness"))
-    check(f"{name}: the run completed, the core alive",
-          status["end_reason"] == "completed" and not status["core_lost"], status["end_reason"])
-    device = rep.get("device") or {}
-    check(f"{name}: the log records profile cia408 and the EDS's SHA-256",
-          device.get("profile") == "cia408" and device.get("eds_sha256") == sha)
-    texts = [e["text"] for e in device.get("events", [])]
-    codes = [e["code"] for e in device.get("events", [])]
-    check(f"{name}: no fault and no device lost", not any(c in ("fault", "device_lost") for c in codes),
-          [t for c, t in zip(codes, texts) if c in ("fault", "device_lost")])
+    status, run, texts = run_log_checks(a, check, name, "cia408", sha)
     tx = [f for dirn, f in run.frames if dirn == 1]
     rx = [f for dirn, f in run.frames if dirn == 0]
     syncs = sum(1 for f in tx if f.can_id == SYNC)
@@ -282,22 +289,8 @@ def check_module(a, check, note, cap):
     +-32767 counts, the LVDT at 1 mm/V)."""
     d, name, n = a.run_dir, "module", a.module_node
     dev = json.loads((d / "module.json").read_text())
-    status = json.loads((d / "module-status.json").read_text())["last_result"]
-    mcap = d / "module.mcap"
-    rep = json.loads(subprocess.run([a.spoolbench, "report", str(mcap), "--format", "json-full"],
-                                    check=True, capture_output=True, text=True).stdout)
-    run = read_mcap(mcap)
-    check(f"{name}: the MCAP is complete", rep["complete"], rep.get("completeness"))
-    check(f"{name}: the run completed, the core alive",
-          status["end_reason"] == "completed" and not status["core_lost"], status["end_reason"])
-    device = rep.get("device") or {}
     sha = hashlib.sha256(a.module_eds.read_bytes()).hexdigest()
-    check(f"{name}: the log records profile cia401 and the module EDS's SHA-256",
-          device.get("profile") == "cia401" and device.get("eds_sha256") == sha, device.get("eds"))
-    texts = [e["text"] for e in device.get("events", [])]
-    codes = [e["code"] for e in device.get("events", [])]
-    check(f"{name}: no fault and no device lost", not any(c in ("fault", "device_lost") for c in codes),
-          [t for c, t in zip(codes, texts) if c in ("fault", "device_lost")])
+    status, run, texts = run_log_checks(a, check, name, "cia401", sha)
     lines = [SDO_LINE.match(t) for t in texts if re.match(r"node \d+: SDO ", t)]
     check(f"{name}: every SDO transcript line parses, each naming node {n}",
           all(lines) and lines and all(int(m[1]) == n for m in lines if m), f"{len(lines)} lines")
