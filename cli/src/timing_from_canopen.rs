@@ -4,12 +4,13 @@
 //! A SYNC and a TPDO carry no cycle number (CiA 301), so the log pairs them with the core's
 //! cycles: the daemon's n-th SYNC is the n-th cycle the core ran, checked against each cycle's
 //! own stamp of its SYNC (`/timing`'s `t_sync_tx_ns`, the frame record's send stamp); a cycle's
-//! RPDOs start at its `t_pilot_tx_ns`. Three things are then compared bit for bit: what each
+//! RPDOs end at its `t_pilot_tx_ns` (the last frame of a command carries the stamp). Three things are then compared bit for bit: what each
 //! device sampled at a cycle's SYNC (its actual value / analog input, through the bench's own
 //! scaling) with the bench's measurement; the controllers, driven by the core's rules, with
-//! `/control`; and the set-point each device holds after a cycle's RPDOs with the offline
-//! command through the bench's scaling. Fed the frames the daemon sent, the devices then run
-//! as on the bench, so the three together are the closed loop offline.
+//! `/control`; and the set-point each of a cycle's RPDOs carries (read through the RPDO mapping
+//! the device holds, as the master configured it) with the offline command through the bench's
+//! scaling. Fed the frames the daemon sent, the devices run as on the bench, so the three
+//! together are the closed loop offline.
 //!
 //! A TPDO that came after the next SYNC is the bench's measurement of a later cycle (the daemon
 //! takes a TPDO as the answer to the last SYNC sent): the offline loop takes the device's answer
