@@ -94,14 +94,7 @@ def main():
         # --- the bring-up: NMT reset, boot-up, the SDO transcript, NMT start --------------------
         check(f"{name}: NMT reset node and the boot-up in the device events",
               any("NMT reset node" in t for t in texts) and any("boot-up, pre-operational" in t for t in texts))
-        # the bring-up's transcript, not the end of a run's SDO notes ("end of run: SDO write ...")
-        lines = [SDO_LINE.match(t) for t in texts if re.match(r"node \d+: SDO ", t)]
-        check(f"{name}: every SDO transcript line parses, each naming node {n}",
-              all(lines) and lines and all(int(m[1]) == n for m in lines if m), f"{len(lines)} lines")
-        lines = [m for m in lines if m]
-        written = [(int(m[2], 16), int(m[3] or 0), int(m[4], 0)) for m in lines]
-        unequal = [m[0] for m in lines if m[5] is not None and int(m[5], 0) != int(m[4], 0)]
-        check(f"{name}: every value read back equals the value written", not unequal, unequal or f"{len(lines)} writes")
+        written = transcript_checks(check, name, texts, n)
         objs = {(i, s) for i, s, _ in written}
         want = {(0x1005, 0), (0x1006, 0), (0x1017, 0), (0x1016, 1), (0x1400, 1), (0x1400, 2), (0x1600, 1),
                 (0x1600, 2), (0x1800, 1), (0x1800, 2), (0x1A00, 1), (0x1A00, 2), (0x6042, 0), (0x6043, 0),
@@ -208,6 +201,19 @@ def main():
     return 1 if failed else 0
 
 
+def transcript_checks(check, name, texts, n):
+    """The bring-up's SDO transcript of node `n` in the run's device notes (not the end of a run's
+    "end of run: SDO write ..."): every line parses and names node n, every value read back equals
+    the value written. Returns the writes, (index, sub, value) in order."""
+    lines = [SDO_LINE.match(t) for t in texts if re.match(r"node \d+: SDO ", t)]
+    check(f"{name}: every SDO transcript line parses, each naming node {n}",
+          all(lines) and lines and all(int(m[1]) == n for m in lines if m), f"{len(lines)} lines")
+    lines = [m for m in lines if m]
+    unequal = [m[0] for m in lines if m[5] is not None and int(m[5], 0) != int(m[4], 0)]
+    check(f"{name}: every value read back equals the value written", not unequal, unequal or f"{len(lines)} writes")
+    return [(int(m[2], 16), int(m[3] or 0), int(m[4], 0)) for m in lines]
+
+
 def run_log_checks(a, check, name, profile, sha):
     """The checks every fault-free run's log gets: the MCAP complete, the run completed with its
     core alive, the profile and the EDS's SHA-256 recorded, no fault and no device lost. Returns
@@ -291,13 +297,7 @@ def check_module(a, check, note, cap):
     dev = json.loads((d / "module.json").read_text())
     sha = hashlib.sha256(a.module_eds.read_bytes()).hexdigest()
     status, run, texts = run_log_checks(a, check, name, "cia401", sha)
-    lines = [SDO_LINE.match(t) for t in texts if re.match(r"node \d+: SDO ", t)]
-    check(f"{name}: every SDO transcript line parses, each naming node {n}",
-          all(lines) and lines and all(int(m[1]) == n for m in lines if m), f"{len(lines)} lines")
-    lines = [m for m in lines if m]
-    written = [(int(m[2], 16), int(m[3] or 0), int(m[4], 0)) for m in lines]
-    unequal = [m[0] for m in lines if m[5] is not None and int(m[5], 0) != int(m[4], 0)]
-    check(f"{name}: every value read back equals the value written", not unequal, unequal or f"{len(lines)} writes")
+    written = transcript_checks(check, name, texts, n)
     got = [(w["index"], w["sub"], w["value"]) for w in dev["sdo_writes"] if w.get("run") == 0]
     it = iter(got)
     check(f"{name}: the module received each transcript write with its value, in order",
